@@ -1,0 +1,1 @@
+"""iknap-env: bandwidth-constrained observation sharing in multi-robot warehouse navigation."""

@@ -1,0 +1,67 @@
+"""What the infrastructure knows: the snapshot every robot uploads each cycle (paper Sec. IV-A).
+
+The ``Uplink`` holds exactly what robots upload — their states, planned paths, latest fresh
+observations (μ, σ) and beliefs — plus the message costs and the budget. It contains **no ground
+truth**: a human that no robot has observed appears nowhere in it. Centralized selectors read it
+through ``env.unwrapped.uplink()``. Arrays are read-only copies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Uplink"]
+
+
+@dataclass(frozen=True)
+class Uplink:
+    time: float  # [s] simulation time of the snapshot (start of the cycle)
+    # robot states (known to all, paper Sec. II)
+    robot_pos: np.ndarray  # [n, 2] m
+    robot_heading: np.ndarray  # [n] rad
+    robot_vel: np.ndarray  # [n, 2] m/s
+    goal: np.ndarray  # [n, 2] m
+    at_goal: np.ndarray  # bool [n]
+    # planned paths: points[i, :count[i]] waypoints, arc length arc[i, k], progress[i] along it
+    path_points: np.ndarray  # [n, W, 2]
+    path_arc: np.ndarray  # [n, W]
+    path_count: np.ndarray  # int [n]
+    path_progress: np.ndarray  # [n]
+    # latest own observations taken during the last cycle
+    fresh: np.ndarray  # bool [n, m]: robot a holds a fresh observation of human h
+    obs_mean: np.ndarray  # [n, m, 4] px, py, vx, vy (0 where not fresh)
+    obs_sigma: np.ndarray  # [n, m, 2] perceived σ_pos [m], σ_vel [m/s] (0 where not fresh)
+    obs_time: np.ndarray  # [n, m] s (-inf where never observed)
+    # beliefs, predicted to belief_time
+    belief_mean: np.ndarray  # [n, m, 4]
+    belief_cov: np.ndarray  # [n, m, 4, 4]
+    belief_has: np.ndarray  # bool [n, m]: False = never seen nor told (broad prior in mean/cov)
+    belief_age: np.ndarray  # [n, m] s since the newest information (inf if none)
+    belief_time: float
+    # communication
+    costs: np.ndarray  # [n, n] β_ab (diagonal 0)
+    occluded: np.ndarray  # bool [n, n] I_occl(a, b)
+    budget: float  # B per cycle (inf = unlimited)
+    latency_s: float
+    # constants selectors need (from the config, not from the world)
+    horizon_s: float
+    v_max: float
+    robot_radius: float
+    human_radius: float
+    process_noise: float
+
+    @property
+    def n(self) -> int:
+        return int(self.robot_pos.shape[0])
+
+    @property
+    def m(self) -> int:
+        return int(self.fresh.shape[1])
+
+    def candidates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """All sendable (a, b, h): a != b and a holds a fresh observation of h."""
+        n = self.n
+        ok = self.fresh[:, None, :] & ~np.eye(n, dtype=bool)[:, :, None]
+        return np.nonzero(ok)

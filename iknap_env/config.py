@@ -1,0 +1,325 @@
+"""Environment configuration: frozen nested dataclasses with units and validated ranges.
+
+Every field documents its unit. ``EnvConfig.from_dict`` accepts a nested dict (as produced by
+``to_dict``) and/or the flat names of the paper's swept parameters (``FLAT_KEYS``); unknown keys
+raise ``ValueError`` naming the key. Derived quantities are properties, never stored fields.
+Variants are made with ``EnvConfig.replace(**flat_or_nested)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = [
+    "WorldConfig",
+    "RobotConfig",
+    "HumanConfig",
+    "SensorConfig",
+    "BeliefConfig",
+    "NavConfig",
+    "CommConfig",
+    "RewardConfig",
+    "EnvConfig",
+    "FLAT_KEYS",
+]
+
+
+def _check(name: str, value: Any, ok: bool, allowed: str) -> None:
+    if not ok:
+        raise ValueError(f"config field {name!r} = {value!r} is out of range; allowed: {allowed}")
+
+
+def _finite(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    width: float = 30.0  # [m] warehouse interior width (x)
+    height: float = 20.0  # [m] warehouse interior height (y)
+    aisle_width: float = 2.0  # [m] free width between shelf rows
+    shelf_depth: float = 1.0  # [m] depth of one shelf row
+    cross_aisle_width: float = 2.0  # [m] width of the cross-aisles cutting the shelf rows
+    n_cross_aisles: int = 2  # cross-aisles cutting every shelf column
+    margin: float = 2.5  # [m] free perimeter corridor between outer wall and shelves
+    n_walls: int = 2  # extra interior walls (the paper's wall count w)
+    wall_length: float = 3.0  # [m] length of one interior wall
+    wall_thickness: float = 0.2  # [m]
+    grid_resolution: float = 0.25  # [m] occupancy-grid cell size (planning, reachability)
+    ascii_map: str | None = None  # optional ASCII layout ('x' shelf, '#' wall, '.' floor)
+    ascii_cell: float = 1.0  # [m] size of one ASCII map character
+    dt: float = 0.01  # [s] physics step (the paper's Δt)
+
+    def validate(self) -> None:
+        for name in ("width", "height", "aisle_width", "shelf_depth", "cross_aisle_width",
+                     "margin", "wall_length", "wall_thickness", "grid_resolution", "ascii_cell"):
+            v = getattr(self, name)
+            _check(f"world.{name}", v, _finite(v) and v > 0, "a finite number > 0")
+        _check("world.dt", self.dt, _finite(self.dt) and 0 < self.dt <= 0.05, "0 < dt <= 0.05 s")
+        _check("n_walls", self.n_walls, isinstance(self.n_walls, int) and 0 <= self.n_walls <= 50,
+               "an integer in [0, 50]")
+        _check("world.n_cross_aisles", self.n_cross_aisles,
+               isinstance(self.n_cross_aisles, int) and 0 <= self.n_cross_aisles <= 10,
+               "an integer in [0, 10]")
+        _check("world.ascii_map", self.ascii_map, self.ascii_map is None
+               or isinstance(self.ascii_map, str), "None or a string")
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    n_robots: int = 6  # number of robots (agents)
+    radius: float = 0.3  # [m]
+    v_max: float = 1.5  # [m/s] cruise speed
+    omega_max: float = 2.5  # [rad/s]
+    accel_max: float = 1.0  # [m/s^2]
+    decel_max: float = 1.0  # [m/s^2] braking used by avoidance
+    goal_tolerance: float = 0.4  # [m]
+    recovery_s: float = 3.0  # [s] stop after an at-fault collision
+    min_goal_distance: float = 15.0  # [m] straight-line start-goal distance at least
+    control_hz: float = 20.0  # [Hz] navigation/control rate
+
+    def validate(self) -> None:
+        _check("n_robots", self.n_robots, isinstance(self.n_robots, int) and self.n_robots >= 1,
+               "an integer >= 1")
+        for name in ("radius", "v_max", "omega_max", "accel_max", "decel_max", "goal_tolerance",
+                     "control_hz"):
+            v = getattr(self, name)
+            _check(f"robots.{name}", v, _finite(v) and v > 0, "a finite number > 0")
+        for name in ("recovery_s", "min_goal_distance"):
+            v = getattr(self, name)
+            _check(f"robots.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")
+
+
+@dataclass(frozen=True)
+class HumanConfig:
+    n_humans: int = 10  # number of human workers
+    radius: float = 0.25  # [m] (paper)
+    pref_speed: float = 1.5  # [m/s] (paper)
+    max_speed: float = 2.0  # [m/s] (paper)
+    max_accel: float = 5.0  # [m/s^2] (paper)
+    max_omega_deg: float = 360.0  # [deg/s] (paper)
+    dwell_min_s: float = 2.0  # [s] dwell at a station, uniform in [min, max]
+    dwell_max_s: float = 8.0  # [s]
+    n_stations: int = 16  # pick stations along aisles
+    yield_to_robots: bool = False  # humans treat robots as obstacles in ORCA (paper: no)
+    crowd_hz: float = 20.0  # [Hz] crowd (FSM + ORCA) update rate
+
+    def validate(self) -> None:
+        _check("n_humans", self.n_humans, isinstance(self.n_humans, int) and self.n_humans >= 0,
+               "an integer >= 0")
+        for name in ("radius", "pref_speed", "max_speed", "max_accel", "max_omega_deg", "crowd_hz"):
+            v = getattr(self, name)
+            _check(f"humans.{name}", v, _finite(v) and v > 0, "a finite number > 0")
+        _check("humans.dwell_min_s", self.dwell_min_s, _finite(self.dwell_min_s)
+               and 0 <= self.dwell_min_s <= self.dwell_max_s, "0 <= dwell_min_s <= dwell_max_s")
+        _check("humans.n_stations", self.n_stations,
+               isinstance(self.n_stations, int) and self.n_stations >= 2, "an integer >= 2")
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    sigma0: float = 0.02  # [m] noise floor
+    noise_alpha: float = 0.002  # α: σ(d) = σ0 + α·d² [1/m] (quadratic) or α/d² [m^3] (paper)
+    noise_model: str = "quadratic"  # "quadratic" (default) or "paper" (literal α/d²)
+    vel_sigma_ratio: float = 1.0  # σ_vel = ratio · σ_pos [1/s]
+    perceived_factor: float = 1.0  # robot's self-assigned σ = factor · true σ
+    max_range: float = math.inf  # [m]
+    sensor_hz: float = 10.0  # [Hz] perception rate
+
+    def validate(self) -> None:
+        _check("sensors.sigma0", self.sigma0, _finite(self.sigma0) and self.sigma0 > 0,
+               "a finite number > 0")
+        _check("noise_alpha", self.noise_alpha, _finite(self.noise_alpha)
+               and self.noise_alpha >= 0, "a finite number >= 0")
+        _check("sensors.noise_model", self.noise_model, self.noise_model in ("quadratic", "paper"),
+               "'quadratic' or 'paper'")
+        for name in ("vel_sigma_ratio", "perceived_factor", "sensor_hz"):
+            v = getattr(self, name)
+            _check(f"sensors.{name}", v, _finite(v) and v > 0, "a finite number > 0")
+        _check("sensors.max_range", self.max_range, isinstance(self.max_range, int | float)
+               and self.max_range > 0, "a number > 0 (inf allowed)")
+
+
+@dataclass(frozen=True)
+class BeliefConfig:
+    process_noise: float = 0.5  # q [m^2/s^3] white-noise-acceleration spectral density
+    prior_pos_sigma: float = 50.0  # [m] broad prior of a never-seen human
+    prior_vel_sigma: float = 2.0  # [m/s]
+
+    def validate(self) -> None:
+        for name in ("process_noise", "prior_pos_sigma", "prior_vel_sigma"):
+            v = getattr(self, name)
+            _check(f"belief.{name}", v, _finite(v) and v > 0, "a finite number > 0")
+
+
+@dataclass(frozen=True)
+class NavConfig:
+    horizon_s: float = 4.0  # [s] t_H: constant-velocity prediction horizon
+    k_sigma: float = 1.0  # safety radius += k·σ_pos of the belief
+    safety_margin: float = 0.2  # [m] extra clearance on top of the radii
+    conflict_sigma_cap: float = 1.5  # [m] beliefs vaguer than this are handled by reach, not CV
+    track_timeout_s: float = 1.0  # [s] older beliefs are handled by reach, not CV prediction
+    corner_speed: float = 0.5  # [m/s] speed at a blind spot a worker could emerge from
+    corner_lookahead: float = 8.0  # [m] path distance checked for blind spots
+    corner_probe: float = 2.5  # [m] lateral probe distance that defines a blind spot
+    reach_speed: float = 1.5  # [m/s] walking speed bounding where a lost worker can be
+    watchdog_s: float = 6.0  # [s] robot-robot yield longer than this -> pass through
+
+    def validate(self) -> None:
+        _check("horizon_s", self.horizon_s, _finite(self.horizon_s) and 0 < self.horizon_s <= 30,
+               "0 < horizon_s <= 30")
+        for name in ("k_sigma", "safety_margin", "conflict_sigma_cap", "track_timeout_s",
+                     "corner_speed", "corner_lookahead", "corner_probe", "reach_speed",
+                     "watchdog_s"):
+            v = getattr(self, name)
+            _check(f"nav.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")
+
+
+@dataclass(frozen=True)
+class CommConfig:
+    comm_hz: float = 5.0  # [Hz] f: communication cycles per second (one env.step per cycle)
+    bandwidth: float = 60.0  # B: budget per cycle [bandwidth units]; inf = unlimited
+    latency_s: float = 0.0  # [s] delivery delay (rounded up to whole physics steps)
+    beta_base: float = 1.0  # base cost of one pairwise message
+    beta_dist: float = 0.05  # cost per metre between sender and receiver
+    beta_occl: float = 1.0  # extra cost when sender and receiver cannot see each other
+
+    def validate(self) -> None:
+        _check("comm_hz", self.comm_hz, _finite(self.comm_hz) and 0 < self.comm_hz <= 100,
+               "0 < comm_hz <= 100")
+        _check("bandwidth", self.bandwidth, isinstance(self.bandwidth, int | float)
+               and not math.isnan(self.bandwidth) and self.bandwidth >= 0, ">= 0 (inf allowed)")
+        _check("latency_s", self.latency_s, _finite(self.latency_s) and 0 <= self.latency_s <= 10,
+               "0 <= latency_s <= 10")
+        _check("comm.beta_base", self.beta_base, _finite(self.beta_base) and self.beta_base > 0,
+               "a finite number > 0")
+        for name in ("beta_dist", "beta_occl"):
+            v = getattr(self, name)
+            _check(f"comm.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    time: float = -1.0  # per second, per robot not at its goal
+    collision: float = -10.0  # per at-fault collision
+    goal: float = 5.0  # once per robot reaching its goal
+    comm: float = 0.0  # per bandwidth unit delivered (0: the budget is the constraint)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Complete configuration of the warehouse environment (see README env card)."""
+
+    world: WorldConfig = field(default_factory=WorldConfig)
+    robots: RobotConfig = field(default_factory=RobotConfig)
+    humans: HumanConfig = field(default_factory=HumanConfig)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    belief: BeliefConfig = field(default_factory=BeliefConfig)
+    nav: NavConfig = field(default_factory=NavConfig)
+    comm: CommConfig = field(default_factory=CommConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    max_time_s: float = 200.0  # [s] truncation
+    flat_observation: bool = False  # True: observation is one flat Box (SB3); else Dict
+    debug: bool = False  # check invariants every cycle (slower)
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def n_robots(self) -> int:
+        return self.robots.n_robots
+
+    @property
+    def n_humans(self) -> int:
+        return self.humans.n_humans
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per communication cycle (δt / Δt, rounded)."""
+        return max(1, round(1.0 / (self.comm.comm_hz * self.world.dt)))
+
+    @property
+    def cycle_s(self) -> float:
+        return self.substeps * self.world.dt
+
+    @property
+    def max_cycles(self) -> int:
+        return math.ceil(self.max_time_s / self.cycle_s)
+
+    # ------------------------------------------------------------------ (de)serialization
+    def validate(self) -> EnvConfig:
+        for section in (self.world, self.robots, self.humans, self.sensors, self.belief,
+                        self.nav, self.comm):
+            section.validate()
+        _check("max_time_s", self.max_time_s, _finite(self.max_time_s) and self.max_time_s > 0,
+               "a finite number > 0")
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def flat_dict(self) -> dict[str, Any]:
+        """All fields as ``section.field`` keys (for benchmark CSV rows)."""
+        out: dict[str, Any] = {}
+        for key, value in self.to_dict().items():
+            if isinstance(value, dict):
+                for sub, v in value.items():
+                    out[f"{key}.{sub}"] = v
+            else:
+                out[key] = value
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None = None, **overrides: Any) -> EnvConfig:
+        return cls().replace(**(data or {}), **overrides)
+
+    def replace(self, **changes: Any) -> EnvConfig:
+        """Return a validated copy. Keys may be flat names (``bandwidth``), dotted paths
+        (``comm.bandwidth``) or section dicts (``comm={"bandwidth": 5}``)."""
+        sections = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        top: dict[str, Any] = {}
+        nested: dict[str, dict[str, Any]] = {}
+        for key, value in changes.items():
+            if key in FLAT_KEYS:
+                sec, sub = FLAT_KEYS[key]
+                nested.setdefault(sec, {})[sub] = value
+            elif "." in key:
+                sec, sub = key.split(".", 1)
+                nested.setdefault(sec, {})[sub] = value
+            elif key in sections and dataclasses.is_dataclass(sections[key]):
+                if not isinstance(value, dict):
+                    raise ValueError(f"config section {key!r} must be a dict, got {value!r}")
+                nested.setdefault(key, {}).update(value)
+            elif key in sections:
+                top[key] = value
+            else:
+                raise ValueError(
+                    f"unknown config key {key!r}; allowed: {sorted(FLAT_KEYS)}, sections "
+                    f"{sorted(k for k, v in sections.items() if dataclasses.is_dataclass(v))} "
+                    f"or top-level fields {sorted(k for k, v in sections.items() if not dataclasses.is_dataclass(v))}"
+                )
+        for sec, subs in nested.items():
+            if sec not in sections or not dataclasses.is_dataclass(sections[sec]):
+                raise ValueError(f"unknown config section {sec!r} (in key {sec}.{next(iter(subs))})")
+            names = {f.name for f in dataclasses.fields(sections[sec])}
+            for sub in subs:
+                if sub not in names:
+                    raise ValueError(f"unknown config key {sec}.{sub!r}; allowed: {sorted(names)}")
+            top[sec] = dataclasses.replace(sections[sec], **subs)
+        return dataclasses.replace(self, **top).validate()
+
+
+#: Flat override names (the paper's swept parameters) -> (section, field).
+FLAT_KEYS: dict[str, tuple[str, str]] = {
+    "n_robots": ("robots", "n_robots"),
+    "n_humans": ("humans", "n_humans"),
+    "n_walls": ("world", "n_walls"),
+    "noise_alpha": ("sensors", "noise_alpha"),
+    "noise_model": ("sensors", "noise_model"),
+    "latency_s": ("comm", "latency_s"),
+    "comm_hz": ("comm", "comm_hz"),
+    "bandwidth": ("comm", "bandwidth"),
+    "horizon_s": ("nav", "horizon_s"),
+    "ascii_map": ("world", "ascii_map"),
+}

@@ -1,0 +1,223 @@
+"""Belief-based collision avoidance: the speed limit of every robot from what it *believes*.
+
+This is the mechanism through which communication matters (DESIGN.md "Making information
+matter"); every rule reads the robot's own beliefs, never ground truth. Three speed caps, the
+smallest wins (all are braking-distance caps, ``v <= sqrt(v_floor² + 2·a·d)``, so a robot
+decelerates linearly in distance towards the point it must be slow at):
+
+1. **Tracked workers (constant-velocity prediction, the paper's Sec. V-E).** For a belief that
+   is recent (age <= ``track_timeout_s``) and confident (σ_pos <= ``conflict_sigma_cap``), the
+   worker's CV trajectory over ``horizon_s`` is checked against the robot driving its path at
+   cruise speed; the safety radius is r_robot + r_human + margin + k·σ(t), with
+   σ(t) = sqrt(σ_p² + σ_v²·t²) capped at 1 m (an uncapped cone freezes robots). A conflict at path
+   distance d caps the speed at sqrt(2·a·(d - 0.1)): the robot slows, or stops until the path is
+   clear. Conflicts with workers behind the robot are ignored (the robot is not closing on them).
+2. **Blind spots (occlusion-aware caution, bounded by the belief).** Along the next
+   ``corner_lookahead`` metres of path, probe points ``corner_probe`` metres to either side and
+   ahead of each path sample that are free, directly connected to the sample, and *hidden* from
+   the robot (an aisle mouth, a door) are places a worker could step out from. The robot must be
+   able to slow to ``corner_speed`` at such a sample if some worker *could be there*: a worker
+   the robot has never seen (it could be anywhere), or one whose walking distance (geodesic, on
+   the coarse grid) from its believed position to the probe is at most
+   ``reach_speed·(age + arrival time) + k·σ_pos``. Fresh knowledge, own or shared, shrinks these
+   reach regions; a worker in view is handled by rule 1. The rule is local and bounded: it only
+   ever slows to ``corner_speed``, never freezes.
+3. **Other robots (states are known to all, Sec. II).** A static priority (lower index first):
+   a robot yields to the CV-predicted motion of higher-priority robots that are still driving.
+   Priorities are a total order, so waiting never forms a cycle; a watchdog lets a robot that
+   has yielded for ``watchdog_s`` pass through (robots do not collide physically) for 3 s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from iknap_env.perception.sensors import segment_blocked
+from iknap_env.sim.layout import _dijkstra_row
+from iknap_env.sim.robots import point_at
+
+__all__ = ["AvoidanceParams", "speed_caps", "CAUSE_NONE", "CAUSE_HUMAN", "CAUSE_CORNER",
+           "CAUSE_ROBOT"]
+
+CAUSE_NONE, CAUSE_HUMAN, CAUSE_CORNER, CAUSE_ROBOT = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class AvoidanceParams:
+    v_max: float
+    decel: float
+    robot_radius: float
+    human_radius: float
+    horizon_s: float
+    k_sigma: float
+    safety_margin: float
+    conflict_sigma_cap: float
+    track_timeout_s: float
+    corner_speed: float
+    corner_lookahead: float
+    corner_probe: float
+    reach_speed: float
+    dt_pred: float = 0.25  # [s] time step of the CV conflict check
+    corner_step: float = 1.0  # [m] spacing of path samples for blind-spot probes
+
+    def as_tuple(self) -> tuple[float, ...]:
+        return (self.v_max, self.decel, self.robot_radius, self.human_radius, self.horizon_s,
+                self.k_sigma, self.safety_margin, self.conflict_sigma_cap, self.track_timeout_s,
+                self.corner_speed, self.corner_lookahead, self.corner_probe, self.reach_speed,
+                self.dt_pred, self.corner_step)
+
+
+@numba.njit(cache=True)
+def _coarse(x: float, y: float, nx: int, ny: int, cell: float) -> int:
+    i = min(max(int(x / cell), 0), nx - 1)
+    j = min(max(int(y / cell), 0), ny - 1)
+    return j * nx + i
+
+
+@numba.njit(cache=True)
+def _brake_cap(floor: float, decel: float, dist: float) -> float:
+    return math.sqrt(floor * floor + 2.0 * decel * max(dist, 0.0))
+
+
+@numba.njit(cache=True)
+def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray,
+               points: np.ndarray, arc: np.ndarray, count: np.ndarray, progress: np.ndarray,
+               b_mean: np.ndarray, b_sig_p: np.ndarray, b_sig_v: np.ndarray, b_has: np.ndarray,
+               b_age: np.ndarray, visible: np.ndarray, robot_vel: np.ndarray,
+               ignore_robots: np.ndarray, boxes: np.ndarray, coarse_free: np.ndarray,
+               cell: float, geo: np.ndarray, geo_done: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Speed cap [n], binding cause [n] (CAUSE_*), and robot-caused cap [n] for the watchdog.
+
+    ``b_*`` are robot i's beliefs about human j ([n, m] or [n, m, 4]), already predicted to now;
+    ``visible[i, j]`` whether i sees j at its latest sensor reading; ``active`` robots still
+    driving. ``geo``/``geo_done`` are the layout's lazily filled geodesic-distance rows
+    (filled here when a probe needs a row that is not computed yet).
+    """
+    (v_max, decel, r_r, r_h, horizon, k_sig, margin, sig_cap, track_to, v_corner, look,
+     probe, reach, dt_pred, c_step) = p
+    n = pose.shape[0]
+    m = b_mean.shape[1]
+    ny, nx = coarse_free.shape
+    cap = np.full(n, v_max)
+    cause = np.zeros(n, dtype=np.int64)
+    robot_cap = np.full(n, v_max)
+    n_t = int(horizon / dt_pred) + 1
+    rx = np.empty(n_t)
+    ry = np.empty(n_t)
+    tx_ = np.empty(n_t)
+    ty_ = np.empty(n_t)
+    R0 = r_r + r_h + margin
+    row = np.empty(geo.shape[1])
+    for i in range(n):
+        if not active[i]:
+            continue
+        s0 = progress[i]
+        path_len = arc[i, count[i] - 1]
+        for k in range(n_t):
+            s = min(s0 + v_max * k * dt_pred, path_len)
+            x, y, tx, ty = point_at(points[i], arc[i], count[i], s)
+            if k == 0:
+                x, y = pose[i, 0], pose[i, 1]
+            rx[k], ry[k], tx_[k], ty_[k] = x, y, tx, ty
+        # 1. tracked workers: constant-velocity conflict check
+        for j in range(m):
+            if not b_has[i, j] or b_age[i, j] > track_to or b_sig_p[i, j] > sig_cap:
+                continue
+            for k in range(n_t):
+                t = k * dt_pred
+                hx = b_mean[i, j, 0] + b_mean[i, j, 2] * t
+                hy = b_mean[i, j, 1] + b_mean[i, j, 3] * t
+                sig = min(math.sqrt(b_sig_p[i, j] ** 2 + (b_sig_v[i, j] * t) ** 2), 1.0)
+                R = R0 + k_sig * sig
+                dx, dy = hx - rx[k], hy - ry[k]
+                if dx * dx + dy * dy < R * R:
+                    if dx * tx_[k] + dy * ty_[k] < -0.2 and k == 0:
+                        break  # beside/behind the robot now: not closing on it
+                    if dx * tx_[k] + dy * ty_[k] < -(r_r + r_h):
+                        continue
+                    d = min(s0 + v_max * t, path_len) - s0
+                    c = _brake_cap(0.0, decel, d - 0.1)
+                    if c < cap[i]:
+                        cap[i] = c
+                        cause[i] = CAUSE_HUMAN
+                    break
+        # 2. blind spots along the path ahead
+        n_s = int(look / c_step)
+        px0, py0 = pose[i, 0], pose[i, 1]
+        for k in range(1, n_s + 1):
+            s = s0 + k * c_step
+            if s > path_len:
+                break
+            c = _brake_cap(v_corner, decel, s - s0 - 0.5)
+            if c >= cap[i]:
+                break  # farther samples cap less
+            sx, sy, tx, ty = point_at(points[i], arc[i], count[i], s)
+            threat = False
+            for q in range(3):
+                if q == 0:
+                    qx, qy = sx - ty * probe, sy + tx * probe
+                elif q == 1:
+                    qx, qy = sx + ty * probe, sy - tx * probe
+                else:
+                    qx, qy = sx + tx * probe, sy + ty * probe
+                if qx <= 0.0 or qy <= 0.0 or qx >= nx * cell or qy >= ny * cell:
+                    continue
+                qc = _coarse(qx, qy, nx, ny, cell)
+                if not coarse_free[qc // nx, qc % nx]:
+                    continue
+                if segment_blocked(sx, sy, qx, qy, boxes):
+                    continue
+                if not segment_blocked(px0, py0, qx, qy, boxes):
+                    continue  # the robot sees the approach: nothing hides there
+                t_arr = (s - s0) / v_max
+                for j in range(m):
+                    if visible[i, j]:
+                        continue
+                    if not b_has[i, j]:
+                        threat = True
+                        break
+                    hc = _coarse(b_mean[i, j, 0], b_mean[i, j, 1], nx, ny, cell)
+                    if not geo_done[qc]:
+                        _dijkstra_row(coarse_free, qc, row)
+                        geo[qc, :] = row
+                        geo_done[qc] = True
+                    d = geo[qc, hc]
+                    if not math.isfinite(d):  # believed inside a shelf (noise): Euclidean
+                        d = math.hypot(b_mean[i, j, 0] - qx, b_mean[i, j, 1] - qy)
+                    if d <= reach * (b_age[i, j] + t_arr) + k_sig * b_sig_p[i, j] + 0.5:
+                        threat = True
+                        break
+                if threat:
+                    break
+            if threat:
+                cap[i] = c
+                cause[i] = CAUSE_CORNER
+                break
+        # 3. higher-priority robots
+        if ignore_robots[i]:
+            continue
+        for j in range(i):
+            if not active[j]:
+                continue
+            for k in range(n_t):
+                t = k * dt_pred
+                hx = pose[j, 0] + robot_vel[j, 0] * t
+                hy = pose[j, 1] + robot_vel[j, 1] * t
+                dx, dy = hx - rx[k], hy - ry[k]
+                R = 2 * r_r + margin
+                if dx * dx + dy * dy < R * R:
+                    if dx * tx_[k] + dy * ty_[k] < 0.0:
+                        continue
+                    d = min(s0 + v_max * t, path_len) - s0
+                    c = _brake_cap(0.0, decel, d - 0.1)
+                    robot_cap[i] = min(robot_cap[i], c)
+                    if c < cap[i]:
+                        cap[i] = c
+                        cause[i] = CAUSE_ROBOT
+                    break
+    return cap, cause, robot_cap

@@ -1,0 +1,336 @@
+"""Line-of-sight occlusion and noisy perception of human workers.
+
+Units: positions in metres [m], velocities in [m/s], noise standard deviations
+in [m] (position) and [m/s] (velocity).
+
+Static obstacles (warehouse shelves) are axis-aligned boxes given as a
+``float64[K, 4]`` array of ``(xmin, ymin, xmax, ymax)`` rows.
+
+Occlusion convention
+--------------------
+A segment ``p0 -> p1`` is **blocked** iff the *open* segment
+``{p0 + t (p1 - p0) : 0 < t < 1}`` intersects the *closed* box (interior or
+boundary) of at least one obstacle. Consequences:
+
+* grazing a box edge or corner counts as blocked;
+* an endpoint lying exactly on a box boundary, with the rest of the segment
+  outside, does not block by itself (a robot touching a shelf can still see);
+* an endpoint strictly inside a box blocks (the open segment enters the box);
+* a zero-length segment is blocked iff its point lies in a closed box.
+
+For generic positions (no exact tangencies, endpoints outside boxes) this is
+the same answer as pymunk's ``Space.segment_query_first(p0, p1, 0, ...)``
+against static box polygons (checked in the tests).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+__all__ = [
+    "NOISE_MODELS",
+    "Observation",
+    "SensorParams",
+    "mutual_occlusion",
+    "noise_sigma",
+    "observe",
+    "segment_blocked",
+    "visibility",
+    "visible_points",
+]
+
+NOISE_MODELS: tuple[str, ...] = ("quadratic", "paper")
+
+
+def _as_boxes(boxes: np.ndarray | None) -> np.ndarray:
+    """Return ``boxes`` as a C-contiguous ``float64[K, 4]`` array (K may be 0)."""
+    if boxes is None:
+        return np.zeros((0, 4), dtype=np.float64)
+    b = np.ascontiguousarray(boxes, dtype=np.float64)
+    if b.size == 0:
+        return np.zeros((0, 4), dtype=np.float64)
+    if b.ndim != 2 or b.shape[1] != 4:
+        raise ValueError(f"boxes must have shape (K, 4), got {b.shape}")
+    return b
+
+
+def _as_points(points: np.ndarray, name: str) -> np.ndarray:
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    if p.size == 0:
+        return np.zeros((0, 2), dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (n, 2), got {p.shape}")
+    return p
+
+
+# ---------------------------------------------------------------------------
+# numba kernels
+# ---------------------------------------------------------------------------
+
+
+@nb.njit(cache=True, inline="always")
+def _segment_hits_box(
+    p0x: float, p0y: float, dx: float, dy: float,
+    xmin: float, ymin: float, xmax: float, ymax: float,
+) -> bool:
+    """Slab test: does the open segment p0 + t*(dx, dy), t in (0, 1), meet the closed box?"""
+    t_lo = -np.inf
+    t_hi = np.inf
+    # x slab
+    if dx == 0.0:
+        if p0x < xmin or p0x > xmax:
+            return False
+    else:
+        inv = 1.0 / dx
+        ta = (xmin - p0x) * inv
+        tb = (xmax - p0x) * inv
+        if ta > tb:
+            ta, tb = tb, ta
+        t_lo = ta
+        t_hi = tb
+    # y slab
+    if dy == 0.0:
+        if p0y < ymin or p0y > ymax:
+            return False
+    else:
+        inv = 1.0 / dy
+        ta = (ymin - p0y) * inv
+        tb = (ymax - p0y) * inv
+        if ta > tb:
+            ta, tb = tb, ta
+        if ta > t_lo:
+            t_lo = ta
+        if tb < t_hi:
+            t_hi = tb
+    # closed interval [t_lo, t_hi] of the line inside the box must meet (0, 1)
+    return t_lo <= t_hi and t_hi > 0.0 and t_lo < 1.0
+
+
+@nb.njit(cache=True)
+def segment_blocked(p0x: float, p0y: float, p1x: float, p1y: float, boxes: np.ndarray) -> bool:
+    """True iff the open segment p0->p1 meets any closed box (see module docstring)."""
+    dx = p1x - p0x
+    dy = p1y - p0y
+    for k in range(boxes.shape[0]):
+        if _segment_hits_box(p0x, p0y, dx, dy, boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3]):
+            return True
+    return False
+
+
+@nb.njit(cache=True)
+def _visibility_kernel(
+    observers: np.ndarray, targets: np.ndarray, boxes: np.ndarray, max_range: float
+) -> np.ndarray:
+    n = observers.shape[0]
+    m = targets.shape[0]
+    out = np.zeros((n, m), dtype=np.bool_)
+    r2 = max_range * max_range
+    for i in range(n):
+        ox = observers[i, 0]
+        oy = observers[i, 1]
+        for j in range(m):
+            tx = targets[j, 0]
+            ty = targets[j, 1]
+            dx = tx - ox
+            dy = ty - oy
+            if dx * dx + dy * dy > r2:
+                continue
+            out[i, j] = not segment_blocked(ox, oy, tx, ty, boxes)
+    return out
+
+
+@nb.njit(cache=True)
+def _mutual_occlusion_kernel(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    n = points.shape[0]
+    out = np.zeros((n, n), dtype=np.bool_)
+    for i in range(n):
+        for j in range(i + 1, n):
+            b = segment_blocked(points[i, 0], points[i, 1], points[j, 0], points[j, 1], boxes)
+            out[i, j] = b
+            out[j, i] = b
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Python wrappers
+# ---------------------------------------------------------------------------
+
+
+def visibility(
+    observers: np.ndarray,
+    targets: np.ndarray,
+    boxes: np.ndarray,
+    max_range: float = np.inf,
+) -> np.ndarray:
+    """Line-of-sight matrix ``bool[n, m]``.
+
+    ``out[i, j]`` is True iff the segment ``observers[i] -> targets[j]`` is not
+    blocked by any box and its length is ``<= max_range`` [m].
+    """
+    o = _as_points(observers, "observers")
+    t = _as_points(targets, "targets")
+    return _visibility_kernel(o, t, _as_boxes(boxes), float(max_range))
+
+
+def mutual_occlusion(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Pairwise occlusion ``bool[n, n]``: True where the line of sight i<->j is blocked.
+
+    Symmetric by construction (each unordered pair is tested once) and False on
+    the diagonal. Used as the robot-robot communication-cost indicator I_occl.
+    """
+    p = _as_points(points, "points")
+    return _mutual_occlusion_kernel(p, _as_boxes(boxes))
+
+
+def visible_points(
+    origin: np.ndarray, points: np.ndarray, boxes: np.ndarray, max_range: float = np.inf
+) -> np.ndarray:
+    """``bool[k]``: True where ``points[k]`` is visible from ``origin`` (shape (2,))."""
+    o = np.asarray(origin, dtype=np.float64).reshape(1, 2)
+    return visibility(o, points, boxes, max_range)[0]
+
+
+def noise_sigma(
+    d: np.ndarray,
+    sigma0: float,
+    alpha: float,
+    model: str = "quadratic",
+    d_min: float = 0.5,
+) -> np.ndarray:
+    """Position-noise standard deviation [m] as a function of distance ``d`` [m].
+
+    Models
+    ------
+    ``"quadratic"`` (default)
+        ``sigma = sigma0 + alpha * d**2`` -- accuracy *falls* with distance, as
+        the iKnap paper describes in words.
+    ``"paper"``
+        The paper's literal formula ``sigma = alpha / d**2``, with ``d`` clamped
+        to ``max(d, d_min)`` to avoid the singularity at 0 (``sigma0`` unused).
+        **Discrepancy:** the paper states that accuracy decreases with
+        distance, but ``alpha / d**2`` *decreases* sigma with distance (far
+        humans are perceived more precisely). It is kept only for reproducing
+        the paper's formula verbatim.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``model`` (message names the value and allowed values),
+        or ``d_min <= 0`` with the ``"paper"`` model.
+    """
+    d_arr = np.asarray(d, dtype=np.float64)
+    if model == "quadratic":
+        return sigma0 + alpha * d_arr * d_arr
+    if model == "paper":
+        if not d_min > 0.0:
+            raise ValueError(f"d_min must be > 0 for the 'paper' noise model, got {d_min!r}")
+        dc = np.maximum(d_arr, d_min)
+        return alpha / (dc * dc)
+    raise ValueError(f"unknown noise model {model!r}; allowed values: {NOISE_MODELS}")
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Perception parameters.
+
+    Attributes
+    ----------
+    sigma0, alpha:
+        Coefficients of :func:`noise_sigma` (``sigma0`` [m], ``alpha`` [1/m] for
+        the quadratic model, [m^3] for the paper model).
+    model:
+        ``"quadratic"`` or ``"paper"`` (see :func:`noise_sigma`).
+    vel_sigma_ratio:
+        Velocity noise ``sigma_vel = ratio * sigma_pos`` [(m/s)/m].
+    perceived_factor:
+        The robot's self-assigned sigma is ``factor * true sigma`` (the paper's
+        sigma* vs sigma): values < 1 model an over-confident perception stack.
+    max_range:
+        Sensing range [m]; targets farther away are not visible.
+    d_min:
+        Distance clamp [m] of the ``"paper"`` model.
+    """
+
+    sigma0: float = 0.02
+    alpha: float = 0.01
+    model: str = "quadratic"
+    vel_sigma_ratio: float = 1.0
+    perceived_factor: float = 1.0
+    max_range: float = np.inf
+    d_min: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.model not in NOISE_MODELS:
+            raise ValueError(f"unknown noise model {self.model!r}; allowed values: {NOISE_MODELS}")
+        for name in ("sigma0", "alpha", "vel_sigma_ratio", "perceived_factor", "max_range"):
+            v = getattr(self, name)
+            if not v >= 0.0:
+                raise ValueError(f"{name} must be >= 0, got {v!r}")
+        if not self.d_min > 0.0:
+            raise ValueError(f"d_min must be > 0, got {self.d_min!r}")
+
+
+@dataclass
+class Observation:
+    """Result of :func:`observe` for n robots and m humans.
+
+    Attributes
+    ----------
+    visible: ``bool[n, m]`` line of sight and within range.
+    mean: ``float64[n, m, 4]`` noisy ``(px, py, vx, vy)`` [m, m/s]; 0 where not visible.
+    sigma: ``float64[n, m, 2]`` *perceived* ``(sigma_pos, sigma_vel)`` the robot
+        attaches to the measurement; 0 where not visible.
+    true_sigma: ``float64[n, m, 2]`` the sigma actually used to draw the noise;
+        0 where not visible.
+    """
+
+    visible: np.ndarray
+    mean: np.ndarray
+    sigma: np.ndarray
+    true_sigma: np.ndarray
+
+
+def observe(
+    robot_pos: np.ndarray,
+    human_pos: np.ndarray,
+    human_vel: np.ndarray,
+    boxes: np.ndarray,
+    params: SensorParams,
+    rng: np.random.Generator,
+) -> Observation:
+    """Noisy observations of every human by every robot.
+
+    Noise is drawn with the *true* sigma (``noise_sigma`` of the robot-human
+    distance); the reported ``sigma`` is ``params.perceived_factor`` times it.
+    Exactly ``n * m * 4`` standard normals are drawn from ``rng`` on every call
+    (in one ``rng.standard_normal((n, m, 4))``), whatever is visible, so the
+    random stream does not depend on the scene geometry.
+    """
+    rp = _as_points(robot_pos, "robot_pos")
+    hp = _as_points(human_pos, "human_pos")
+    hv = _as_points(human_vel, "human_vel")
+    if hv.shape != hp.shape:
+        raise ValueError(f"human_vel shape {hv.shape} != human_pos shape {hp.shape}")
+    n, m = rp.shape[0], hp.shape[0]
+
+    vis = visibility(rp, hp, boxes, params.max_range)
+    noise = rng.standard_normal((n, m, 4))
+
+    d = np.sqrt(((hp[None, :, :] - rp[:, None, :]) ** 2).sum(axis=-1))  # [n, m]
+    s_pos = noise_sigma(d, params.sigma0, params.alpha, params.model, params.d_min)
+    s_vel = params.vel_sigma_ratio * s_pos
+
+    true_sigma = np.zeros((n, m, 2), dtype=np.float64)
+    true_sigma[..., 0] = np.where(vis, s_pos, 0.0)
+    true_sigma[..., 1] = np.where(vis, s_vel, 0.0)
+
+    mean = np.zeros((n, m, 4), dtype=np.float64)
+    mean[..., 0:2] = hp[None, :, :] + true_sigma[..., 0:1] * noise[..., 0:2]
+    mean[..., 2:4] = hv[None, :, :] + true_sigma[..., 1:2] * noise[..., 2:4]
+    mean[~vis] = 0.0
+
+    sigma = params.perceived_factor * true_sigma
+    return Observation(visible=vis, mean=mean, sigma=sigma, true_sigma=true_sigma)

@@ -1,0 +1,428 @@
+"""Warehouse layouts: generation, ASCII maps, occupancy grids, grid A* and geodesic distances.
+
+Units are metres. The interior of a warehouse is ``[0, width] x [0, height]``; static obstacles
+(shelves, interior walls and the perimeter wall) are axis-aligned boxes ``(xmin, ymin, xmax,
+ymax)``. Two grids are derived from the boxes:
+
+* a *fine* occupancy grid (``grid_resolution``, default 0.25 m) used for A* path planning after
+  inflation by the robot radius, and
+* a *coarse* free-space grid (0.5 m) on which shortest walking distances (geodesic distances)
+  are computed lazily, one source row at a time; navigation uses them to bound where a worker
+  who was last seen ``t`` seconds ago could be (distance <= walking speed * t).
+
+A* and Dijkstra are small numba kernels: SciPy's graph routines would need a sparse graph per
+layout and give no path smoothing, and no maintained package offers grid A* on numpy arrays.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from iknap_env.config import WorldConfig
+
+__all__ = ["Layout", "generate_layout", "layout_from_ascii", "grid_astar"]
+
+_SQRT2 = math.sqrt(2.0)
+COARSE = 0.5  # [m] cell of the geodesic-distance grid
+
+
+# --------------------------------------------------------------------------- numba kernels
+@numba.njit(cache=True)
+def _rasterize(boxes: np.ndarray, nx: int, ny: int, res: float, inflate: float) -> np.ndarray:
+    """Cells whose centre lies inside a box grown by ``inflate`` (Minkowski sum with a disc)."""
+    occ = np.zeros((ny, nx), dtype=np.bool_)
+    for k in range(boxes.shape[0]):
+        x0, y0, x1, y1 = boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3]
+        i0 = max(0, int((x0 - inflate) / res) - 1)
+        i1 = min(nx - 1, int((x1 + inflate) / res) + 1)
+        j0 = max(0, int((y0 - inflate) / res) - 1)
+        j1 = min(ny - 1, int((y1 + inflate) / res) + 1)
+        for j in range(j0, j1 + 1):
+            cy = (j + 0.5) * res
+            for i in range(i0, i1 + 1):
+                cx = (i + 0.5) * res
+                dx = max(x0 - cx, 0.0, cx - x1)
+                dy = max(y0 - cy, 0.0, cy - y1)
+                if dx * dx + dy * dy < inflate * inflate or (dx == 0.0 and dy == 0.0):
+                    occ[j, i] = True
+    return occ
+
+
+@numba.njit(cache=True)
+def _astar(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> np.ndarray:
+    """8-connected A* (octile heuristic, no corner cutting). Returns cells [k, 2] (j, i) or empty."""
+    ny, nx = occ.shape
+    n = ny * nx
+    g = np.full(n, np.inf)
+    parent = np.full(n, -1, dtype=np.int64)
+    closed = np.zeros(n, dtype=np.bool_)
+    start = sj * nx + si
+    goal = gj * nx + gi
+    g[start] = 0.0
+    heap = [(0.0, start)]
+    di = np.array([1, -1, 0, 0, 1, 1, -1, -1])
+    dj = np.array([0, 0, 1, -1, 1, -1, 1, -1])
+    while len(heap) > 0:
+        _, cur = heapq.heappop(heap)
+        if closed[cur]:
+            continue
+        closed[cur] = True
+        if cur == goal:
+            break
+        cj, ci = cur // nx, cur % nx
+        for k in range(8):
+            ni, nj = ci + di[k], cj + dj[k]
+            if ni < 0 or nj < 0 or ni >= nx or nj >= ny or occ[nj, ni]:
+                continue
+            if k >= 4 and (occ[cj, ni] or occ[nj, ci]):
+                continue
+            nxt = nj * nx + ni
+            step = 1.0 if k < 4 else 1.4142135623730951
+            ng = g[cur] + step
+            if ng < g[nxt]:
+                g[nxt] = ng
+                parent[nxt] = cur
+                ddx, ddy = abs(ni - gi), abs(nj - gj)
+                h = max(ddx, ddy) + 0.41421356237 * min(ddx, ddy)
+                heapq.heappush(heap, (ng + h, nxt))
+    if not closed[goal]:
+        return np.empty((0, 2), dtype=np.int64)
+    count = 0
+    c = goal
+    while c != -1:
+        count += 1
+        c = parent[c]
+    out = np.empty((count, 2), dtype=np.int64)
+    c = goal
+    for k in range(count - 1, -1, -1):
+        out[k, 0] = c // nx
+        out[k, 1] = c % nx
+        c = parent[c]
+    return out
+
+
+@numba.njit(cache=True)
+def _line_free(occ: np.ndarray, j0: int, i0: int, j1: int, i1: int) -> bool:
+    """Supercover-style check that the straight line between two cell centres stays free."""
+    n = int(max(abs(i1 - i0), abs(j1 - j0)) * 3) + 1
+    for s in range(n + 1):
+        t = s / n
+        x = i0 + 0.5 + (i1 - i0) * t
+        y = j0 + 0.5 + (j1 - j0) * t
+        for ox in (-0.3, 0.3):
+            for oy in (-0.3, 0.3):
+                ii = int(x + ox)
+                jj = int(y + oy)
+                if occ[jj, ii]:
+                    return False
+    return True
+
+
+@numba.njit(cache=True)
+def _shortcut(occ: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Greedy line-of-sight smoothing of a cell path; returns kept indices."""
+    keep = [0]
+    k = 0
+    n = cells.shape[0]
+    while k < n - 1:
+        nxt = k + 1
+        for m in range(n - 1, k + 1, -1):
+            if _line_free(occ, cells[k, 0], cells[k, 1], cells[m, 0], cells[m, 1]):
+                nxt = m
+                break
+        keep.append(nxt)
+        k = nxt
+    return np.array(keep)
+
+
+@numba.njit(cache=True)
+def _dijkstra_row(free: np.ndarray, src: int, out: np.ndarray) -> None:
+    """Walking distance [m] from coarse cell ``src`` to every coarse cell (inf if unreachable)."""
+    ny, nx = free.shape
+    out[:] = np.inf
+    out[src] = 0.0
+    heap = [(0.0, src)]
+    di = np.array([1, -1, 0, 0, 1, 1, -1, -1])
+    dj = np.array([0, 0, 1, -1, 1, -1, 1, -1])
+    while len(heap) > 0:
+        d, cur = heapq.heappop(heap)
+        if d > out[cur]:
+            continue
+        cj, ci = cur // nx, cur % nx
+        for k in range(8):
+            ni, nj = ci + di[k], cj + dj[k]
+            if ni < 0 or nj < 0 or ni >= nx or nj >= ny or not free[nj, ni]:
+                continue
+            if k >= 4 and (not free[cj, ni] or not free[nj, ci]):
+                continue
+            nxt = nj * nx + ni
+            nd = d + (0.5 if k < 4 else 0.7071067811865476)
+            if nd < out[nxt]:
+                out[nxt] = nd
+                heapq.heappush(heap, (nd, nxt))
+
+
+# --------------------------------------------------------------------------- layout
+@dataclass
+class Layout:
+    """A static warehouse map: boxes plus derived grids. Build with ``generate_layout`` or
+    ``layout_from_ascii``."""
+
+    width: float
+    height: float
+    boxes: np.ndarray  # float64 [K, 4] static obstacles, perimeter wall included
+    kinds: np.ndarray  # int8 [K]: 0 shelf, 1 interior wall, 2 perimeter wall
+    stations: np.ndarray  # float64 [S, 2] human work stations (picking points)
+    resolution: float = 0.25
+    _occ_cache: dict[float, np.ndarray] = field(default_factory=dict, repr=False)
+    _geo: np.ndarray | None = field(default=None, repr=False)
+    _geo_done: np.ndarray | None = field(default=None, repr=False)
+
+    # -- grids
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (math.ceil(self.height / self.resolution), math.ceil(self.width / self.resolution))
+
+    def occupancy(self, inflate: float = 0.0) -> np.ndarray:
+        """Fine occupancy grid bool [ny, nx], boxes grown by ``inflate`` metres (cached)."""
+        key = round(inflate, 6)
+        if key not in self._occ_cache:
+            ny, nx = self.shape
+            occ = _rasterize(self.boxes, nx, ny, self.resolution, float(inflate))
+            occ[0, :] = occ[-1, :] = True
+            occ[:, 0] = occ[:, -1] = True
+            self._occ_cache[key] = occ
+        return self._occ_cache[key]
+
+    def cell_of(self, xy: np.ndarray) -> tuple[int, int]:
+        ny, nx = self.shape
+        i = min(max(int(xy[0] / self.resolution), 0), nx - 1)
+        j = min(max(int(xy[1] / self.resolution), 0), ny - 1)
+        return j, i
+
+    def cell_center(self, j: int, i: int) -> np.ndarray:
+        return np.array([(i + 0.5) * self.resolution, (j + 0.5) * self.resolution])
+
+    def is_free(self, xy: np.ndarray, inflate: float) -> bool:
+        j, i = self.cell_of(xy)
+        return not bool(self.occupancy(inflate)[j, i])
+
+    # -- planning
+    def plan(self, start: np.ndarray, goal: np.ndarray, inflate: float) -> np.ndarray | None:
+        """Grid A* on the occupancy grid inflated by ``inflate``; smoothed waypoints [W, 2]
+        from ``start`` to ``goal`` (both included), or None when unreachable."""
+        return grid_astar(self.occupancy(inflate), self.resolution, start, goal)
+
+    # -- geodesic distances (coarse grid, lazy rows)
+    @property
+    def coarse_free(self) -> np.ndarray:
+        if self._geo_done is None:
+            self._init_geo()
+        return self._coarse_free
+
+    def _init_geo(self) -> None:
+        nx, ny = math.ceil(self.width / COARSE), math.ceil(self.height / COARSE)
+        self._coarse_free = ~_rasterize(self.boxes, nx, ny, COARSE, 0.0)
+        n = nx * ny
+        self._coarse_shape = (ny, nx)
+        self._geo = np.empty((n, n), dtype=np.float32)
+        self._geo_done = np.zeros(n, dtype=np.bool_)
+
+    def coarse_index(self, xy: np.ndarray) -> np.ndarray:
+        """Coarse cell index of points [..., 2] (clamped to the map; shelves are allowed —
+        callers snap to free cells when needed)."""
+        if self._geo_done is None:
+            self._init_geo()
+        ny, nx = self._coarse_shape
+        xy = np.asarray(xy, dtype=np.float64)
+        i = np.clip((xy[..., 0] / COARSE).astype(np.int64), 0, nx - 1)
+        j = np.clip((xy[..., 1] / COARSE).astype(np.int64), 0, ny - 1)
+        return j * nx + i
+
+    def geodesic_rows(self, sources: np.ndarray) -> np.ndarray:
+        """Distance matrix rows [k, n_coarse] for coarse source indices (computed on demand)."""
+        if self._geo_done is None:
+            self._init_geo()
+        assert self._geo is not None and self._geo_done is not None
+        row = np.empty(self._geo.shape[1], dtype=np.float64)
+        for s in np.unique(sources):
+            if not self._geo_done[s]:
+                _dijkstra_row(self._coarse_free, int(s), row)
+                self._geo[s] = row
+                self._geo_done[s] = True
+        return self._geo[sources]
+
+    def geodesic(self, a: np.ndarray, b: np.ndarray) -> float:
+        """Walking distance [m] between two points on the coarse grid (inf if disconnected)."""
+        ia, ib = self.coarse_index(a), self.coarse_index(b)
+        return float(self.geodesic_rows(np.array([ia]))[0, ib])
+
+    # -- sampling
+    def sample_free(self, k: int, rng: np.random.Generator, inflate: float,
+                    min_sep: float = 0.0, avoid: np.ndarray | None = None,
+                    tries: int = 2000) -> np.ndarray:
+        """``k`` random points in free space (grid cells free after inflation), at least
+        ``min_sep`` apart from each other and from ``avoid`` points."""
+        occ = self.occupancy(inflate)
+        free_j, free_i = np.nonzero(~occ)
+        if free_j.size == 0:
+            raise ValueError("layout has no free cell for the requested clearance")
+        pts: list[np.ndarray] = []
+        others = [] if avoid is None else list(np.asarray(avoid).reshape(-1, 2))
+        for _ in range(tries):
+            if len(pts) == k:
+                break
+            c = int(rng.integers(free_j.size))
+            p = self.cell_center(int(free_j[c]), int(free_i[c]))
+            if all(np.hypot(*(p - q)) >= min_sep for q in pts + others):
+                pts.append(p)
+        if len(pts) < k:
+            raise ValueError(
+                f"the layout holds only {len(pts)} of the {k} requested bodies with {min_sep} m "
+                f"separation; allowed: fewer robots/humans or a larger warehouse")
+        return np.array(pts, dtype=np.float64).reshape(k, 2)
+
+
+def grid_astar(occ: np.ndarray, res: float, start: np.ndarray, goal: np.ndarray) -> np.ndarray | None:
+    ny, nx = occ.shape
+    sj, si = min(max(int(start[1] / res), 0), ny - 1), min(max(int(start[0] / res), 0), nx - 1)
+    gj, gi = min(max(int(goal[1] / res), 0), ny - 1), min(max(int(goal[0] / res), 0), nx - 1)
+    if occ[sj, si] or occ[gj, gi]:
+        return None
+    cells = _astar(occ, sj, si, gj, gi)
+    if cells.shape[0] == 0:
+        return None
+    keep = _shortcut(occ, cells)
+    pts = (cells[keep][:, ::-1].astype(np.float64) + 0.5) * res
+    pts[0] = start
+    pts[-1] = goal
+    return pts
+
+
+def _perimeter(width: float, height: float, t: float = 0.3) -> list[tuple[float, float, float, float]]:
+    return [(-t, -t, width + t, 0.0), (-t, height, width + t, height + t),
+            (-t, 0.0, 0.0, height), (width, 0.0, width + t, height)]
+
+
+def generate_layout(cfg: WorldConfig, rng: np.random.Generator) -> Layout:
+    """Shelf rows along y with aisles between them, ``n_cross_aisles`` cross-aisles, a free
+    perimeter corridor and ``n_walls`` interior walls.
+
+    Walls are partitions that extend a shelf row's end into the perimeter corridor by
+    ``wall_length`` (capped so that a gap of at least 1.5 m stays open). They narrow nothing
+    that routes need and shorten no route, but block the view into and out of aisle mouths,
+    creating blind corners: occlusion without shortcuts.
+    """
+    if cfg.ascii_map is not None:
+        return layout_from_ascii(cfg.ascii_map, cfg.ascii_cell, resolution=cfg.grid_resolution)
+    W, H, m = cfg.width, cfg.height, cfg.margin
+    period = cfg.shelf_depth + cfg.aisle_width
+    n_rows = int((W - 2 * m + cfg.aisle_width) // period)
+    if n_rows < 2:
+        raise ValueError(f"world.width = {W} holds fewer than 2 shelf rows; allowed: a width of at "
+                         f"least {2 * m + 2 * cfg.shelf_depth + cfg.aisle_width} m")
+    x_start = (W - (n_rows * period - cfg.aisle_width)) / 2.0
+    y0, y1 = m, H - m
+    span = y1 - y0 - cfg.n_cross_aisles * cfg.cross_aisle_width
+    seg = span / (cfg.n_cross_aisles + 1)
+    if seg < 1.0:
+        raise ValueError(f"world.height = {H} is too small for {cfg.n_cross_aisles} cross-aisles")
+    boxes: list[tuple[float, float, float, float]] = []
+    kinds: list[int] = []
+    for r in range(n_rows):
+        xa = x_start + r * period
+        for s in range(cfg.n_cross_aisles + 1):
+            ya = y0 + s * (seg + cfg.cross_aisle_width)
+            boxes.append((xa, ya, xa + cfg.shelf_depth, ya + seg))
+            kinds.append(0)
+    # interior walls at shelf-row ends (towards the perimeter corridor)
+    sites = [(r, side) for r in range(n_rows) for side in (0, 1)]
+    if cfg.n_walls > len(sites):
+        raise ValueError(f"n_walls = {cfg.n_walls} exceeds the {len(sites)} wall sites of this "
+                         f"layout; allowed: 0..{len(sites)}")
+    length = min(cfg.wall_length, m - 1.5)
+    chosen = rng.permutation(len(sites))[: cfg.n_walls]
+    for c in sorted(chosen.tolist()):
+        r, side = sites[c]
+        xc = x_start + r * period + cfg.shelf_depth / 2
+        x0, x1 = xc - cfg.wall_thickness / 2, xc + cfg.wall_thickness / 2
+        if side == 0:
+            boxes.append((x0, y0 - length, x1, y0))
+        else:
+            boxes.append((x0, y1, x1, y1 + length))
+        kinds.append(1)
+    for b in _perimeter(W, H):
+        boxes.append(b)
+        kinds.append(2)
+    # stations: picking points in the aisles, spread over rows and blocks
+    stations = []
+    aisle_x = [x_start + r * period + cfg.shelf_depth + cfg.aisle_width / 2 for r in range(n_rows - 1)]
+    for a in aisle_x:
+        for s in range(cfg.n_cross_aisles + 1):
+            ya = y0 + s * (seg + cfg.cross_aisle_width)
+            stations.append((a, ya + seg / 2))
+    st = np.array(stations, dtype=np.float64)
+    layout = Layout(W, H, np.array(boxes, dtype=np.float64), np.array(kinds, dtype=np.int8), st,
+                    resolution=cfg.grid_resolution)
+    return layout
+
+
+def layout_from_ascii(text: str, cell: float = 1.0, resolution: float = 0.25) -> Layout:
+    """Parse an ASCII map: ``x`` shelf, ``#`` wall, ``.`` floor, ``S`` station (floor).
+
+    Rows are read top to bottom (the first line is the largest y). Runs of equal obstacle
+    characters in a row are merged into one box. A perimeter wall is always added.
+    """
+    if not isinstance(text, str):
+        raise ValueError(f"ascii_map must be a string, got {type(text).__name__}")
+    lines = [ln.strip() for ln in text.strip("\n").splitlines() if ln.strip()]
+    if not lines:
+        raise ValueError("ascii_map is empty; allowed: rows of 'x', '#', '.', 'S'")
+    widths = {len(ln) for ln in lines}
+    if len(widths) != 1:
+        raise ValueError(f"ascii_map rows have different lengths {sorted(widths)}; all rows must "
+                         "be equally long")
+    allowed = set("x#.S")
+    for r, ln in enumerate(lines):
+        bad = set(ln) - allowed
+        if bad:
+            raise ValueError(f"ascii_map row {r} has characters {sorted(bad)}; allowed: "
+                             "'x' shelf, '#' wall, '.' floor, 'S' station")
+    nrows, ncols = len(lines), len(lines[0])
+    W, H = ncols * cell, nrows * cell
+    boxes, kinds, stations = [], [], []
+    for r, ln in enumerate(lines):
+        y1 = (nrows - r) * cell
+        y0 = y1 - cell
+        c = 0
+        while c < ncols:
+            ch = ln[c]
+            if ch in "x#":
+                c1 = c
+                while c1 + 1 < ncols and ln[c1 + 1] == ch:
+                    c1 += 1
+                boxes.append((c * cell, y0, (c1 + 1) * cell, y1))
+                kinds.append(0 if ch == "x" else 1)
+                c = c1 + 1
+                continue
+            if ch == "S":
+                stations.append(((c + 0.5) * cell, y0 + cell / 2))
+            c += 1
+    for b in _perimeter(W, H):
+        boxes.append(b)
+        kinds.append(2)
+    layout = Layout(W, H, np.array(boxes, dtype=np.float64).reshape(-1, 4),
+                    np.array(kinds, dtype=np.int8), np.zeros((0, 2)), resolution=resolution)
+    if len(stations) < 2:
+        # default stations: free cells spread over the map
+        free = ~layout.occupancy(0.5)
+        js, is_ = np.nonzero(free)
+        idx = np.linspace(0, js.size - 1, num=min(12, js.size)).astype(int)
+        stations = [tuple(layout.cell_center(int(js[k]), int(is_[k]))) for k in idx]
+    layout.stations = np.array(stations, dtype=np.float64)
+    return layout

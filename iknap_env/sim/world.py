@@ -1,0 +1,143 @@
+"""The physical world: a pymunk space with static shelves/walls and dynamic robot and human discs.
+
+Bodies are velocity-driven: every control tick the caller sets the velocities of all bodies at
+once (``pymunk.batch``, 3-5x faster than per-body attributes), and pymunk integrates them and
+resolves contacts with the static map and between humans. Collision categories:
+
+* robot-static, human-static, human-human: solid (pymunk resolves the contact);
+* robot-human: *not* solid. The contact is detected by pymunk (``begin`` callback), reported to
+  the caller once per contact, and the bodies pass through each other: humans do not yield and
+  squeeze past; the robot reacts by stopping (its recovery is decided above this layer);
+* robot-robot: not solid; robot-robot conflicts are resolved by navigation priorities, so two
+  robots can never lock each other in a narrow aisle.
+
+This module knows nothing of perception, navigation or the RL API.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pymunk
+import pymunk.batch
+
+from iknap_env.sim.layout import Layout
+
+__all__ = ["World"]
+
+CAT_STATIC, CAT_ROBOT, CAT_HUMAN = 0b001, 0b010, 0b100
+TYPE_ROBOT, TYPE_HUMAN = 1, 2
+
+
+class World:
+    """pymunk space of one episode. Robots are bodies ``0..n-1``, humans ``n..n+m-1``."""
+
+    def __init__(self, layout: Layout, n_robots: int, n_humans: int, robot_radius: float,
+                 human_radius: float, dt: float):
+        self.layout = layout
+        self.n, self.m = n_robots, n_humans
+        self.dt = dt
+        self.space = pymunk.Space()
+        self.space.gravity = (0.0, 0.0)
+        self.space.damping = 1.0
+        for box in layout.boxes:
+            x0, y0, x1, y1 = (float(v) for v in box)
+            shape = pymunk.Poly(self.space.static_body, [(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+            shape.filter = pymunk.ShapeFilter(categories=CAT_STATIC)
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+            self.space.add(shape)
+        self.bodies: list[pymunk.Body] = []
+        self._index: dict[int, int] = {}
+        for k in range(n_robots + n_humans):
+            robot = k < n_robots
+            body = pymunk.Body(1.0, float("inf"))
+            shape = pymunk.Circle(body, robot_radius if robot else human_radius)
+            shape.collision_type = TYPE_ROBOT if robot else TYPE_HUMAN
+            shape.filter = pymunk.ShapeFilter(
+                categories=CAT_ROBOT if robot else CAT_HUMAN,
+                mask=(CAT_STATIC | CAT_HUMAN) if robot else (CAT_STATIC | CAT_ROBOT | CAT_HUMAN))
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+            self.space.add(body, shape)
+            self.bodies.append(body)
+            self._index[body.id] = k
+        self.contacts: list[tuple[int, int]] = []  # (robot, human) contact begins since last read
+        self.space.on_collision(TYPE_ROBOT, TYPE_HUMAN, begin=self._begin, pre_solve=self._ghost)
+        self._buf = pymunk.batch.Buffer()
+        self._fields = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
+        self._vel_field = pymunk.batch.BodyFields.VELOCITY
+        self.pos = np.zeros((n_robots + n_humans, 2))
+        self.vel = np.zeros((n_robots + n_humans, 2))
+        # pymunk.batch reads and writes records in Chipmunk's native body order, which also
+        # visits the static body once static shapes are attached to it: map that order once.
+        ids = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(self.space, pymunk.batch.BodyFields.BODY_ID, ids)
+        native = np.frombuffer(ids.int_buf(), dtype=np.uintp)
+        self._n_records = int(native.size)
+        self._slot = np.array([self._index.get(int(b), -1) for b in native], dtype=np.int64)
+        self._ours = np.nonzero(self._slot >= 0)[0]  # record rows that are our bodies
+        if sorted(self._slot[self._ours].tolist()) != list(range(n_robots + n_humans)):
+            raise RuntimeError("pymunk.batch body order does not cover every body exactly once")
+        self._records = np.zeros((self._n_records, 2))
+
+    # -- contacts
+    def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        a, b = arbiter.shapes
+        ia, ib = self._index[a.body.id], self._index[b.body.id]
+        r, h = (ia, ib) if ia < self.n else (ib, ia)
+        self.contacts.append((r, h - self.n))
+        arbiter.process_collision = False
+
+    @staticmethod
+    def _ghost(arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        arbiter.process_collision = False
+
+    def pop_contacts(self) -> list[tuple[int, int]]:
+        out, self.contacts = self.contacts, []
+        return out
+
+    # -- state
+    def place(self, robot_pos: np.ndarray, human_pos: np.ndarray) -> None:
+        for k, p in enumerate(np.concatenate([robot_pos, human_pos]).reshape(-1, 2)):
+            self.bodies[k].position = (float(p[0]), float(p[1]))
+            self.bodies[k].velocity = (0.0, 0.0)
+        self.read()
+
+    def set_velocities(self, robot_vel: np.ndarray, human_vel: np.ndarray) -> None:
+        self._records[self._ours] = np.concatenate([robot_vel, human_vel])[self._slot[self._ours]]
+        v = np.ascontiguousarray(self._records.reshape(-1), dtype=np.float64)
+        # a fresh Buffer per call: a Buffer that was given external memory must not be
+        # cleared and refilled by get_space_bodies (pymunk 7.4 aborts with realloc()).
+        # The Buffer keeps only a pointer: ``data`` must stay alive until the call returns.
+        data = v.tobytes()
+        buf = pymunk.batch.Buffer()
+        buf.set_float_buf(data)
+        pymunk.batch.set_space_bodies(self.space, self._vel_field, buf)
+        del data
+
+    def read(self) -> None:
+        """Refresh ``pos`` and ``vel`` [n+m, 2] from pymunk."""
+        self._buf.clear()
+        pymunk.batch.get_space_bodies(self.space, self._fields, self._buf)
+        k = self._n_records
+        data = np.frombuffer(self._buf.float_buf(), dtype=np.float64)[: 4 * k].reshape(k, 4)
+        rows = data[self._ours]
+        self.pos[self._slot[self._ours]] = rows[:, 0:2]
+        self.vel[self._slot[self._ours]] = rows[:, 2:4]
+
+    def step(self, substeps: int) -> None:
+        for _ in range(substeps):
+            self.space.step(self.dt)
+        self.read()
+
+    @property
+    def robot_pos(self) -> np.ndarray:
+        return self.pos[: self.n]
+
+    @property
+    def human_pos(self) -> np.ndarray:
+        return self.pos[self.n:]
+
+    @property
+    def human_vel(self) -> np.ndarray:
+        return self.vel[self.n:]

@@ -1,0 +1,447 @@
+"""The simulation core: one communication cycle of the whole chain, free of the RL API.
+
+``Simulation.cycle(requests)`` runs one communication cycle of period δt = 1/f:
+
+1. the requests (bool [n, n, m], sender-receiver-subject) are admitted under the budget B by
+   the channel and queued with the latency;
+2. δt/Δt physics steps follow; on the way, at their own rates:
+   * **control** (``robots.control_hz``): due messages are delivered and fused into the
+     receivers' beliefs; navigation computes each robot's belief-based speed cap; pure pursuit
+     and the differential-drive limits turn it into body velocities;
+   * **crowd** (``humans.crowd_hz``): FSM + roadmap + ORCA give the humans' velocities;
+   * **perception** (``sensors.sensor_hz``): line of sight, noisy observations, Kalman predict
+     and update of every (robot, human) belief;
+3. robot-human contacts from pymunk are turned into collisions (at fault if the moving robot
+   was closing on the human; the robot then stops for ``recovery_s``).
+
+At the end of a cycle, the snapshot robots upload (``uplink()``) is rebuilt. Everything random
+draws from the one ``numpy.random.Generator`` passed to ``reset``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from iknap_env.comm.channel import Channel, pair_costs
+from iknap_env.comm.uplink import Uplink
+from iknap_env.config import EnvConfig
+from iknap_env.nav.avoidance import (
+    CAUSE_CORNER,
+    CAUSE_HUMAN,
+    CAUSE_ROBOT,
+    AvoidanceParams,
+    speed_caps,
+)
+from iknap_env.perception.belief import Beliefs
+from iknap_env.perception.sensors import SensorParams, mutual_occlusion, observe
+from iknap_env.sim.crowd import Crowd, CrowdParams
+from iknap_env.sim.layout import COARSE, Layout, generate_layout
+from iknap_env.sim.robots import DriveParams, Paths, drive_step, pure_pursuit
+from iknap_env.sim.world import World
+
+__all__ = ["Simulation", "EpisodeStats"]
+
+
+@dataclass
+class EpisodeStats:
+    """Running totals of one episode (turned into the metrics dict by ``metrics()``)."""
+
+    n: int
+    arrival: np.ndarray = field(init=False)
+    collisions: np.ndarray = field(init=False)
+    contacts: int = 0
+    slowdown: np.ndarray = field(init=False)
+    slow_human: float = 0.0
+    slow_corner: float = 0.0
+    slow_robot: float = 0.0
+    hard_stops: int = 0
+    surprises: int = 0
+    requested: int = 0
+    masked: int = 0
+    delivered: int = 0
+    dropped: int = 0
+    bw_used: float = 0.0
+    bw_offered: float = 0.0
+    budget_violations: int = 0
+    rmse_sq: float = 0.0
+    rmse_count: int = 0
+    watchdog: int = 0
+
+    def __post_init__(self) -> None:
+        self.arrival = np.full(self.n, np.nan)
+        self.collisions = np.zeros(self.n, dtype=np.int64)
+        self.slowdown = np.zeros(self.n)
+
+
+class Simulation:
+    """Warehouse, crowd, perception, beliefs, navigation and channel of one env."""
+
+    def __init__(self, config: EnvConfig):
+        self.cfg = config
+        c = config
+        self.n, self.m = c.n_robots, c.n_humans
+        self.drive = DriveParams(v_max=c.robots.v_max, omega_max=c.robots.omega_max,
+                                 accel_max=c.robots.accel_max, decel_max=c.robots.decel_max)
+        self.avoid = AvoidanceParams(
+            v_max=c.robots.v_max, decel=c.robots.decel_max, robot_radius=c.robots.radius,
+            human_radius=c.humans.radius, horizon_s=c.nav.horizon_s, k_sigma=c.nav.k_sigma,
+            safety_margin=c.nav.safety_margin, conflict_sigma_cap=c.nav.conflict_sigma_cap,
+            track_timeout_s=c.nav.track_timeout_s, corner_speed=c.nav.corner_speed,
+            corner_lookahead=c.nav.corner_lookahead, corner_probe=c.nav.corner_probe,
+            reach_speed=c.nav.reach_speed).as_tuple()
+        self.sensor = SensorParams(sigma0=c.sensors.sigma0, alpha=c.sensors.noise_alpha,
+                                   model=c.sensors.noise_model,
+                                   vel_sigma_ratio=c.sensors.vel_sigma_ratio,
+                                   perceived_factor=c.sensors.perceived_factor,
+                                   max_range=c.sensors.max_range)
+        self.crowd_params = CrowdParams(
+            radius=c.humans.radius, pref_speed=c.humans.pref_speed, max_speed=c.humans.max_speed,
+            max_accel=c.humans.max_accel, max_omega=math.radians(c.humans.max_omega_deg),
+            dwell_min_s=c.humans.dwell_min_s, dwell_max_s=c.humans.dwell_max_s)
+        dt = c.world.dt
+        self.every_control = max(1, round(1.0 / (c.robots.control_hz * dt)))
+        self.every_crowd = max(1, round(1.0 / (c.humans.crowd_hz * dt)))
+        self.every_sense = max(1, round(1.0 / (c.sensors.sensor_hz * dt)))
+        self.layout: Layout | None = None
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, rng: np.random.Generator) -> None:
+        c = self.cfg
+        self.rng = rng
+        for _attempt in range(20):
+            layout = generate_layout(c.world, rng)
+            placed = self._place(layout, rng)
+            if placed is not None:
+                break
+        else:
+            raise ValueError("could not place robots, goals and humans reachably after 20 "
+                             "layouts; allowed: fewer bodies, a larger warehouse or fewer walls")
+        self.layout = layout
+        starts, headings, goals, paths, humans = placed
+        self.world = World(layout, self.n, self.m, c.robots.radius, c.humans.radius, c.world.dt)
+        self.world.place(starts, humans)
+        inflate_h = c.humans.radius + 0.05
+        stations = layout.stations
+        if c.humans.n_stations < len(stations):
+            stations = stations[np.sort(rng.choice(len(stations), c.humans.n_stations,
+                                                   replace=False))]
+        self.crowd = Crowd(self.crowd_params, layout.boxes, stations,
+                           lambda a, b: self._route(a, b, inflate_h))
+        self.crowd.reset(humans, rng)
+        self.goal = goals
+        self.paths = Paths(paths)
+        self.pose = np.column_stack([starts, headings])
+        self.speed = np.zeros(self.n)
+        self.omega = np.zeros(self.n)
+        self.at_goal = np.zeros(self.n, dtype=bool)
+        self.recover_until = np.zeros(self.n)
+        self.yield_since = np.full(self.n, np.nan)
+        self.ghost_until = np.zeros(self.n)
+        self.hard = np.zeros(self.n, dtype=bool)
+        self.cap = np.full(self.n, c.robots.v_max)
+        self.cause = np.zeros(self.n, dtype=np.int64)
+        self.human_cmd = np.zeros((self.m, 2))
+        self.beliefs = Beliefs(self.n, self.m, q=c.belief.process_noise,
+                               prior_pos_sigma=c.belief.prior_pos_sigma,
+                               prior_vel_sigma=c.belief.prior_vel_sigma)
+        self.belief_time = 0.0
+        self.visible = np.zeros((self.n, self.m), dtype=bool)
+        self.last_obs_mean = np.zeros((self.n, self.m, 4))
+        self.last_obs_sigma = np.zeros((self.n, self.m, 2))
+        self.last_obs_time = np.full((self.n, self.m), -np.inf)
+        self.channel = Channel(c.comm.latency_s)
+        self.t = 0.0
+        self.k = 0  # physics step counter
+        self.cycle_start = 0.0
+        self.stats = EpisodeStats(self.n)
+        self.last_delivered: tuple[np.ndarray, np.ndarray, np.ndarray] = (
+            np.zeros(0, int), np.zeros(0, int), np.zeros(0, int))
+        # geodesic rows shared with navigation (filled lazily)
+        layout.coarse_free  # noqa: B018 - allocate the coarse grid
+        self._sense()
+        self._snapshot()
+
+    def _route(self, a: np.ndarray, b: np.ndarray, inflate: float) -> np.ndarray:
+        assert self.layout is not None
+        p = self.layout.plan(a, b, inflate)
+        return np.zeros((0, 2)) if p is None else p
+
+    def _place(self, layout: Layout, rng: np.random.Generator):
+        c = self.cfg
+        rr = c.robots.radius + 0.1
+        if True:  # sample_free raises ValueError when the layout cannot hold the bodies
+            starts = layout.sample_free(self.n, rng, rr, min_sep=1.5)
+            goals = np.zeros_like(starts)
+            paths = []
+            for i in range(self.n):
+                for _ in range(200):
+                    g = layout.sample_free(1, rng, rr, min_sep=1.5,
+                                           avoid=goals[:i] if i else None)[0]
+                    if np.hypot(*(g - starts[i])) < c.robots.min_goal_distance:
+                        continue
+                    p = layout.plan(starts[i], g, rr)
+                    if p is not None:
+                        goals[i] = g
+                        paths.append(p)
+                        break
+                else:
+                    return None
+            humans = layout.sample_free(self.m, rng, c.humans.radius + 0.1, min_sep=1.0,
+                                        avoid=starts) if self.m else np.zeros((0, 2))
+        # every station and human start reachable from the first station
+        st = layout.stations
+        if len(st) < 2:
+            return None
+        for p in list(st[1:]) + list(humans):
+            if layout.plan(st[0], p, c.humans.radius + 0.05) is None:
+                return None
+        headings = np.array([math.atan2(*(p[min(1, len(p) - 1)] - p[0])[::-1]) for p in paths])
+        return starts, headings, goals, paths, humans
+
+    # ------------------------------------------------------------------ cycle
+    def cycle(self, requests: np.ndarray) -> dict:
+        """Run one communication cycle; returns this cycle's comm stats and events."""
+        c = self.cfg
+        up = self._uplink
+        adm = Channel.admit(requests, up.fresh, up.costs, c.comm.bandwidth, self.rng)
+        if adm.bandwidth_used > c.comm.bandwidth + 1e-9:
+            self.stats.budget_violations += 1
+        self.channel.send(adm.admitted, up.obs_mean, up.obs_sigma, up.obs_time, self.t)
+        s = self.stats
+        s.requested += adm.requested
+        s.masked += adm.masked
+        s.dropped += adm.dropped
+        s.bw_used += adm.bandwidth_used
+        s.bw_offered += adm.bandwidth_requested
+        collisions_before = int(s.collisions.sum())
+        arrived_before = int(self.at_goal.sum())
+        active_before = int((~self.at_goal).sum())
+        self.cycle_start = self.t
+        delivered: list[np.ndarray] = []
+        for _ in range(c.substeps):
+            if self.k % self.every_control == 0:
+                delivered.append(self._deliver())
+                self._control()
+            if self.k % self.every_crowd == 0:
+                self._crowd()
+            self.world.step(1)
+            self.k += 1
+            self.t = self.k * c.world.dt
+            self._contacts()
+            if self.k % self.every_sense == 0:
+                self._sense()
+        self._snapshot()
+        return {
+            "requested": adm.requested,
+            "masked": adm.masked,
+            "admitted": int(np.count_nonzero(adm.admitted)),
+            "dropped": adm.dropped,
+            "bandwidth_used": adm.bandwidth_used,
+            "bandwidth_budget": c.comm.bandwidth,
+            "delivered": int(sum(d for d in delivered)),
+            "new_collisions": int(s.collisions.sum()) - collisions_before,
+            "new_arrivals": int(self.at_goal.sum()) - arrived_before,
+            "active_robots": active_before,
+            "admitted_mask": adm.admitted,
+        }
+
+    def _deliver(self) -> int:
+        msg = self.channel.pop_due(self.t)
+        if msg is None:
+            return 0
+        # propagate to the belief time (observations are never newer than it)
+        t_obs = np.minimum(msg.obs_time, self.belief_time)
+        self.beliefs.fuse_delayed(msg.receivers, msg.subjects, msg.obs_mean, msg.obs_sigma,
+                                  t_obs, self.belief_time)
+        self.stats.delivered += int(msg.senders.size)
+        self.last_delivered = (msg.senders, msg.receivers, msg.subjects)
+        return int(msg.senders.size)
+
+    def _control(self) -> None:
+        c = self.cfg
+        dt = c.world.dt * self.every_control
+        self.pose[:, 0:2] = self.world.robot_pos
+        b = self.beliefs
+        mean = b.mean.copy()
+        lag = self.t - self.belief_time
+        if lag > 0:
+            mean[..., 0:2] += mean[..., 2:4] * lag
+        sig_p = b.pos_sigma()
+        sig_v = np.sqrt(np.maximum(b.cov[..., 2, 2], b.cov[..., 3, 3]))
+        age = np.where(b.has, self.t - b.t_update, np.inf)
+        active = ~self.at_goal
+        ignore = self.ghost_until > self.t
+        layout = self.layout
+        assert layout is not None
+        rvel = self.world.vel[: self.n]
+        cap, cause, robot_cap = speed_caps(
+            self.avoid, self.pose, self.speed, active, self.paths.points, self.paths.arc,
+            self.paths.count, self.paths.progress, mean, sig_p, sig_v, b.has, age, self.visible,
+            rvel, ignore, layout.boxes, layout._coarse_free, COARSE, layout._geo,
+            layout._geo_done)
+        # watchdog: yielding to robots for too long -> pass through them for 3 s
+        yielding = active & (robot_cap < 0.05)
+        newly = yielding & np.isnan(self.yield_since)
+        self.yield_since[newly] = self.t
+        self.yield_since[~yielding] = np.nan
+        stuck = yielding & (self.t - self.yield_since > c.nav.watchdog_s)
+        if stuck.any():
+            self.ghost_until[stuck] = self.t + 3.0
+            self.yield_since[stuck] = np.nan
+            self.stats.watchdog += int(stuck.sum())
+        omega, factor = pure_pursuit(self.paths.points, self.paths.arc, self.paths.count,
+                                     self.paths.progress, self.pose, self.drive.lookahead,
+                                     self.drive.heading_gain, self.drive.omega_max,
+                                     self.drive.turn_in_place)
+        # slow down on the final approach to the goal
+        remaining = self.paths.length - self.paths.progress
+        goal_cap = np.sqrt(2 * c.robots.decel_max * np.maximum(remaining, 0.0)) + 0.1
+        v_target = np.minimum(np.minimum(cap, goal_cap), c.robots.v_max * factor)
+        v_target[~active] = 0.0
+        v_target[self.recover_until > self.t] = 0.0
+        omega[~active] = 0.0
+        vel = drive_step(self.pose, self.speed, omega, v_target, dt, self.drive.accel_max,
+                         self.drive.decel_max, self.drive.emergency_decel, self.drive.omega_max,
+                         self.hard)
+        # bookkeeping: slowdown time (avoidance cap binding below 90% cruise) and hard stops
+        slowed = active & (cap < 0.9 * c.robots.v_max) & (self.recover_until <= self.t)
+        s = self.stats
+        s.slowdown[slowed] += dt
+        s.slow_human += dt * np.count_nonzero(slowed & (cause == CAUSE_HUMAN))
+        s.slow_corner += dt * np.count_nonzero(slowed & (cause == CAUSE_CORNER))
+        s.slow_robot += dt * np.count_nonzero(slowed & (cause == CAUSE_ROBOT))
+        s.hard_stops += int(np.count_nonzero(self.hard & active))
+        self.cap, self.cause = cap, cause
+        # pose from physics (pymunk may have stopped a robot at a wall)
+        self.world.set_velocities(vel, self.human_cmd)
+        # arrivals
+        d_goal = np.hypot(*(self.world.robot_pos - self.goal).T)
+        arrived = active & (d_goal < c.robots.goal_tolerance)
+        if arrived.any():
+            self.at_goal |= arrived
+            self.stats.arrival[arrived] = self.t
+            self.speed[arrived] = 0.0
+
+    def _crowd(self) -> None:
+        c = self.cfg
+        dt = c.world.dt * self.every_crowd
+        w = self.world
+        others = (w.robot_pos, w.vel[: self.n]) if c.humans.yield_to_robots else (None, None)
+        self.human_cmd = self.crowd.step(w.human_pos.copy(), w.human_vel.copy(), self.t, dt,
+                                         self.rng, others[0], others[1], c.robots.radius)
+        robot_vel = np.column_stack([self.speed * np.cos(self.pose[:, 2]),
+                                     self.speed * np.sin(self.pose[:, 2])])
+        w.set_velocities(robot_vel, self.human_cmd)
+
+    def _contacts(self) -> None:
+        events = self.world.pop_contacts()
+        if not events:
+            return
+        rpos, hpos = self.world.robot_pos, self.world.human_pos
+        for r, h in events:
+            self.stats.contacts += 1
+            if self.at_goal[r] or self.recover_until[r] > self.t:
+                continue
+            heading = np.array([math.cos(self.pose[r, 2]), math.sin(self.pose[r, 2])])
+            closing = float(np.dot(heading * self.speed[r], hpos[h] - rpos[r]))
+            if self.speed[r] > 0.1 and closing > 0.0:
+                self.stats.collisions[r] += 1
+                self.recover_until[r] = self.t + self.cfg.robots.recovery_s
+                self.speed[r] = 0.0
+
+    def _sense(self) -> None:
+        w = self.world
+        layout = self.layout
+        assert layout is not None
+        obs = observe(w.robot_pos, w.human_pos, w.human_vel, layout.boxes, self.sensor, self.rng)
+        self.beliefs.predict(self.t - self.belief_time)
+        self.belief_time = self.t
+        vis = obs.visible
+        # surprises: a worker first seen within 2.5 m of a driving robot that knew nothing recent
+        if self.m:
+            d = np.hypot(*(w.robot_pos[:, None, :] - w.human_pos[None, :, :]).transpose(2, 0, 1))
+            stale = ~self.beliefs.has | (self.t - self.beliefs.t_update > 1.0)
+            new = vis & ~self.visible & stale & (d < 2.5) & (self.speed > 0.3)[:, None]
+            self.stats.surprises += int(np.count_nonzero(new))
+        self.beliefs.update(obs.mean, np.where(vis[..., None], obs.sigma, 1.0), vis, self.t)
+        self.visible = vis
+        self.last_obs_mean[vis] = obs.mean[vis]
+        self.last_obs_sigma[vis] = obs.sigma[vis]
+        self.last_obs_time[vis] = self.t
+        has = self.beliefs.has
+        if has.any():
+            err = self.beliefs.mean[..., 0:2] - w.human_pos[None, :, :]
+            self.stats.rmse_sq += float((err[has] ** 2).sum())
+            self.stats.rmse_count += int(np.count_nonzero(has))
+
+    # ------------------------------------------------------------------ snapshot
+    def _snapshot(self) -> None:
+        c = self.cfg
+        w = self.world
+        layout = self.layout
+        assert layout is not None
+        fresh = self.last_obs_time > self.cycle_start - 1e-9 if self.t > 0 else self.visible.copy()
+        occl = mutual_occlusion(w.robot_pos, layout.boxes)
+        costs = pair_costs(w.robot_pos, occl, c.comm.beta_base, c.comm.beta_dist, c.comm.beta_occl)
+        b = self.beliefs
+        ro = lambda a: _readonly(np.array(a, copy=True))  # noqa: E731
+        self._uplink = Uplink(
+            time=self.t, robot_pos=ro(w.robot_pos), robot_heading=ro(self.pose[:, 2]),
+            robot_vel=ro(w.vel[: self.n]), goal=ro(self.goal), at_goal=ro(self.at_goal),
+            path_points=ro(self.paths.points), path_arc=ro(self.paths.arc),
+            path_count=ro(self.paths.count), path_progress=ro(self.paths.progress),
+            fresh=ro(fresh), obs_mean=ro(np.where(fresh[..., None], self.last_obs_mean, 0.0)),
+            obs_sigma=ro(np.where(fresh[..., None], self.last_obs_sigma, 0.0)),
+            obs_time=ro(self.last_obs_time), belief_mean=ro(b.mean), belief_cov=ro(b.cov),
+            belief_has=ro(b.has), belief_age=ro(np.where(b.has, self.t - b.t_update, np.inf)),
+            belief_time=self.belief_time, costs=ro(costs), occluded=ro(occl),
+            budget=float(c.comm.bandwidth), latency_s=c.comm.latency_s,
+            horizon_s=c.nav.horizon_s, v_max=c.robots.v_max, robot_radius=c.robots.radius,
+            human_radius=c.humans.radius, process_noise=c.belief.process_noise)
+
+    @property
+    def uplink(self) -> Uplink:
+        return self._uplink
+
+    @property
+    def done(self) -> bool:
+        return bool(self.at_goal.all())
+
+    # ------------------------------------------------------------------ metrics
+    def metrics(self, truncated: bool) -> dict:
+        s = self.stats
+        arrival = s.arrival
+        timeout = bool(truncated and not self.done)
+        finished = arrival[~np.isnan(arrival)]
+        return {
+            "makespan": float(np.nanmax(arrival)) if self.done else float("nan"),
+            "timeout": timeout,
+            "robots_arrived": int(finished.size),
+            "mean_travel_time": float(finished.mean()) if finished.size else float("nan"),
+            "sim_time": self.t,
+            "collisions": int(s.collisions.sum()),
+            "contacts": s.contacts,
+            "slowdown_time": float(s.slowdown.sum()),
+            "slowdown_human": s.slow_human,
+            "slowdown_corner": s.slow_corner,
+            "slowdown_robot": s.slow_robot,
+            "hard_stops": s.hard_stops,
+            "surprises": s.surprises,
+            "watchdog_releases": s.watchdog,
+            "messages_requested": s.requested,
+            "messages_masked": s.masked,
+            "messages_delivered": s.delivered,
+            "messages_dropped": s.dropped,
+            "bandwidth_used": s.bw_used,
+            "bandwidth_offered": s.bw_offered,
+            "budget_violations": s.budget_violations,
+            "belief_rmse": math.sqrt(s.rmse_sq / s.rmse_count) if s.rmse_count else float("nan"),
+        }
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a

@@ -1,0 +1,1 @@
+"""Communication selectors for iknap-env."""
