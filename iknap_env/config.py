@@ -78,6 +78,8 @@ class RobotConfig:
     decel_max: float = 1.0  # [m/s^2] braking used by avoidance
     goal_tolerance: float = 0.4  # [m]
     recovery_s: float = 3.0  # [s] stop after an at-fault collision
+    emergency_decel: float = 2.0  # [m/s^2] braking of a protective (hard) stop
+    protective_stop_s: float = 2.0  # [s] a hard stop holds the robot this long (safety reset)
     min_goal_distance: float = 15.0  # [m] straight-line start-goal distance at least
     control_hz: float = 20.0  # [Hz] navigation/control rate
 
@@ -88,7 +90,9 @@ class RobotConfig:
                      "control_hz"):
             v = getattr(self, name)
             _check(f"robots.{name}", v, _finite(v) and v > 0, "a finite number > 0")
-        for name in ("recovery_s", "min_goal_distance"):
+        _check("robots.emergency_decel", self.emergency_decel, _finite(self.emergency_decel)
+               and self.emergency_decel >= self.decel_max, "a finite number >= decel_max")
+        for name in ("recovery_s", "min_goal_distance", "protective_stop_s"):
             v = getattr(self, name)
             _check(f"robots.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")
 
@@ -166,6 +170,7 @@ class NavConfig:
     corner_lookahead: float = 8.0  # [m] path distance checked for blind spots
     corner_probe: float = 2.5  # [m] lateral probe distance that defines a blind spot
     reach_speed: float = 1.5  # [m/s] walking speed bounding where a lost worker can be
+    corner_risk: float = 0.05  # believed chance of a hidden worker at a blind spot that slows
     watchdog_s: float = 6.0  # [s] robot-robot yield longer than this -> pass through
 
     def validate(self) -> None:
@@ -173,7 +178,7 @@ class NavConfig:
                "0 < horizon_s <= 30")
         for name in ("k_sigma", "safety_margin", "conflict_sigma_cap", "track_timeout_s",
                      "corner_speed", "corner_lookahead", "corner_probe", "reach_speed",
-                     "watchdog_s"):
+                     "corner_risk", "watchdog_s"):
             v = getattr(self, name)
             _check(f"nav.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")
 

@@ -84,14 +84,15 @@ class Simulation:
         c = config
         self.n, self.m = c.n_robots, c.n_humans
         self.drive = DriveParams(v_max=c.robots.v_max, omega_max=c.robots.omega_max,
-                                 accel_max=c.robots.accel_max, decel_max=c.robots.decel_max)
+                                 accel_max=c.robots.accel_max, decel_max=c.robots.decel_max,
+                                 emergency_decel=c.robots.emergency_decel)
         self.avoid = AvoidanceParams(
             v_max=c.robots.v_max, decel=c.robots.decel_max, robot_radius=c.robots.radius,
             human_radius=c.humans.radius, horizon_s=c.nav.horizon_s, k_sigma=c.nav.k_sigma,
             safety_margin=c.nav.safety_margin, conflict_sigma_cap=c.nav.conflict_sigma_cap,
             track_timeout_s=c.nav.track_timeout_s, corner_speed=c.nav.corner_speed,
             corner_lookahead=c.nav.corner_lookahead, corner_probe=c.nav.corner_probe,
-            reach_speed=c.nav.reach_speed).as_tuple()
+            reach_speed=c.nav.reach_speed, corner_risk=c.nav.corner_risk).as_tuple()
         self.sensor = SensorParams(sigma0=c.sensors.sigma0, alpha=c.sensors.noise_alpha,
                                    model=c.sensors.noise_model,
                                    vel_sigma_ratio=c.sensors.vel_sigma_ratio,
@@ -138,6 +139,7 @@ class Simulation:
         self.omega = np.zeros(self.n)
         self.at_goal = np.zeros(self.n, dtype=bool)
         self.recover_until = np.zeros(self.n)
+        self.protect_until = np.zeros(self.n)
         self.yield_since = np.full(self.n, np.nan)
         self.ghost_until = np.zeros(self.n)
         self.hard = np.zeros(self.n, dtype=bool)
@@ -301,19 +303,27 @@ class Simulation:
         goal_cap = np.sqrt(2 * c.robots.decel_max * np.maximum(remaining, 0.0)) + 0.1
         v_target = np.minimum(np.minimum(cap, goal_cap), c.robots.v_max * factor)
         v_target[~active] = 0.0
-        v_target[self.recover_until > self.t] = 0.0
+        v_target[(self.recover_until > self.t) | (self.protect_until > self.t)] = 0.0
         omega[~active] = 0.0
-        vel = drive_step(self.pose, self.speed, omega, v_target, dt, self.drive.accel_max,
+        # only a predicted conflict with a believed human may need a hard (protective) stop;
+        # blind-spot caution, robot yielding, turning and goal approach brake normally
+        may_hard = (cause == CAUSE_HUMAN) & (cap <= v_target + 1e-9)
+        vel = drive_step(self.pose, self.speed, omega, v_target, may_hard, dt,
+                         self.drive.accel_max,
                          self.drive.decel_max, self.drive.emergency_decel, self.drive.omega_max,
                          self.hard)
         # bookkeeping: slowdown time (avoidance cap binding below 90% cruise) and hard stops
-        slowed = active & (cap < 0.9 * c.robots.v_max) & (self.recover_until <= self.t)
+        slowed = active & (cap < 0.9 * c.robots.v_max) & (self.recover_until <= self.t) & (
+            self.protect_until <= self.t)
         s = self.stats
         s.slowdown[slowed] += dt
         s.slow_human += dt * np.count_nonzero(slowed & (cause == CAUSE_HUMAN))
         s.slow_corner += dt * np.count_nonzero(slowed & (cause == CAUSE_CORNER))
         s.slow_robot += dt * np.count_nonzero(slowed & (cause == CAUSE_ROBOT))
-        s.hard_stops += int(np.count_nonzero(self.hard & active))
+        # a hard stop is a protective stop: brake at emergency decel and hold (safety reset)
+        onset = self.hard & active & (self.protect_until <= self.t)
+        self.protect_until[onset] = self.t + c.robots.protective_stop_s
+        s.hard_stops += int(np.count_nonzero(onset))
         self.cap, self.cause = cap, cause
         # pose from physics (pymunk may have stopped a robot at a wall)
         self.world.set_velocities(vel, self.human_cmd)
@@ -345,9 +355,13 @@ class Simulation:
             self.stats.contacts += 1
             if self.at_goal[r] or self.recover_until[r] > self.t:
                 continue
+            # at fault: the robot was driving and did more of the closing than the human
+            u = hpos[h] - rpos[r]
+            u = u / max(float(np.hypot(*u)), 1e-9)
             heading = np.array([math.cos(self.pose[r, 2]), math.sin(self.pose[r, 2])])
-            closing = float(np.dot(heading * self.speed[r], hpos[h] - rpos[r]))
-            if self.speed[r] > 0.1 and closing > 0.0:
+            robot_closing = float(np.dot(heading * self.speed[r], u))
+            human_closing = float(-np.dot(self.world.human_vel[h], u))
+            if self.speed[r] > 0.1 and robot_closing > max(human_closing, 0.0):
                 self.stats.collisions[r] += 1
                 self.recover_until[r] = self.t + self.cfg.robots.recovery_s
                 self.speed[r] = 0.0

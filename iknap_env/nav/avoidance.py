@@ -12,16 +12,22 @@ decelerates linearly in distance towards the point it must be slow at):
    σ(t) = sqrt(σ_p² + σ_v²·t²) capped at 1 m (an uncapped cone freezes robots). A conflict at path
    distance d caps the speed at sqrt(2·a·(d - 0.1)): the robot slows, or stops until the path is
    clear. Conflicts with workers behind the robot are ignored (the robot is not closing on them).
+   The prediction is map-aware: it ends where the straight line first enters a shelf or wall
+   (a worker does not walk through shelves, so a CV line through one is a false alarm).
 2. **Blind spots (occlusion-aware caution, bounded by the belief).** Along the next
    ``corner_lookahead`` metres of path, probe points ``corner_probe`` metres to either side and
    ahead of each path sample that are free, directly connected to the sample, and *hidden* from
    the robot (an aisle mouth, a door) are places a worker could step out from. The robot must be
-   able to slow to ``corner_speed`` at such a sample if some worker *could be there*: a worker
-   the robot has never seen (it could be anywhere), or one whose walking distance (geodesic, on
-   the coarse grid) from its believed position to the probe is at most
-   ``reach_speed·(age + arrival time) + k·σ_pos``. Fresh knowledge, own or shared, shrinks these
-   reach regions; a worker in view is handled by rule 1. The rule is local and bounded: it only
-   ever slows to ``corner_speed``, never freezes.
+   able to slow to ``corner_speed`` at such a sample if the believed chance that a worker is in
+   that hidden approach (area ``2·corner_probe`` m²) when the robot arrives exceeds
+   ``corner_risk``. Each worker out of view contributes the share of the zone in the free area
+   it could have walked into: a worker never seen could be anywhere (zone / free area, small);
+   a worker last believed at μ with age τ could be anywhere within walking distance
+   ρ = ``reach_speed``·(τ + arrival time) + k·σ_pos (geodesic, on the coarse grid) of μ, so it
+   contributes zone / (free fraction · π ρ²) if the probe is within ρ of μ, else nothing. Fresh
+   knowledge (own or shared) concentrates the risk where workers are and removes it where they
+   are not; old knowledge decays to "anywhere". A worker in view is handled by rule 1. The rule
+   is local and bounded: it only ever slows to ``corner_speed``, never freezes.
 3. **Other robots (states are known to all, Sec. II).** A static priority (lower index first):
    a robot yields to the CV-predicted motion of higher-priority robots that are still driving.
    Priorities are a total order, so waiting never forms a cycle; a watchdog lets a robot that
@@ -61,6 +67,7 @@ class AvoidanceParams:
     corner_lookahead: float
     corner_probe: float
     reach_speed: float
+    corner_risk: float
     dt_pred: float = 0.25  # [s] time step of the CV conflict check
     corner_step: float = 1.0  # [m] spacing of path samples for blind-spot probes
 
@@ -68,7 +75,7 @@ class AvoidanceParams:
         return (self.v_max, self.decel, self.robot_radius, self.human_radius, self.horizon_s,
                 self.k_sigma, self.safety_margin, self.conflict_sigma_cap, self.track_timeout_s,
                 self.corner_speed, self.corner_lookahead, self.corner_probe, self.reach_speed,
-                self.dt_pred, self.corner_step)
+                self.corner_risk, self.dt_pred, self.corner_step)
 
 
 @numba.njit(cache=True)
@@ -76,6 +83,36 @@ def _coarse(x: float, y: float, nx: int, ny: int, cell: float) -> int:
     i = min(max(int(x / cell), 0), nx - 1)
     j = min(max(int(y / cell), 0), ny - 1)
     return j * nx + i
+
+
+@numba.njit(cache=True)
+def ray_hit_fraction(x0: float, y0: float, dx: float, dy: float, boxes: np.ndarray) -> float:
+    """Fraction u in [0, 1] of the segment (x0, y0) + u·(dx, dy) where it first enters a box
+    (1.0 if it enters none; 0.0 if it starts inside one). Slab test; ``segment_blocked`` in
+    ``perception.sensors`` answers only yes/no, prediction needs the entry point."""
+    best = 1.0
+    for k in range(boxes.shape[0]):
+        t0, t1 = 0.0, best
+        ok = True
+        for ax in range(2):
+            o = x0 if ax == 0 else y0
+            d = dx if ax == 0 else dy
+            lo, hi = boxes[k, ax], boxes[k, ax + 2]
+            if abs(d) < 1e-12:
+                if o < lo or o > hi:
+                    ok = False
+                    break
+            else:
+                a, b = (lo - o) / d, (hi - o) / d
+                if a > b:
+                    a, b = b, a
+                t0, t1 = max(t0, a), min(t1, b)
+                if t0 > t1:
+                    ok = False
+                    break
+        if ok and t0 < best:
+            best = t0
+    return best
 
 
 @numba.njit(cache=True)
@@ -99,7 +136,7 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
     (filled here when a probe needs a row that is not computed yet).
     """
     (v_max, decel, r_r, r_h, horizon, k_sig, margin, sig_cap, track_to, v_corner, look,
-     probe, reach, dt_pred, c_step) = p
+     probe, reach, risk_max, dt_pred, c_step) = p
     n = pose.shape[0]
     m = b_mean.shape[1]
     ny, nx = coarse_free.shape
@@ -113,6 +150,13 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
     ty_ = np.empty(n_t)
     R0 = r_r + r_h + margin
     row = np.empty(geo.shape[1])
+    n_free = 0
+    for jj in range(ny):
+        for ii in range(nx):
+            n_free += coarse_free[jj, ii]
+    free_area = max(n_free * cell * cell, 1.0)
+    free_frac = n_free / (nx * ny)
+    zone = probe * 2.0  # [m²] the hidden approach a probe stands for
     for i in range(n):
         if not active[i]:
             continue
@@ -128,8 +172,15 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
         for j in range(m):
             if not b_has[i, j] or b_age[i, j] > track_to or b_sig_p[i, j] > sig_cap:
                 continue
+            # map-aware CV: a worker cannot walk through shelves; beyond the first obstacle on
+            # its straight-line prediction it will have turned (unknown) and is not predicted
+            t_block = horizon * ray_hit_fraction(b_mean[i, j, 0], b_mean[i, j, 1],
+                                                 b_mean[i, j, 2] * horizon,
+                                                 b_mean[i, j, 3] * horizon, boxes)
             for k in range(n_t):
                 t = k * dt_pred
+                if t > t_block:
+                    break
                 hx = b_mean[i, j, 0] + b_mean[i, j, 2] * t
                 hy = b_mean[i, j, 1] + b_mean[i, j, 3] * t
                 sig = min(math.sqrt(b_sig_p[i, j] ** 2 + (b_sig_v[i, j] * t) ** 2), 1.0)
@@ -175,21 +226,27 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                 if not segment_blocked(px0, py0, qx, qy, boxes):
                     continue  # the robot sees the approach: nothing hides there
                 t_arr = (s - s0) / v_max
+                risk = 0.0
                 for j in range(m):
                     if visible[i, j]:
                         continue
                     if not b_has[i, j]:
-                        threat = True
-                        break
-                    hc = _coarse(b_mean[i, j, 0], b_mean[i, j, 1], nx, ny, cell)
-                    if not geo_done[qc]:
-                        _dijkstra_row(coarse_free, qc, row)
-                        geo[qc, :] = row
-                        geo_done[qc] = True
-                    d = geo[qc, hc]
-                    if not math.isfinite(d):  # believed inside a shelf (noise): Euclidean
-                        d = math.hypot(b_mean[i, j, 0] - qx, b_mean[i, j, 1] - qy)
-                    if d <= reach * (b_age[i, j] + t_arr) + k_sig * b_sig_p[i, j] + 0.5:
+                        risk += zone / free_area  # never seen: anywhere in the free space
+                    else:
+                        hc = _coarse(b_mean[i, j, 0], b_mean[i, j, 1], nx, ny, cell)
+                        if not geo_done[qc]:
+                            _dijkstra_row(coarse_free, qc, row)
+                            geo[qc, :] = row
+                            geo_done[qc] = True
+                        d = geo[qc, hc]
+                        if not math.isfinite(d):  # believed inside a shelf (noise): Euclidean
+                            d = math.hypot(b_mean[i, j, 0] - qx, b_mean[i, j, 1] - qy)
+                        rho = reach * (b_age[i, j] + t_arr) + k_sig * b_sig_p[i, j] + 0.5
+                        if d <= rho:
+                            # spread over the free area the worker could have walked into
+                            risk += zone / min(max(free_frac * math.pi * rho * rho, zone),
+                                               free_area)
+                    if risk > risk_max:
                         threat = True
                         break
                 if threat:

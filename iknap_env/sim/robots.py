@@ -120,11 +120,13 @@ def pure_pursuit(points: np.ndarray, arc: np.ndarray, count: np.ndarray, progres
 
 @numba.njit(cache=True)
 def drive_step(pose: np.ndarray, speed: np.ndarray, omega_cmd: np.ndarray, v_target: np.ndarray,
-               dt: float, accel: float, decel: float, emergency: float, omega_max: float,
-               hard_stop: np.ndarray) -> np.ndarray:
+               may_brake_hard: np.ndarray, dt: float, accel: float, decel: float,
+               emergency: float, omega_max: float, hard_stop: np.ndarray) -> np.ndarray:
     """Acceleration-limited update of speed (in place) and heading; returns body velocities [n, 2].
 
-    Braking beyond ``decel`` (up to ``emergency``) is a *hard stop* and flagged in ``hard_stop``.
+    A target that needs more than ``decel`` is reached at ``decel`` unless ``may_brake_hard``
+    (a safety-relevant limit): then the robot brakes at up to ``emergency``, and if that needs
+    more than 1.5·``decel`` it is a *hard stop*, flagged in ``hard_stop``.
     """
     n = pose.shape[0]
     vel = np.zeros((n, 2))
@@ -136,11 +138,13 @@ def drive_step(pose: np.ndarray, speed: np.ndarray, omega_cmd: np.ndarray, v_tar
             v = min(tgt, v + accel * dt)
         else:
             need = (v - tgt) / dt
-            if need > decel * 1.0001:
+            if need <= decel * 1.0001:
+                v = tgt
+            elif may_brake_hard[i]:
                 hard_stop[i] = need > decel * 1.5
                 v = max(tgt, v - emergency * dt)
             else:
-                v = tgt
+                v = max(tgt, v - decel * dt)
         v = max(v, 0.0)
         speed[i] = v
         w = min(max(omega_cmd[i], -omega_max), omega_max)

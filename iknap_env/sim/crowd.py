@@ -1,0 +1,488 @@
+"""Human crowd model: a WALK/DWELL state machine steered by ORCA.
+
+Each human walks along a roadmap route (from a user-supplied ``router``) to a goal station,
+dwells there for a random time, then picks another station.  Velocities are computed in one
+numba call for all humans: ORCA (reciprocal among humans, non-reciprocal w.r.t. optional
+"other" agents such as robots, plus static boxes), followed by kinematic limits (speed,
+acceleration, turn rate) and a one-step box non-penetration guard (which may override the
+turn/acceleration limits in the rare case that they would carry a human into a box).
+The state machine is vectorised numpy; per-human Python work only
+happens on events (goal reached, new route, waypoint reached).
+
+Units: metres [m], seconds [s], metres per second [m/s].  No pettingzoo/gymnasium imports.
+All randomness comes from the ``rng`` arguments (``numpy.random.Generator``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from iknap_env.sim.orca import agent_lines_nb, boxes_to_obstacles, solve_lp_nb
+
+WALK: int = 0
+DWELL: int = 1
+
+
+@dataclass(frozen=True)
+class CrowdParams:
+    """Parameters of the crowd model (SI units)."""
+
+    radius: float = 0.25  # [m]
+    pref_speed: float = 1.5  # [m/s]
+    max_speed: float = 2.0  # [m/s]
+    max_accel: float = 5.0  # [m/s^2]
+    max_omega: float = 2 * math.pi  # [rad/s] max turn rate of the velocity direction
+    dwell_min_s: float = 2.0  # [s]
+    dwell_max_s: float = 8.0  # [s]
+    goal_radius: float = 0.5  # [m] station reached -> dwell
+    waypoint_radius: float = 0.6  # [m] advance to next waypoint
+    time_horizon: float = 2.0  # [s] ORCA agent horizon
+    obstacle_time_horizon: float = 0.5  # [s]
+    neighbor_dist: float = 5.0  # [m]
+    walk_timeout_s: float = 90.0  # [s] FSM time transition: pick a new goal
+    stall_timeout_s: float = 4.0  # [s] no progress while walking this long -> re-route/new goal
+    pref_noise: float = 0.02  # [m/s] noise on preferred velocity to break symmetric deadlocks
+
+
+@numba.njit(cache=True)
+def _limit_one(
+    tx: float,
+    ty: float,
+    cx: float,
+    cy: float,
+    max_speed: float,
+    max_dv: float,
+    max_dtheta: float,
+    min_turn_speed: float,
+) -> tuple[float, float]:
+    """Turn-rate, acceleration and speed limits for one velocity (see limit_velocities)."""
+    cs = math.sqrt(cx * cx + cy * cy)
+    ts = math.sqrt(tx * tx + ty * ty)
+    if cs > min_turn_speed and ts > 1e-9:
+        ang = math.atan2(cx * ty - cy * tx, cx * tx + cy * ty)  # signed heading change
+        if abs(ang) > max_dtheta:
+            a = max_dtheta if ang > 0.0 else -max_dtheta
+            ca = math.cos(a)
+            sa = math.sin(a)
+            hx = (ca * cx - sa * cy) / cs
+            hy = (sa * cx + ca * cy) / cs
+            sp = max(0.0, tx * hx + ty * hy)
+            tx = sp * hx
+            ty = sp * hy
+    dx = tx - cx
+    dy = ty - cy
+    dn = math.sqrt(dx * dx + dy * dy)
+    if dn > max_dv:
+        s = max_dv / dn
+        tx = cx + dx * s
+        ty = cy + dy * s
+    sp = math.sqrt(tx * tx + ty * ty)
+    if sp > max_speed:
+        tx *= max_speed / sp
+        ty *= max_speed / sp
+    return tx, ty
+
+
+@numba.njit(cache=True)
+def limit_velocities(
+    v_des: np.ndarray,
+    v_cur: np.ndarray,
+    max_speed: float,
+    max_dv: float,
+    max_dtheta: float,
+    min_turn_speed: float,
+) -> np.ndarray:
+    """Apply turn-rate, acceleration and speed limits to desired velocities [m/s].
+
+    1. Turn rate (only if ``|v_cur| > min_turn_speed`` and ``v_des != 0``): if the heading of
+       ``v_des`` differs from that of ``v_cur`` by more than ``max_dtheta`` [rad], the heading
+       is rotated by ``max_dtheta`` towards it and the speed becomes the projection of
+       ``v_des`` on that heading (>= 0), so sharp turns slow the human down.
+    2. Acceleration: ``|v - v_cur| <= max_dv`` (a step from ``v_cur`` towards the target; it
+       stays inside the turn cone of step 1).
+    3. Speed: ``|v| <= max_speed``.
+    """
+    m = v_des.shape[0]
+    out = np.empty((m, 2))
+    for i in range(m):
+        tx, ty = _limit_one(v_des[i, 0], v_des[i, 1], v_cur[i, 0], v_cur[i, 1], max_speed,
+                            max_dv, max_dtheta, min_turn_speed)  # fmt: skip
+        out[i, 0] = tx
+        out[i, 1] = ty
+    return out
+
+
+@numba.njit(cache=True)
+def _blend_out_of_boxes(
+    px: float,
+    py: float,
+    r: float,
+    dt: float,
+    aabb: np.ndarray,
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+) -> float:
+    """Smallest mu in [0, 1] such that ``v = a + mu * (b - a)`` keeps the human (centre
+    ``(px, py)``, radius ``r``) out of every box for one step of length ``dt``.
+
+    Each nearby box gives the linear constraint ``n . v >= (r - d) / dt`` (``d``: distance of
+    the centre to the box, ``n``: unit normal from the box's closest point to the centre),
+    i.e. the centre stays in the supporting half-plane at distance ``r`` from the box, which
+    never intersects the box inflated by ``r``.  Constraints that ``b`` (the ORCA velocity)
+    itself violates are skipped.
+    """
+    mu = 0.0
+    reach = r + dt * (math.sqrt(ax * ax + ay * ay) + math.sqrt(bx * bx + by * by))
+    for k in range(aabb.shape[0]):
+        cx = min(max(px, aabb[k, 0]), aabb[k, 2])
+        cy = min(max(py, aabb[k, 1]), aabb[k, 3])
+        dx = px - cx
+        dy = py - cy
+        d = math.sqrt(dx * dx + dy * dy)
+        if d >= reach or d <= 1e-12:
+            continue
+        nx = dx / d
+        ny = dy / d
+        need = (r - d) / dt
+        ga = ax * nx + ay * ny - need  # >= 0 required
+        if ga >= 0.0:
+            continue
+        gb = bx * nx + by * ny - need
+        if gb < 0.0:
+            continue
+        mu = max(mu, ga / (ga - gb))
+    return min(mu, 1.0)
+
+
+@numba.njit(cache=True)
+def crowd_velocities_nb(
+    pos: np.ndarray,
+    vel: np.ndarray,
+    pref_vel: np.ndarray,
+    radius: np.ndarray,
+    max_speed: float,
+    n_active: int,
+    o_point: np.ndarray,
+    o_dir: np.ndarray,
+    o_next: np.ndarray,
+    o_prev: np.ndarray,
+    o_convex: np.ndarray,
+    poly_start: np.ndarray,
+    poly_aabb: np.ndarray,
+    time_horizon: float,
+    obstacle_time_horizon: float,
+    neighbor_dist: float,
+    max_neighbors: int,
+    dt: float,
+    max_dv: float,
+    max_dtheta: float,
+    min_turn_speed: float,
+) -> np.ndarray:
+    """ORCA + kinematic limits + obstacle safety for the ``n_active`` humans, in one pass.
+
+    Per human: ORCA lines and LP (orca.py), then :func:`_limit_one`.  If the limited velocity
+    would carry the human into a static box within this step, it is moved along the segment
+    towards the ORCA velocity just far enough to avoid that (:func:`_blend_out_of_boxes`).
+    Only in that case (rare: the turn/acceleration limits deviated from ORCA right next to a
+    box) may the turn/acceleration limits be exceeded.  ``poly_aabb`` is used as the box set,
+    which is exact for box obstacles.
+    """
+    n_obs = o_point.shape[0]
+    max_nb = max(max_neighbors, 1)
+    cap = n_obs + max_nb + 1
+    lp = np.zeros((cap, 2))
+    ld = np.zeros((cap, 2))
+    proj_p = np.zeros((cap, 2))
+    proj_d = np.zeros((cap, 2))
+    ob_idx = np.zeros(n_obs + 1, dtype=np.int64)
+    ob_dist = np.zeros(n_obs + 1)
+    nb_idx = np.zeros(max_nb, dtype=np.int64)
+    nb_dist = np.zeros(max_nb)
+    ms = np.full(pos.shape[0], max_speed)
+    out = np.zeros((n_active, 2))
+    for i in range(n_active):
+        n, n_o = agent_lines_nb(
+            i, pos, vel, radius, ms, n_active,
+            o_point, o_dir, o_next, o_prev, o_convex, poly_start, poly_aabb,
+            time_horizon, obstacle_time_horizon, neighbor_dist, max_neighbors, dt,
+            lp, ld, ob_idx, ob_dist, nb_idx, nb_dist,
+        )  # fmt: skip
+        vx, vy, _ = solve_lp_nb(lp, ld, n, n_o, max_speed, pref_vel[i, 0], pref_vel[i, 1],
+                                proj_p, proj_d)  # fmt: skip
+        tx, ty = _limit_one(vx, vy, vel[i, 0], vel[i, 1], max_speed, max_dv, max_dtheta,
+                            min_turn_speed)  # fmt: skip
+        mu = _blend_out_of_boxes(pos[i, 0], pos[i, 1], radius[i], dt, poly_aabb, tx, ty, vx, vy)
+        out[i, 0] = tx + mu * (vx - tx)
+        out[i, 1] = ty + mu * (vy - ty)
+    return out
+
+
+class Crowd:
+    """A crowd of ``m`` humans moving between stations.
+
+    FSM per human: WALK (follow the router's waypoints to the goal station) -> within
+    ``goal_radius`` -> DWELL for ``Uniform(dwell_min_s, dwell_max_s)`` (preferred velocity 0)
+    -> new station, uniformly among the other stations -> WALK.  While walking, a human that
+    has walked longer than ``walk_timeout_s`` picks a new goal; a human that made less than
+    ``STALL_PROGRESS`` metres of progress towards its current waypoint during
+    ``stall_timeout_s`` (nearly still, or jittering in place) is re-routed from its current
+    position; if it stalls again before reaching its goal it picks a new goal.
+
+    Args:
+        params: model parameters.
+        boxes: float [K, 4] static boxes (xmin, ymin, xmax, ymax) [m].
+        stations: float [S, 2] candidate goal points [m], S >= 2.
+        router: ``router(start_xy, goal_xy) -> float [W, 2]`` collision-free waypoints from
+            start to goal (last = goal).  Station-to-station routes are cached; an empty
+            result means "go straight to the goal".
+
+    Attributes:
+        goals_reached: int64 [m] number of stations reached so far by each human.
+    """
+
+    STALL_PROGRESS: float = 0.3  # [m] progress needed within stall_timeout_s
+    MIN_TURN_SPEED: float = 0.1  # [m/s] turn-rate limit applies above this speed
+    SLOW_RADIUS: float = 1.0  # [m] preferred speed ramps down within this distance of the goal
+    MAX_NEIGHBORS: int = 10  # ORCA agent neighbours considered
+
+    def __init__(
+        self,
+        params: CrowdParams,
+        boxes: np.ndarray,
+        stations: np.ndarray,
+        router: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    ) -> None:
+        self.params = params
+        self.boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+        self.stations = np.asarray(stations, dtype=np.float64).reshape(-1, 2)
+        if self.stations.shape[0] < 2:
+            raise ValueError("need at least 2 stations")
+        self.router = router
+        self._obst = boxes_to_obstacles(self.boxes)
+        self._route_cache: dict[tuple[int, int], np.ndarray] = {}
+        self._m = 0
+        self._alloc(0)
+
+    # ------------------------------------------------------------------ state
+    def _alloc(self, m: int) -> None:
+        self._m = m
+        self._state = np.zeros(m, dtype=np.int8)
+        self._goal_idx = np.zeros(m, dtype=np.int64)
+        self._routes: list[np.ndarray] = [np.zeros((1, 2)) for _ in range(m)]
+        self._wp_idx = np.zeros(m, dtype=np.int64)
+        self._target = np.zeros((m, 2))
+        self._is_final = np.ones(m, dtype=bool)
+        self._dwell_until = np.zeros(m)
+        self._walk_start = np.zeros(m)
+        self._best_dist = np.full(m, np.inf)
+        self._progress_t = np.zeros(m)
+        self._stall_count = np.zeros(m, dtype=np.int64)
+        self.goals_reached = np.zeros(m, dtype=np.int64)
+
+    @property
+    def state(self) -> np.ndarray:
+        """int8 [m]: 0 WALK, 1 DWELL."""
+        return self._state.copy()
+
+    @property
+    def goals(self) -> np.ndarray:
+        """float [m, 2] current goal station positions [m]."""
+        return self.stations[self._goal_idx].copy()
+
+    @property
+    def goal_indices(self) -> np.ndarray:
+        """int [m] current goal station indices."""
+        return self._goal_idx.copy()
+
+    @property
+    def targets(self) -> np.ndarray:
+        """float [m, 2] current waypoint of each human [m]."""
+        return self._target.copy()
+
+    # ------------------------------------------------------------------ routing
+    def _route(self, start: np.ndarray, goal_i: int, from_station: int | None) -> np.ndarray:
+        goal = self.stations[goal_i]
+        if from_station is not None:
+            key = (from_station, goal_i)
+            route = self._route_cache.get(key)
+            if route is None:
+                route = self._call_router(self.stations[from_station], goal)
+                self._route_cache[key] = route
+            return route
+        return self._call_router(np.asarray(start, dtype=np.float64), goal)
+
+    def _call_router(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        r = self.router(start.copy(), goal.copy())
+        r = np.asarray(r, dtype=np.float64).reshape(-1, 2) if r is not None else np.zeros((0, 2))
+        if r.shape[0] == 0 or np.any(r[-1] != goal):
+            r = np.vstack([r, goal[None, :]])
+        return r
+
+    def _assign(self, i: int, pos_i: np.ndarray, goal_i: int, t: float, from_station: int | None,
+                new_goal: bool) -> None:  # fmt: skip
+        self._goal_idx[i] = goal_i
+        route = self._route(pos_i, goal_i, from_station)
+        self._routes[i] = route
+        self._state[i] = WALK
+        if new_goal:
+            self._walk_start[i] = t
+            self._stall_count[i] = 0
+        self._set_wp(i, 0, pos_i, t)
+
+    def _set_wp(self, i: int, k: int, pos_i: np.ndarray, t: float) -> None:
+        """Select waypoint ``k`` (skipping non-final waypoints already within reach)."""
+        route = self._routes[i]
+        last = route.shape[0] - 1
+        wr2 = self.params.waypoint_radius**2
+        while k < last and float(np.sum((route[k] - pos_i) ** 2)) < wr2:
+            k += 1
+        self._wp_idx[i] = k
+        self._target[i] = route[k]
+        self._is_final[i] = k == last
+        self._best_dist[i] = float(np.sqrt(np.sum((route[k] - pos_i) ** 2)))
+        self._progress_t[i] = t
+
+    def _pick_other(self, rng: np.random.Generator, exclude: np.ndarray) -> np.ndarray:
+        """Uniform station indices != exclude (vectorised)."""
+        s = self.stations.shape[0]
+        k = rng.integers(0, s - 1, size=exclude.shape[0])
+        return k + (k >= exclude)
+
+    # ------------------------------------------------------------------ API
+    def reset(self, positions: np.ndarray, rng: np.random.Generator) -> None:
+        """Place humans at ``positions`` [m, 2]; each starts walking to a random station that
+        is not the one nearest to it."""
+        pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+        m = pos.shape[0]
+        self._alloc(m)
+        if m == 0:
+            return
+        d = np.linalg.norm(pos[:, None, :] - self.stations[None, :, :], axis=2)
+        nearest = np.argmin(d, axis=1)
+        goals = self._pick_other(rng, nearest)
+        for i in range(m):
+            self._assign(i, pos[i], int(goals[i]), 0.0, None, True)
+
+    def step(
+        self,
+        pos: np.ndarray,
+        vel: np.ndarray,
+        t: float,
+        dt: float,
+        rng: np.random.Generator,
+        others_pos: np.ndarray | None = None,
+        others_vel: np.ndarray | None = None,
+        others_radius: float = 0.3,
+    ) -> np.ndarray:
+        """Advance the FSM to time ``t`` [s] and return commanded velocities [m, 2] [m/s].
+
+        Args:
+            pos, vel: float [m, 2] current human positions [m] and velocities [m/s].
+            t: current time [s]; dt: step length [s].
+            rng: the only source of randomness.
+            others_pos, others_vel: float [k, 2] agents the humans avoid with full
+                responsibility (they are assumed not to react); None -> ignored.
+            others_radius: radius of those agents [m].
+        """
+        p = self.params
+        pos = np.ascontiguousarray(pos, dtype=np.float64).reshape(-1, 2)
+        vel = np.ascontiguousarray(vel, dtype=np.float64).reshape(-1, 2)
+        m = self._m
+        if pos.shape[0] != m:
+            raise ValueError(f"expected {m} humans, got {pos.shape[0]}")
+        if m == 0:
+            return np.zeros((0, 2))
+
+        # ---- FSM: goal reached -> DWELL
+        walking = self._state == WALK
+        gpos = self.stations[self._goal_idx]
+        d_goal = np.sqrt(np.sum((pos - gpos) ** 2, axis=1))
+        reached = walking & (d_goal < p.goal_radius)
+        if reached.any():
+            idx = np.flatnonzero(reached)
+            self._state[idx] = DWELL
+            self._dwell_until[idx] = t + rng.uniform(p.dwell_min_s, p.dwell_max_s, size=idx.size)
+            self.goals_reached[idx] += 1
+
+        # ---- DWELL finished -> new station
+        done = (self._state == DWELL) & (t >= self._dwell_until)
+        if done.any():
+            idx = np.flatnonzero(done)
+            new = self._pick_other(rng, self._goal_idx[idx])
+            for i, g in zip(idx, new, strict=True):
+                self._assign(int(i), pos[i], int(g), t, int(self._goal_idx[i]), True)
+
+        # ---- WALK timeout -> new station
+        walking = self._state == WALK
+        timeout = walking & (t - self._walk_start > p.walk_timeout_s)
+        if timeout.any():
+            idx = np.flatnonzero(timeout)
+            new = self._pick_other(rng, self._goal_idx[idx])
+            for i, g in zip(idx, new, strict=True):
+                self._assign(int(i), pos[i], int(g), t, None, True)
+
+        # ---- waypoint advance (rare; per-human loop only for the few that advance)
+        d_wp = np.sqrt(np.sum((pos - self._target) ** 2, axis=1))
+        adv = walking & ~self._is_final & (d_wp < p.waypoint_radius)
+        if adv.any():
+            for i in np.flatnonzero(adv):
+                self._set_wp(int(i), int(self._wp_idx[i]) + 1, pos[i], t)
+            d_wp = np.sqrt(np.sum((pos - self._target) ** 2, axis=1))
+
+        # ---- stall detection: progress towards the current waypoint
+        improved = d_wp < self._best_dist - self.STALL_PROGRESS
+        self._best_dist = np.where(improved, d_wp, self._best_dist)
+        self._progress_t = np.where(improved | ~walking, t, self._progress_t)
+        stalled = walking & (t - self._progress_t > p.stall_timeout_s)
+        if stalled.any():
+            idx = np.flatnonzero(stalled)
+            again = self._stall_count[idx] >= 1
+            n_again = int(again.sum())
+            new = self._pick_other(rng, self._goal_idx[idx[again]]) if n_again else []
+            for i in idx[~again]:  # re-route to the same goal from here
+                self._stall_count[i] += 1
+                self._assign(int(i), pos[i], int(self._goal_idx[i]), t, None, False)
+            for i, g in zip(idx[again], new, strict=True):  # give up: new goal
+                self._assign(int(i), pos[i], int(g), t, None, True)
+            d_wp = np.sqrt(np.sum((pos - self._target) ** 2, axis=1))
+
+        # ---- preferred velocities
+        walking = self._state == WALK
+        diff = self._target - pos
+        speed = np.where(
+            self._is_final, p.pref_speed * np.minimum(1.0, d_wp / self.SLOW_RADIUS), p.pref_speed
+        )
+        pref = diff * (speed / np.maximum(d_wp, 1e-9))[:, None]
+        noise = rng.normal(0.0, p.pref_noise, size=(m, 2))
+        pref = np.where(walking[:, None], pref + noise, 0.0)
+
+        # ---- ORCA (humans active, others passive) + kinematic limits, one numba call
+        if others_pos is not None and len(others_pos) > 0:
+            op = np.asarray(others_pos, dtype=np.float64).reshape(-1, 2)
+            ov = (
+                np.zeros_like(op)
+                if others_vel is None
+                else np.asarray(others_vel, dtype=np.float64).reshape(-1, 2)
+            )
+            all_pos = np.concatenate([pos, op])
+            all_vel = np.concatenate([vel, ov])
+            all_pref = np.concatenate([pref, np.zeros_like(op)])
+            radius = np.concatenate([np.full(m, p.radius), np.full(op.shape[0], others_radius)])
+        else:
+            all_pos, all_vel, all_pref = pos, vel, pref
+            radius = np.full(m, p.radius)
+        ob = self._obst
+        return crowd_velocities_nb(
+            all_pos, all_vel, all_pref, radius, p.max_speed, m,
+            ob.point, ob.unit_dir, ob.next_idx, ob.prev_idx, ob.convex, ob.poly_start,
+            ob.poly_aabb, p.time_horizon, p.obstacle_time_horizon, p.neighbor_dist,
+            self.MAX_NEIGHBORS, float(dt), p.max_accel * dt, p.max_omega * dt,
+            self.MIN_TURN_SPEED,
+        )  # fmt: skip
