@@ -1,1 +1,59 @@
-"""iknap-env: bandwidth-constrained observation sharing in multi-robot warehouse navigation."""
+"""iknap-env: bandwidth-constrained observation sharing in multi-robot warehouse navigation.
+
+>>> import iknap_env
+>>> env = iknap_env.parallel_env(n_robots=3, n_humans=4, max_time_s=20)
+>>> obs, infos = env.reset(seed=0)
+
+``parallel_env`` returns the PettingZoo ParallelEnv (:class:`WarehouseEnv`), ``env`` the AEC
+form. Selectors use :class:`Uplink` (``env.unwrapped.uplink()``) and the belief math exported
+here; never the simulation internals.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from pettingzoo.utils import parallel_to_aec, wrappers
+
+from iknap_env.comm.uplink import Uplink
+from iknap_env.config import EnvConfig
+from iknap_env.env import WarehouseEnv, action_to_requests, requests_to_actions
+from iknap_env.observations import observation_layout, state_layout
+from iknap_env.perception.belief import cv_predict, fusion_kl_batch, gaussian_fuse, gaussian_kl
+
+__all__ = [
+    "__version__",
+    "parallel_env",
+    "env",
+    "WarehouseEnv",
+    "EnvConfig",
+    "Uplink",
+    "action_to_requests",
+    "requests_to_actions",
+    "observation_layout",
+    "state_layout",
+    "gaussian_fuse",
+    "gaussian_kl",
+    "fusion_kl_batch",
+    "cv_predict",
+]
+
+__version__ = "0.1.0"
+
+
+def parallel_env(config: EnvConfig | Mapping[str, Any] | None = None, *,
+                 render_mode: str | None = None, **overrides: Any) -> WarehouseEnv:
+    """The warehouse ParallelEnv. ``config``: an EnvConfig, a (nested or flat) dict or None;
+    ``overrides``: flat names (``n_robots=3``, ``bandwidth=20``, ``max_time_s=60``...) or
+    dotted ones (``**{"comm.beta_dist": 0.1}``). Unknown names raise ValueError."""
+    return WarehouseEnv(config, render_mode=render_mode, **overrides)
+
+
+def env(config: EnvConfig | Mapping[str, Any] | None = None, *,
+        render_mode: str | None = None, **overrides: Any):
+    """The AEC form: ``parallel_to_aec(parallel_env(...))`` (order-enforced by PettingZoo)."""
+    aec = parallel_to_aec(parallel_env(config, render_mode=render_mode, **overrides))
+    if not isinstance(aec, wrappers.OrderEnforcingWrapper):
+        aec = wrappers.OrderEnforcingWrapper(aec)
+    return aec

@@ -40,7 +40,7 @@ def _finite(x: Any) -> bool:
 class WorldConfig:
     width: float = 30.0  # [m] warehouse interior width (x)
     height: float = 20.0  # [m] warehouse interior height (y)
-    aisle_width: float = 2.0  # [m] free width between shelf rows
+    aisle_width: float = 2.4  # [m] free width between shelf rows
     shelf_depth: float = 1.0  # [m] depth of one shelf row
     cross_aisle_width: float = 2.0  # [m] width of the cross-aisles cutting the shelf rows
     n_cross_aisles: int = 2  # cross-aisles cutting every shelf column
@@ -163,7 +163,7 @@ class BeliefConfig:
 class NavConfig:
     horizon_s: float = 4.0  # [s] t_H: constant-velocity prediction horizon
     k_sigma: float = 1.0  # safety radius += k·σ_pos of the belief
-    safety_margin: float = 0.2  # [m] extra clearance on top of the radii
+    safety_margin: float = 0.15  # [m] extra clearance on top of the radii
     conflict_sigma_cap: float = 1.5  # [m] beliefs vaguer than this are handled by reach, not CV
     track_timeout_s: float = 1.0  # [s] older beliefs are handled by reach, not CV prediction
     corner_speed: float = 0.5  # [m/s] speed at a blind spot a worker could emerge from
@@ -172,6 +172,7 @@ class NavConfig:
     reach_speed: float = 1.5  # [m/s] walking speed bounding where a lost worker can be
     corner_risk: float = 0.05  # believed chance of a hidden worker at a blind spot that slows
     watchdog_s: float = 6.0  # [s] robot-robot yield longer than this -> pass through
+    oracle: bool = False  # analysis only: every robot believes the true human states (bound)
 
     def validate(self) -> None:
         _check("horizon_s", self.horizon_s, _finite(self.horizon_s) and 0 < self.horizon_s <= 30,

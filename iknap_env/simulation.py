@@ -87,7 +87,8 @@ class Simulation:
                                  accel_max=c.robots.accel_max, decel_max=c.robots.decel_max,
                                  emergency_decel=c.robots.emergency_decel)
         self.avoid = AvoidanceParams(
-            v_max=c.robots.v_max, decel=c.robots.decel_max, robot_radius=c.robots.radius,
+            v_max=c.robots.v_max, decel=c.robots.decel_max,
+            emergency_decel=c.robots.emergency_decel, robot_radius=c.robots.radius,
             human_radius=c.humans.radius, horizon_s=c.nav.horizon_s, k_sigma=c.nav.k_sigma,
             safety_margin=c.nav.safety_margin, conflict_sigma_cap=c.nav.conflict_sigma_cap,
             track_timeout_s=c.nav.track_timeout_s, corner_speed=c.nav.corner_speed,
@@ -142,7 +143,6 @@ class Simulation:
         self.protect_until = np.zeros(self.n)
         self.yield_since = np.full(self.n, np.nan)
         self.ghost_until = np.zeros(self.n)
-        self.hard = np.zeros(self.n, dtype=bool)
         self.cap = np.full(self.n, c.robots.v_max)
         self.cause = np.zeros(self.n, dtype=np.int64)
         self.human_cmd = np.zeros((self.m, 2))
@@ -303,15 +303,33 @@ class Simulation:
         goal_cap = np.sqrt(2 * c.robots.decel_max * np.maximum(remaining, 0.0)) + 0.1
         v_target = np.minimum(np.minimum(cap, goal_cap), c.robots.v_max * factor)
         v_target[~active] = 0.0
-        v_target[(self.recover_until > self.t) | (self.protect_until > self.t)] = 0.0
+        v_target[self.recover_until > self.t] = 0.0
         omega[~active] = 0.0
-        # only a predicted conflict with a believed human may need a hard (protective) stop;
-        # blind-spot caution, robot yielding, turning and goal approach brake normally
-        may_hard = (cause == CAUSE_HUMAN) & (cap <= v_target + 1e-9)
-        vel = drive_step(self.pose, self.speed, omega, v_target, may_hard, dt,
-                         self.drive.accel_max,
-                         self.drive.decel_max, self.drive.emergency_decel, self.drive.omega_max,
-                         self.hard)
+        # Safety layer (below the belief-based planner): a human the robot's own sensor sees
+        # inside its protective field — ahead, closer than the emergency braking distance —
+        # triggers a protective stop: emergency braking, then a hold (safety reset). A robot
+        # that knew the human was coming has slowed, so its field is small: knowledge avoids
+        # the stop; a human stepping out of a blind corner in front of a fast robot does not.
+        if self.m:
+            rel = self.world.human_pos[None, :, :] - self.world.robot_pos[:, None, :]
+            head = np.column_stack([np.cos(self.pose[:, 2]), np.sin(self.pose[:, 2])])
+            lon = (rel * head[:, None, :]).sum(-1) - c.robots.radius - c.humans.radius
+            lat = np.abs(rel[..., 0] * head[:, None, 1] - rel[..., 1] * head[:, None, 0])
+            # a rectangle ahead as wide as the robot plus a worker, as long as braking takes
+            field = 0.2 + self.speed ** 2 / (2 * c.robots.emergency_decel)
+            intrude = (self.visible & (lon > -c.robots.radius) & (lon < field[:, None])
+                       & (lat < c.robots.radius + c.humans.radius + 0.1)).any(1)
+            onset = intrude & active & (self.speed > 0.3) & (self.protect_until <= self.t)
+            self.protect_until[onset] = self.t + self.speed[onset] / c.robots.emergency_decel \
+                + c.robots.protective_stop_s
+            self.stats.hard_stops += int(np.count_nonzero(onset))
+        protecting = self.protect_until > self.t
+        v_target[protecting] = 0.0
+        # the planner may brake firmly for a believed worker; other limits brake normally
+        firm = protecting | ((cause == CAUSE_HUMAN) & (cap <= v_target + 1e-9))
+        decel = np.where(firm, c.robots.emergency_decel, c.robots.decel_max)
+        vel = drive_step(self.pose, self.speed, omega, v_target, decel, dt,
+                         self.drive.accel_max, self.drive.omega_max)
         # bookkeeping: slowdown time (avoidance cap binding below 90% cruise) and hard stops
         slowed = active & (cap < 0.9 * c.robots.v_max) & (self.recover_until <= self.t) & (
             self.protect_until <= self.t)
@@ -320,10 +338,6 @@ class Simulation:
         s.slow_human += dt * np.count_nonzero(slowed & (cause == CAUSE_HUMAN))
         s.slow_corner += dt * np.count_nonzero(slowed & (cause == CAUSE_CORNER))
         s.slow_robot += dt * np.count_nonzero(slowed & (cause == CAUSE_ROBOT))
-        # a hard stop is a protective stop: brake at emergency decel and hold (safety reset)
-        onset = self.hard & active & (self.protect_until <= self.t)
-        self.protect_until[onset] = self.t + c.robots.protective_stop_s
-        s.hard_stops += int(np.count_nonzero(onset))
         self.cap, self.cause = cap, cause
         # pose from physics (pymunk may have stopped a robot at a wall)
         self.world.set_velocities(vel, self.human_cmd)
@@ -381,6 +395,12 @@ class Simulation:
             new = vis & ~self.visible & stale & (d < 2.5) & (self.speed > 0.3)[:, None]
             self.stats.surprises += int(np.count_nonzero(new))
         self.beliefs.update(obs.mean, np.where(vis[..., None], obs.sigma, 1.0), vis, self.t)
+        if self.cfg.nav.oracle:  # analysis bound: perfect, complete knowledge (never default)
+            self.beliefs.mean[..., 0:2] = w.human_pos[None, :, :]
+            self.beliefs.mean[..., 2:4] = w.human_vel[None, :, :]
+            self.beliefs.cov[...] = np.diag([1e-4, 1e-4, 1e-4, 1e-4])
+            self.beliefs.has[...] = True
+            self.beliefs.t_update[...] = self.t
         self.visible = vis
         self.last_obs_mean[vis] = obs.mean[vis]
         self.last_obs_sigma[vis] = obs.sigma[vis]

@@ -7,11 +7,15 @@ decelerates linearly in distance towards the point it must be slow at):
 
 1. **Tracked workers (constant-velocity prediction, the paper's Sec. V-E).** For a belief that
    is recent (age <= ``track_timeout_s``) and confident (σ_pos <= ``conflict_sigma_cap``), the
-   worker's CV trajectory over ``horizon_s`` is checked against the robot driving its path at
-   cruise speed; the safety radius is r_robot + r_human + margin + k·σ(t), with
-   σ(t) = sqrt(σ_p² + σ_v²·t²) capped at 1 m (an uncapped cone freezes robots). A conflict at path
-   distance d caps the speed at sqrt(2·a·(d - 0.1)): the robot slows, or stops until the path is
-   clear. Conflicts with workers behind the robot are ignored (the robot is not closing on them).
+   worker's CV trajectory over ``horizon_s`` is checked against the robot driving its path;
+   the safety radius is r_robot + r_human + margin + k·σ(t), with σ(t) = sqrt(σ_p² + σ_v²·t²)
+   capped at 1 m (an uncapped cone freezes robots). If driving on at cruise speed conflicts,
+   the robot *tunes its speed*: it takes the fastest of the speeds v_max·k/10 whose profile
+   (braking or accelerating at the normal rate from the current speed) conflicts with no
+   prediction within the horizon — so a worker known early is let pass with a small slowdown,
+   while one seen late forces a stop. If no speed avoids the conflict (a worker walking at the
+   robot), the speed is capped so that braking to the conflict point keeps the worker out of
+   the protective field (``_field_cap``), with firm braking allowed. Conflicts with workers behind the robot are ignored (the robot is not closing on them).
    The prediction is map-aware: it ends where the straight line first enters a shelf or wall
    (a worker does not walk through shelves, so a CV line through one is a false alarm).
 2. **Blind spots (occlusion-aware caution, bounded by the belief).** Along the next
@@ -56,6 +60,7 @@ CAUSE_NONE, CAUSE_HUMAN, CAUSE_CORNER, CAUSE_ROBOT = 0, 1, 2, 3
 class AvoidanceParams:
     v_max: float
     decel: float
+    emergency_decel: float
     robot_radius: float
     human_radius: float
     horizon_s: float
@@ -72,7 +77,7 @@ class AvoidanceParams:
     corner_step: float = 1.0  # [m] spacing of path samples for blind-spot probes
 
     def as_tuple(self) -> tuple[float, ...]:
-        return (self.v_max, self.decel, self.robot_radius, self.human_radius, self.horizon_s,
+        return (self.v_max, self.decel, self.emergency_decel, self.robot_radius, self.human_radius, self.horizon_s,
                 self.k_sigma, self.safety_margin, self.conflict_sigma_cap, self.track_timeout_s,
                 self.corner_speed, self.corner_lookahead, self.corner_probe, self.reach_speed,
                 self.corner_risk, self.dt_pred, self.corner_step)
@@ -121,6 +126,74 @@ def _brake_cap(floor: float, decel: float, dist: float) -> float:
 
 
 @numba.njit(cache=True)
+def _field_cap(decel: float, emergency: float, dist: float) -> float:
+    """Largest speed v with v²/(2·decel) + 0.2 + v²/(2·emergency) <= dist: braking normally
+    to the conflict point keeps a worker out of the protective field (0.2 m + v²/(2·emergency))."""
+    return math.sqrt(max(dist - 0.2, 0.0) / (0.5 / decel + 0.5 / emergency))
+
+
+@numba.njit(cache=True)
+def _profile_s(v0: float, v_c: float, accel: float, t: float) -> float:
+    """Path distance after ``t`` s when changing speed from v0 to v_c at ``accel``, then cruising."""
+    if abs(v_c - v0) < 1e-9:
+        return v0 * t
+    a = -accel if v_c < v0 else accel
+    t1 = (v_c - v0) / a
+    if t <= t1:
+        return v0 * t + 0.5 * a * t * t
+    return v0 * t1 + 0.5 * a * t1 * t1 + v_c * (t - t1)
+
+
+@numba.njit(cache=True)
+def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, path_len: float,
+                    x_now: float, y_now: float, v0: float, v_c: float, accel: float,
+                    mean: np.ndarray, sig_p: np.ndarray, sig_v: np.ndarray, usable: np.ndarray,
+                    t_block: np.ndarray, n_t: int, dt_pred: float, R0: float, k_sig: float,
+                    behind: float) -> float:
+    """Path distance [m] to the first predicted conflict of the robot driving its path with the
+    speed profile v0 -> v_c against the CV predictions of the usable beliefs (``mean`` [m, 4]);
+    -1.0 when there is none within the horizon. Interpolated between time steps."""
+    m = mean.shape[0]
+    best = -1.0
+    for j in range(m):
+        if not usable[j]:
+            continue
+        prev_gap = 1e9
+        prev_d = 0.0
+        for k in range(n_t):
+            t = k * dt_pred
+            if t > t_block[j]:
+                break
+            d = min(_profile_s(v0, v_c, accel, t), path_len - s0)
+            if k == 0:
+                rx, ry, tx, ty = x_now, y_now, 1.0, 0.0
+                _, _, tx, ty = point_at(points, arc, count, s0)
+            else:
+                rx, ry, tx, ty = point_at(points, arc, count, s0 + d)
+            hx = mean[j, 0] + mean[j, 2] * t
+            hy = mean[j, 1] + mean[j, 3] * t
+            sig = min(math.sqrt(sig_p[j] ** 2 + (sig_v[j] * t) ** 2), 1.0)
+            dx, dy = hx - rx, hy - ry
+            gap = math.sqrt(dx * dx + dy * dy) - (R0 + k_sig * sig)
+            if gap < 0.0:
+                along = dx * tx + dy * ty
+                if k == 0 and along < -0.2:
+                    break  # beside/behind the robot now: it is not closing on the worker
+                if along < -behind:
+                    prev_gap, prev_d = gap, d
+                    continue
+                dc = 0.0
+                if k > 0:
+                    f = prev_gap / (prev_gap - gap) if prev_gap < 1e8 else 1.0
+                    dc = prev_d + f * (d - prev_d)
+                if best < 0.0 or dc < best:
+                    best = dc
+                break
+            prev_gap, prev_d = gap, d
+    return best
+
+
+@numba.njit(cache=True)
 def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray,
                points: np.ndarray, arc: np.ndarray, count: np.ndarray, progress: np.ndarray,
                b_mean: np.ndarray, b_sig_p: np.ndarray, b_sig_v: np.ndarray, b_has: np.ndarray,
@@ -135,7 +208,7 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
     driving. ``geo``/``geo_done`` are the layout's lazily filled geodesic-distance rows
     (filled here when a probe needs a row that is not computed yet).
     """
-    (v_max, decel, r_r, r_h, horizon, k_sig, margin, sig_cap, track_to, v_corner, look,
+    (v_max, decel, emergency, r_r, r_h, horizon, k_sig, margin, sig_cap, track_to, v_corner, look,
      probe, reach, risk_max, dt_pred, c_step) = p
     n = pose.shape[0]
     m = b_mean.shape[1]
@@ -149,6 +222,7 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
     tx_ = np.empty(n_t)
     ty_ = np.empty(n_t)
     R0 = r_r + r_h + margin
+    n_levels = 10  # candidate speeds v_max·k/10 for speed tuning
     row = np.empty(geo.shape[1])
     n_free = 0
     for jj in range(ny):
@@ -168,35 +242,37 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
             if k == 0:
                 x, y = pose[i, 0], pose[i, 1]
             rx[k], ry[k], tx_[k], ty_[k] = x, y, tx, ty
-        # 1. tracked workers: constant-velocity conflict check
+        # 1. tracked workers: speed tuning against constant-velocity predictions
+        usable = np.zeros(m, dtype=np.bool_)
+        t_block = np.zeros(m)
         for j in range(m):
-            if not b_has[i, j] or b_age[i, j] > track_to or b_sig_p[i, j] > sig_cap:
-                continue
-            # map-aware CV: a worker cannot walk through shelves; beyond the first obstacle on
-            # its straight-line prediction it will have turned (unknown) and is not predicted
-            t_block = horizon * ray_hit_fraction(b_mean[i, j, 0], b_mean[i, j, 1],
-                                                 b_mean[i, j, 2] * horizon,
-                                                 b_mean[i, j, 3] * horizon, boxes)
-            for k in range(n_t):
-                t = k * dt_pred
-                if t > t_block:
+            if b_has[i, j] and b_age[i, j] <= track_to and b_sig_p[i, j] <= sig_cap:
+                usable[j] = True
+                # map-aware CV: a worker cannot walk through shelves; beyond the first
+                # obstacle on its straight line it will have turned (unknown): not predicted
+                t_block[j] = horizon * ray_hit_fraction(
+                    b_mean[i, j, 0], b_mean[i, j, 1], b_mean[i, j, 2] * horizon,
+                    b_mean[i, j, 3] * horizon, boxes)
+        v0 = speed[i]
+        d_max = _first_conflict(points[i], arc[i], count[i], s0, path_len, pose[i, 0],
+                                pose[i, 1], v0, v_max, decel, b_mean[i], b_sig_p[i], b_sig_v[i],
+                                usable, t_block, n_t, dt_pred, R0, k_sig, r_r + r_h)
+        if d_max >= 0.0:
+            chosen = -1.0
+            for lev in range(n_levels - 1, -1, -1):
+                v_c = v_max * lev / n_levels
+                d_c = _first_conflict(points[i], arc[i], count[i], s0, path_len, pose[i, 0],
+                                      pose[i, 1], v0, v_c, decel, b_mean[i], b_sig_p[i],
+                                      b_sig_v[i], usable, t_block, n_t, dt_pred, R0, k_sig,
+                                      r_r + r_h)
+                if d_c < 0.0:
+                    chosen = v_c
                     break
-                hx = b_mean[i, j, 0] + b_mean[i, j, 2] * t
-                hy = b_mean[i, j, 1] + b_mean[i, j, 3] * t
-                sig = min(math.sqrt(b_sig_p[i, j] ** 2 + (b_sig_v[i, j] * t) ** 2), 1.0)
-                R = R0 + k_sig * sig
-                dx, dy = hx - rx[k], hy - ry[k]
-                if dx * dx + dy * dy < R * R:
-                    if dx * tx_[k] + dy * ty_[k] < -0.2 and k == 0:
-                        break  # beside/behind the robot now: not closing on it
-                    if dx * tx_[k] + dy * ty_[k] < -(r_r + r_h):
-                        continue
-                    d = min(s0 + v_max * t, path_len) - s0
-                    c = _brake_cap(0.0, decel, d - 0.1)
-                    if c < cap[i]:
-                        cap[i] = c
-                        cause[i] = CAUSE_HUMAN
-                    break
+            if chosen < 0.0:  # no speed avoids it (e.g. a worker walking at the robot): stop
+                chosen = _field_cap(decel, emergency, d_max)
+            if chosen < cap[i]:
+                cap[i] = chosen
+                cause[i] = CAUSE_HUMAN
         # 2. blind spots along the path ahead
         n_s = int(look / c_step)
         px0, py0 = pose[i, 0], pose[i, 1]

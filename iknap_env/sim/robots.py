@@ -120,31 +120,18 @@ def pure_pursuit(points: np.ndarray, arc: np.ndarray, count: np.ndarray, progres
 
 @numba.njit(cache=True)
 def drive_step(pose: np.ndarray, speed: np.ndarray, omega_cmd: np.ndarray, v_target: np.ndarray,
-               may_brake_hard: np.ndarray, dt: float, accel: float, decel: float,
-               emergency: float, omega_max: float, hard_stop: np.ndarray) -> np.ndarray:
-    """Acceleration-limited update of speed (in place) and heading; returns body velocities [n, 2].
-
-    A target that needs more than ``decel`` is reached at ``decel`` unless ``may_brake_hard``
-    (a safety-relevant limit): then the robot brakes at up to ``emergency``, and if that needs
-    more than 1.5·``decel`` it is a *hard stop*, flagged in ``hard_stop``.
-    """
+               decel: np.ndarray, dt: float, accel: float, omega_max: float) -> np.ndarray:
+    """Acceleration-limited update of speed (in place) and heading; returns body velocities
+    [n, 2]. ``decel[i]`` is robot i's braking limit this tick (normal or emergency)."""
     n = pose.shape[0]
     vel = np.zeros((n, 2))
     for i in range(n):
         v = speed[i]
         tgt = v_target[i]
-        hard_stop[i] = False
         if tgt >= v:
             v = min(tgt, v + accel * dt)
         else:
-            need = (v - tgt) / dt
-            if need <= decel * 1.0001:
-                v = tgt
-            elif may_brake_hard[i]:
-                hard_stop[i] = need > decel * 1.5
-                v = max(tgt, v - emergency * dt)
-            else:
-                v = max(tgt, v - decel * dt)
+            v = max(tgt, v - decel[i] * dt)
         v = max(v, 0.0)
         speed[i] = v
         w = min(max(omega_cmd[i], -omega_max), omega_max)

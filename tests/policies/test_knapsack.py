@@ -155,12 +155,14 @@ def test_rounding_is_exact_and_tight(costs: list[float], budget: float, units: i
     assert Fraction(units) * Fraction(res) <= Fraction(budget)
     assert res > 0
     for ci, wi in zip(c.tolist(), weights.tolist(), strict=True):
-        assert wi >= 1
-        if ci <= budget and wi == units:
-            continue  # capped: fills the capacity alone, feasible since ci <= budget
+        if ci > budget:
+            assert wi > units  # never feasible
+            continue
+        assert 1 <= wi <= units
+        if wi == units:
+            continue  # may be capped: fills the capacity alone, feasible since ci <= budget
         assert Fraction(wi) * Fraction(res) >= Fraction(ci)  # never rounds down
         assert Fraction(wi - 1) * Fraction(res) < Fraction(ci)  # smallest such integer
-        assert (wi <= units) == (ci <= budget)
 
 
 def test_item_costing_exactly_the_budget_is_selectable() -> None:
@@ -173,8 +175,8 @@ def test_item_costing_exactly_the_budget_is_selectable() -> None:
 def test_tie_breaking_prefers_lower_indices_and_is_deterministic() -> None:
     values = np.ones(6)
     costs = np.ones(6)
-    sel = solve(values, costs, 3.0)
-    assert sel.tolist() == [True, True, True, False, False, False]
+    sel = solve(values, costs, 4.0)  # resolution 1/1024: costs round exactly
+    assert sel.tolist() == [True, True, True, True, False, False]
 
     rng = np.random.default_rng(3)
     v = rng.integers(1, 4, 300).astype(float)  # heavy ties
@@ -186,6 +188,14 @@ def test_tie_breaking_prefers_lower_indices_and_is_deterministic() -> None:
     v2 = np.array([2.0, 2.0, 2.0, 2.0])
     c2 = np.array([5.0, 5.0, 5.0, 5.0])
     assert solve(v2, c2, 10.0).tolist() == [True, True, False, False]
+
+
+def test_round_up_can_lose_an_item_that_fits_exactly() -> None:
+    # Documented caveat: budget 3 = three unit costs, but 1 / (3 / 4096) rounds up
+    # to 1366 units and 3 * 1366 > 4096, so the rounded problem fits only two.
+    values, costs = np.ones(4), np.ones(4)
+    assert int(solve(values, costs, 3.0).sum()) == 2
+    assert int(solve(values, costs, 3.0, units=3).sum()) == 3  # grid matches costs
 
 
 def test_prefilter_cases() -> None:

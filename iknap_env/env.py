@@ -1,0 +1,445 @@
+"""The PettingZoo ParallelEnv adapter around :class:`~iknap_env.simulation.Simulation`.
+
+This module only orchestrates: spaces, action validation, reset/step, infos and the render hook.
+Physics, perception, navigation and the channel live in the RL-free simulation core.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from iknap_env.comm.channel import budget_ok
+from iknap_env.comm.uplink import Uplink
+from iknap_env.config import EnvConfig
+from iknap_env.observations import (
+    ObsScales,
+    build_action_masks,
+    build_observations,
+    build_state,
+    observation_bounds,
+    observation_layout,
+    receivers_of,
+    state_bounds,
+)
+from iknap_env.rewards import reward_components, total_reward
+from iknap_env.simulation import Simulation
+
+__all__ = [
+    "WarehouseEnv",
+    "agent_name",
+    "agent_index",
+    "action_to_requests",
+    "requests_to_actions",
+    "coerce_config",
+]
+
+AGENT_PREFIX = "robot_"
+
+
+# ---------------------------------------------------------------------------- helpers
+def agent_name(i: int) -> str:
+    """The PettingZoo name of robot ``i`` (``robot_i``)."""
+    return f"{AGENT_PREFIX}{i}"
+
+
+def agent_index(agent: Any, n: int) -> int:
+    """Index of agent ``robot_i`` among ``n`` robots; ValueError naming it otherwise."""
+    if isinstance(agent, str) and agent.startswith(AGENT_PREFIX):
+        tail = agent[len(AGENT_PREFIX):]
+        if tail.isdigit() and str(int(tail)) == tail and int(tail) < n:
+            return int(tail)
+    raise ValueError(f"unknown agent {agent!r}; allowed: {agent_name(0)} ... {agent_name(n - 1)}")
+
+
+def _validate_action(agent: str, action: Any, slots: int) -> np.ndarray:
+    """One agent's action as bool [slots]; ValueError naming the agent, the value and what is
+    allowed (a 0/1 vector of shape (slots,): bool, int, or float equal to 0 or 1)."""
+    allowed = (f"allowed: a 0/1 vector of shape ({slots},) — bool or integer, or floats equal "
+               f"to 0.0 or 1.0 (slot r*m + h requests sending to the r-th other robot the "
+               f"observation of human h)")
+    if action is None:
+        return np.zeros(slots, dtype=bool)
+    try:
+        arr = np.asarray(action)
+    except Exception as e:  # ragged lists and the like
+        raise ValueError(f"action of agent {agent!r} = {action!r} is not an array; "
+                         f"{allowed}") from e
+    if arr.shape != (slots,):
+        raise ValueError(f"action of agent {agent!r} has shape {arr.shape} (value {action!r}); "
+                         f"{allowed}")
+    if arr.dtype == np.bool_:
+        return arr.copy()
+    if np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating):
+        binary = (arr == 0) | (arr == 1)
+        if not np.all(binary):
+            bad = arr[~binary]
+            raise ValueError(f"action of agent {agent!r} holds values {bad[:8].tolist()} "
+                             f"(dtype {arr.dtype}, value {action!r}); {allowed}")
+        return arr == 1
+    raise ValueError(f"action of agent {agent!r} has dtype {arr.dtype} (value {action!r}); "
+                     f"{allowed}")
+
+
+def action_to_requests(actions: Mapping[str, Any] | None, n: int, m: int) -> np.ndarray:
+    """The agents' actions as requests bool [n, n, m] (``[a, b, h]``: send a's fresh observation
+    of human h to robot b). Agent a's slot ``r*m + h`` addresses the r-th robot b != a in
+    increasing order. Missing agents (and ``None`` actions) request nothing; unknown agents and
+    malformed actions raise ValueError."""
+    requests = np.zeros((n, n, m), dtype=bool)
+    if actions is None:
+        return requests
+    if not isinstance(actions, Mapping):
+        raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}"
+                         f" {actions!r}")
+    recv = receivers_of(n)
+    for agent, action in actions.items():
+        a = agent_index(agent, n)
+        vec = _validate_action(agent, action, (n - 1) * m)
+        requests[a, recv[a], :] = vec.reshape(n - 1, m)
+    return requests
+
+
+def requests_to_actions(requests: np.ndarray, agents: Sequence[str]) -> dict[str, np.ndarray]:
+    """Requests bool [n, n, m] as the actions dict ``{agent: int8[(n-1)m]}`` of ``agents``
+    (``agents[i]`` is robot i, e.g. ``env.possible_agents``). The diagonal (a robot messaging
+    itself) has no slot and is dropped."""
+    req = np.asarray(requests, dtype=bool)
+    n = len(agents)
+    if req.ndim != 3 or req.shape[0] != n or req.shape[1] != n:
+        raise ValueError(f"requests must have shape ({n}, {n}, m) for {n} agents, got "
+                         f"{req.shape}")
+    m = req.shape[2]
+    recv = receivers_of(n)
+    return {agent: req[a, recv[a], :].reshape((n - 1) * m).astype(np.int8)
+            for a, agent in enumerate(agents)}
+
+
+def coerce_config(config: EnvConfig | Mapping[str, Any] | None = None,
+                  **overrides: Any) -> EnvConfig:
+    """An EnvConfig from a config, a (nested or flat) dict or None, plus flat/dotted overrides."""
+    if config is None:
+        return EnvConfig.from_dict(None, **overrides)
+    if isinstance(config, EnvConfig):
+        return config.replace(**overrides) if overrides else config.validate()
+    if isinstance(config, Mapping):
+        return EnvConfig.from_dict(dict(config), **overrides)
+    raise ValueError(f"config = {config!r} is not allowed; allowed: an EnvConfig, a dict or None")
+
+
+class _NoSlots(gymnasium.spaces.MultiBinary):
+    """A MultiBinary with zero slots (n = 1 robot or m = 0 humans): gymnasium refuses n = 0."""
+
+    def __init__(self, seed: int | np.random.Generator | None = None):
+        gymnasium.spaces.Space.__init__(self, (0,), np.int8, seed)
+        self.n = 0
+
+
+def _multibinary(k: int) -> gymnasium.spaces.MultiBinary:
+    return gymnasium.spaces.MultiBinary(k) if k > 0 else _NoSlots()
+
+
+def _plain(value: Any) -> Any:
+    """numpy scalars as Python numbers (for infos and CSV rows)."""
+    return value.item() if isinstance(value, np.generic) else value
+
+
+# ---------------------------------------------------------------------------- env
+class WarehouseEnv(ParallelEnv):
+    """Bandwidth-constrained observation sharing in a multi-robot warehouse (iKnap).
+
+    ## Description
+    ``n`` robots drive to their goals through a warehouse of shelves and walls (pymunk physics,
+    A* paths, a belief-based avoidance controller) among ``m`` human workers moved by a crowd
+    model. Each robot sees the humans in its line of sight with distance-dependent noise and
+    keeps a Gaussian belief per human. What the agents decide is **communication**: in every
+    cycle each robot chooses which of its fresh observations to send to which teammate, under a
+    per-cycle bandwidth budget B. Better-informed robots drive faster and collide less.
+    One ``step()`` is one communication cycle of ``1 / comm_hz`` seconds.
+
+    ## Agents
+    ``robot_0 ... robot_{n-1}``; all present for the whole episode (a robot at its goal stays
+    as a sender and a receiver). After the last step ``agents`` is ``[]``.
+
+    ## Action Space
+    ``MultiBinary((n-1)*m)`` per agent. Slot ``r*m + h`` = 1 asks to send this robot's fresh
+    observation of human ``h`` to the ``r``-th other robot ``b`` (others in increasing order:
+    ``b < a -> r = b``, ``b > a -> r = b - 1``). Bool, int or 0.0/1.0-float vectors and lists
+    are accepted; anything else raises ``ValueError``. Requests on masked slots (no fresh
+    observation) are ignored and counted (``infos[agent]["comm"]["masked"]``). If all requests
+    together exceed B the infrastructure admits them in a seeded random order and drops the
+    overflow. :func:`action_to_requests` / :func:`requests_to_actions` convert to and from the
+    ``bool[n, n, m]`` selection of a centralized selector (which reads ``env.uplink()``).
+    With n = 1 or m = 0 the space has zero slots.
+
+    ## Observation Space
+    ``Dict(observation=Box(D,) float32, action_mask=Box((n-1)*m,) int8)``;
+    ``action_mask[r*m + h] = 1`` iff the robot holds a fresh observation of human h. With
+    ``flat_observation=True``: one ``Box(D + (n-1)*m,) float32`` (the mask appended).
+    ``D = 10 + 7(n-1) + 9m + (n-1)m``; fields, stored field-major so that each is one slice
+    (:func:`iknap_env.observations.observation_layout` gives ``(name, start, stop)``):
+
+    * ``self.{x, y, cos, sin, speed, goal_dx, goal_dy, progress, at_goal, time}`` — own pose
+      (x/W, y/H), speed/v_max, goal offset / L (L = max(W, H)), path progress fraction, at-goal
+      flag, time / max_time_s;
+    * ``robots.{dx, dy, vx, vy, cos, sin, at_goal}`` × (n-1) — other robots (receiver order);
+    * ``humans.{has, fresh, dx, dy, vx, vy, log_sp, log_sv, age}`` × m — own belief about each
+      human: has-information flag, fresh own observation flag, mean offset / L, mean velocity /
+      v_h, ln σ_pos / 5, ln σ_vel / 5, min(age, 10 s) / 10 s;
+    * ``slot_cost`` × (n-1)m — message cost β of each slot / β_max.
+
+    Built from the uplink only (no ground truth); clipped to documented bounds. ``state()``
+    returns the centralized-critic state (``9n + 4m + 1`` float32, true human positions; layout
+    :func:`iknap_env.observations.state_layout`).
+
+    ## Rewards
+    A team reward, the same for every agent: the sum of the weighted components in
+    ``infos[agent]["reward_components"]`` (:mod:`iknap_env.rewards`): ``time`` (reward.time ·
+    cycle_s · share of robots still driving), ``collision`` (reward.collision per at-fault
+    collision), ``goal`` (reward.goal · share of robots that arrived this cycle), ``comm``
+    (reward.comm per bandwidth unit used).
+
+    ## Starting State
+    A random layout (shelf rows, cross-aisles, ``n_walls`` interior walls), robots with reachable
+    goals at least ``min_goal_distance`` away, humans at random free positions; all drawn from
+    the env's generator ``np_random`` (seeded by ``reset(seed=...)``).
+
+    ## Episode End
+    Termination (all agents) when every robot is at its goal; truncation (all agents) after
+    ``max_cycles = ceil(max_time_s / cycle_s)`` cycles. At the last step
+    ``infos[agent]["episode"]`` holds the episode metrics (makespan, collisions, messages, ...).
+
+    ## Infos (every step)
+    ``infos[agent]["comm"]``: ``requested, masked, admitted, dropped, delivered, bandwidth_used,
+    bandwidth_budget`` (system-wide this cycle) and ``own_requested, own_masked`` (this agent's);
+    ``infos[agent]["reward_components"]``. Reset infos are ``{}`` per agent.
+
+    ## Arguments
+    ``parallel_env(config=None, *, render_mode=None, **overrides)``: ``config`` an
+    :class:`EnvConfig`, a dict or None; overrides are flat names (``n_robots, n_humans, n_walls,
+    noise_alpha, latency_s, comm_hz, bandwidth, horizon_s, max_time_s, flat_observation,
+    debug``) or dotted ones (``"comm.beta_dist"``). ``debug=True`` checks invariants every
+    cycle. ``render_mode`` is ``None``, ``"rgb_array"`` or ``"human"``.
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    metadata = {
+        "name": "iknap_warehouse_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 5,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, config: EnvConfig | Mapping[str, Any] | None = None,
+                 render_mode: str | None = None, **overrides: Any):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode = {render_mode!r} is not allowed; allowed: None or "
+                             f"one of {self.metadata['render_modes']}")
+        self.config: EnvConfig = coerce_config(config, **overrides)
+        self.render_mode = render_mode
+        cfg = self.config
+        self.n, self.m = cfg.n_robots, cfg.n_humans
+        self.n_slots = (self.n - 1) * self.m
+        self.possible_agents = [agent_name(i) for i in range(self.n)]
+        self.agents: list[str] = []
+        self.sim = Simulation(cfg)
+        self.np_random: np.random.Generator | None = None
+        self.np_random_seed: int | None = None
+        self._scales: ObsScales | None = None
+        self._cycles = 0
+        self._last_cycle: dict[str, Any] | None = None
+        self._renderer: Any = None
+        # spaces: one object per agent, built once
+        low, high = observation_bounds(self.n, self.m, flat=cfg.flat_observation)
+        flat_obs = gymnasium.spaces.Box(low, high, dtype=np.float32)
+        if cfg.flat_observation:
+            obs_space: gymnasium.Space = flat_obs
+        else:
+            olow, ohigh = observation_bounds(self.n, self.m)
+            obs_space = gymnasium.spaces.Dict({
+                "observation": gymnasium.spaces.Box(olow, ohigh, dtype=np.float32),
+                "action_mask": gymnasium.spaces.Box(0, 1, (self.n_slots,), dtype=np.int8),
+            })
+        self.observation_spaces = {a: obs_space for a in self.possible_agents}
+        self.action_spaces = {a: _multibinary(self.n_slots) for a in self.possible_agents}
+        slow, shigh = state_bounds(self.n, self.m)
+        self.state_space = gymnasium.spaces.Box(slow, shigh, dtype=np.float32)
+
+    # -- spaces
+    def observation_space(self, agent: str) -> gymnasium.Space:
+        agent_index(agent, self.n)
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> gymnasium.Space:
+        agent_index(agent, self.n)
+        return self.action_spaces[agent]
+
+    def observation_layout(self) -> list[tuple[str, int, int]]:
+        """``(name, start, stop)`` of the observation vector (see the class docstring)."""
+        return observation_layout(self.n, self.m, flat=self.config.flat_observation)
+
+    # -- episode
+    def reset(self, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, dict]]:
+        """Start an episode. ``seed`` reseeds the env's generator (only when given, or at the
+        first reset); ``options`` is accepted for API compatibility and unused."""
+        if seed is not None or self.np_random is None:
+            self.np_random, self.np_random_seed = seeding.np_random(seed)
+        try:
+            self.sim.reset(self.np_random)
+        except ValueError as e:
+            c = self.config
+            raise ValueError(
+                f"cannot set up an episode with n_robots={c.n_robots}, n_humans={c.n_humans}, "
+                f"n_walls={c.world.n_walls} in a {c.world.width} x {c.world.height} m warehouse: "
+                f"{e}") from e
+        layout = self.sim.layout
+        assert layout is not None
+        self._scales = ObsScales.from_config(self.config, layout.width, layout.height)
+        self._cycles = 0
+        self._last_cycle = None
+        self.agents = self.possible_agents[:]
+        observations = self._observe()
+        if self.config.debug:
+            self._check_finite("observation", observations)
+        if self.render_mode == "human":
+            self.render()
+        return observations, {agent: {} for agent in self.agents}
+
+    def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        """One communication cycle: validate the actions, run the cycle, observe, reward."""
+        if not self.agents:
+            raise RuntimeError("step() called on a finished (or never reset) episode; "
+                               "call reset() first")
+        cfg = self.config
+        requests = action_to_requests(actions, self.n, self.m)
+        allowed = self.sim.uplink.fresh  # [n, m] what each sender may send this cycle
+        own_requested = requests.sum(axis=(1, 2))
+        own_masked = (requests & ~allowed[:, None, :]).sum(axis=(1, 2))
+
+        cycle = self.sim.cycle(requests)
+        self._cycles += 1
+        self._last_cycle = cycle
+
+        terminated = self.sim.done
+        truncated = not terminated and self._cycles >= cfg.max_cycles
+        observations = self._observe()
+        components = reward_components(cycle, cfg)
+        reward = total_reward(components)
+        comm = {key: _plain(cycle[key]) for key in ("requested", "masked", "admitted", "dropped",
+                                                    "delivered", "bandwidth_used",
+                                                    "bandwidth_budget")}
+        agents = self.agents
+        infos: dict[str, dict[str, Any]] = {}
+        for a, agent in enumerate(agents):
+            infos[agent] = {
+                "comm": {**comm, "own_requested": int(own_requested[a]),
+                         "own_masked": int(own_masked[a])},
+                "reward_components": dict(components),
+            }
+        if cfg.debug:
+            self._check_invariants(cycle, observations, reward)
+        if terminated or truncated:
+            metrics = {k: _plain(v) for k, v in self.sim.metrics(truncated).items()}
+            for agent in agents:
+                infos[agent]["episode"] = dict(metrics)
+        rewards = dict.fromkeys(agents, reward)
+        terminations = dict.fromkeys(agents, terminated)
+        truncations = dict.fromkeys(agents, truncated)
+        if terminated or truncated:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def _observe(self) -> dict[str, Any]:
+        assert self._scales is not None
+        up = self.sim.uplink
+        obs = build_observations(up, self._scales)
+        mask = build_action_masks(up)
+        if self.config.flat_observation:
+            flat = np.concatenate([obs, mask.astype(np.float32)], axis=1)
+            return {agent: flat[a] for a, agent in enumerate(self.possible_agents)}
+        return {agent: {"observation": obs[a], "action_mask": mask[a]}
+                for a, agent in enumerate(self.possible_agents)}
+
+    # -- centralized access
+    def state(self) -> np.ndarray:
+        """Global state for a centralized critic (true positions; see ``state_layout``)."""
+        if self._scales is None:
+            raise RuntimeError("state() called before reset()")
+        return build_state(self.sim, self._scales)
+
+    def uplink(self) -> Uplink:
+        """What the infrastructure knows this cycle (no ground truth): read by selectors."""
+        return self.sim.uplink
+
+    @property
+    def cycles(self) -> int:
+        """Communication cycles run in this episode."""
+        return self._cycles
+
+    @property
+    def last_cycle(self) -> dict[str, Any] | None:
+        """The stats dict of the latest ``Simulation.cycle`` (None right after reset)."""
+        return self._last_cycle
+
+    # -- debug invariants
+    def _check_finite(self, what: str, observations: Mapping[str, Any]) -> None:
+        for agent, o in observations.items():
+            parts = o.values() if isinstance(o, dict) else (o,)
+            for p in parts:
+                if not np.all(np.isfinite(p)):
+                    raise RuntimeError(f"debug: {what} of {agent} holds NaN/inf at indices "
+                                       f"{np.nonzero(~np.isfinite(p))[0][:10].tolist()} "
+                                       f"(t = {self.sim.t:.2f} s); see observation_layout()")
+
+    def _check_invariants(self, cycle: Mapping[str, Any], observations: Mapping[str, Any],
+                          reward: float) -> None:
+        used, budget = float(cycle["bandwidth_used"]), float(cycle["bandwidth_budget"])
+        if not budget_ok(used, budget):
+            raise RuntimeError(f"debug: bandwidth used {used} exceeds the budget {budget} in "
+                               f"cycle {self._cycles} (t = {self.sim.t:.2f} s)")
+        if self.sim.stats.budget_violations:
+            raise RuntimeError(f"debug: {self.sim.stats.budget_violations} budget violations "
+                               f"recorded by the simulation")
+        if not math.isfinite(reward):
+            raise RuntimeError(f"debug: reward {reward} is not finite in cycle {self._cycles}")
+        up = self.sim.uplink
+        for name in ("robot_pos", "robot_vel", "belief_mean", "belief_cov", "costs"):
+            arr = getattr(up, name)
+            if not np.all(np.isfinite(arr)):
+                raise RuntimeError(f"debug: uplink.{name} holds NaN/inf in cycle {self._cycles}")
+        self._check_finite("observation", observations)
+
+    # -- rendering
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: an H x W x 3 uint8 frame; ``human``: draw to a window (None)."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; pass "
+                                  "render_mode='rgb_array' or 'human' to parallel_env()")
+            return None
+        if self.sim.layout is None:
+            raise RuntimeError("render() called before reset()")
+        if self._renderer is None:
+            from iknap_env.render import Renderer
+
+            self._renderer = Renderer(self.config)
+        delivered = bool(self._last_cycle and self._last_cycle["delivered"])
+        if self.render_mode == "rgb_array":
+            return self._renderer.rgb_array(self.sim, delivered)
+        self._renderer.show(self.sim, delivered, fps=self.config.comm.comm_hz)
+        return None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

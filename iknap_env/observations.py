@@ -1,0 +1,293 @@
+"""Per-agent observation vectors, action masks and the global (critic) state.
+
+Everything an agent observes is computed from the :class:`~iknap_env.comm.uplink.Uplink` — the
+snapshot the robots upload each cycle, which holds no ground truth — so an observation is what
+robot ``a`` knows and nothing more. Only :func:`build_state` (the centralized-critic state) reads
+true positions.
+
+Layout
+------
+The vector of agent ``a`` (float32, fixed size ``10 + 7(n-1) + 9m + (n-1)m`` for ``n`` robots and
+``m`` humans) is a sequence of *fields*. Repeated fields are stored field-major, so every field
+is one contiguous slice: ``obs[start:stop]`` of ``"humans.has"`` is the has-flag of humans
+``0..m-1``; of ``"robots.dx"`` the x offsets of the other robots in receiver order ``r``
+(``b < a -> r = b``, ``b > a -> r = b - 1``, the order of the action slots).
+:func:`observation_layout` returns ``(name, start, stop)`` for every field. Scales (``L =
+max(width, height)`` of the warehouse, ``v_max`` of the robots, ``v_h`` the humans' maximum
+speed, ``β_max = β_base + β_dist·diag + β_occl``):
+
+=================  ======  ============================================================
+field              size    meaning (unit / scale)
+=================  ======  ============================================================
+self.x, self.y     1 each  own position / (width, height)                  [0, 1]
+self.cos, .sin     1 each  own heading                                      [-1, 1]
+self.speed         1       forward speed / v_max                            [-2, 2]
+self.goal_dx, _dy  1 each  (goal - position) / L                            [-1, 1]
+self.progress      1       path progress / path length                      [0, 1]
+self.at_goal       1       1 if at its goal                                 {0, 1}
+self.time          1       time / max_time_s                                [0, 1]
+robots.dx, .dy     n-1     other robot's position minus own, / L            [-1, 1]
+robots.vx, .vy     n-1     other robot's velocity / v_max                   [-2, 2]
+robots.cos, .sin   n-1     other robot's heading                            [-1, 1]
+robots.at_goal     n-1     1 if that robot is at its goal                   {0, 1}
+humans.has         m       1 if the robot has any information on human h    {0, 1}
+humans.fresh       m       1 if it holds a fresh own observation of h       {0, 1}
+humans.dx, .dy     m       belief mean position minus own, / L (0 if !has)  [-2, 2]
+humans.vx, .vy     m       belief mean velocity / v_h (0 if !has)           [-2, 2]
+humans.log_sp      m       ln(σ_pos / 1 m) / 5, σ_pos = worst-axis std      [-2, 2]
+humans.log_sv      m       ln(σ_vel / 1 m/s) / 5                            [-2, 2]
+humans.age         m       min(age, 10 s) / 10 s (1 if no information)     [0, 1]
+slot_cost          (n-1)m  β_ab / β_max of slot r·m + h (receiver b = r-th) [0, 1]
+action_mask        (n-1)m  (flat mode only) 1 where the slot may be sent   {0, 1}
+=================  ======  ============================================================
+
+Every value is clipped to the range in the last column, so there is never a NaN or inf.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from iknap_env.comm.uplink import Uplink
+from iknap_env.config import EnvConfig
+
+__all__ = [
+    "ObsScales",
+    "SELF_FIELDS",
+    "ROBOT_FIELDS",
+    "HUMAN_FIELDS",
+    "STATE_ROBOT_FIELDS",
+    "STATE_HUMAN_FIELDS",
+    "observation_layout",
+    "observation_bounds",
+    "observation_size",
+    "state_layout",
+    "state_size",
+    "receivers_of",
+    "build_observations",
+    "build_action_masks",
+    "build_state",
+]
+
+AGE_MAX_S = 10.0  # [s] belief ages are clipped to this
+LOG_SCALE = 5.0  # ln σ is divided by this
+
+#: (name, low, high) of the fields of each block.
+SELF_FIELDS: tuple[tuple[str, float, float], ...] = (
+    ("x", 0.0, 1.0), ("y", 0.0, 1.0), ("cos", -1.0, 1.0), ("sin", -1.0, 1.0),
+    ("speed", -2.0, 2.0), ("goal_dx", -1.0, 1.0), ("goal_dy", -1.0, 1.0),
+    ("progress", 0.0, 1.0), ("at_goal", 0.0, 1.0), ("time", 0.0, 1.0),
+)
+ROBOT_FIELDS: tuple[tuple[str, float, float], ...] = (
+    ("dx", -1.0, 1.0), ("dy", -1.0, 1.0), ("vx", -2.0, 2.0), ("vy", -2.0, 2.0),
+    ("cos", -1.0, 1.0), ("sin", -1.0, 1.0), ("at_goal", 0.0, 1.0),
+)
+HUMAN_FIELDS: tuple[tuple[str, float, float], ...] = (
+    ("has", 0.0, 1.0), ("fresh", 0.0, 1.0), ("dx", -2.0, 2.0), ("dy", -2.0, 2.0),
+    ("vx", -2.0, 2.0), ("vy", -2.0, 2.0), ("log_sp", -2.0, 2.0), ("log_sv", -2.0, 2.0),
+    ("age", 0.0, 1.0),
+)
+#: Global state: robots and humans field-major, then time.
+STATE_ROBOT_FIELDS: tuple[tuple[str, float, float], ...] = (
+    ("x", 0.0, 1.0), ("y", 0.0, 1.0), ("cos", -1.0, 1.0), ("sin", -1.0, 1.0),
+    ("speed", -2.0, 2.0), ("goal_x", 0.0, 1.0), ("goal_y", 0.0, 1.0), ("progress", 0.0, 1.0),
+    ("at_goal", 0.0, 1.0),
+)
+STATE_HUMAN_FIELDS: tuple[tuple[str, float, float], ...] = (
+    ("x", 0.0, 1.0), ("y", 0.0, 1.0), ("vx", -2.0, 2.0), ("vy", -2.0, 2.0),
+)
+
+
+@dataclass(frozen=True)
+class ObsScales:
+    """Normalisation constants of the observation (from the config and the layout size)."""
+
+    width: float  # [m]
+    height: float  # [m]
+    v_max: float  # [m/s] robot cruise speed
+    human_speed: float  # [m/s] humans' maximum speed
+    cost_max: float  # largest possible pairwise message cost β
+    max_time_s: float  # [s]
+
+    @property
+    def length(self) -> float:
+        """[m] the position scale L = max(width, height)."""
+        return max(self.width, self.height)
+
+    @classmethod
+    def from_config(cls, config: EnvConfig, width: float, height: float) -> ObsScales:
+        c = config.comm
+        diag = math.hypot(width, height)
+        return cls(width=float(width), height=float(height), v_max=config.robots.v_max,
+                   human_speed=config.humans.max_speed,
+                   cost_max=c.beta_base + c.beta_dist * diag + c.beta_occl,
+                   max_time_s=config.max_time_s)
+
+
+# ---------------------------------------------------------------------------- layouts
+def _fields_layout(n: int, m: int) -> list[tuple[str, int, float, float]]:
+    """(name, size, low, high) of every field of the observation, in order."""
+    out = [(f"self.{f}", 1, lo, hi) for f, lo, hi in SELF_FIELDS]
+    out += [(f"robots.{f}", n - 1, lo, hi) for f, lo, hi in ROBOT_FIELDS]
+    out += [(f"humans.{f}", m, lo, hi) for f, lo, hi in HUMAN_FIELDS]
+    out.append(("slot_cost", (n - 1) * m, 0.0, 1.0))
+    return out
+
+
+def _spans(fields: list[tuple[str, int, float, float]]) -> list[tuple[str, int, int]]:
+    spans, start = [], 0
+    for name, size, _lo, _hi in fields:
+        spans.append((name, start, start + size))
+        start += size
+    return spans
+
+
+def observation_layout(n: int, m: int, flat: bool = False) -> list[tuple[str, int, int]]:
+    """``(name, start, stop)`` of every field of the observation vector of ``n`` robots and
+    ``m`` humans; with ``flat=True`` the trailing ``action_mask`` of the flat mode is included.
+    Fields of size 0 (e.g. ``robots.*`` when n = 1) have ``start == stop``."""
+    fields = _fields_layout(n, m)
+    if flat:
+        fields.append(("action_mask", (n - 1) * m, 0.0, 1.0))
+    return _spans(fields)
+
+
+def observation_size(n: int, m: int, flat: bool = False) -> int:
+    """Length of the observation vector (``10 + 7(n-1) + 9m + (n-1)m``, plus ``(n-1)m`` flat)."""
+    return observation_layout(n, m, flat)[-1][2]
+
+
+def observation_bounds(n: int, m: int, flat: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Per-element ``(low, high)`` float32 bounds of the observation vector."""
+    fields = _fields_layout(n, m)
+    if flat:
+        fields.append(("action_mask", (n - 1) * m, 0.0, 1.0))
+    low = np.concatenate([np.full(size, lo, np.float32) for _, size, lo, _ in fields])
+    high = np.concatenate([np.full(size, hi, np.float32) for _, size, _, hi in fields])
+    return low, high
+
+
+def _state_fields(n: int, m: int) -> list[tuple[str, int, float, float]]:
+    out = [(f"robots.{f}", n, lo, hi) for f, lo, hi in STATE_ROBOT_FIELDS]
+    out += [(f"humans.{f}", m, lo, hi) for f, lo, hi in STATE_HUMAN_FIELDS]
+    out.append(("time", 1, 0.0, 1.0))
+    return out
+
+
+def state_layout(n: int, m: int) -> list[tuple[str, int, int]]:
+    """``(name, start, stop)`` of the global state vector (``9n + 4m + 1`` float32): every
+    robot's x/W, y/H, cos, sin, speed/v_max, goal x/W, goal y/H, progress, at_goal; every
+    human's *true* x/W, y/H, vx/v_h, vy/v_h; time/max_time_s. Field-major like the observation."""
+    return _spans(_state_fields(n, m))
+
+
+def state_size(n: int, m: int) -> int:
+    return 9 * n + 4 * m + 1
+
+
+def state_bounds(n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    fields = _state_fields(n, m)
+    low = np.concatenate([np.full(size, lo, np.float32) for _, size, lo, _ in fields])
+    high = np.concatenate([np.full(size, hi, np.float32) for _, size, _, hi in fields])
+    return low, high
+
+
+# ---------------------------------------------------------------------------- builders
+def receivers_of(n: int) -> np.ndarray:
+    """int [n, n-1]: row a lists the receivers b != a in increasing order (slot order r)."""
+    idx = np.arange(n)
+    return np.array([idx[idx != a] for a in range(n)], dtype=np.int64).reshape(n, n - 1)
+
+
+def _path_fraction(up: Uplink) -> np.ndarray:
+    n = up.n
+    length = up.path_arc[np.arange(n), np.maximum(up.path_count, 1) - 1]
+    return np.where(length > 1e-9, up.path_progress / np.maximum(length, 1e-9), 1.0)
+
+
+def _pos_sigma(cov: np.ndarray) -> np.ndarray:
+    """sqrt of the largest eigenvalue of the 2x2 position block [m] (worst-axis std)."""
+    a, b, c = cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 1]
+    lam = 0.5 * (a + c) + np.sqrt(0.25 * (a - c) ** 2 + b * b)
+    return np.sqrt(np.maximum(lam, 0.0))
+
+
+def _log_scaled(sigma: np.ndarray) -> np.ndarray:
+    return np.log(np.maximum(sigma, 1e-12)) / LOG_SCALE
+
+
+def build_action_masks(up: Uplink) -> np.ndarray:
+    """int8 [n, (n-1)m]: mask[a, r·m + h] = 1 iff robot a holds a fresh observation of h."""
+    n, m = up.n, up.m
+    return np.repeat(up.fresh[:, None, :], max(n - 1, 0), axis=1).reshape(n, (n - 1) * m).astype(
+        np.int8)
+
+
+def build_observations(up: Uplink, scales: ObsScales) -> np.ndarray:
+    """float32 [n, D]: the observation vector of every agent (layout: module docstring)."""
+    n, m = up.n, up.m
+    L, W, H = scales.length, scales.width, scales.height
+    recv = receivers_of(n)  # [n, n-1]
+    pos, head, vel = up.robot_pos, up.robot_heading, up.robot_vel
+    cos, sin = np.cos(head), np.sin(head)
+    at_goal = up.at_goal.astype(np.float64)
+    speed = (vel[:, 0] * cos + vel[:, 1] * sin) / scales.v_max
+    blocks: list[np.ndarray] = [
+        pos[:, 0:1] / W, pos[:, 1:2] / H, cos[:, None], sin[:, None], speed[:, None],
+        (up.goal[:, 0:1] - pos[:, 0:1]) / L, (up.goal[:, 1:2] - pos[:, 1:2]) / L,
+        _path_fraction(up)[:, None], at_goal[:, None],
+        np.full((n, 1), up.time / scales.max_time_s),
+    ]
+    # other robots, field-major in receiver order
+    blocks += [
+        (pos[recv, 0] - pos[:, None, 0]) / L, (pos[recv, 1] - pos[:, None, 1]) / L,
+        vel[recv, 0] / scales.v_max, vel[recv, 1] / scales.v_max,
+        cos[recv], sin[recv], at_goal[recv],
+    ]
+    # beliefs about humans
+    has = up.belief_has
+    mean = np.where(has[..., None], up.belief_mean, 0.0)
+    cov = up.belief_cov
+    sig_v = np.sqrt(np.maximum(np.maximum(cov[..., 2, 2], cov[..., 3, 3]), 0.0))
+    age = np.where(has, np.minimum(up.belief_age, AGE_MAX_S), AGE_MAX_S) / AGE_MAX_S
+    blocks += [
+        has.astype(np.float64), up.fresh.astype(np.float64),
+        np.where(has, (mean[..., 0] - pos[:, None, 0]) / L, 0.0),
+        np.where(has, (mean[..., 1] - pos[:, None, 1]) / L, 0.0),
+        mean[..., 2] / scales.human_speed, mean[..., 3] / scales.human_speed,
+        _log_scaled(_pos_sigma(cov)), _log_scaled(sig_v), age,
+    ]
+    # cost of every candidate slot r·m + h
+    cost = up.costs[np.arange(n)[:, None], recv] / scales.cost_max  # [n, n-1]
+    blocks.append(np.repeat(cost[:, :, None], m, axis=2).reshape(n, (n - 1) * m))
+    obs = np.concatenate([b.reshape(n, -1) for b in blocks], axis=1)
+    low, high = observation_bounds(n, m)
+    obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
+    return np.clip(obs, low, high).astype(np.float32)
+
+
+def build_state(sim, scales: ObsScales) -> np.ndarray:
+    """float32 [9n + 4m + 1]: the global state (true positions; see :func:`state_layout`).
+
+    ``sim`` is the :class:`~iknap_env.simulation.Simulation` (typed loosely to keep this module
+    free of the simulation import)."""
+    n, m = sim.n, sim.m
+    W, H = scales.width, scales.height
+    pos = sim.world.robot_pos
+    head = sim.pose[:, 2]
+    length = sim.paths.length
+    frac = np.where(length > 1e-9, sim.paths.progress / np.maximum(length, 1e-9), 1.0)
+    hpos, hvel = sim.world.human_pos, sim.world.human_vel
+    parts = [
+        pos[:, 0] / W, pos[:, 1] / H, np.cos(head), np.sin(head), sim.speed / scales.v_max,
+        sim.goal[:, 0] / W, sim.goal[:, 1] / H, frac, sim.at_goal.astype(np.float64),
+        hpos[:, 0] / W, hpos[:, 1] / H, hvel[:, 0] / scales.human_speed,
+        hvel[:, 1] / scales.human_speed, np.array([sim.t / scales.max_time_s]),
+    ]
+    state = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1) for p in parts])
+    low, high = state_bounds(n, m)
+    state = np.nan_to_num(state, nan=0.0, posinf=0.0, neginf=0.0)
+    return np.clip(state, low, high).astype(np.float32)

@@ -1,0 +1,299 @@
+"""pygame-ce renderer of the warehouse (imported lazily; never used to build observations).
+
+Draws shelves (brown), interior walls (grey), the perimeter (black), every robot (disc, heading,
+planned path, goal cross), humans (red discs), lines of sight (thin lines robot -> human it
+sees), the messages delivered in the latest cycle as arcs sender -> receiver, and the 2-sigma
+position ellipses of the beliefs of one robot (``belief_robot=i``), of all robots
+(``"all"``) or none (``None``).
+
+``rgb_array`` frames are drawn on an off-screen surface, so no display (and no
+``SDL_VIDEODRIVER``) is needed for them; ``human`` mode opens a window.
+
+Helpers: :func:`record_episode` runs one episode with a policy and returns its frames;
+:func:`save_episode_gif` writes frames (or a freshly recorded episode) to a GIF with imageio.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from iknap_env.config import EnvConfig
+
+if TYPE_CHECKING:  # pragma: no cover
+    from iknap_env.simulation import Simulation
+
+__all__ = ["Renderer", "record_episode", "save_episode_gif"]
+
+BACKGROUND = (245, 245, 240)
+BOX_COLORS = {0: (160, 120, 80), 1: (110, 110, 110), 2: (30, 30, 30)}
+HUMAN_COLOR = (220, 40, 40)
+MESSAGE_COLOR = (0, 170, 90)
+ROBOT_COLORS = [
+    (31, 119, 180), (255, 127, 14), (44, 160, 44), (148, 103, 189), (140, 86, 75),
+    (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207), (57, 59, 121),
+]
+
+
+def _robot_color(i: int) -> tuple[int, int, int]:
+    return ROBOT_COLORS[i % len(ROBOT_COLORS)]
+
+
+def _light(c: tuple[int, int, int], f: float = 0.6) -> tuple[int, int, int]:
+    return tuple(int(v + (255 - v) * f) for v in c)  # type: ignore[return-value]
+
+
+class Renderer:
+    """Draws a :class:`~iknap_env.simulation.Simulation` with pygame.
+
+    Parameters
+    ----------
+    config: the env config (radii, sizes).
+    scale: pixels per metre.
+    belief_robot: whose belief ellipses to draw: a robot index, ``"all"`` or ``None``.
+    sight_lines: draw the lines of sight.
+    """
+
+    def __init__(self, config: EnvConfig, scale: float = 20.0,
+                 belief_robot: int | str | None = "all", sight_lines: bool = True):
+        if not (isinstance(scale, int | float) and math.isfinite(scale) and scale > 0):
+            raise ValueError(f"scale = {scale!r} is not allowed; allowed: a number > 0 "
+                             f"[px/m]")
+        if not (belief_robot is None or belief_robot == "all"
+                or (isinstance(belief_robot, int) and 0 <= belief_robot < config.n_robots)):
+            raise ValueError(f"belief_robot = {belief_robot!r} is not allowed; allowed: None, "
+                             f"'all' or a robot index in [0, {config.n_robots - 1}]")
+        self.config = config
+        self.scale = float(scale)
+        self.belief_robot = belief_robot
+        self.sight_lines = sight_lines
+        self._window: Any = None
+        self._clock: Any = None
+        self._font: Any = None
+
+    # -- geometry
+    def _size(self, sim: Simulation) -> tuple[int, int]:
+        layout = sim.layout
+        assert layout is not None
+        w = int(math.ceil(layout.width * self.scale))
+        h = int(math.ceil(layout.height * self.scale))
+        return w + (w % 2), h + (h % 2)  # even sizes suit video encoders
+
+    def _px(self, sim: Simulation, p: np.ndarray) -> tuple[int, int]:
+        """World point [m] (y up) -> screen pixel (y down)."""
+        h = self._size(sim)[1]
+        return int(round(p[0] * self.scale)), int(round(h - p[1] * self.scale))
+
+    # -- drawing
+    def draw(self, sim: Simulation, delivered: bool = True) -> Any:
+        """A pygame Surface with the current state of ``sim``; ``delivered``: whether the latest
+        cycle delivered messages (``sim.last_delivered`` is drawn only then)."""
+        import pygame
+
+        layout = sim.layout
+        if layout is None:
+            raise RuntimeError("the simulation has not been reset; nothing to draw")
+        surf = pygame.Surface(self._size(sim))
+        surf.fill(BACKGROUND)
+        s = self.scale
+        h_px = self._size(sim)[1]
+        for box, kind in zip(layout.boxes, layout.kinds, strict=True):
+            x0, y0, x1, y1 = (float(v) for v in box)
+            rect = pygame.Rect(int(round(x0 * s)), int(round(h_px - y1 * s)),
+                               max(1, int(round((x1 - x0) * s))), max(1, int(round((y1 - y0) * s))))
+            pygame.draw.rect(surf, BOX_COLORS.get(int(kind), BOX_COLORS[1]), rect)
+        n, m = sim.n, sim.m
+        rpos, hpos = sim.world.robot_pos, sim.world.human_pos
+        # paths and goals
+        for i in range(n):
+            col = _light(_robot_color(i), 0.5)
+            k = int(sim.paths.count[i])
+            pts = [self._px(sim, p) for p in sim.paths.points[i, :k]]
+            if len(pts) >= 2:
+                pygame.draw.lines(surf, col, False, pts, 1)
+            gx, gy = self._px(sim, sim.goal[i])
+            r = max(3, int(0.3 * s))
+            pygame.draw.line(surf, _robot_color(i), (gx - r, gy - r), (gx + r, gy + r), 2)
+            pygame.draw.line(surf, _robot_color(i), (gx - r, gy + r), (gx + r, gy - r), 2)
+        # lines of sight
+        if self.sight_lines and m:
+            for i, j in zip(*np.nonzero(sim.visible), strict=True):
+                pygame.draw.line(surf, _light(_robot_color(int(i)), 0.75),
+                                 self._px(sim, rpos[i]), self._px(sim, hpos[j]), 1)
+        # belief ellipses (2 sigma)
+        if self.belief_robot is not None and m:
+            who = range(n) if self.belief_robot == "all" else [int(self.belief_robot)]
+            for i in who:
+                for j in np.nonzero(sim.beliefs.has[i])[0]:
+                    self._ellipse(surf, sim, sim.beliefs.mean[i, j, 0:2],
+                                  sim.beliefs.cov[i, j, 0:2, 0:2], _light(_robot_color(i), 0.3))
+        # humans
+        hr = max(2, int(round(self.config.humans.radius * s)))
+        for j in range(m):
+            pygame.draw.circle(surf, HUMAN_COLOR, self._px(sim, hpos[j]), hr)
+        # robots
+        rr = max(2, int(round(self.config.robots.radius * s)))
+        for i in range(n):
+            c = self._px(sim, rpos[i])
+            pygame.draw.circle(surf, _robot_color(i), c, rr)
+            if sim.at_goal[i]:
+                pygame.draw.circle(surf, (0, 0, 0), c, rr, 2)
+            th = float(sim.pose[i, 2])
+            tip = rpos[i] + 1.6 * self.config.robots.radius * np.array([math.cos(th), math.sin(th)])
+            pygame.draw.line(surf, (0, 0, 0), c, self._px(sim, tip), 2)
+        # messages delivered in the latest cycle: arcs sender -> receiver
+        if delivered:
+            senders, receivers, _subjects = sim.last_delivered
+            for a, b in {(int(a), int(b)) for a, b in zip(senders, receivers, strict=True)}:
+                self._arc(surf, sim, rpos[a], rpos[b])
+        self._caption(surf, sim)
+        return surf
+
+    def _ellipse(self, surf: Any, sim: Simulation, mean: np.ndarray, cov: np.ndarray,
+                 color: tuple[int, int, int]) -> None:
+        import pygame
+
+        if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))):
+            return
+        vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
+        radii = 2.0 * np.sqrt(np.maximum(vals, 0.0))
+        if radii.max() > 2 * max(self.config.world.width, self.config.world.height):
+            return  # a broad prior covers the whole map: not worth drawing
+        t = np.linspace(0.0, 2 * math.pi, 32, endpoint=False)
+        pts = mean[None, :] + (vecs @ (radii[:, None] * np.stack([np.cos(t), np.sin(t)]))).T
+        pix = [self._px(sim, p) for p in pts]
+        if len(set(pix)) >= 3:
+            pygame.draw.polygon(surf, color, pix, 1)
+
+    def _arc(self, surf: Any, sim: Simulation, p0: np.ndarray, p1: np.ndarray) -> None:
+        """A quadratic Bezier arc from p0 to p1, bent to the left, with a dot at the receiver."""
+        import pygame
+
+        d = p1 - p0
+        ctrl = 0.5 * (p0 + p1) + 0.25 * np.array([-d[1], d[0]])
+        t = np.linspace(0.0, 1.0, 16)[:, None]
+        curve = (1 - t) ** 2 * p0 + 2 * (1 - t) * t * ctrl + t ** 2 * p1
+        pygame.draw.lines(surf, MESSAGE_COLOR, False, [self._px(sim, p) for p in curve], 2)
+        pygame.draw.circle(surf, MESSAGE_COLOR, self._px(sim, p1), 3)
+
+    def _caption(self, surf: Any, sim: Simulation) -> None:
+        import pygame
+
+        try:
+            if self._font is None:
+                pygame.font.init()
+                self._font = pygame.font.Font(None, 18)
+            text = f"t = {sim.t:6.1f} s   at goal {int(sim.at_goal.sum())}/{sim.n}"
+            surf.blit(self._font.render(text, True, (0, 0, 0)), (6, 4))
+        except (pygame.error, FileNotFoundError, OSError):  # no font available: skip the text
+            self._font = None
+
+    # -- outputs
+    def rgb_array(self, sim: Simulation, delivered: bool = True) -> np.ndarray:
+        """H x W x 3 uint8 frame (no display needed)."""
+        import pygame
+
+        surf = self.draw(sim, delivered)
+        return np.ascontiguousarray(pygame.surfarray.array3d(surf).transpose(1, 0, 2),
+                                    dtype=np.uint8)
+
+    def show(self, sim: Simulation, delivered: bool = True, fps: float | None = None) -> None:
+        """Draw to a window (opened on first use), at most ``fps`` frames per second."""
+        import pygame
+
+        surf = self.draw(sim, delivered)
+        if self._window is None:
+            pygame.display.init()
+            self._window = pygame.display.set_mode(surf.get_size())
+            pygame.display.set_caption("iknap_warehouse_v0")
+            self._clock = pygame.time.Clock()
+        pygame.event.pump()
+        self._window.blit(surf, (0, 0))
+        pygame.display.flip()
+        if fps:
+            self._clock.tick(fps)
+
+    def close(self) -> None:
+        if self._window is not None:
+            import pygame
+
+            pygame.display.quit()
+            self._window = None
+            self._clock = None
+
+
+# ---------------------------------------------------------------------------- episode helpers
+Policy = Callable[[dict[str, Any], Any], dict[str, Any]]
+
+
+def _as_policy(policy: Any) -> Policy:
+    """A callable ``(observations, env) -> actions``; a Selector (``.select(uplink)``) is
+    adapted through ``requests_to_actions``; ``None`` sends nothing."""
+    from iknap_env.env import requests_to_actions
+
+    if policy is None:
+        return lambda obs, env: {}
+    if hasattr(policy, "select"):
+        return lambda obs, env: requests_to_actions(policy.select(env.unwrapped.uplink()),
+                                                    env.unwrapped.possible_agents)
+    if callable(policy):
+        return policy
+    raise ValueError(f"policy = {policy!r} is not allowed; allowed: None, a callable "
+                     f"(observations, env) -> actions, or a selector with .select(uplink)")
+
+
+def record_episode(env: Any, policy: Any = None, seed: int | None = None,
+                   max_steps: int | None = None, renderer: Renderer | None = None,
+                   ) -> list[np.ndarray]:
+    """Run one episode of the ParallelEnv ``env`` and return its frames (H x W x 3 uint8).
+
+    ``policy``: ``None`` (no messages), a callable ``(observations, env) -> actions dict`` or a
+    selector with ``reset(seed)`` / ``select(uplink) -> bool[n, n, m]``. Frames are drawn by
+    ``renderer`` (default: a new :class:`Renderer`), whatever the env's render mode.
+    ``max_steps`` caps the number of cycles.
+    """
+    base = env.unwrapped
+    act = _as_policy(policy)
+    if hasattr(policy, "reset") and hasattr(policy, "select"):
+        policy.reset(seed)
+    rend = renderer or Renderer(base.config)
+    obs, _ = env.reset(seed=seed)
+    frames = [rend.rgb_array(base.sim, delivered=False)]
+    steps = 0
+    while env.agents and (max_steps is None or steps < max_steps):
+        obs, *_ = env.step(act(obs, env))
+        steps += 1
+        last = base.last_cycle
+        frames.append(rend.rgb_array(base.sim, delivered=bool(last and last["delivered"])))
+    return frames
+
+
+def save_episode_gif(env_or_frames: Any, path: str | os.PathLike[str], fps: float | None = None,
+                     policy: Any = None, seed: int | None = None,
+                     max_steps: int | None = None) -> str:
+    """Write a GIF of an episode to ``path`` and return the path.
+
+    ``env_or_frames``: a sequence of H x W x 3 uint8 frames, or an env (an episode is recorded
+    with :func:`record_episode` and ``policy``, ``seed``, ``max_steps``). ``fps`` defaults to
+    the env's ``comm_hz`` (real time), else 5.
+    """
+    import imageio.v2 as imageio
+
+    if isinstance(env_or_frames, Sequence | np.ndarray):
+        frames = list(env_or_frames)
+        default_fps = 5.0
+    else:
+        frames = record_episode(env_or_frames, policy=policy, seed=seed, max_steps=max_steps)
+        default_fps = float(env_or_frames.unwrapped.config.comm.comm_hz)
+    if not frames:
+        raise ValueError("no frames to write; allowed: a non-empty sequence of H x W x 3 frames")
+    fps = default_fps if fps is None else fps
+    if not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps = {fps!r} is not allowed; allowed: a number > 0 [frames/s]")
+    arr = [np.asarray(f, dtype=np.uint8) for f in frames]
+    imageio.mimsave(os.fspath(path), arr, duration=1000.0 / fps, loop=0)
+    return os.fspath(path)

@@ -1,0 +1,80 @@
+"""Rendering: rgb_array frames, the AEC render test, human mode headless, GIF helper."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pygame")
+
+from pettingzoo.test import render_test  # noqa: E402
+
+import iknap_env  # noqa: E402
+from iknap_env.render import Renderer, record_episode, save_episode_gif  # noqa: E402
+
+SMALL = dict(n_robots=3, n_humans=4, max_time_s=20.0)
+
+
+def test_rgb_array_shape_dtype_and_changes() -> None:
+    env = iknap_env.parallel_env(render_mode="rgb_array", **SMALL)
+    env.reset(seed=0)
+    f0 = env.render()
+    assert isinstance(f0, np.ndarray) and f0.dtype == np.uint8
+    assert f0.shape == (400, 600, 3)  # 30 m x 20 m at 20 px/m
+    for _ in range(5):
+        env.step({a: np.ones(env.n_slots, np.int8) for a in env.agents})
+    f1 = env.render()
+    assert f1.shape == f0.shape
+    assert np.count_nonzero(np.any(f1 != f0, axis=2)) > 50
+    assert len(np.unique(f1.reshape(-1, 3), axis=0)) > 5  # not a blank canvas
+    env.close()
+
+
+def test_render_without_mode_returns_none() -> None:
+    env = iknap_env.parallel_env(**SMALL)
+    env.reset(seed=0)
+    assert env.render() is None
+
+
+def test_pettingzoo_render_test_aec(monkeypatch) -> None:
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # the test also opens "human" mode
+    render_test(lambda render_mode=None: iknap_env.env(render_mode=render_mode, **SMALL))
+
+
+def test_messages_and_beliefs_are_drawn() -> None:
+    env = iknap_env.parallel_env(bandwidth=float("inf"), **SMALL)
+    env.reset(seed=1)
+    sim = env.unwrapped.sim
+    while env.agents and not (env.unwrapped.last_cycle or {}).get("delivered"):
+        env.step({a: np.ones(env.n_slots, np.int8) for a in env.agents})
+    rend = Renderer(env.unwrapped.config, belief_robot=None, sight_lines=False)
+    plain = rend.rgb_array(sim, delivered=False)
+    arcs = rend.rgb_array(sim, delivered=True)
+    assert not np.array_equal(plain, arcs)
+    ell = Renderer(env.unwrapped.config, belief_robot="all", sight_lines=False)
+    assert not np.array_equal(plain, ell.rgb_array(sim, delivered=False))
+
+
+def test_gif_from_frames_and_from_env(tmp_path) -> None:
+    import imageio.v2 as imageio
+
+    env = iknap_env.parallel_env(**SMALL)
+    frames = record_episode(env, policy=None, seed=0, max_steps=6)
+    assert len(frames) == 7 and frames[0].shape == (400, 600, 3)
+    path = save_episode_gif(frames, tmp_path / "ep.gif", fps=5)
+    back = imageio.mimread(path)
+    assert len(back) >= 2 and back[0].shape[:2] == (400, 600)
+
+    class AllFresh:  # a selector: every fresh observation to everyone
+        def reset(self, seed=None) -> None:
+            self.calls = 0
+
+        def select(self, uplink):
+            self.calls += 1
+            return np.broadcast_to(uplink.fresh[:, None, :], (uplink.n, uplink.n, uplink.m))
+
+    sel = AllFresh()
+    path2 = save_episode_gif(env, tmp_path / "sel.gif", policy=sel, seed=1, max_steps=4)
+    assert sel.calls == 4 and len(imageio.mimread(path2)) >= 2
+    with pytest.raises(ValueError, match="fps"):
+        save_episode_gif(frames, tmp_path / "bad.gif", fps=0)
