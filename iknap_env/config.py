@@ -105,16 +105,18 @@ class HumanConfig:
     max_speed: float = 2.0  # [m/s] (paper)
     max_accel: float = 5.0  # [m/s^2] (paper)
     max_omega_deg: float = 360.0  # [deg/s] (paper)
-    dwell_min_s: float = 2.0  # [s] dwell at a station, uniform in [min, max]
-    dwell_max_s: float = 8.0  # [s]
+    dwell_min_s: float = 5.0  # [s] dwell (picking) at a station, uniform in [min, max]
+    dwell_max_s: float = 15.0  # [s]
     n_stations: int = 16  # pick stations along aisles
+    picking_radius: float = 0.6  # [m] footprint of a picking worker with its cart (blocks aisles)
     yield_to_robots: bool = False  # humans treat robots as obstacles in ORCA (paper: no)
     crowd_hz: float = 20.0  # [Hz] crowd (FSM + ORCA) update rate
 
     def validate(self) -> None:
         _check("n_humans", self.n_humans, isinstance(self.n_humans, int) and self.n_humans >= 0,
                "an integer >= 0")
-        for name in ("radius", "pref_speed", "max_speed", "max_accel", "max_omega_deg", "crowd_hz"):
+        for name in ("radius", "pref_speed", "max_speed", "max_accel", "max_omega_deg", "crowd_hz",
+                     "picking_radius"):
             v = getattr(self, name)
             _check(f"humans.{name}", v, _finite(v) and v > 0, "a finite number > 0")
         _check("humans.dwell_min_s", self.dwell_min_s, _finite(self.dwell_min_s)
@@ -132,6 +134,7 @@ class SensorConfig:
     perceived_factor: float = 1.0  # robot's self-assigned σ = factor · true σ
     max_range: float = math.inf  # [m]
     sensor_hz: float = 10.0  # [Hz] perception rate
+    confirm_s: float = 0.3  # [s] a new track is acted on after this long (tracker confirmation)
 
     def validate(self) -> None:
         _check("sensors.sigma0", self.sigma0, _finite(self.sigma0) and self.sigma0 > 0,
@@ -140,6 +143,8 @@ class SensorConfig:
                and self.noise_alpha >= 0, "a finite number >= 0")
         _check("sensors.noise_model", self.noise_model, self.noise_model in ("quadratic", "paper"),
                "'quadratic' or 'paper'")
+        _check("sensors.confirm_s", self.confirm_s, _finite(self.confirm_s)
+               and self.confirm_s >= 0, "a finite number >= 0")
         for name in ("vel_sigma_ratio", "perceived_factor", "sensor_hz"):
             v = getattr(self, name)
             _check(f"sensors.{name}", v, _finite(v) and v > 0, "a finite number > 0")
@@ -172,6 +177,9 @@ class NavConfig:
     reach_speed: float = 1.5  # [m/s] walking speed bounding where a lost worker can be
     corner_risk: float = 0.05  # believed chance of a hidden worker at a blind spot that slows
     watchdog_s: float = 6.0  # [s] robot-robot yield longer than this -> pass through
+    replan_s: float = 0.5  # [s] how often robots check their route against believed blockers
+    blocker_memory_s: float = 10.0  # [s] a picking worker is believed there this long unseen
+    wait_estimate_s: float = 6.0  # [s] expected wait behind a picker; longer detours are refused
     oracle: bool = False  # analysis only: every robot believes the true human states (bound)
 
     def validate(self) -> None:
@@ -179,7 +187,8 @@ class NavConfig:
                "0 < horizon_s <= 30")
         for name in ("k_sigma", "safety_margin", "conflict_sigma_cap", "track_timeout_s",
                      "corner_speed", "corner_lookahead", "corner_probe", "reach_speed",
-                     "corner_risk", "watchdog_s"):
+                     "corner_risk", "watchdog_s", "replan_s", "blocker_memory_s",
+                     "wait_estimate_s"):
             v = getattr(self, name)
             _check(f"nav.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")
 

@@ -35,6 +35,7 @@ from iknap_env.nav.avoidance import (
     AvoidanceParams,
     speed_caps,
 )
+from iknap_env.nav.planner import believed_blockers, blockers_on_path, plan_around
 from iknap_env.perception.belief import Beliefs
 from iknap_env.perception.sensors import SensorParams, mutual_occlusion, observe
 from iknap_env.sim.crowd import Crowd, CrowdParams
@@ -69,6 +70,7 @@ class EpisodeStats:
     rmse_sq: float = 0.0
     rmse_count: int = 0
     watchdog: int = 0
+    replans: int = 0
 
     def __post_init__(self) -> None:
         self.arrival = np.full(self.n, np.nan)
@@ -89,7 +91,8 @@ class Simulation:
         self.avoid = AvoidanceParams(
             v_max=c.robots.v_max, decel=c.robots.decel_max,
             emergency_decel=c.robots.emergency_decel, robot_radius=c.robots.radius,
-            human_radius=c.humans.radius, horizon_s=c.nav.horizon_s, k_sigma=c.nav.k_sigma,
+            human_radius=c.humans.radius,
+            picking_extra=max(c.humans.picking_radius - c.humans.radius, 0.0), horizon_s=c.nav.horizon_s, k_sigma=c.nav.k_sigma,
             safety_margin=c.nav.safety_margin, conflict_sigma_cap=c.nav.conflict_sigma_cap,
             track_timeout_s=c.nav.track_timeout_s, corner_speed=c.nav.corner_speed,
             corner_lookahead=c.nav.corner_lookahead, corner_probe=c.nav.corner_probe,
@@ -107,6 +110,7 @@ class Simulation:
         self.every_control = max(1, round(1.0 / (c.robots.control_hz * dt)))
         self.every_crowd = max(1, round(1.0 / (c.humans.crowd_hz * dt)))
         self.every_sense = max(1, round(1.0 / (c.sensors.sensor_hz * dt)))
+        self.every_replan = max(1, round(c.nav.replan_s / dt))
         self.layout: Layout | None = None
 
     # ------------------------------------------------------------------ reset
@@ -142,6 +146,7 @@ class Simulation:
         self.recover_until = np.zeros(self.n)
         self.protect_until = np.zeros(self.n)
         self.yield_since = np.full(self.n, np.nan)
+        self._route_key: list[frozenset[int]] = [frozenset() for _ in range(self.n)]
         self.ghost_until = np.zeros(self.n)
         self.cap = np.full(self.n, c.robots.v_max)
         self.cause = np.zeros(self.n, dtype=np.int64)
@@ -150,6 +155,7 @@ class Simulation:
                                prior_pos_sigma=c.belief.prior_pos_sigma,
                                prior_vel_sigma=c.belief.prior_vel_sigma)
         self.belief_time = 0.0
+        self.track_since = np.full((self.n, self.m), np.inf)
         self.visible = np.zeros((self.n, self.m), dtype=bool)
         self.last_obs_mean = np.zeros((self.n, self.m, 4))
         self.last_obs_sigma = np.zeros((self.n, self.m, 2))
@@ -250,14 +256,26 @@ class Simulation:
             "admitted_mask": adm.admitted,
         }
 
+    def _mark_tracks(self, updated: np.ndarray, stale_before: np.ndarray) -> None:
+        """A belief updated after being absent or stale starts a new track (confirmation)."""
+        self.track_since[updated & stale_before] = self.t
+
+    def _stale(self) -> np.ndarray:
+        b = self.beliefs
+        return ~b.has | (self.t - b.t_update > self.cfg.nav.track_timeout_s)
+
     def _deliver(self) -> int:
         msg = self.channel.pop_due(self.t)
         if msg is None:
             return 0
         # propagate to the belief time (observations are never newer than it)
         t_obs = np.minimum(msg.obs_time, self.belief_time)
+        stale = self._stale()
         self.beliefs.fuse_delayed(msg.receivers, msg.subjects, msg.obs_mean, msg.obs_sigma,
                                   t_obs, self.belief_time)
+        got = np.zeros((self.n, self.m), dtype=bool)
+        got[msg.receivers, msg.subjects] = True
+        self._mark_tracks(got, stale)
         self.stats.delivered += int(msg.senders.size)
         self.last_delivered = (msg.senders, msg.receivers, msg.subjects)
         return int(msg.senders.size)
@@ -274,14 +292,18 @@ class Simulation:
         sig_p = b.pos_sigma()
         sig_v = np.sqrt(np.maximum(b.cov[..., 2, 2], b.cov[..., 3, 3]))
         age = np.where(b.has, self.t - b.t_update, np.inf)
+        # a track is acted on once confirmed (tracked for confirm_s); shared tracks arrive early
+        has = b.has & (self.t - self.track_since >= c.sensors.confirm_s - 1e-9)
         active = ~self.at_goal
+        if self.k % self.every_replan == 0:
+            self._replan(mean, sig_p, age)
         ignore = self.ghost_until > self.t
         layout = self.layout
         assert layout is not None
         rvel = self.world.vel[: self.n]
         cap, cause, robot_cap = speed_caps(
             self.avoid, self.pose, self.speed, active, self.paths.points, self.paths.arc,
-            self.paths.count, self.paths.progress, mean, sig_p, sig_v, b.has, age, self.visible,
+            self.paths.count, self.paths.progress, mean, sig_p, sig_v, has, age, self.visible,
             rvel, ignore, layout.boxes, layout._coarse_free, COARSE, layout._geo,
             layout._geo_done)
         # watchdog: yielding to robots for too long -> pass through them for 3 s
@@ -349,6 +371,37 @@ class Simulation:
             self.stats.arrival[arrived] = self.t
             self.speed[arrived] = 0.0
 
+    def _replan(self, mean: np.ndarray, sig_p: np.ndarray, age: np.ndarray) -> None:
+        """Route choice from beliefs: replan around believed picking workers on the route when
+        the detour costs less than the expected wait (``nav.wait_estimate_s``)."""
+        c = self.cfg
+        blockers = believed_blockers(mean, sig_p, self.beliefs.has, age, 0.3, 0.75,
+                                     c.nav.blocker_memory_s)
+        reach = c.humans.picking_radius + c.robots.radius
+        for i in range(self.n):
+            if self.at_goal[i] or not blockers[i].any():
+                self._route_key[i] = frozenset()
+                continue
+            idx = np.nonzero(blockers[i])[0]
+            xy = mean[i, idx, 0:2]
+            on = blockers_on_path(self.paths.points[i], int(self.paths.count[i]),
+                                  self.world.robot_pos[i], self.paths.next_waypoint(i), xy, reach)
+            key = frozenset(idx[on].tolist())
+            if not key or key == self._route_key[i]:
+                self._route_key[i] = key
+                continue
+            self._route_key[i] = key
+            assert self.layout is not None
+            new = plan_around(self.layout, self.world.robot_pos[i].copy(), self.goal[i],
+                              c.robots.radius + 0.1, xy, reach + 0.1)
+            if new is None:
+                continue
+            new_len = float(np.hypot(*np.diff(new, axis=0).T).sum())
+            remaining = float(self.paths.length[i] - self.paths.progress[i])
+            if (new_len - remaining) / c.robots.v_max <= c.nav.wait_estimate_s:
+                self.paths.set(i, new)
+                self.stats.replans += 1
+
     def _crowd(self) -> None:
         c = self.cfg
         dt = c.world.dt * self.every_crowd
@@ -394,13 +447,16 @@ class Simulation:
             stale = ~self.beliefs.has | (self.t - self.beliefs.t_update > 1.0)
             new = vis & ~self.visible & stale & (d < 2.5) & (self.speed > 0.3)[:, None]
             self.stats.surprises += int(np.count_nonzero(new))
+        stale = self._stale()
         self.beliefs.update(obs.mean, np.where(vis[..., None], obs.sigma, 1.0), vis, self.t)
+        self._mark_tracks(vis, stale)
         if self.cfg.nav.oracle:  # analysis bound: perfect, complete knowledge (never default)
             self.beliefs.mean[..., 0:2] = w.human_pos[None, :, :]
             self.beliefs.mean[..., 2:4] = w.human_vel[None, :, :]
             self.beliefs.cov[...] = np.diag([1e-4, 1e-4, 1e-4, 1e-4])
             self.beliefs.has[...] = True
             self.beliefs.t_update[...] = self.t
+            self.track_since[...] = -np.inf
         self.visible = vis
         self.last_obs_mean[vis] = obs.mean[vis]
         self.last_obs_sigma[vis] = obs.sigma[vis]
@@ -465,6 +521,7 @@ class Simulation:
             "hard_stops": s.hard_stops,
             "surprises": s.surprises,
             "watchdog_releases": s.watchdog,
+            "replans": s.replans,
             "messages_requested": s.requested,
             "messages_masked": s.masked,
             "messages_delivered": s.delivered,

@@ -1,1 +1,123 @@
-"""Communication selectors for iknap-env."""
+"""Communication selectors for iknap-env.
+
+``policies.make(name, **kwargs)`` builds a selector by name:
+
+================== ==========================================================================
+``none``            :class:`NoComm` — never sends
+``random_broadcast`` :class:`RandomBroadcast` — each fresh (a, h) to everyone with prob. ``p``
+``random_pairwise`` :class:`RandomPairwise` — each candidate (a, b, h) with prob. ``p``
+``ocbc``            :class:`OCBC` — broadcasts by forward simulation + bandit (reconstructed)
+``iknap``           :class:`IKnap` — pairwise utility + exact knapsack (the paper's method)
+``unlimited``       :class:`Unlimited` — every fresh observation to everyone (budget ignored)
+================== ==========================================================================
+
+Learned policies (``ppo``, ``ppo_knapsack``) register themselves with :func:`register` from
+``policies.learned``; :func:`make` imports that module on first use of those names.
+A selection is ``bool[n, n, m]``; :func:`to_actions` turns it into the env's actions dict.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+from collections.abc import Callable
+from typing import Any
+
+from policies.base import (
+    AgentPolicy,
+    AgentPolicySelector,
+    MaskedRandomAgentPolicy,
+    Selector,
+    agent_name,
+    from_actions,
+    to_actions,
+)
+from policies.iknap import IKnap
+from policies.ocbc import OCBC
+from policies.scripted import NoComm, RandomBroadcast, RandomPairwise, Unlimited
+
+__all__ = [
+    "AgentPolicy",
+    "AgentPolicySelector",
+    "IKnap",
+    "MaskedRandomAgentPolicy",
+    "NoComm",
+    "OCBC",
+    "RandomBroadcast",
+    "RandomPairwise",
+    "Selector",
+    "Unlimited",
+    "agent_name",
+    "available",
+    "from_actions",
+    "make",
+    "register",
+    "to_actions",
+]
+
+_REGISTRY: dict[str, Callable[..., Any]] = {
+    "none": NoComm,
+    "random_broadcast": RandomBroadcast,
+    "random_pairwise": RandomPairwise,
+    "ocbc": OCBC,
+    "iknap": IKnap,
+    "unlimited": Unlimited,
+}
+
+#: names whose factories live in a module that registers them on import
+_LAZY: dict[str, str] = {"ppo": "policies.learned", "ppo_knapsack": "policies.learned"}
+
+
+def register(name: str, factory: Callable[..., Any], *, overwrite: bool = False) -> None:
+    """Make ``make(name, **kwargs)`` call ``factory(**kwargs)``.
+
+    Raises ValueError if ``name`` is taken (unless ``overwrite``) or not a non-empty string.
+    """
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"policy name must be a non-empty string, got {name!r}")
+    if not callable(factory):
+        raise ValueError(f"factory for {name!r} must be callable, got {factory!r}")
+    if name in _REGISTRY and not overwrite and _REGISTRY[name] is not factory:
+        raise ValueError(f"policy {name!r} is already registered (pass overwrite=True)")
+    _REGISTRY[name] = factory
+
+
+def available() -> list[str]:
+    """Registered names plus the learned names that load on demand."""
+    return sorted(set(_REGISTRY) | set(_LAZY))
+
+
+def _check_kwargs(name: str, factory: Callable[..., Any], kwargs: dict[str, Any]) -> None:
+    try:
+        sig = inspect.signature(factory)
+    except (TypeError, ValueError):  # builtins without a signature: let the call decide
+        return
+    params = sig.parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return
+    allowed = [k for k, p in params.items()
+               if p.kind in (inspect.Parameter.POSITIONAL_OR_KEYWORD,
+                             inspect.Parameter.KEYWORD_ONLY)]
+    unknown = sorted(set(kwargs) - set(allowed))
+    if unknown:
+        raise ValueError(
+            f"unknown argument(s) {unknown} for policy {name!r}; allowed: {allowed}")
+
+
+def make(name: str, **kwargs: Any) -> Any:
+    """Build the selector registered as ``name`` with ``kwargs``.
+
+    Raises ValueError for an unknown name (listing the allowed ones) or unknown kwargs.
+    """
+    if name not in _REGISTRY and name in _LAZY:
+        try:
+            importlib.import_module(_LAZY[name])
+        except ImportError as exc:
+            raise ValueError(
+                f"policy {name!r} needs the training extras (pip install 'iknap-env[train]'): "
+                f"{exc}") from exc
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown policy {name!r}; allowed: {available()}")
+    factory = _REGISTRY[name]
+    _check_kwargs(name, factory, kwargs)
+    return factory(**kwargs)

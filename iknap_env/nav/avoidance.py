@@ -63,6 +63,7 @@ class AvoidanceParams:
     emergency_decel: float
     robot_radius: float
     human_radius: float
+    picking_extra: float
     horizon_s: float
     k_sigma: float
     safety_margin: float
@@ -77,7 +78,7 @@ class AvoidanceParams:
     corner_step: float = 1.0  # [m] spacing of path samples for blind-spot probes
 
     def as_tuple(self) -> tuple[float, ...]:
-        return (self.v_max, self.decel, self.emergency_decel, self.robot_radius, self.human_radius, self.horizon_s,
+        return (self.v_max, self.decel, self.emergency_decel, self.robot_radius, self.human_radius, self.picking_extra, self.horizon_s,
                 self.k_sigma, self.safety_margin, self.conflict_sigma_cap, self.track_timeout_s,
                 self.corner_speed, self.corner_lookahead, self.corner_probe, self.reach_speed,
                 self.corner_risk, self.dt_pred, self.corner_step)
@@ -148,8 +149,8 @@ def _profile_s(v0: float, v_c: float, accel: float, t: float) -> float:
 def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, path_len: float,
                     x_now: float, y_now: float, v0: float, v_c: float, accel: float,
                     mean: np.ndarray, sig_p: np.ndarray, sig_v: np.ndarray, usable: np.ndarray,
-                    t_block: np.ndarray, n_t: int, dt_pred: float, R0: float, k_sig: float,
-                    behind: float) -> float:
+                    t_block: np.ndarray, n_t: int, dt_pred: float, R0: float,
+                    extra: np.ndarray, k_sig: float, behind: float) -> float:
     """Path distance [m] to the first predicted conflict of the robot driving its path with the
     speed profile v0 -> v_c against the CV predictions of the usable beliefs (``mean`` [m, 4]);
     -1.0 when there is none within the horizon. Interpolated between time steps."""
@@ -174,7 +175,7 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
             hy = mean[j, 1] + mean[j, 3] * t
             sig = min(math.sqrt(sig_p[j] ** 2 + (sig_v[j] * t) ** 2), 1.0)
             dx, dy = hx - rx, hy - ry
-            gap = math.sqrt(dx * dx + dy * dy) - (R0 + k_sig * sig)
+            gap = math.sqrt(dx * dx + dy * dy) - (R0 + extra[j] + k_sig * sig)
             if gap < 0.0:
                 along = dx * tx + dy * ty
                 if k == 0 and along < -0.2:
@@ -208,8 +209,8 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
     driving. ``geo``/``geo_done`` are the layout's lazily filled geodesic-distance rows
     (filled here when a probe needs a row that is not computed yet).
     """
-    (v_max, decel, emergency, r_r, r_h, horizon, k_sig, margin, sig_cap, track_to, v_corner, look,
-     probe, reach, risk_max, dt_pred, c_step) = p
+    (v_max, decel, emergency, r_r, r_h, pick_extra, horizon, k_sig, margin, sig_cap, track_to,
+     v_corner, look, probe, reach, risk_max, dt_pred, c_step) = p
     n = pose.shape[0]
     m = b_mean.shape[1]
     ny, nx = coarse_free.shape
@@ -245,9 +246,12 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
         # 1. tracked workers: speed tuning against constant-velocity predictions
         usable = np.zeros(m, dtype=np.bool_)
         t_block = np.zeros(m)
+        extra = np.zeros(m)
         for j in range(m):
             if b_has[i, j] and b_age[i, j] <= track_to and b_sig_p[i, j] <= sig_cap:
                 usable[j] = True
+                if math.hypot(b_mean[i, j, 2], b_mean[i, j, 3]) < 0.3:
+                    extra[j] = pick_extra  # a worker standing still is picking, with a cart
                 # map-aware CV: a worker cannot walk through shelves; beyond the first
                 # obstacle on its straight line it will have turned (unknown): not predicted
                 t_block[j] = horizon * ray_hit_fraction(
@@ -256,15 +260,15 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
         v0 = speed[i]
         d_max = _first_conflict(points[i], arc[i], count[i], s0, path_len, pose[i, 0],
                                 pose[i, 1], v0, v_max, decel, b_mean[i], b_sig_p[i], b_sig_v[i],
-                                usable, t_block, n_t, dt_pred, R0, k_sig, r_r + r_h)
+                                usable, t_block, n_t, dt_pred, R0, extra, k_sig, r_r + r_h)
         if d_max >= 0.0:
             chosen = -1.0
             for lev in range(n_levels - 1, -1, -1):
                 v_c = v_max * lev / n_levels
                 d_c = _first_conflict(points[i], arc[i], count[i], s0, path_len, pose[i, 0],
                                       pose[i, 1], v0, v_c, decel, b_mean[i], b_sig_p[i],
-                                      b_sig_v[i], usable, t_block, n_t, dt_pred, R0, k_sig,
-                                      r_r + r_h)
+                                      b_sig_v[i], usable, t_block, n_t, dt_pred, R0, extra,
+                                      k_sig, r_r + r_h)
                 if d_c < 0.0:
                     chosen = v_c
                     break

@@ -359,17 +359,14 @@ def generate_layout(cfg: WorldConfig, rng: np.random.Generator) -> Layout:
     for b in _perimeter(W, H):
         boxes.append(b)
         kinds.append(2)
-    # stations: picking points at the shelf faces (a worker picking stands 0.45 m off the
-    # shelf, leaving the aisle centre free for robots), one per aisle and shelf block, sides
-    # alternating
+    # stations: picking points in the middle of each aisle segment; a worker picking there
+    # (with a cart) blocks the aisle for robots while it dwells
     stations = []
     for r in range(n_rows - 1):
-        face_left = x_start + r * period + cfg.shelf_depth
+        xc = x_start + r * period + cfg.shelf_depth + cfg.aisle_width / 2
         for s in range(cfg.n_cross_aisles + 1):
             ya = y0 + s * (seg + cfg.cross_aisle_width)
-            side = (r + s) % 2
-            x = face_left + 0.45 if side == 0 else face_left + cfg.aisle_width - 0.45
-            stations.append((x, ya + seg / 2))
+            stations.append((xc, ya + seg / 2))
     st = np.array(stations, dtype=np.float64)
     layout = Layout(W, H, np.array(boxes, dtype=np.float64), np.array(kinds, dtype=np.int8), st,
                     resolution=cfg.grid_resolution)

@@ -56,6 +56,31 @@ class Paths:
     def length(self) -> np.ndarray:
         return self.arc[np.arange(len(self.count)), self.count - 1]
 
+    def set(self, i: int, path: np.ndarray) -> None:
+        """Replace robot i's path (progress restarts at 0), growing the padding if needed."""
+        k = len(path)
+        if k > self.points.shape[1]:
+            n, w = self.points.shape[0], k
+            pts, arc = np.zeros((n, w, 2)), np.zeros((n, w))
+            pts[:, : self.points.shape[1]] = self.points
+            pts[:, self.points.shape[1]:] = self.points[:, -1:]
+            arc[:, : self.arc.shape[1]] = self.arc
+            arc[:, self.arc.shape[1]:] = self.arc[:, -1:]
+            self.points, self.arc = pts, arc
+        self.points[i, :k] = path
+        self.points[i, k:] = path[-1]
+        seg = np.hypot(*np.diff(path, axis=0).T) if k > 1 else np.zeros(0)
+        self.arc[i, 0] = 0.0
+        self.arc[i, 1:k] = np.cumsum(seg)
+        self.arc[i, k:] = self.arc[i, k - 1]
+        self.count[i] = k
+        self.progress[i] = 0.0
+
+    def next_waypoint(self, i: int) -> int:
+        """Index of the first waypoint ahead of robot i's progress."""
+        k = int(np.searchsorted(self.arc[i, : self.count[i]], self.progress[i], side="right"))
+        return min(k, int(self.count[i]) - 1)
+
 
 @numba.njit(cache=True)
 def point_at(points: np.ndarray, arc: np.ndarray, count: int, s: float) -> tuple[float, float, float, float]:

@@ -315,9 +315,10 @@ def test_fractional_upper_bound_dominates_brute_force() -> None:
         values = rng.integers(-2, 10, n).astype(float)
         costs = rng.integers(0, 10, n).astype(float)
         budget = float(rng.integers(0, 30))
-        assert fractional_upper_bound(values, costs, budget) >= brute_force_float(
-            values, costs, budget
-        ) - 1e-9
+        assert (
+            fractional_upper_bound(values, costs, budget)
+            >= brute_force_float(values, costs, budget) - 1e-9
+        )
 
 
 # ---------------------------------------------------------------------------

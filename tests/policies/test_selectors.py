@@ -14,10 +14,10 @@ from hypothesis import strategies as st
 import policies
 from iknap_env.comm.uplink import Uplink
 from policies import (
+    OCBC,
     IKnap,
     MaskedRandomAgentPolicy,
     NoComm,
-    OCBC,
     RandomBroadcast,
     RandomPairwise,
     Unlimited,

@@ -1,0 +1,235 @@
+"""iKnap: pairwise observation sharing by exact 0/1 knapsack (paper Sec. IV, V-D).
+
+Every sendable candidate ``(a, b, h)`` of ``uplink.candidates()`` (a holds a fresh observation
+of h, b != a) gets the utility
+
+    θ = p1 · κ / kappa_ref  +  p2 · τ · r0²
+
+* κ [nats]: KL(posterior || prior) between robot b's belief about h before and after fusing
+  a's observation (``fusion_kl``). Where b has no belief (``belief_has[b, h]`` False) its broad
+  prior is used (that is what ``belief_mean``/``belief_cov`` hold there), so a first sighting is
+  worth much more than a refinement. Scaled by ``kappa_ref = 20`` nats: about the information of
+  a first sighting (the default prior σ = 50 m / 2 m/s against an observation of σ ≈ 5 cm), so
+  κ / kappa_ref is ≈ 1 for news and ≈ 0.02–0.2 for refining a live track.
+* τ [1/m²]: ``1 / max(d_min, r0)²``, d_min = minimum distance over the horizon ``t_H``
+  (``uplink.horizon_s``) between b's planned motion (along its path from ``path_progress`` at
+  ``v_max``; ``receiver_speed="current"`` uses its current speed) and h's constant-velocity
+  prediction from a's observation; ``r0 = robot_radius + human_radius`` caps it at contact.
+  Scaled by ``r0²`` so τ · r0² is in (0, 1]: 1 on a collision course, 0.01 at 10 r0 ≈ 5.5 m.
+  See :mod:`policies.utility` for the geometry.
+* Receivers at their goal get θ = 0: they no longer move, so nothing changes for them. With θ = 0
+  they are never selected, whatever the budget.
+
+With ``p1 = p2 = 1`` (default) both terms weigh equally on comparable scales: a message about a
+human b has never seen, or about one on b's path, is worth about 1; a refinement of a far-away
+track is worth little. Then ``knapsack.solve(θ, β_ab, B)`` (exact on costs rounded up to
+``units`` integer units of B; never over budget). With ``B = inf`` every candidate with θ > 0
+is selected.
+
+Speed: before the DP, candidates that cannot be in any optimal selection are removed exactly
+(:func:`prune_dominated`), so the DP runs on a few hundred items even at n = m = 50.
+``last_ms`` is the wall time of the last ``select`` (utilities included), ``last_info`` its
+break-down.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numba as nb
+import numpy as np
+
+from policies import knapsack
+from policies.base import Uplink
+from policies.utility import observations_now, planned_motion, score_candidates, time_grid
+
+__all__ = ["IKnap", "prune_dominated"]
+
+
+@nb.njit(cache=True)
+def _max_items(costs: np.ndarray, budget: float) -> int:
+    """Largest number of items that fit together (the cheapest ones)."""
+    c = np.sort(costs)
+    total = 0.0
+    for i in range(c.shape[0]):
+        total += c[i]
+        if total > budget:
+            return i
+    return c.shape[0]
+
+
+@nb.njit(cache=True)
+def _dominated(values: np.ndarray, costs: np.ndarray, order: np.ndarray, k: int) -> np.ndarray:
+    """Items with at least ``k`` earlier items (in ``order``) that are no more expensive.
+
+    A max-heap keeps the ``k`` smallest costs seen so far.
+    """
+    N = values.shape[0]
+    out = np.zeros(N, dtype=np.bool_)
+    heap = np.empty(max(k, 1))
+    size = 0
+    for idx in range(N):
+        j = order[idx]
+        c = costs[j]
+        if size == k and k > 0 and heap[0] <= c:
+            out[j] = True
+            continue
+        if k == 0:
+            out[j] = True
+            continue
+        if size < k:  # push
+            i = size
+            heap[i] = c
+            size += 1
+            while i > 0:
+                p = (i - 1) // 2
+                if heap[p] < heap[i]:
+                    heap[p], heap[i] = heap[i], heap[p]
+                    i = p
+                else:
+                    break
+        elif c < heap[0]:  # replace the max
+            heap[0] = c
+            i = 0
+            while True:
+                left = 2 * i + 1
+                right = left + 1
+                big = i
+                if left < size and heap[left] > heap[big]:
+                    big = left
+                if right < size and heap[right] > heap[big]:
+                    big = right
+                if big == i:
+                    break
+                heap[big], heap[i] = heap[i], heap[big]
+                i = big
+    return out
+
+
+def prune_dominated(values: np.ndarray, costs: np.ndarray, budget: float) -> np.ndarray:
+    """Mask of items that may be needed by an optimal knapsack selection (exact reduction).
+
+    Let ``k`` be the most items that fit in ``budget`` together. An item j with at least ``k``
+    other items i that are no more expensive (``c_i <= c_j``) and at least as valuable
+    (ordered before j by value desc, cost asc, index) is dropped: an optimal selection holding
+    j has at most k - 1 other items, so one of those i is free and swapping it in for j keeps
+    the selection feasible and its value as high. Taking the optimum that is smallest in that
+    order shows one optimum avoids all dropped items at once. Rounding costs up to integer units
+    is monotone, so the argument holds for ``knapsack.solve``'s rounded problem too: the optimal
+    *value* is unchanged. Items with value <= 0 or cost > budget are dropped as well.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    c = np.asarray(costs, dtype=np.float64)
+    keep = (v > 0) & (c <= budget)
+    idx = np.flatnonzero(keep)
+    if idx.size == 0 or not math.isfinite(budget):
+        return keep
+    k = int(_max_items(c[idx], float(budget)))
+    if k >= idx.size:
+        return keep
+    order = np.lexsort((idx, c[idx], -v[idx]))
+    dom = _dominated(v[idx], c[idx], order.astype(np.int64), k)
+    keep[idx[dom]] = False
+    return keep
+
+
+class IKnap:
+    """iKnap selector: utility θ = p1·κ/kappa_ref + p2·τ·r0² per pairwise candidate, exact knapsack.
+
+    Parameters
+    ----------
+    p1, p2: weights of the normalized information (κ) and relevance (τ) terms (default 1, 1).
+    kappa_ref: KL scale [nats] (default 20: about a first sighting, see module docstring).
+    units: integer cost units of the budget in the knapsack DP (default 4096: rounding loses
+        < 1 % of the value up to ~500 candidates, see ``policies.knapsack``).
+    dt: time step [s] of the τ prediction grid (default 0.1; exact between grid points).
+    receiver_speed: ``"v_max"`` (default, intended motion) or ``"current"``.
+    prune: remove provably useless candidates before the DP (default True; exact in value).
+    """
+
+    name = "iKnap"
+
+    def __init__(
+        self,
+        p1: float = 1.0,
+        p2: float = 1.0,
+        *,
+        kappa_ref: float = 20.0,
+        units: int = knapsack.DEFAULT_UNITS,
+        dt: float = 0.1,
+        receiver_speed: str = "v_max",
+        prune: bool = True,
+        seed: int | None = None,
+    ) -> None:
+        for key, val in (("p1", p1), ("p2", p2)):
+            if not (math.isfinite(val) and val >= 0):
+                raise ValueError(f"{key} must be a finite number >= 0, got {val!r}")
+        if not (math.isfinite(kappa_ref) and kappa_ref > 0):
+            raise ValueError(f"kappa_ref must be a finite number > 0, got {kappa_ref!r}")
+        if receiver_speed not in ("v_max", "current"):
+            raise ValueError(f"receiver_speed must be 'v_max' or 'current', got {receiver_speed!r}")
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0, got {dt!r}")
+        self.p1, self.p2 = float(p1), float(p2)
+        self.kappa_ref = float(kappa_ref)
+        self.units = int(units)
+        self.dt = float(dt)
+        self.receiver_speed = receiver_speed
+        self.prune = bool(prune)
+        self.last_ms = 0.0
+        self.last_info: dict[str, Any] = {}
+
+    def reset(self, seed: int | None = None) -> None:
+        """iKnap is deterministic; nothing to reseed."""
+
+    def utilities(self, uplink: Uplink) -> dict[str, np.ndarray]:
+        """Candidates and their terms: keys ``a, b, h, kappa, tau, theta, cost``."""
+        a, b, h = (np.asarray(x, dtype=np.int64) for x in uplink.candidates())
+        r0 = float(uplink.robot_radius + uplink.human_radius)
+        if a.size == 0:
+            z = np.zeros(0)
+            return {"a": a, "b": b, "h": h, "kappa": z, "tau": z, "theta": z, "cost": z}
+        times = time_grid(float(uplink.horizon_s), self.dt)
+        traj = planned_motion(uplink, times, self.receiver_speed)
+        obs_mean, obs_sigma = observations_now(uplink)
+        kappa, tau = score_candidates(
+            a, b, h, np.ascontiguousarray(uplink.belief_mean, dtype=np.float64),
+            np.ascontiguousarray(uplink.belief_cov, dtype=np.float64), obs_mean, obs_sigma,
+            traj, times, r0)
+        theta = self.p1 * kappa / self.kappa_ref + self.p2 * tau * (r0 * r0)
+        theta[np.asarray(uplink.at_goal, dtype=bool)[b]] = 0.0
+        cost = np.asarray(uplink.costs, dtype=np.float64)[a, b]
+        return {"a": a, "b": b, "h": h, "kappa": kappa, "tau": tau, "theta": theta, "cost": cost}
+
+    def select(self, uplink: Uplink) -> np.ndarray:
+        t0 = time.perf_counter()
+        u = self.utilities(uplink)
+        t1 = time.perf_counter()
+        theta, cost = u["theta"], u["cost"]
+        budget = float(uplink.budget)
+        chosen = np.zeros(theta.size, dtype=bool)
+        n_dp = 0
+        if theta.size and math.isinf(budget):
+            chosen = theta > 0
+        elif theta.size:
+            keep = prune_dominated(theta, cost, budget) if self.prune else np.ones_like(chosen)
+            idx = np.flatnonzero(keep)
+            n_dp = int(idx.size)
+            if idx.size:
+                chosen[idx] = knapsack.solve(theta[idx], cost[idx], budget, units=self.units)
+        out = np.zeros((uplink.n, uplink.n, uplink.m), dtype=bool)
+        out[u["a"][chosen], u["b"][chosen], u["h"][chosen]] = True
+        t2 = time.perf_counter()
+        self.last_ms = (t2 - t0) * 1e3
+        self.last_info = {
+            "n_candidates": int(theta.size),
+            "n_knapsack": n_dp,
+            "n_selected": int(chosen.sum()),
+            "value": float(theta[chosen].sum()),
+            "cost": float(cost[chosen].sum()),
+            "utility_ms": (t1 - t0) * 1e3,
+            "knapsack_ms": (t2 - t1) * 1e3,
+        }
+        return out
