@@ -70,7 +70,7 @@ class WorldConfig:
 
 @dataclass(frozen=True)
 class RobotConfig:
-    n_robots: int = 6  # number of robots (agents)
+    n_robots: int = 8  # number of robots (agents)
     radius: float = 0.3  # [m]
     v_max: float = 1.5  # [m/s] cruise speed
     omega_max: float = 2.5  # [rad/s]
@@ -99,14 +99,14 @@ class RobotConfig:
 
 @dataclass(frozen=True)
 class HumanConfig:
-    n_humans: int = 10  # number of human workers
+    n_humans: int = 12  # number of human workers
     radius: float = 0.25  # [m] (paper)
     pref_speed: float = 1.5  # [m/s] (paper)
     max_speed: float = 2.0  # [m/s] (paper)
     max_accel: float = 5.0  # [m/s^2] (paper)
     max_omega_deg: float = 360.0  # [deg/s] (paper)
-    dwell_min_s: float = 5.0  # [s] dwell (picking) at a station, uniform in [min, max]
-    dwell_max_s: float = 15.0  # [s]
+    dwell_min_s: float = 2.0  # [s] dwell (picking) at a station, uniform in [min, max]
+    dwell_max_s: float = 8.0  # [s]
     n_stations: int = 16  # pick stations along aisles
     picking_radius: float = 0.6  # [m] footprint of a picking worker with its cart (blocks aisles)
     yield_to_robots: bool = False  # humans treat robots as obstacles in ORCA (paper: no)
@@ -132,7 +132,7 @@ class SensorConfig:
     noise_model: str = "quadratic"  # "quadratic" (default) or "paper" (literal α/d²)
     vel_sigma_ratio: float = 1.0  # σ_vel = ratio · σ_pos [1/s]
     perceived_factor: float = 1.0  # robot's self-assigned σ = factor · true σ
-    max_range: float = math.inf  # [m]
+    max_range: float = 6.0  # [m] reliable people-detection range (inf allowed)
     sensor_hz: float = 10.0  # [Hz] perception rate
     confirm_s: float = 0.3  # [s] a new track is acted on after this long (tracker confirmation)
 
@@ -171,11 +171,12 @@ class NavConfig:
     safety_margin: float = 0.15  # [m] extra clearance on top of the radii
     conflict_sigma_cap: float = 1.5  # [m] beliefs vaguer than this are handled by reach, not CV
     track_timeout_s: float = 1.0  # [s] older beliefs are handled by reach, not CV prediction
-    corner_speed: float = 0.5  # [m/s] speed at a blind spot a worker could emerge from
-    corner_lookahead: float = 8.0  # [m] path distance checked for blind spots
+    corner_speed: float = 0.3  # [m/s] creep speed past a blind spot after the stop
+    corner_stop_s: float = 2.0  # [s] stop at a blind intersection before creeping on
+    corner_lookahead: float = 4.0  # [m] path distance checked for blind spots
     corner_probe: float = 2.5  # [m] lateral probe distance that defines a blind spot
     reach_speed: float = 1.5  # [m/s] walking speed bounding where a lost worker can be
-    corner_risk: float = 0.05  # believed chance of a hidden worker at a blind spot that slows
+    corner_risk: float = 0.03  # believed chance of a hidden worker at a blind spot that slows
     watchdog_s: float = 6.0  # [s] robot-robot yield longer than this -> pass through
     replan_s: float = 0.5  # [s] how often robots check their route against believed blockers
     blocker_memory_s: float = 10.0  # [s] a picking worker is believed there this long unseen
@@ -187,7 +188,7 @@ class NavConfig:
                "0 < horizon_s <= 30")
         for name in ("k_sigma", "safety_margin", "conflict_sigma_cap", "track_timeout_s",
                      "corner_speed", "corner_lookahead", "corner_probe", "reach_speed",
-                     "corner_risk", "watchdog_s", "replan_s", "blocker_memory_s",
+                     "corner_risk", "corner_stop_s", "watchdog_s", "replan_s", "blocker_memory_s",
                      "wait_estimate_s"):
             v = getattr(self, name)
             _check(f"nav.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")

@@ -146,6 +146,7 @@ class Simulation:
         self.recover_until = np.zeros(self.n)
         self.protect_until = np.zeros(self.n)
         self.yield_since = np.full(self.n, np.nan)
+        self.corner_stop_since = np.full(self.n, np.nan)
         self._route_key: list[frozenset[int]] = [frozenset() for _ in range(self.n)]
         self.ghost_until = np.zeros(self.n)
         self.cap = np.full(self.n, c.robots.v_max)
@@ -301,11 +302,17 @@ class Simulation:
         layout = self.layout
         assert layout is not None
         rvel = self.world.vel[: self.n]
+        # stop-and-creep at blind intersections: stopped for corner_stop_s -> may creep on
+        at_corner = (self.cause == CAUSE_CORNER) & (self.speed < 0.05)
+        self.corner_stop_since[at_corner & np.isnan(self.corner_stop_since)] = self.t
+        self.corner_stop_since[self.cause != CAUSE_CORNER] = np.nan
+        floor = np.where(self.t - self.corner_stop_since >= c.nav.corner_stop_s,
+                         c.nav.corner_speed, 0.0)
         cap, cause, robot_cap = speed_caps(
             self.avoid, self.pose, self.speed, active, self.paths.points, self.paths.arc,
             self.paths.count, self.paths.progress, mean, sig_p, sig_v, has, age, self.visible,
             rvel, ignore, layout.boxes, layout._coarse_free, COARSE, layout._geo,
-            layout._geo_done)
+            layout._geo_done, floor)
         # watchdog: yielding to robots for too long -> pass through them for 3 s
         yielding = active & (robot_cap < 0.05)
         newly = yielding & np.isnan(self.yield_since)
@@ -422,13 +429,10 @@ class Simulation:
             self.stats.contacts += 1
             if self.at_goal[r] or self.recover_until[r] > self.t:
                 continue
-            # at fault: the robot was driving and did more of the closing than the human
-            u = hpos[h] - rpos[r]
-            u = u / max(float(np.hypot(*u)), 1e-9)
-            heading = np.array([math.cos(self.pose[r, 2]), math.sin(self.pose[r, 2])])
-            robot_closing = float(np.dot(heading * self.speed[r], u))
-            human_closing = float(-np.dot(self.world.human_vel[h], u))
-            if self.speed[r] > 0.1 and robot_closing > max(human_closing, 0.0):
+            # a collision is a contact while the robot is moving (a safety incident: a robot
+            # must be standing still when a person touches it); a worker walking into a robot
+            # that stands still is a contact only
+            if self.speed[r] > 0.1:
                 self.stats.collisions[r] += 1
                 self.recover_until[r] = self.t + self.cfg.robots.recovery_s
                 self.speed[r] = 0.0

@@ -19,10 +19,12 @@ decelerates linearly in distance towards the point it must be slow at):
    The prediction is map-aware: it ends where the straight line first enters a shelf or wall
    (a worker does not walk through shelves, so a CV line through one is a false alarm).
 2. **Blind spots (occlusion-aware caution, bounded by the belief).** Along the next
-   ``corner_lookahead`` metres of path, probe points ``corner_probe`` metres to either side and
-   ahead of each path sample that are free, directly connected to the sample, and *hidden* from
-   the robot (an aisle mouth, a door) are places a worker could step out from. The robot must be
-   able to slow to ``corner_speed`` at such a sample if the believed chance that a worker is in
+   ``corner_lookahead`` metres of path (samples every 0.25 m), probe points ``corner_probe``
+   metres to either side of each path sample that are free, directly connected to the sample,
+   and *hidden* from the robot (an aisle mouth, a door) are places a worker could step out
+   from: a blind intersection. Like a driver at a stop sign, the robot must stop before such a
+   sample (then creep on at ``corner_speed`` after ``corner_stop_s``, until it sees the
+   approach; the creep floor is passed in ``corner_floor``) if the believed chance that a worker is in
    that hidden approach (area ``2·corner_probe`` m²) when the robot arrives exceeds
    ``corner_risk``. Each worker out of view contributes the share of the zone in the free area
    it could have walked into: a worker never seen could be anywhere (zone / free area, small);
@@ -75,7 +77,7 @@ class AvoidanceParams:
     reach_speed: float
     corner_risk: float
     dt_pred: float = 0.25  # [s] time step of the CV conflict check
-    corner_step: float = 1.0  # [m] spacing of path samples for blind-spot probes
+    corner_step: float = 0.25  # [m] spacing of path samples for blind-spot probes
 
     def as_tuple(self) -> tuple[float, ...]:
         return (self.v_max, self.decel, self.emergency_decel, self.robot_radius, self.human_radius, self.picking_extra, self.horizon_s,
@@ -200,7 +202,7 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                b_mean: np.ndarray, b_sig_p: np.ndarray, b_sig_v: np.ndarray, b_has: np.ndarray,
                b_age: np.ndarray, visible: np.ndarray, robot_vel: np.ndarray,
                ignore_robots: np.ndarray, boxes: np.ndarray, coarse_free: np.ndarray,
-               cell: float, geo: np.ndarray, geo_done: np.ndarray
+               cell: float, geo: np.ndarray, geo_done: np.ndarray, corner_floor: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Speed cap [n], binding cause [n] (CAUSE_*), and robot-caused cap [n] for the watchdog.
 
@@ -272,8 +274,9 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                 if d_c < 0.0:
                     chosen = v_c
                     break
-            if chosen < 0.0:  # no speed avoids it (e.g. a worker walking at the robot): stop
-                chosen = _field_cap(decel, emergency, d_max)
+            # never slower than needed to stop short of the conflict: tuning only smooths a
+            # crossing (it must not creep towards a worker standing on the path)
+            chosen = max(chosen, _field_cap(decel, emergency, d_max))
             if chosen < cap[i]:
                 cap[i] = chosen
                 cause[i] = CAUSE_HUMAN
@@ -284,12 +287,12 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
             s = s0 + k * c_step
             if s > path_len:
                 break
-            c = _brake_cap(v_corner, decel, s - s0 - 0.5)
+            c = _brake_cap(corner_floor[i], decel, s - s0 - c_step)
             if c >= cap[i]:
                 break  # farther samples cap less
             sx, sy, tx, ty = point_at(points[i], arc[i], count[i], s)
             threat = False
-            for q in range(3):
+            for q in range(2):
                 if q == 0:
                     qx, qy = sx - ty * probe, sy + tx * probe
                 elif q == 1:
