@@ -45,8 +45,7 @@ class WorldConfig:
     cross_aisle_width: float = 2.0  # [m] width of the cross-aisles cutting the shelf rows
     n_cross_aisles: int = 2  # cross-aisles cutting every shelf column
     margin: float = 2.5  # [m] free perimeter corridor between outer wall and shelves
-    n_walls: int = 2  # extra interior walls (the paper's wall count w)
-    wall_length: float = 3.0  # [m] length of one interior wall
+    n_walls: int = 4  # interior walls closing aisle mouths (the paper's wall count w)
     wall_thickness: float = 0.2  # [m]
     grid_resolution: float = 0.25  # [m] occupancy-grid cell size (planning, reachability)
     ascii_map: str | None = None  # optional ASCII layout ('x' shelf, '#' wall, '.' floor)
@@ -55,7 +54,7 @@ class WorldConfig:
 
     def validate(self) -> None:
         for name in ("width", "height", "aisle_width", "shelf_depth", "cross_aisle_width",
-                     "margin", "wall_length", "wall_thickness", "grid_resolution", "ascii_cell"):
+                     "margin", "wall_thickness", "grid_resolution", "ascii_cell"):
             v = getattr(self, name)
             _check(f"world.{name}", v, _finite(v) and v > 0, "a finite number > 0")
         _check("world.dt", self.dt, _finite(self.dt) and 0 < self.dt <= 0.05, "0 < dt <= 0.05 s")
@@ -128,7 +127,7 @@ class HumanConfig:
 @dataclass(frozen=True)
 class SensorConfig:
     sigma0: float = 0.02  # [m] noise floor
-    noise_alpha: float = 0.002  # α: σ(d) = σ0 + α·d² [1/m] (quadratic) or α/d² [m^3] (paper)
+    noise_alpha: float = 0.02  # α: σ(d) = σ0 + α·d² [1/m] (quadratic) or α/d² [m^3] (paper)
     noise_model: str = "quadratic"  # "quadratic" (default) or "paper" (literal α/d²)
     vel_sigma_ratio: float = 1.0  # σ_vel = ratio · σ_pos [1/s]
     perceived_factor: float = 1.0  # robot's self-assigned σ = factor · true σ
@@ -176,7 +175,7 @@ class NavConfig:
     corner_lookahead: float = 4.0  # [m] path distance checked for blind spots
     corner_probe: float = 2.5  # [m] lateral probe distance that defines a blind spot
     reach_speed: float = 1.5  # [m/s] walking speed bounding where a lost worker can be
-    corner_risk: float = 0.03  # believed chance of a hidden worker at a blind spot that slows
+    corner_risk: float = 0.06  # believed chance of a hidden worker at a blind spot that slows
     watchdog_s: float = 6.0  # [s] robot-robot yield longer than this -> pass through
     replan_s: float = 0.5  # [s] how often robots check their route against believed blockers
     blocker_memory_s: float = 10.0  # [s] a picking worker is believed there this long unseen

@@ -71,6 +71,7 @@ class EpisodeStats:
     rmse_count: int = 0
     watchdog: int = 0
     replans: int = 0
+    corner_stops: int = 0
 
     def __post_init__(self) -> None:
         self.arrival = np.full(self.n, np.nan)
@@ -116,7 +117,11 @@ class Simulation:
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator) -> None:
         c = self.cfg
+        # One generator per env (from reset(seed)); each subsystem draws from its own child
+        # stream spawned from it, so the crowd moves the same whatever the robots share
+        # (common random numbers: paired comparisons of selectors see the same workers).
         self.rng = rng
+        self.rng_crowd, self.rng_sense, self.rng_comm = rng.spawn(3)
         for _attempt in range(20):
             layout = generate_layout(c.world, rng)
             placed = self._place(layout, rng)
@@ -136,7 +141,7 @@ class Simulation:
                                                    replace=False))]
         self.crowd = Crowd(self.crowd_params, layout.boxes, stations,
                            lambda a, b: self._route(a, b, inflate_h))
-        self.crowd.reset(humans, rng)
+        self.crowd.reset(humans, self.rng_crowd)
         self.goal = goals
         self.paths = Paths(paths)
         self.pose = np.column_stack([starts, headings])
@@ -215,7 +220,7 @@ class Simulation:
         """Run one communication cycle; returns this cycle's comm stats and events."""
         c = self.cfg
         up = self._uplink
-        adm = Channel.admit(requests, up.fresh, up.costs, c.comm.bandwidth, self.rng)
+        adm = Channel.admit(requests, up.fresh, up.costs, c.comm.bandwidth, self.rng_comm)
         if adm.bandwidth_used > c.comm.bandwidth + 1e-9:
             self.stats.budget_violations += 1
         self.channel.send(adm.admitted, up.obs_mean, up.obs_sigma, up.obs_time, self.t)
@@ -304,7 +309,9 @@ class Simulation:
         rvel = self.world.vel[: self.n]
         # stop-and-creep at blind intersections: stopped for corner_stop_s -> may creep on
         at_corner = (self.cause == CAUSE_CORNER) & (self.speed < 0.05)
-        self.corner_stop_since[at_corner & np.isnan(self.corner_stop_since)] = self.t
+        new_stop = at_corner & np.isnan(self.corner_stop_since)
+        self.stats.corner_stops += int(np.count_nonzero(new_stop))
+        self.corner_stop_since[new_stop] = self.t
         self.corner_stop_since[self.cause != CAUSE_CORNER] = np.nan
         floor = np.where(self.t - self.corner_stop_since >= c.nav.corner_stop_s,
                          c.nav.corner_speed, 0.0)
@@ -415,7 +422,7 @@ class Simulation:
         w = self.world
         others = (w.robot_pos, w.vel[: self.n]) if c.humans.yield_to_robots else (None, None)
         self.human_cmd = self.crowd.step(w.human_pos.copy(), w.human_vel.copy(), self.t, dt,
-                                         self.rng, others[0], others[1], c.robots.radius)
+                                         self.rng_crowd, others[0], others[1], c.robots.radius)
         robot_vel = np.column_stack([self.speed * np.cos(self.pose[:, 2]),
                                      self.speed * np.sin(self.pose[:, 2])])
         w.set_velocities(robot_vel, self.human_cmd)
@@ -441,7 +448,8 @@ class Simulation:
         w = self.world
         layout = self.layout
         assert layout is not None
-        obs = observe(w.robot_pos, w.human_pos, w.human_vel, layout.boxes, self.sensor, self.rng)
+        obs = observe(w.robot_pos, w.human_pos, w.human_vel, layout.boxes, self.sensor,
+                      self.rng_sense)
         self.beliefs.predict(self.t - self.belief_time)
         self.belief_time = self.t
         vis = obs.visible
@@ -526,6 +534,7 @@ class Simulation:
             "surprises": s.surprises,
             "watchdog_releases": s.watchdog,
             "replans": s.replans,
+            "corner_stops": s.corner_stops,
             "messages_requested": s.requested,
             "messages_masked": s.masked,
             "messages_delivered": s.delivered,

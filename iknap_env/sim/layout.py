@@ -313,10 +313,9 @@ def generate_layout(cfg: WorldConfig, rng: np.random.Generator) -> Layout:
     """Shelf rows along y with aisles between them, ``n_cross_aisles`` cross-aisles, a free
     perimeter corridor and ``n_walls`` interior walls.
 
-    Walls are partitions that extend a shelf row's end into the perimeter corridor by
-    ``wall_length`` (capped so that a gap of at least 1.5 m stays open). They narrow nothing
-    that routes need and shorten no route, but block the view into and out of aisle mouths,
-    creating blind corners: occlusion without shortcuts.
+    Walls continue a shelf row across a cross-aisle (chosen at random among rows ×
+    cross-aisles). They add occlusion (nothing sees along the cross-aisle past them) and can
+    only lengthen routes, never shorten them.
     """
     if cfg.ascii_map is not None:
         return layout_from_ascii(cfg.ascii_map, cfg.ascii_cell, resolution=cfg.grid_resolution)
@@ -340,21 +339,21 @@ def generate_layout(cfg: WorldConfig, rng: np.random.Generator) -> Layout:
             ya = y0 + s * (seg + cfg.cross_aisle_width)
             boxes.append((xa, ya, xa + cfg.shelf_depth, ya + seg))
             kinds.append(0)
-    # interior walls at shelf-row ends (towards the perimeter corridor)
-    sites = [(r, side) for r in range(n_rows) for side in (0, 1)]
+    # interior walls continue a shelf row across a cross-aisle (a fire wall between two
+    # blocks): the cross-aisle is interrupted there, nothing sees along it past the wall, and
+    # routes can only get longer — occlusion that never shortens a route
+    sites = [(r, s) for r in range(n_rows) for s in range(cfg.n_cross_aisles)]
     if cfg.n_walls > len(sites):
         raise ValueError(f"n_walls = {cfg.n_walls} exceeds the {len(sites)} wall sites of this "
-                         f"layout; allowed: 0..{len(sites)}")
-    length = min(cfg.wall_length, m - 1.5)
+                         f"layout (shelf rows x cross-aisles); allowed: 0..{len(sites)}")
     chosen = rng.permutation(len(sites))[: cfg.n_walls]
     for c in sorted(chosen.tolist()):
-        r, side = sites[c]
-        xc = x_start + r * period + cfg.shelf_depth / 2
-        x0, x1 = xc - cfg.wall_thickness / 2, xc + cfg.wall_thickness / 2
-        if side == 0:
-            boxes.append((x0, y0 - length, x1, y0))
-        else:
-            boxes.append((x0, y1, x1, y1 + length))
+        r, s_ = sites[c]
+        xa = x_start + r * period
+        xc = xa + cfg.shelf_depth / 2
+        ya = y0 + s_ * (seg + cfg.cross_aisle_width) + seg
+        boxes.append((xc - cfg.wall_thickness / 2, ya, xc + cfg.wall_thickness / 2,
+                      ya + cfg.cross_aisle_width))
         kinds.append(1)
     for b in _perimeter(W, H):
         boxes.append(b)

@@ -1,0 +1,141 @@
+"""The "information matters" gate: does knowing more make robots faster and safer?
+
+Runs paired episodes (same seed = same warehouse, starts, goals and crowd) with
+
+* ``none``      — no communication: every robot knows only what it sees itself;
+* ``everything``— every fresh observation to every robot, unlimited budget;
+* ``oracle``    — (reference, optional) every robot believes the true human states: the bound
+                  on what any communication could give,
+
+and prints makespan, mean travel time, collisions, slowdown time and the chain of mechanisms
+(blind-intersection stops, surprises, hard stops) as mean ± 95% CI, with the paired difference
+"everything − none". Then two sweeps under no communication (``noise_alpha`` and ``n_walls``)
+that must rise. Usage::
+
+    python -m benchmarks.gate                 # 20 seeds, both sweeps (~3 min on 2 cores)
+    python -m benchmarks.gate --seeds 10 --no-sweeps --oracle
+    python -m benchmarks.gate --markdown gate.md   # also write the tables as markdown
+
+Seeds are the evaluation seeds 1_000_000 + k (see README, "Seeds").
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+import numpy as np
+
+from iknap_env.config import EnvConfig
+from iknap_env.simulation import Simulation
+
+EVAL_SEED0 = 1_000_000
+METRICS = ["makespan", "mean_travel_time", "collisions", "slowdown_time", "slowdown_corner",
+           "slowdown_human", "corner_stops", "hard_stops", "surprises", "contacts", "timeout"]
+
+
+def run_arm(args: tuple[int, str, dict[str, Any]]) -> dict[str, float]:
+    """One episode of one arm; returns the episode metrics."""
+    seed, arm, overrides = args
+    extra = {"nav.oracle": True} if arm == "oracle" else {}
+    budget = {"bandwidth": math.inf} if arm == "everything" else {}
+    cfg = EnvConfig().replace(**{**overrides, **extra, **budget})
+    sim = Simulation(cfg)
+    sim.reset(np.random.default_rng(seed))
+    n, m = sim.n, sim.m
+    off_diag = ~np.eye(n, dtype=bool)[:, :, None]
+    for _ in range(cfg.max_cycles):
+        up = sim.uplink
+        if arm == "everything":
+            req = up.fresh[:, None, :] & off_diag
+        else:
+            req = np.zeros((n, n, m), dtype=bool)
+        sim.cycle(req)
+        if sim.done:
+            break
+    return sim.metrics(truncated=not sim.done)
+
+
+def mean_ci(x: np.ndarray) -> tuple[float, float, int]:
+    """Mean and 95% CI half-width (t-distribution) ignoring NaN."""
+    from scipy import stats
+
+    x = x[~np.isnan(x)]
+    if x.size < 2:
+        return (float(x.mean()) if x.size else float("nan")), float("nan"), int(x.size)
+    half = stats.t.ppf(0.975, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size)
+    return float(x.mean()), float(half), int(x.size)
+
+
+def fmt(m: float, h: float) -> str:
+    return f"{m:.2f} ± {h:.2f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=20, help="paired seeds (default 20)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--oracle", action="store_true", help="also run the oracle reference arm")
+    ap.add_argument("--no-sweeps", action="store_true", help="skip the alpha and wall sweeps")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="config overrides for all arms (flat or dotted names)")
+    ap.add_argument("--markdown", default=None, help="also write the tables to this file")
+    args = ap.parse_args(argv)
+    if args.seeds < 2:
+        ap.error(f"--seeds must be >= 2 (got {args.seeds}) to give a confidence interval")
+    overrides: dict[str, Any] = {}
+    for item in args.set:
+        if "=" not in item:
+            ap.error(f"--set expects KEY=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        try:
+            overrides[k] = float(v) if v.replace(".", "", 1).replace("-", "", 1).isdigit() else v
+        except ValueError:
+            overrides[k] = v
+        if isinstance(overrides[k], float) and overrides[k].is_integer() and "." not in v:
+            overrides[k] = int(overrides[k])
+    EnvConfig().replace(**overrides)  # validate early, with the config's own error messages
+    seeds = [EVAL_SEED0 + k for k in range(args.seeds)]
+    arms = ["none", "everything"] + (["oracle"] if args.oracle else [])
+    lines: list[str] = []
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(args.workers) as ex:
+        jobs = [(s, a, overrides) for s in seeds for a in arms]
+        res = list(ex.map(run_arm, jobs))
+        by = {a: [r for (s, aa, _), r in zip(jobs, res, strict=True) if aa == a] for a in arms}
+        head = "| metric | " + " | ".join(arms) + " | everything − none (paired) |"
+        lines += [f"Information gate: {args.seeds} paired seeds, default config"
+                  + (f" with {overrides}" if overrides else ""), "", head,
+                  "|" + "---|" * (len(arms) + 2)]
+        for key in METRICS:
+            vals = {a: np.array([float(r[key]) for r in by[a]]) for a in arms}
+            cells = [fmt(*mean_ci(vals[a])[:2]) for a in arms]
+            d = vals["everything"] - vals["none"]
+            dm, dh, _ = mean_ci(d)
+            verdict = "" if math.isnan(dh) else (" (apart)" if abs(dm) > dh else " (overlap)")
+            lines.append(f"| {key} | " + " | ".join(cells) + f" | {fmt(dm, dh)}{verdict} |")
+        if not args.no_sweeps:
+            for key, values in (("noise_alpha", [0.0, 0.02, 0.05, 0.1]), ("n_walls", [0, 4, 8, 12])):
+                lines += ["", f"No communication, makespan vs {key} ({args.seeds} seeds each)", "",
+                          f"| {key} | makespan | mean travel time | collisions |", "|---|---|---|---|"]
+                for v in values:
+                    jobs = [(s, "none", {**overrides, key: v}) for s in seeds]
+                    rs = list(ex.map(run_arm, jobs))
+                    cells = [fmt(*mean_ci(np.array([float(r[k]) for r in rs]))[:2])
+                             for k in ("makespan", "mean_travel_time", "collisions")]
+                    lines.append(f"| {v} | " + " | ".join(cells) + " |")
+    lines += ["", f"wall time {time.perf_counter() - t0:.0f} s"]
+    text = "\n".join(lines)
+    print(text)
+    if args.markdown:
+        with open(args.markdown, "w") as f:
+            f.write(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

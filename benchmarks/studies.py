@@ -1,0 +1,250 @@
+"""The paper's studies as sweeps, read from a preset file, and the tasks (episodes) they expand to.
+
+Protocol (paper Sec. V-F..V-H): one parameter is swept at a time; every other parameter stays
+where it is. The paper holds the others "at half of their maximum tested value"; here they
+stay at the ``EnvConfig`` defaults (plus the preset's and the study's ``base`` overrides and
+``--set``). The sweep ranges of ``presets/paper.json`` are chosen so that the default is half
+of the largest tested value where the paper's rule allows it; ``report.md`` checks it per
+sweep against the defaults of the installed version and says where they differ (e.g. the
+default ``latency_s`` is 0, the ideal channel, not half of the largest tested latency).
+
+Studies:
+
+* ``capability`` (Sec. V-F, Fig. 3): makespan vs ``n + m`` (robots and humans swept together),
+  ``noise_alpha``, ``latency_s`` and ``n_walls``; all policies;
+* ``robustness`` (Sec. V-H, Fig. 5): makespan vs ``comm_hz``, ``bandwidth`` and ``horizon_s``;
+* ``runtime`` (Sec. V-G, Fig. 4): the selectors' ``select()`` time (``optimizer_ms``) vs
+  ``n + m`` for iKnap and OCBC, on short episodes (the study's ``base`` sets ``max_time_s``).
+
+A preset (``presets/<name>.json``) holds ``seeds`` (evaluation seeds per point), ``base``
+(config overrides for every study), ``policy_overrides`` (config overrides per policy name: the
+``unlimited`` ceiling runs with ``bandwidth = inf``, as its selector assumes) and per study its
+``policies``, an optional ``base`` and its ``sweeps``: ``{"name", "key", "values"}`` for one
+config key (flat or dotted, as ``EnvConfig.replace`` takes them) or ``{"name", "keys",
+"values"}`` with one list of values per point for keys swept together.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from benchmarks.episode import EVAL_SEED_BASE, make_config, parse_policy
+
+__all__ = [
+    "STUDIES",
+    "STUDY_HELP",
+    "PRESET_DIR",
+    "Sweep",
+    "Study",
+    "Preset",
+    "Task",
+    "available_presets",
+    "load_preset",
+    "plan_tasks",
+    "parse_seed_range",
+]
+
+PRESET_DIR = Path(__file__).resolve().parent / "presets"
+
+#: Study name -> one-line description (the CLI help and the report use these).
+STUDY_HELP: dict[str, str] = {
+    "capability": "makespan vs n+m, sensor noise alpha, latency and wall count "
+                  "(paper Sec. V-F, Fig. 3)",
+    "robustness": "makespan vs communication frequency, bandwidth limit and prediction "
+                  "horizon (paper Sec. V-H, Fig. 5)",
+    "runtime": "optimizer (select) time vs n+m for iKnap and OCBC on short episodes "
+               "(paper Sec. V-G, Fig. 4)",
+}
+STUDIES: tuple[str, ...] = tuple(STUDY_HELP)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """One swept parameter: ``keys`` take ``values[i]`` together at point i."""
+
+    name: str
+    keys: tuple[str, ...]
+    values: tuple[tuple[Any, ...], ...]
+
+    def overrides(self, i: int) -> dict[str, Any]:
+        return dict(zip(self.keys, self.values[i], strict=True))
+
+    def value_label(self, i: int) -> str:
+        return "+".join(str(v) for v in self.values[i])
+
+    def x(self, i: int) -> float:
+        """The plotted abscissa: the value, or the sum of the values (``n + m``)."""
+        return float(sum(float(v) for v in self.values[i]))
+
+    def point(self, i: int) -> str:
+        return f"{self.name}={self.value_label(i)}"
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    policies: tuple[str, ...]
+    sweeps: tuple[Sweep, ...]
+    base: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    description: str
+    seeds: int
+    base: Mapping[str, Any]
+    policy_overrides: Mapping[str, Mapping[str, Any]]
+    studies: Mapping[str, Study]
+
+
+@dataclass(frozen=True)
+class Task:
+    """One episode to run: where it belongs in the study, its policy, seed and config."""
+
+    study: str
+    point: str
+    param: str
+    value: str
+    x: float
+    policy: str
+    seed: int
+    config: Mapping[str, Any]
+
+    @property
+    def key(self) -> tuple[str, str, str, int]:
+        return (self.study, self.point, self.policy, self.seed)
+
+
+def available_presets() -> list[str]:
+    return sorted(p.stem for p in PRESET_DIR.glob("*.json"))
+
+
+def _need(cond: bool, where: str, msg: str) -> None:
+    if not cond:
+        raise ValueError(f"preset {where}: {msg}")
+
+
+def _sweep(data: Mapping[str, Any], where: str) -> Sweep:
+    _need(isinstance(data, Mapping), where, f"a sweep must be an object, got {data!r}")
+    unknown = set(data) - {"name", "key", "keys", "values"}
+    _need(not unknown, where, f"unknown sweep fields {sorted(unknown)}; allowed: name, key, "
+          "keys, values")
+    _need(("key" in data) != ("keys" in data), where, "give exactly one of 'key' or 'keys'")
+    keys = (data["key"],) if "key" in data else tuple(data["keys"])
+    values = data.get("values")
+    _need(isinstance(values, list) and len(values) > 0, where, "'values' must be a non-empty "
+          "list")
+    if "key" in data:
+        vals = tuple((v,) for v in values)
+    else:
+        _need(all(isinstance(v, list) and len(v) == len(keys) for v in values), where,
+              f"with keys {list(keys)} every value must be a list of {len(keys)} entries")
+        vals = tuple(tuple(v) for v in values)
+    name = str(data.get("name") or "+".join(keys))
+    return Sweep(name=name, keys=keys, values=vals)
+
+
+def _preset_from(name: str, data: Mapping[str, Any]) -> Preset:
+    unknown = set(data) - {"description", "seeds", "base", "policy_overrides", "studies"}
+    _need(not unknown, name, f"unknown fields {sorted(unknown)}")
+    seeds = data.get("seeds")
+    _need(isinstance(seeds, int) and seeds >= 1, name, f"'seeds' must be an int >= 1, got "
+          f"{seeds!r}")
+    studies: dict[str, Study] = {}
+    for sname, sdata in dict(data.get("studies", {})).items():
+        where = f"{name}/{sname}"
+        _need(sname in STUDIES, where, f"unknown study; allowed: {list(STUDIES)}")
+        unknown = set(sdata) - {"policies", "sweeps", "base"}
+        _need(not unknown, where, f"unknown fields {sorted(unknown)}")
+        pols = tuple(sdata.get("policies", ()))
+        _need(len(pols) > 0, where, "'policies' must be a non-empty list")
+        sweeps = tuple(_sweep(s, f"{where}/sweep {i}") for i, s in
+                       enumerate(sdata.get("sweeps", ())))
+        _need(len(sweeps) > 0, where, "'sweeps' must be a non-empty list")
+        studies[sname] = Study(sname, pols, sweeps, dict(sdata.get("base", {})))
+    return Preset(name=name, description=str(data.get("description", "")), seeds=seeds,
+                  base=dict(data.get("base", {})),
+                  policy_overrides={k: dict(v) for k, v in
+                                    dict(data.get("policy_overrides", {})).items()},
+                  studies=studies)
+
+
+def load_preset(name_or_path: str) -> Preset:
+    """A preset by name (``quick``, ``paper``) or by path to a JSON file."""
+    path = Path(name_or_path)
+    if path.suffix != ".json":
+        if name_or_path not in available_presets():
+            raise ValueError(f"unknown preset {name_or_path!r}; allowed: {available_presets()} "
+                             "or a path to a .json preset file")
+        path = PRESET_DIR / f"{name_or_path}.json"
+    if not path.is_file():
+        raise ValueError(f"preset file {str(path)!r} does not exist")
+    with path.open() as f:
+        try:
+            data = json.load(f)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"preset file {str(path)!r} is not valid JSON: {exc}") from exc
+    return _preset_from(path.stem, data)
+
+
+def parse_seed_range(text: str) -> tuple[int, int]:
+    """``"A:B"`` -> (A, B): evaluation seed offsets A ... B-1 (0 <= A < B)."""
+    a, sep, b = str(text).partition(":")
+    try:
+        lo, hi = int(a), int(b)
+    except ValueError:
+        lo = hi = -1
+    if not sep or lo < 0 or lo >= hi:
+        raise ValueError(f"seed range {text!r} is invalid; allowed: A:B with integers "
+                         "0 <= A < B (offsets into the evaluation seeds "
+                         f"{EVAL_SEED_BASE} + A ... {EVAL_SEED_BASE} + B - 1)")
+    return lo, hi
+
+
+def plan_tasks(preset: Preset, studies: Sequence[str], *,
+               policies: Sequence[str] | None = None,
+               seeds: tuple[int, int] | None = None,
+               overrides: Mapping[str, Any] | None = None) -> list[Task]:
+    """Every episode of ``studies``: points x policies x seeds, configs validated.
+
+    ``policies`` replaces each study's list (validated by name); ``seeds`` = (A, B) offsets
+    into the evaluation seeds (default: 0 ... preset.seeds - 1); ``overrides`` (``--set``) are
+    applied on top of the preset's and the study's ``base`` for every episode -- a key that
+    is also swept is overridden by the sweep, and ``policy_overrides`` come last (the
+    ``unlimited`` ceiling keeps ``bandwidth = inf`` even in the bandwidth sweep). Raises ValueError for unknown studies, policies
+    or config keys/values.
+    """
+    for s in studies:
+        if s not in STUDIES:
+            raise ValueError(f"unknown study {s!r}; allowed: {list(STUDIES)} or 'all'")
+        if s not in preset.studies:
+            raise ValueError(f"preset {preset.name!r} defines no study {s!r}; it has "
+                             f"{sorted(preset.studies)}")
+    for p in policies or ():
+        parse_policy(p)
+    lo, hi = seeds if seeds is not None else (0, preset.seeds)
+    overrides = dict(overrides or {})
+    make_config(overrides)  # a bad --set key fails here, naming the key
+    tasks: list[Task] = []
+    for sname in studies:
+        study = preset.studies[sname]
+        pols = tuple(policies) if policies else study.policies
+        for p in pols:
+            parse_policy(p)
+        for sweep in study.sweeps:
+            for i in range(len(sweep.values)):
+                for pol in pols:
+                    name = parse_policy(pol)[0]
+                    cfg = {**preset.base, **study.base, **overrides, **sweep.overrides(i),
+                           **preset.policy_overrides.get(name, {})}
+                    make_config(cfg)  # validate once per point and policy
+                    for off in range(lo, hi):
+                        tasks.append(Task(study=sname, point=sweep.point(i), param=sweep.name,
+                                          value=sweep.value_label(i), x=sweep.x(i),
+                                          policy=pol, seed=EVAL_SEED_BASE + off, config=cfg))
+    return tasks

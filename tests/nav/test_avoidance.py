@@ -1,0 +1,267 @@
+"""Belief-based speed caps (iknap_env.nav.avoidance.speed_caps) in staged micro-scenarios.
+
+Every scenario is a small ASCII map, one robot driving a straight path, and hand-built belief
+arrays; the assertions are about behaviour (slows / does not react / stops short / corner
+cause), not tuned numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from iknap_env.config import EnvConfig
+from iknap_env.nav.avoidance import (
+    CAUSE_CORNER,
+    CAUSE_HUMAN,
+    CAUSE_NONE,
+    CAUSE_ROBOT,
+    AvoidanceParams,
+    speed_caps,
+)
+from iknap_env.sim.layout import COARSE, Layout, layout_from_ascii
+from iknap_env.sim.robots import Paths
+
+CFG = EnvConfig()
+V_MAX = CFG.robots.v_max
+
+OPEN = "\n".join(["." * 24] * 9)
+
+# A corridor along the top (y 6..9) with a side aisle (x 8..10) going down, hidden from the
+# corridor by shelves: the mouth at (9, 6) is a blind intersection for a robot coming from the
+# left. A bottom corridor (y 0..2) links the aisle to the far right.
+BLIND = """
+........................
+........................
+........................
+xxxxxxxx..xxxxxxxxxxxxxx
+xxxxxxxx..xxxxxxxxxxxxxx
+xxxxxxxx..xxxxxxxxxxxxxx
+xxxxxxxx..xxxxxxxxxxxxxx
+........................
+........................
+"""
+
+
+def params(**nav: float) -> tuple:
+    c = CFG.replace(**{f"nav.{k}": v for k, v in nav.items()}) if nav else CFG
+    return AvoidanceParams(
+        v_max=c.robots.v_max, decel=c.robots.decel_max, emergency_decel=c.robots.emergency_decel,
+        robot_radius=c.robots.radius, human_radius=c.humans.radius,
+        picking_extra=max(c.humans.picking_radius - c.humans.radius, 0.0),
+        horizon_s=c.nav.horizon_s, k_sigma=c.nav.k_sigma, safety_margin=c.nav.safety_margin,
+        conflict_sigma_cap=c.nav.conflict_sigma_cap, track_timeout_s=c.nav.track_timeout_s,
+        corner_speed=c.nav.corner_speed, corner_lookahead=c.nav.corner_lookahead,
+        corner_probe=c.nav.corner_probe, reach_speed=c.nav.reach_speed,
+        corner_risk=c.nav.corner_risk).as_tuple()
+
+
+@dataclass
+class Human:
+    """What the robot believes about one worker (and whether it sees it now)."""
+
+    xy: tuple[float, float]
+    v: tuple[float, float] = (0.0, 0.0)
+    sigma: float = 0.05
+    has: bool = True
+    age: float = 0.0
+    visible: bool = True
+
+
+@dataclass
+class Scene:
+    layout: Layout
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    humans: list[Human] = field(default_factory=list)
+    speed: float = V_MAX
+    p: tuple = field(default_factory=params)
+
+    def caps(self, x_offset: float = 0.0) -> tuple[float, int]:
+        """(cap, cause) of the robot, ``x_offset`` metres along its straight path."""
+        start = np.array(self.start, dtype=float)
+        goal = np.array(self.goal, dtype=float)
+        u = (goal - start) / np.hypot(*(goal - start))
+        here = start + x_offset * u
+        paths = Paths([np.array([here, goal])])
+        m = len(self.humans)
+        mean = np.zeros((1, m, 4))
+        sig = np.zeros((1, m))
+        has = np.zeros((1, m), dtype=bool)
+        age = np.full((1, m), np.inf)
+        vis = np.zeros((1, m), dtype=bool)
+        for j, h in enumerate(self.humans):
+            mean[0, j] = (*h.xy, *h.v) if h.has else (0.0, 0.0, 0.0, 0.0)
+            sig[0, j] = h.sigma if h.has else 50.0
+            has[0, j], vis[0, j] = h.has, h.visible
+            age[0, j] = h.age if h.has else np.inf
+        lay = self.layout
+        free = lay.coarse_free
+        pose = np.array([[here[0], here[1], math.atan2(u[1], u[0])]])
+        cap, cause, _ = speed_caps(
+            self.p, pose, np.array([self.speed]), np.ones(1, dtype=bool), paths.points,
+            paths.arc, paths.count, paths.progress, mean, sig, sig * CFG.sensors.vel_sigma_ratio,
+            has, age, vis, np.zeros((1, 2)), np.zeros(1, dtype=bool), lay.boxes, free, COARSE,
+            lay._geo, lay._geo_done, np.zeros(1))
+        return float(cap[0]), int(cause[0])
+
+
+def open_scene(*humans: Human, speed: float = V_MAX) -> Scene:
+    return Scene(layout_from_ascii(OPEN), (2.0, 4.5), (22.0, 4.5), list(humans), speed)
+
+
+# --------------------------------------------------------------------------- tracked workers
+def test_free_path_is_not_slowed() -> None:
+    assert open_scene().caps() == (V_MAX, CAUSE_NONE)
+
+
+def test_known_human_crossing_ahead_slows_the_robot() -> None:
+    # at cruise speed the robot reaches x = 5 in 2 s, when the worker crosses y = 4.5 there
+    cap, cause = open_scene(Human((5.0, 2.5), v=(0.0, 1.0))).caps()
+    assert cap < V_MAX
+    assert cause == CAUSE_HUMAN
+
+
+def test_unknown_human_is_ignored_even_when_it_is_there() -> None:
+    crossing = Human((5.0, 2.5), v=(0.0, 1.0), has=False, visible=False)
+    assert open_scene(crossing).caps() == (V_MAX, CAUSE_NONE)
+    standing = Human((6.0, 4.5), has=False, visible=False)
+    assert open_scene(standing).caps() == (V_MAX, CAUSE_NONE)
+
+
+def test_old_or_vague_beliefs_are_not_cv_predicted() -> None:
+    p = CFG.nav
+    old = Human((5.0, 2.5), v=(0.0, 1.0), age=p.track_timeout_s + 0.5)
+    vague = Human((5.0, 2.5), v=(0.0, 1.0), sigma=p.conflict_sigma_cap + 0.5)
+    for h in (old, vague):
+        assert open_scene(h).caps()[1] != CAUSE_HUMAN
+
+
+def test_worker_walking_away_behind_the_robot_is_ignored() -> None:
+    assert open_scene(Human((0.8, 4.5), v=(-1.0, 0.0))).caps() == (V_MAX, CAUSE_NONE)
+
+
+@pytest.mark.parametrize("lateral", [1.3, 1.6])
+def test_confident_belief_slows_less_than_a_vague_one(lateral: float) -> None:
+    """The same worker standing beside the path: the safety radius grows with k·σ."""
+    vague_sigma = 0.8 * CFG.nav.conflict_sigma_cap
+    cap_sharp, _ = open_scene(Human((8.0, 4.5 + lateral), sigma=0.05)).caps()
+    cap_vague, cause_vague = open_scene(Human((8.0, 4.5 + lateral), sigma=vague_sigma)).caps()
+    assert cap_sharp > cap_vague
+    assert cause_vague == CAUSE_HUMAN
+
+
+def test_confident_crossing_slows_no_more_than_a_vague_crossing() -> None:
+    for x in (4.0, 5.0, 6.0, 7.0):
+        sharp = open_scene(Human((x, 2.5), v=(0.0, 1.0), sigma=0.05)).caps()[0]
+        vague = open_scene(Human((x, 2.5), v=(0.0, 1.0), sigma=1.0)).caps()[0]
+        assert sharp >= vague, x
+
+
+def drive(scene: Scene, seconds: float, dt: float = 0.05) -> tuple[float, float]:
+    """Drive the robot along its straight path under its caps (braking firmly for a worker,
+    as Simulation does); returns (distance driven, final speed)."""
+    c = CFG.robots
+    s, v = 0.0, scene.speed
+    for _ in range(int(seconds / dt)):
+        scene.speed = v
+        cap, cause = scene.caps(s)
+        decel = c.emergency_decel if cause == CAUSE_HUMAN else c.decel_max
+        v = min(cap, v + c.accel_max * dt) if cap >= v else max(cap, v - decel * dt)
+        v = max(v, 0.0)
+        s += v * dt
+    return s, v
+
+
+def test_human_standing_on_the_path_makes_the_robot_stop_short() -> None:
+    x_h = 10.0
+    scene = open_scene(Human((x_h, 4.5)))
+    driven, v_end = drive(scene, seconds=15.0)
+    gap = x_h - (scene.start[0] + driven)
+    assert v_end < 0.05, "the robot did not stop"
+    assert gap > CFG.robots.radius + CFG.humans.radius, f"drove into the worker (gap {gap:.2f} m)"
+    assert gap < (x_h - scene.start[0]) / 2, "stopped far too early"
+
+
+def test_crossing_known_early_costs_less_than_a_stop() -> None:
+    """A worker crossing well ahead is let pass with a slowdown, not a stop."""
+    scene = open_scene(Human((9.0, 1.0), v=(0.0, 1.2)))
+    driven, _ = drive(scene, seconds=10.0)
+    assert driven > 10.0  # it went on past the crossing point (x = 9)
+
+
+# --------------------------------------------------------------------------- blind spots
+def blind_scene(humans: list[Human], start_x: float = 5.0) -> Scene:
+    return Scene(layout_from_ascii(BLIND), (start_x, 7.5), (22.0, 7.5), humans)
+
+
+def test_blind_aisle_mouth_with_never_seen_workers_slows_for_the_corner() -> None:
+    unseen = [Human((0.0, 0.0), has=False, visible=False) for _ in range(8)]
+    cap, cause = blind_scene(unseen).caps()
+    assert cause == CAUSE_CORNER
+    assert cap < V_MAX
+
+
+def test_blind_mouth_is_clear_when_all_workers_are_known_far_away() -> None:
+    far = [Human((20.0 + 0.3 * k, 1.0), sigma=0.05, age=0.0, visible=False) for k in range(8)]
+    assert blind_scene(far).caps() == (V_MAX, CAUSE_NONE)
+
+
+def test_blind_mouth_with_a_worker_believed_just_behind_it_slows() -> None:
+    near = [Human((9.0, 3.5), sigma=0.05, age=0.0, visible=False)]
+    cap, cause = blind_scene(near).caps()
+    assert cause == CAUSE_CORNER
+    assert cap < V_MAX
+
+
+def test_old_knowledge_of_a_far_worker_decays_to_caution() -> None:
+    """The same far belief, but so old that the worker could have walked to the mouth."""
+    old = [Human((20.0 + 0.3 * k, 1.0), sigma=0.05, age=30.0, visible=False) for k in range(8)]
+    assert blind_scene(old).caps()[1] == CAUSE_CORNER
+
+
+def test_no_corner_caution_without_a_hidden_approach() -> None:
+    unseen = [Human((0.0, 0.0), has=False, visible=False) for _ in range(8)]
+    assert open_scene(*unseen).caps() == (V_MAX, CAUSE_NONE)
+
+
+def test_workers_in_view_do_not_count_as_hidden() -> None:
+    seen = [Human((12.0 + 0.5 * k, 1.0), has=False, visible=True) for k in range(8)]
+    assert blind_scene(seen).caps()[1] != CAUSE_CORNER
+
+
+def test_corner_caution_is_bounded_by_the_braking_distance() -> None:
+    """Far from the mouth the cap is still cruise speed: the rule is local."""
+    unseen = [Human((0.0, 0.0), has=False, visible=False) for _ in range(8)]
+    assert blind_scene(unseen, start_x=1.0).caps() == (V_MAX, CAUSE_NONE)
+
+
+# --------------------------------------------------------------------------- robots
+def robot_caps(pose: np.ndarray, goals: np.ndarray, vel: np.ndarray,
+               ignore: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    lay = layout_from_ascii(OPEN)
+    n = len(pose)
+    paths = Paths([np.array([pose[i, :2], goals[i]]) for i in range(n)])
+    z = np.zeros((n, 0))
+    return speed_caps(
+        params(), pose, np.full(n, V_MAX), np.ones(n, dtype=bool), paths.points, paths.arc,
+        paths.count, paths.progress, np.zeros((n, 0, 4)), z, z, z.astype(bool), z,
+        z.astype(bool), vel, np.zeros(n, dtype=bool) if ignore is None else ignore, lay.boxes,
+        lay.coarse_free, COARSE, lay._geo, lay._geo_done, np.zeros(n))
+
+
+def test_lower_priority_robot_yields_to_a_crossing_higher_priority_robot() -> None:
+    # robot 0 drives up through (8, 4.5); robot 1 drives right through the same point
+    pose = np.array([[8.0, 1.5, math.pi / 2], [5.0, 4.5, 0.0]])
+    goals = np.array([[8.0, 8.5], [22.0, 4.5]])
+    vel = np.array([[0.0, V_MAX], [V_MAX, 0.0]])
+    cap, cause, robot_cap = robot_caps(pose, goals, vel)
+    assert cap[0] == V_MAX and cause[0] == CAUSE_NONE  # priority: robot 0 never yields to 1
+    assert cap[1] < V_MAX and cause[1] == CAUSE_ROBOT
+    assert robot_cap[1] < V_MAX
+    # the watchdog's pass-through flag switches the yield off
+    cap, cause, _ = robot_caps(pose, goals, vel, ignore=np.array([False, True]))
+    assert cap[1] == V_MAX
