@@ -79,6 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--seeds", type=int, default=20, help="paired seeds (default 20)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seed0", type=int, default=EVAL_SEED0,
+                    help=f"first seed (default {EVAL_SEED0}, the evaluation range; use 0 to tune)")
     ap.add_argument("--oracle", action="store_true", help="also run the oracle reference arm")
     ap.add_argument("--no-sweeps", action="store_true", help="skip the alpha and wall sweeps")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
@@ -99,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(overrides[k], float) and overrides[k].is_integer() and "." not in v:
             overrides[k] = int(overrides[k])
     EnvConfig().replace(**overrides)  # validate early, with the config's own error messages
-    seeds = [EVAL_SEED0 + k for k in range(args.seeds)]
+    seeds = [args.seed0 + k for k in range(args.seeds)]
     arms = ["none", "everything"] + (["oracle"] if args.oracle else [])
     lines: list[str] = []
     t0 = time.perf_counter()

@@ -21,18 +21,24 @@ A preset (``presets/<name>.json``) holds ``seeds`` (evaluation seeds per point),
 ``unlimited`` ceiling runs with ``bandwidth = inf``, as its selector assumes) and per study its
 ``policies``, an optional ``base`` and its ``sweeps``: ``{"name", "key", "values"}`` for one
 config key (flat or dotted, as ``EnvConfig.replace`` takes them) or ``{"name", "keys",
-"values"}`` with one list of values per point for keys swept together.
+"values"}`` with one list of values per point for keys swept together. Instead of
+``values``, ``factors`` gives multiples of the held value (default + ``base`` + ``--set``;
+integers are rounded): ``"factors": [0.25, 0.5, 1, 1.5, 2]`` tests up to twice the held value,
+so the held value is half of the largest tested one -- the paper's rule, whatever the
+defaults of the installed version are.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
-from benchmarks.episode import EVAL_SEED_BASE, make_config, parse_policy
+from benchmarks.episode import EVAL_SEED_BASE, make_config, make_selector, parse_policy
+from iknap_env.config import FLAT_KEYS
 
 __all__ = [
     "STUDIES",
@@ -129,14 +135,24 @@ def _need(cond: bool, where: str, msg: str) -> None:
         raise ValueError(f"preset {where}: {msg}")
 
 
-def _sweep(data: Mapping[str, Any], where: str) -> Sweep:
+def _sweep(data: Mapping[str, Any], where: str, held: Callable[[str], Any]) -> Sweep:
     _need(isinstance(data, Mapping), where, f"a sweep must be an object, got {data!r}")
-    unknown = set(data) - {"name", "key", "keys", "values"}
+    unknown = set(data) - {"name", "key", "keys", "values", "factors"}
     _need(not unknown, where, f"unknown sweep fields {sorted(unknown)}; allowed: name, key, "
-          "keys, values")
+          "keys, values, factors")
     _need(("key" in data) != ("keys" in data), where, "give exactly one of 'key' or 'keys'")
+    _need(("values" in data) != ("factors" in data), where,
+          "give exactly one of 'values' or 'factors'")
     keys = (data["key"],) if "key" in data else tuple(data["keys"])
-    values = data.get("values")
+    name = str(data.get("name") or "+".join(keys))
+    if "factors" in data:
+        factors = data["factors"]
+        _need(isinstance(factors, list) and len(factors) > 0
+              and all(isinstance(f, int | float) for f in factors), where,
+              "'factors' must be a non-empty list of numbers")
+        vals = tuple(tuple(_scaled(held(k), f, where) for k in keys) for f in factors)
+        return Sweep(name=name, keys=keys, values=vals)
+    values = data["values"]
     _need(isinstance(values, list) and len(values) > 0, where, "'values' must be a non-empty "
           "list")
     if "key" in data:
@@ -145,11 +161,28 @@ def _sweep(data: Mapping[str, Any], where: str) -> Sweep:
         _need(all(isinstance(v, list) and len(v) == len(keys) for v in values), where,
               f"with keys {list(keys)} every value must be a list of {len(keys)} entries")
         vals = tuple(tuple(v) for v in values)
-    name = str(data.get("name") or "+".join(keys))
     return Sweep(name=name, keys=keys, values=vals)
 
 
-def _preset_from(name: str, data: Mapping[str, Any]) -> Preset:
+def _scaled(held: Any, factor: float, where: str) -> Any:
+    _need(isinstance(held, int | float) and not isinstance(held, bool) and held != 0, where,
+          f"'factors' need a non-zero numeric held value, got {held!r}; use 'values'")
+    value = held * factor
+    return round(value) if isinstance(held, int) else float(f"{value:.12g}")  # 0.1*3 -> 0.3
+
+
+def _held_value(base: Mapping[str, Any], key: str) -> Any:
+    """The value ``key`` (flat or dotted) has in the config built from ``base``."""
+    flat = make_config(base).flat_dict()
+    dotted = ".".join(FLAT_KEYS[key]) if key in FLAT_KEYS else key
+    if dotted not in flat:
+        raise ValueError(f"unknown config key {key!r} in a sweep; allowed: {sorted(FLAT_KEYS)}"
+                         " or a dotted section.field")
+    return flat[dotted]
+
+
+def _preset_from(name: str, data: Mapping[str, Any],
+                 overrides: Mapping[str, Any]) -> Preset:
     unknown = set(data) - {"description", "seeds", "base", "policy_overrides", "studies"}
     _need(not unknown, name, f"unknown fields {sorted(unknown)}")
     seeds = data.get("seeds")
@@ -163,7 +196,8 @@ def _preset_from(name: str, data: Mapping[str, Any]) -> Preset:
         _need(not unknown, where, f"unknown fields {sorted(unknown)}")
         pols = tuple(sdata.get("policies", ()))
         _need(len(pols) > 0, where, "'policies' must be a non-empty list")
-        sweeps = tuple(_sweep(s, f"{where}/sweep {i}") for i, s in
+        sbase = {**dict(data.get("base", {})), **dict(sdata.get("base", {})), **overrides}
+        sweeps = tuple(_sweep(s, f"{where}/sweep {i}", partial(_held_value, sbase)) for i, s in
                        enumerate(sdata.get("sweeps", ())))
         _need(len(sweeps) > 0, where, "'sweeps' must be a non-empty list")
         studies[sname] = Study(sname, pols, sweeps, dict(sdata.get("base", {})))
@@ -174,8 +208,9 @@ def _preset_from(name: str, data: Mapping[str, Any]) -> Preset:
                   studies=studies)
 
 
-def load_preset(name_or_path: str) -> Preset:
-    """A preset by name (``quick``, ``paper``) or by path to a JSON file."""
+def load_preset(name_or_path: str, overrides: Mapping[str, Any] | None = None) -> Preset:
+    """A preset by name (``quick``, ``paper``) or by path to a JSON file. ``overrides``
+    (``--set``) take part in the held values that ``factors`` sweeps scale."""
     path = Path(name_or_path)
     if path.suffix != ".json":
         if name_or_path not in available_presets():
@@ -189,7 +224,7 @@ def load_preset(name_or_path: str) -> Preset:
             data = json.load(f)
         except json.JSONDecodeError as exc:
             raise ValueError(f"preset file {str(path)!r} is not valid JSON: {exc}") from exc
-    return _preset_from(path.stem, data)
+    return _preset_from(path.stem, data, dict(overrides or {}))
 
 
 def parse_seed_range(text: str) -> tuple[int, int]:
@@ -216,8 +251,8 @@ def plan_tasks(preset: Preset, studies: Sequence[str], *,
     into the evaluation seeds (default: 0 ... preset.seeds - 1); ``overrides`` (``--set``) are
     applied on top of the preset's and the study's ``base`` for every episode -- a key that
     is also swept is overridden by the sweep, and ``policy_overrides`` come last (the
-    ``unlimited`` ceiling keeps ``bandwidth = inf`` even in the bandwidth sweep). Raises ValueError for unknown studies, policies
-    or config keys/values.
+    ``unlimited`` ceiling keeps ``bandwidth = inf`` even in the bandwidth sweep). Raises
+    ValueError for unknown studies, policies or config keys/values.
     """
     for s in studies:
         if s not in STUDIES:
@@ -227,6 +262,7 @@ def plan_tasks(preset: Preset, studies: Sequence[str], *,
                              f"{sorted(preset.studies)}")
     for p in policies or ():
         parse_policy(p)
+    checked: set[str] = set()
     lo, hi = seeds if seeds is not None else (0, preset.seeds)
     overrides = dict(overrides or {})
     make_config(overrides)  # a bad --set key fails here, naming the key
@@ -234,8 +270,9 @@ def plan_tasks(preset: Preset, studies: Sequence[str], *,
     for sname in studies:
         study = preset.studies[sname]
         pols = tuple(policies) if policies else study.policies
-        for p in pols:
-            parse_policy(p)
+        for p in sorted(set(pols) - checked):
+            make_selector(p)  # builds it once: bad arguments or checkpoints fail here
+            checked.add(p)
         for sweep in study.sweeps:
             for i in range(len(sweep.values)):
                 for pol in pols:

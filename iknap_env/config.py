@@ -166,7 +166,7 @@ class BeliefConfig:
 @dataclass(frozen=True)
 class NavConfig:
     horizon_s: float = 4.0  # [s] t_H: constant-velocity prediction horizon
-    k_sigma: float = 1.0  # safety radius += k·σ_pos of the belief
+    k_sigma: float = 1.5  # safety radius += k·σ of the belief (the confidence threshold)
     safety_margin: float = 0.15  # [m] extra clearance on top of the radii
     conflict_sigma_cap: float = 1.5  # [m] beliefs vaguer than this are handled by reach, not CV
     track_timeout_s: float = 1.0  # [s] older beliefs are handled by reach, not CV prediction

@@ -132,7 +132,8 @@ class Simulation:
                              "layouts; allowed: fewer bodies, a larger warehouse or fewer walls")
         self.layout = layout
         starts, headings, goals, paths, humans = placed
-        self.world = World(layout, self.n, self.m, c.robots.radius, c.humans.radius, c.world.dt)
+        self.world = World(layout, self.n, self.m, c.robots.radius, c.humans.radius, c.world.dt,
+                           guard_horizon=c.world.dt * max(self.every_control, self.every_crowd))
         self.world.place(starts, humans)
         inflate_h = c.humans.radius + 0.05
         stations = layout.stations

@@ -9,13 +9,15 @@ decelerates linearly in distance towards the point it must be slow at):
    is recent (age <= ``track_timeout_s``) and confident (σ_pos <= ``conflict_sigma_cap``), the
    worker's CV trajectory over ``horizon_s`` is checked against the robot driving its path;
    the safety radius is r_robot + r_human + margin + k·σ(t), with σ(t) = sqrt(σ_p² + σ_v²·t²)
-   capped at 1 m (an uncapped cone freezes robots). If driving on at cruise speed conflicts,
-   the robot *tunes its speed*: it takes the fastest of the speeds v_max·k/10 whose profile
-   (braking or accelerating at the normal rate from the current speed) conflicts with no
-   prediction within the horizon — so a worker known early is let pass with a small slowdown,
-   while one seen late forces a stop. If no speed avoids the conflict (a worker walking at the
-   robot), the speed is capped so that braking to the conflict point keeps the worker out of
-   the protective field (``_field_cap``), with firm braking allowed. Conflicts with workers behind the robot are ignored (the robot is not closing on them).
+   capped at 1 m (an uncapped cone freezes robots). If driving on at cruise speed conflicts
+   at path distance d, the speed is capped so that braking to the conflict point keeps the
+   worker out of the protective field (``_field_cap``, firm braking allowed). Within that
+   distance the robot also *tunes* its speed: it may keep the fastest of the speeds
+   v_max·k/10 whose profile conflicts with no prediction, which lets a crossing worker pass
+   without a full stop. Tuning never slows the robot earlier than stopping requires: measured
+   here, slowing for conflicts predicted 3-4 s ahead cost more time (CV predictions of
+   workers who turn are often wrong) than it saved, and made robots creep towards workers
+   standing on the path. Conflicts with workers behind the robot are ignored (the robot is not closing on them).
    The prediction is map-aware: it ends where the straight line first enters a shelf or wall
    (a worker does not walk through shelves, so a CV line through one is a false alarm).
 2. **Blind spots (occlusion-aware caution, bounded by the belief).** Along the next

@@ -16,6 +16,7 @@ This module knows nothing of perception, navigation or the RL API.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pymunk
 import pymunk.batch
@@ -28,14 +29,43 @@ CAT_STATIC, CAT_ROBOT, CAT_HUMAN = 0b001, 0b010, 0b100
 TYPE_ROBOT, TYPE_HUMAN = 1, 2
 
 
+@numba.njit(cache=True)
+def guard_velocities(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, boxes: np.ndarray,
+                     horizon: float) -> None:
+    """Limit, in place, each body's velocity component into any static box so that it cannot
+    penetrate the box within ``horizon`` seconds.
+
+    pymunk integrates the commanded velocity before it resolves contacts, and commanding a
+    velocity every tick overrides its correction, so a fast body driven into a shelf sinks in
+    (≈0.35 m at 1.5 m/s). Removing the inward part beforehand keeps every body outside.
+    """
+    for k in range(pos.shape[0]):
+        for b in range(boxes.shape[0]):
+            cx = min(max(pos[k, 0], boxes[b, 0]), boxes[b, 2])
+            cy = min(max(pos[k, 1], boxes[b, 1]), boxes[b, 3])
+            dx, dy = pos[k, 0] - cx, pos[k, 1] - cy
+            d = (dx * dx + dy * dy) ** 0.5
+            gap = d - radius[k]
+            if gap > 0.5 or d < 1e-12:
+                continue
+            nx, ny = dx / d, dy / d  # outward normal of the box at the closest point
+            v_in = -(vel[k, 0] * nx + vel[k, 1] * ny)
+            allowed = max(gap - 0.005, 0.0) / horizon
+            if v_in > allowed:
+                vel[k, 0] += (v_in - allowed) * nx
+                vel[k, 1] += (v_in - allowed) * ny
+
+
 class World:
     """pymunk space of one episode. Robots are bodies ``0..n-1``, humans ``n..n+m-1``."""
 
     def __init__(self, layout: Layout, n_robots: int, n_humans: int, robot_radius: float,
-                 human_radius: float, dt: float):
+                 human_radius: float, dt: float, guard_horizon: float = 0.05):
         self.layout = layout
         self.n, self.m = n_robots, n_humans
         self.dt = dt
+        self.guard_horizon = guard_horizon  # [s] the longest time a velocity command is held
+        self._radius = np.array([robot_radius] * n_robots + [human_radius] * n_humans)
         self.space = pymunk.Space()
         self.space.gravity = (0.0, 0.0)
         self.space.damping = 1.0
@@ -104,7 +134,9 @@ class World:
         self.read()
 
     def set_velocities(self, robot_vel: np.ndarray, human_vel: np.ndarray) -> None:
-        self._records[self._ours] = np.concatenate([robot_vel, human_vel])[self._slot[self._ours]]
+        vel = np.ascontiguousarray(np.concatenate([robot_vel, human_vel]), dtype=np.float64)
+        guard_velocities(self.pos, vel, self._radius, self.layout.boxes, self.guard_horizon)
+        self._records[self._ours] = vel[self._slot[self._ours]]
         v = np.ascontiguousarray(self._records.reshape(-1), dtype=np.float64)
         # a fresh Buffer per call: a Buffer that was given external memory must not be
         # cleared and refilled by get_space_bodies (pymunk 7.4 aborts with realloc()).

@@ -119,23 +119,25 @@ def test_free_path_is_not_slowed() -> None:
 
 
 def test_known_human_crossing_ahead_slows_the_robot() -> None:
-    # at cruise speed the robot reaches x = 5 in 2 s, when the worker crosses y = 4.5 there
-    cap, cause = open_scene(Human((5.0, 2.5), v=(0.0, 1.0))).caps()
+    # the worker reaches the path (y = 4.5) 1.5 m ahead of the robot 1.5 s from now: a conflict
+    # within braking distance (the caps act where braking must begin)
+    cap, cause = open_scene(Human((3.5, 3.0), v=(0.0, 1.0))).caps()
     assert cap < V_MAX
     assert cause == CAUSE_HUMAN
 
 
 def test_unknown_human_is_ignored_even_when_it_is_there() -> None:
-    crossing = Human((5.0, 2.5), v=(0.0, 1.0), has=False, visible=False)
+    crossing = Human((3.5, 3.0), v=(0.0, 1.0), has=False, visible=False)
     assert open_scene(crossing).caps() == (V_MAX, CAUSE_NONE)
-    standing = Human((6.0, 4.5), has=False, visible=False)
+    standing = Human((3.5, 4.5), has=False, visible=False)
     assert open_scene(standing).caps() == (V_MAX, CAUSE_NONE)
 
 
 def test_old_or_vague_beliefs_are_not_cv_predicted() -> None:
     p = CFG.nav
-    old = Human((5.0, 2.5), v=(0.0, 1.0), age=p.track_timeout_s + 0.5)
-    vague = Human((5.0, 2.5), v=(0.0, 1.0), sigma=p.conflict_sigma_cap + 0.5)
+    old = Human((3.5, 3.0), v=(0.0, 1.0), age=p.track_timeout_s + 0.5)
+    vague = Human((3.5, 3.0), v=(0.0, 1.0), sigma=p.conflict_sigma_cap + 0.5)
+    assert open_scene(Human((3.5, 3.0), v=(0.0, 1.0))).caps()[1] == CAUSE_HUMAN  # control
     for h in (old, vague):
         assert open_scene(h).caps()[1] != CAUSE_HUMAN
 
@@ -144,21 +146,29 @@ def test_worker_walking_away_behind_the_robot_is_ignored() -> None:
     assert open_scene(Human((0.8, 4.5), v=(-1.0, 0.0))).caps() == (V_MAX, CAUSE_NONE)
 
 
-@pytest.mark.parametrize("lateral", [1.3, 1.6])
-def test_confident_belief_slows_less_than_a_vague_one(lateral: float) -> None:
-    """The same worker standing beside the path: the safety radius grows with k·σ."""
-    vague_sigma = 0.8 * CFG.nav.conflict_sigma_cap
-    cap_sharp, _ = open_scene(Human((8.0, 4.5 + lateral), sigma=0.05)).caps()
-    cap_vague, cause_vague = open_scene(Human((8.0, 4.5 + lateral), sigma=vague_sigma)).caps()
-    assert cap_sharp > cap_vague
-    assert cause_vague == CAUSE_HUMAN
+SIGMAS = (0.05, 0.3 * CFG.nav.conflict_sigma_cap, 0.65 * CFG.nav.conflict_sigma_cap)
 
 
-def test_confident_crossing_slows_no_more_than_a_vague_crossing() -> None:
-    for x in (4.0, 5.0, 6.0, 7.0):
-        sharp = open_scene(Human((x, 2.5), v=(0.0, 1.0), sigma=0.05)).caps()[0]
-        vague = open_scene(Human((x, 2.5), v=(0.0, 1.0), sigma=1.0)).caps()[0]
-        assert sharp >= vague, x
+@pytest.mark.parametrize("worker", [
+    Human((4.0, 3.0), v=(0.0, 1.0)),  # crossing the path ahead
+    Human((4.0, 5.7)),  # standing 1.2 m beside the path, 2 m ahead
+], ids=["crossing", "beside"])
+def test_confident_belief_slows_less_than_a_vague_one(worker: Human) -> None:
+    """The same worker believed with growing σ (all below the usability cap): the safety
+    radius grows with k·σ, so the cap falls strictly."""
+    caps = []
+    for sigma in SIGMAS:
+        cap, cause = open_scene(Human(worker.xy, worker.v, sigma=sigma)).caps()
+        caps.append(cap)
+    assert caps[0] > caps[1] > caps[2], caps
+    assert cause == CAUSE_HUMAN
+
+
+def test_confidence_never_slows_more_over_a_grid_of_crossings() -> None:
+    for x in np.arange(3.0, 7.5, 0.5):
+        for y in (2.0, 2.5, 3.0, 3.5):
+            caps = [open_scene(Human((x, y), v=(0.0, 1.0), sigma=s)).caps()[0] for s in SIGMAS]
+            assert caps[0] >= caps[1] >= caps[2], (x, y, caps)
 
 
 def drive(scene: Scene, seconds: float, dt: float = 0.05) -> tuple[float, float]:
@@ -194,7 +204,8 @@ def test_crossing_known_early_costs_less_than_a_stop() -> None:
 
 
 # --------------------------------------------------------------------------- blind spots
-def blind_scene(humans: list[Human], start_x: float = 5.0) -> Scene:
+def blind_scene(humans: list[Human], start_x: float = 7.0) -> Scene:
+    """Robot in the top corridor, 1-3 m before the blind mouth of the side aisle (x 8..10)."""
     return Scene(layout_from_ascii(BLIND), (start_x, 7.5), (22.0, 7.5), humans)
 
 
@@ -211,7 +222,7 @@ def test_blind_mouth_is_clear_when_all_workers_are_known_far_away() -> None:
 
 
 def test_blind_mouth_with_a_worker_believed_just_behind_it_slows() -> None:
-    near = [Human((9.0, 3.5), sigma=0.05, age=0.0, visible=False)]
+    near = [Human((9.0, 4.5), sigma=0.05, age=0.5, visible=False)]
     cap, cause = blind_scene(near).caps()
     assert cause == CAUSE_CORNER
     assert cap < V_MAX
@@ -255,7 +266,7 @@ def robot_caps(pose: np.ndarray, goals: np.ndarray, vel: np.ndarray,
 
 def test_lower_priority_robot_yields_to_a_crossing_higher_priority_robot() -> None:
     # robot 0 drives up through (8, 4.5); robot 1 drives right through the same point
-    pose = np.array([[8.0, 1.5, math.pi / 2], [5.0, 4.5, 0.0]])
+    pose = np.array([[8.0, 3.5, math.pi / 2], [7.0, 4.5, 0.0]])
     goals = np.array([[8.0, 8.5], [22.0, 4.5]])
     vel = np.array([[0.0, V_MAX], [V_MAX, 0.0]])
     cap, cause, robot_cap = robot_caps(pose, goals, vel)
@@ -265,3 +276,34 @@ def test_lower_priority_robot_yields_to_a_crossing_higher_priority_robot() -> No
     # the watchdog's pass-through flag switches the yield off
     cap, cause, _ = robot_caps(pose, goals, vel, ignore=np.array([False, True]))
     assert cap[1] == V_MAX
+
+
+
+
+def drive_crossing(know_within: float, dt: float = 0.05) -> tuple[float, float]:
+    """A worker crossing the path where the robot would meet it 3 s from now, believed only
+    once it is ``know_within`` metres from the robot; returns (time to 14 m, min speed)."""
+    c = CFG.robots
+    s, v, v_min, known = 0.0, V_MAX, V_MAX, False
+    hx, vy = 6.5, 1.0
+    for k in range(400):
+        hy = 4.5 - 3.0 * vy + vy * k * dt
+        known = known or math.hypot(hx - 2.0 - s, hy - 4.5) < know_within
+        scene = open_scene(Human((hx, hy), v=(0.0, vy), has=known, visible=known), speed=v)
+        cap, cause = scene.caps(s)
+        decel = c.emergency_decel if cause == CAUSE_HUMAN else c.decel_max
+        v = min(cap, v + c.accel_max * dt) if cap >= v else max(cap, v - decel * dt)
+        v = max(v, 0.0)
+        s += v * dt
+        v_min = min(v_min, v)
+        if s >= 14.0:
+            return k * dt, v_min
+    return math.inf, v_min
+
+
+def test_crossing_passes_safely_whenever_it_is_known() -> None:
+    for know in (100.0, 3.0):
+        t, _ = drive_crossing(know)
+        assert t < 15.0
+
+

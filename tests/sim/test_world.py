@@ -58,10 +58,9 @@ def test_place_and_read_back_positions() -> None:
 
 
 PENETRATION_BUG = (
-    "world.py: velocity-commanded bodies sink into static shapes by ~slop + 16*v*dt "
-    "(0.35 m at 1.5 m/s, 0.43 m at 2 m/s): Chipmunk integrates positions with the velocity set "
-    "before step(), before the contact solver, and set_velocities overwrites the solver's "
-    "corrected velocity every step; at 2 m/s a human tunnels through the 0.3 m perimeter wall")
+    "human-human contacts: velocity-commanded bodies overlap when driven straight at each "
+    "other (set_velocities overrides the contact solver; guard_velocities handles static boxes "
+    "only). In the simulation ORCA keeps humans apart, so this only shows when ORCA is bypassed")
 
 
 def random_push(seed: int, v_robot: float, v_human: float, steps: int = 1500) -> float:
@@ -100,13 +99,11 @@ def test_slow_bodies_stay_out_of_shelves(seed: int) -> None:
     random_push(seed, v_robot=0.5, v_human=0.5)
 
 
-@pytest.mark.xfail(reason=PENETRATION_BUG, strict=False)
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_no_body_ends_inside_a_shelf_at_full_speed(seed: int) -> None:
     random_push(seed, v_robot=1.5, v_human=2.0)
 
 
-@pytest.mark.xfail(reason=PENETRATION_BUG, strict=False)
 def test_human_cannot_leave_the_warehouse_through_the_perimeter() -> None:
     world = make_world(OPEN_ROOM, [], [(3.0, 2.5)])
     drive(world, np.zeros((0, 2)), [(0.0, 2.0)], 600)  # max human speed, into the top wall
@@ -150,8 +147,7 @@ def test_humans_do_not_pass_through_each_other() -> None:
     assert world.human_pos[0, 0] < world.human_pos[1, 0]
 
 
-@pytest.mark.parametrize(
-    "speed", [0.5, pytest.param(1.5, marks=pytest.mark.xfail(reason=PENETRATION_BUG, strict=False))])
+@pytest.mark.parametrize("speed", [0.5, 1.5])
 def test_robot_is_stopped_by_a_shelf(speed: float) -> None:
     world = make_world(SHELF_ROOM, [(3.5, 2.0)], [])  # left of the lower shelf x 5..7, y 1..3
     drive(world, [(speed, 0.0)], np.zeros((0, 2)), 400)

@@ -1,0 +1,170 @@
+"""Simulation speed: simulated seconds per wall second, peak memory and a per-phase profile.
+
+Runs ``Simulation`` (the core under the env, no PettingZoo overhead) in one process with
+send-everything actions (every fresh observation requested to every teammate), bandwidth inf,
+``comm_hz`` 10, at n = m = 10 and n = m = 50. The per-phase profile times Simulation's private
+steps through wrappers installed on one instance (and on ``Channel.admit`` / ``speed_caps``), so
+it adds a little overhead of its own; the throughput figure is measured on a separate,
+unwrapped run.
+
+    python -m benchmarks.bench_speed                # both sizes, 60 simulated seconds each
+    python -m benchmarks.bench_speed --sizes 10 --sim-seconds 20
+
+Goals (DESIGN.md): >= 200 sim-s/s at 10+10, >= 10 at 50+50 (one core).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import resource
+import time
+import tracemalloc
+from collections import defaultdict
+from collections.abc import Callable
+
+import numpy as np
+
+import iknap_env.simulation as simulation_module
+from iknap_env.comm.channel import Channel
+from iknap_env.config import EnvConfig
+from iknap_env.simulation import Simulation
+
+LARGE_WORLD = {"world.width": 60.0, "world.height": 40.0}
+
+
+def make(n: int, seconds: float, seed: int) -> tuple[Simulation, str]:
+    """A reset Simulation of n robots and n humans; a larger world if the default cannot hold
+    the bodies. Returns it with a description of the world used."""
+    base = dict(n_robots=n, n_humans=n, comm_hz=10.0, bandwidth=float("inf"),
+                max_time_s=seconds)
+    for extra, label in (({}, "default 30 x 20 m"), (LARGE_WORLD, "60 x 40 m")):
+        sim = Simulation(EnvConfig().replace(**base, **extra))
+        try:
+            sim.reset(np.random.default_rng(seed))
+        except ValueError as err:
+            print(f"  n = m = {n}: the {label} world cannot hold the bodies ({err})")
+            continue
+        return sim, label
+    raise SystemExit(f"no world holds n = m = {n}")
+
+
+def send_everything(sim: Simulation) -> np.ndarray:
+    fresh = sim.uplink.fresh
+    req = np.broadcast_to(fresh[:, None, :], (sim.n, sim.n, sim.m)).copy()
+    idx = np.arange(sim.n)
+    req[idx, idx, :] = False
+    return req
+
+
+def run_cycles(sim: Simulation) -> float:
+    """Run the episode to max_time_s (ignoring arrivals); returns wall seconds."""
+    t0 = time.perf_counter()
+    for _ in range(sim.cfg.max_cycles):
+        sim.cycle(send_everything(sim))
+    return time.perf_counter() - t0
+
+
+def timed(fn: Callable, bucket: str, totals: dict[str, float]) -> Callable:
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            totals[bucket] += time.perf_counter() - t0
+
+    return wrapper
+
+
+PHASES = [
+    "physics (pymunk step + read)",
+    "control/nav total",
+    "  of which speed_caps",
+    "  of which route replanning",
+    "crowd (FSM + ORCA)",
+    "perception (sensors + Kalman)",
+    "contacts",
+    "comm: admission",
+    "comm: delivery + fusion",
+    "comm: uplink snapshot + costs",
+]
+
+
+def profile(n: int, seconds: float, seed: int) -> tuple[dict[str, float], float]:
+    """Seconds spent per phase over one episode (wrappers on one instance)."""
+    sim, _ = make(n, seconds, seed)
+    totals: dict[str, float] = defaultdict(float)
+    sim.world.step = timed(sim.world.step, "physics (pymunk step + read)", totals)
+    sim._control = timed(sim._control, "control/nav total", totals)
+    sim._replan = timed(sim._replan, "  of which route replanning", totals)
+    sim._crowd = timed(sim._crowd, "crowd (FSM + ORCA)", totals)
+    sim._sense = timed(sim._sense, "perception (sensors + Kalman)", totals)
+    sim._contacts = timed(sim._contacts, "contacts", totals)
+    sim._deliver = timed(sim._deliver, "comm: delivery + fusion", totals)
+    sim._snapshot = timed(sim._snapshot, "comm: uplink snapshot + costs", totals)
+    orig_admit = Channel.__dict__["admit"]
+    orig_caps = simulation_module.speed_caps
+    Channel.admit = staticmethod(timed(orig_admit.__func__, "comm: admission", totals))
+    simulation_module.speed_caps = timed(orig_caps, "  of which speed_caps", totals)
+    try:
+        wall = run_cycles(sim)
+    finally:
+        Channel.admit = orig_admit
+        simulation_module.speed_caps = orig_caps
+    return dict(totals), wall
+
+
+def python_heap_peak(n: int, seconds: float, seed: int) -> float:
+    """tracemalloc peak [MiB] of a short run (Python allocations only, numpy included;
+    pymunk's C heap is not traced)."""
+    sim, _ = make(n, seconds, seed)
+    tracemalloc.start()
+    run_cycles(sim)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return peak / 2**20
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[10, 50], help="n = m values")
+    ap.add_argument("--sim-seconds", type=float, default=60.0, help="simulated seconds per run")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-profile", action="store_true")
+    args = ap.parse_args(argv)
+    # compile/warm numba kernels outside the measurements (every code path of a short episode)
+    sim, _ = make(10, 10.0, args.seed + 1)
+    run_cycles(sim)
+    for n in args.sizes:
+        walls = []
+        for _ in range(2):  # best of two: the first run of a size may still compile kernels
+            sim, world = make(n, args.sim_seconds, args.seed)
+            walls.append(run_cycles(sim))
+        wall = min(walls)
+        rate = sim.t / wall
+        m = sim.metrics(truncated=True)
+        print(f"n = m = {n} ({world} world, comm_hz 10, bandwidth inf, send everything):")
+        print(f"  {sim.t:.1f} simulated s in {wall:.2f} wall s (best of "
+              f"{', '.join(f'{w:.2f}' for w in walls)}) -> {rate:.1f} sim-s per wall s")
+        print(f"  delivered {m['messages_delivered']} messages "
+              f"({m['messages_delivered'] / max(sim.t, 1e-9):.0f}/s), "
+              f"{m['robots_arrived']} of {n} robots arrived")
+        heap = python_heap_peak(n, min(args.sim_seconds, 10.0), args.seed)
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+        print(f"  peak memory: process max RSS so far {rss:.0f} MiB; "
+              f"tracemalloc peak (10 s run) {heap:.1f} MiB")
+        if args.no_profile:
+            continue
+        totals, pwall = profile(n, args.sim_seconds, args.seed)
+        print(f"  per-phase profile (wrapped run, {pwall:.2f} wall s):")
+        for name in PHASES:
+            sec = totals.get(name, 0.0)
+            print(f"    {name:<34s} {sec:7.3f} s  {100 * sec / pwall:5.1f}%")
+        accounted = sum(v for k, v in totals.items() if not k.startswith("  "))
+        print(f"    {'cycle loop / other':<34s} {pwall - accounted:7.3f} s  "
+              f"{100 * (pwall - accounted) / pwall:5.1f}%")
+
+
+if __name__ == "__main__":
+    main()

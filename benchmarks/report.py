@@ -1,0 +1,422 @@
+"""Summary tables, plots and ``report.md`` from a benchmark folder's ``episodes.csv``.
+
+``python -m benchmarks.report DIR`` rebuilds them (``benchmarks.run`` calls it at the end).
+
+Statistics per (study, point, policy) and metric: mean, sample standard deviation, the
+half-width of the 95% confidence interval of the mean from the t-distribution
+(``t_{0.975, n-1} · std / sqrt(n)``) and ``n``, the number of episodes with a finite value.
+NaN values are left out of the means and counted: ``makespan`` is NaN for a timed-out episode
+(and ``mean_travel_time`` when no robot arrived), so its mean is over *finished* episodes and
+the tables show the timeouts beside it; failed episodes (``error`` set) have no metrics and
+are counted as errors.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+from collections import Counter, defaultdict
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "SUMMARY_METRICS",
+    "t_quantile",
+    "describe",
+    "read_episodes",
+    "summarize",
+    "write_summary",
+    "plot_study",
+    "write_report",
+    "main",
+]
+
+#: Metrics summarized per study point and policy (in summary.csv and the detail tables).
+SUMMARY_METRICS: tuple[str, ...] = ("makespan", "mean_travel_time", "collisions",
+                                    "slowdown_time", "bandwidth_used", "messages_dropped",
+                                    "optimizer_ms")
+
+#: Display name and colour per policy (the paper's figure colours); others get defaults.
+POLICY_STYLE: dict[str, tuple[str, str, str]] = {
+    "iknap": ("iKnap", "tab:blue", "-"),
+    "ocbc": ("OCBC (reconstructed)", "tab:green", "-"),
+    "random_pairwise": ("Random pairwise", "tab:red", "-"),
+    "random_broadcast": ("Random broadcast", "tab:orange", "-"),
+    "none": ("No communication", "tab:purple", "-"),
+    "unlimited": ("Unlimited (B = inf)", "tab:gray", "--"),
+}
+POLICY_ORDER = tuple(POLICY_STYLE)
+
+#: Axis labels of the swept parameters.
+PARAM_LABEL: dict[str, str] = {
+    "n+m": "robots + humans  n + m",
+    "noise_alpha": "noise parameter  α",
+    "latency_s": "communication latency (s)",
+    "n_walls": "wall count  w",
+    "comm_hz": "communication frequency (Hz)",
+    "bandwidth": "bandwidth limit  B",
+    "horizon_s": "prediction horizon  t_H (s)",
+}
+METRIC_LABEL: dict[str, str] = {
+    "makespan": "makespan (s)",
+    "mean_travel_time": "mean travel time (s)",
+    "optimizer_ms": "optimizer runtime (ms)",
+}
+
+
+# ---------------------------------------------------------------------------- statistics
+def _t_two_sided(t: float, df: int) -> float:
+    """P(|T| <= t) for Student's t with integer ``df`` (Abramowitz & Stegun 26.7.3-4)."""
+    theta = math.atan(t / math.sqrt(df))
+    c2 = math.cos(theta) ** 2
+    if df == 1:
+        return 2.0 * theta / math.pi
+    if df % 2 == 1:
+        total, term = 1.0, 1.0
+        for k in range(1, (df - 3) // 2 + 1):
+            term *= c2 * (2 * k) / (2 * k + 1)
+            total += term
+        return 2.0 / math.pi * (theta + math.sin(theta) * math.cos(theta) * total)
+    total, term = 1.0, 1.0
+    for k in range(1, (df - 2) // 2 + 1):
+        term *= c2 * (2 * k - 1) / (2 * k)
+        total += term
+    return math.sin(theta) * total
+
+
+def t_quantile(df: int, confidence: float = 0.95) -> float:
+    """The two-sided ``confidence`` quantile of Student's t (``df`` >= 1), e.g. 12.706 at
+    df = 1, 2.093 at df = 19; bisection on the exact CDF (no SciPy needed)."""
+    if df < 1:
+        raise ValueError(f"df must be >= 1, got {df}")
+    if df > 10_000:
+        df = 10_000  # within 1e-4 of the normal quantile
+    lo, hi = 0.0, 1.0
+    while _t_two_sided(hi, df) < confidence:
+        hi *= 2.0
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if _t_two_sided(mid, df) < confidence:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+@dataclass(frozen=True)
+class Stats:
+    mean: float
+    std: float
+    ci95: float
+    n: int
+
+
+def describe(values: Iterable[float]) -> Stats:
+    """Mean, sample std, 95% CI half-width (t) and count of the finite values."""
+    xs = [v for v in values if math.isfinite(v)]
+    n = len(xs)
+    if n == 0:
+        return Stats(math.nan, math.nan, math.nan, 0)
+    mean = math.fsum(xs) / n
+    if n == 1:
+        return Stats(mean, math.nan, math.nan, 1)
+    std = math.sqrt(math.fsum((x - mean) ** 2 for x in xs) / (n - 1))
+    return Stats(mean, std, t_quantile(n - 1) * std / math.sqrt(n), n)
+
+
+# ---------------------------------------------------------------------------- reading
+def _float(text: str | None) -> float:
+    if text is None or text == "":
+        return math.nan
+    if text in ("True", "False"):
+        return float(text == "True")
+    try:
+        return float(text)
+    except ValueError:
+        return math.nan
+
+
+def read_episodes(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@dataclass
+class Group:
+    """The episodes of one (study, param, point, policy)."""
+
+    study: str
+    param: str
+    point: str
+    value: str
+    x: float
+    policy: str
+    episodes: int = 0
+    errors: int = 0
+    timeouts: int = 0
+    stats: dict[str, Stats] = field(default_factory=dict)
+
+
+def _policy_rank(policy: str) -> tuple[int, str]:
+    base = policy.split(":", 1)[0]
+    return (POLICY_ORDER.index(base) if base in POLICY_ORDER else len(POLICY_ORDER), policy)
+
+
+def summarize(rows: Sequence[Mapping[str, str]]) -> list[Group]:
+    """One :class:`Group` per (study, param, point, policy), in study/sweep/x/policy order."""
+    by_key: dict[tuple[str, str, str, str], list[Mapping[str, str]]] = defaultdict(list)
+    for row in rows:
+        by_key[(row["study"], row["param"], row["point"], row["policy"])].append(row)
+    study_order = {s: i for i, s in enumerate(dict.fromkeys(r["study"] for r in rows))}
+    param_order = {p: i for i, p in enumerate(dict.fromkeys(r["param"] for r in rows))}
+    groups = []
+    for (study, param, point, policy), items in by_key.items():
+        ok = [r for r in items if not r.get("error")]
+        g = Group(study, param, point, items[0]["value"], _float(items[0]["x"]), policy,
+                  episodes=len(items), errors=len(items) - len(ok),
+                  timeouts=sum(r.get("timeout") == "True" for r in ok))
+        for metric in SUMMARY_METRICS:
+            g.stats[metric] = describe(_float(r.get(metric)) for r in ok)
+        groups.append(g)
+    groups.sort(key=lambda g: (study_order[g.study], param_order[g.param], g.x,
+                               _policy_rank(g.policy)))
+    return groups
+
+
+def write_summary(groups: Sequence[Group], path: Path) -> None:
+    header = ["study", "param", "point", "value", "x", "policy", "episodes", "errors",
+              "timeouts"]
+    for metric in SUMMARY_METRICS:
+        header += [f"{metric}_mean", f"{metric}_std", f"{metric}_ci95", f"{metric}_n"]
+    with path.open("w", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(header)
+        for g in groups:
+            line: list[Any] = [g.study, g.param, g.point, g.value, repr(g.x), g.policy,
+                               g.episodes, g.errors, g.timeouts]
+            for metric in SUMMARY_METRICS:
+                s = g.stats[metric]
+                line += [repr(s.mean), repr(s.std), repr(s.ci95), s.n]
+            w.writerow(line)
+
+
+# ---------------------------------------------------------------------------- plots
+def _style(policy: str) -> tuple[str, str | None, str]:
+    """(label, colour, line style); a variant such as ``random_pairwise:p=0.3`` is labelled
+    by its string and gets the next default colour."""
+    if policy in POLICY_STYLE:
+        return POLICY_STYLE[policy]
+    return policy, None, POLICY_STYLE.get(policy.split(":", 1)[0], ("", None, "-"))[2]
+
+
+def plot_study(groups: Sequence[Group], study: str, path: Path) -> Path:
+    """The paper-style figure of one study: a column per swept parameter, a line per policy,
+    the 95% CI as a band. Runtime: optimizer ms (log y); others: makespan and travel time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    mine = [g for g in groups if g.study == study]
+    params = list(dict.fromkeys(g.param for g in mine))
+    metrics = ["optimizer_ms"] if study == "runtime" else ["makespan", "mean_travel_time"]
+    fig, axes = plt.subplots(len(metrics), len(params), squeeze=False,
+                             figsize=(4.0 * len(params), 3.2 * len(metrics)))
+    for col, param in enumerate(params):
+        pg = [g for g in mine if g.param == param]
+        pols = sorted(dict.fromkeys(g.policy for g in pg), key=_policy_rank)
+        for row, metric in enumerate(metrics):
+            ax = axes[row][col]
+            for pol in pols:
+                pts = sorted((g for g in pg if g.policy == pol), key=lambda g: g.x)
+                xs = [g.x for g in pts]
+                mean = [g.stats[metric].mean for g in pts]
+                ci = [g.stats[metric].ci95 if math.isfinite(g.stats[metric].ci95) else 0.0
+                      for g in pts]
+                label, color, ls = _style(pol)
+                line, = ax.plot(xs, mean, ls, marker="o", ms=3, label=label, color=color)
+                ax.fill_between(xs, [m - c for m, c in zip(mean, ci, strict=True)],
+                                [m + c for m, c in zip(mean, ci, strict=True)],
+                                color=line.get_color(), alpha=0.18, lw=0)
+            positive = [g.stats[metric].mean for g in pg if g.stats[metric].mean > 0]
+            if metric == "optimizer_ms" and positive:
+                ax.set_yscale("log")
+            ax.set_xlabel(PARAM_LABEL.get(param, param))
+            ax.set_ylabel(METRIC_LABEL.get(metric, metric))
+            ax.grid(alpha=0.3)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8,
+               frameon=False)
+    fig.suptitle(f"{study}: mean ± 95% CI (timeouts excluded from makespan)", fontsize=10)
+    fig.tight_layout(rect=(0, 0.07, 1, 0.95))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------- report.md
+def _pm(s: Stats, digits: int = 1) -> str:
+    if s.n == 0:
+        return "–"
+    if not math.isfinite(s.ci95):
+        return f"{s.mean:.{digits}f}"
+    return f"{s.mean:.{digits}f} ± {s.ci95:.{digits}f}"
+
+
+def _ms(s: Stats) -> str:
+    if s.n == 0:
+        return "–"
+    digits = 3 if abs(s.mean) < 1 else 2
+    return _pm(s, digits)
+
+
+def _table(header: Sequence[str], lines: Iterable[Sequence[str]]) -> list[str]:
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(line) + " |" for line in lines]
+    return out
+
+
+def _held_values(rows: Sequence[Mapping[str, str]], study: str) -> list[list[str]]:
+    """Per sweep of ``study``: the value each swept key had in the *other* sweeps (what the
+    protocol held it at) against half of its largest tested value."""
+    from iknap_env.config import FLAT_KEYS
+
+    mine = [r for r in rows if r["study"] == study and not r.get("error")]
+    params = list(dict.fromkeys(r["param"] for r in mine))
+    out = []
+    for param in params:
+        tested = [r for r in mine if r["param"] == param]
+        others = [r for r in mine if r["param"] != param]
+        names = param.split("+") if param == "n+m" else [param]
+        keys = ["robots.n_robots", "humans.n_humans"] if param == "n+m" else [
+            ".".join(FLAT_KEYS[n]) if n in FLAT_KEYS else n for n in names]
+        values = sorted({r["value"] for r in tested}, key=lambda v: sum(map(_float,
+                                                                           v.split("+"))))
+        maxima = [max(_float(v.split("+")[i]) for v in values) for i in range(len(keys))]
+        half = "+".join(f"{m / 2:g}" for m in maxima)
+        if not others:
+            out.append([param, "–", half, "n/a (only sweep of the study)"])
+            continue
+        held = []
+        for key in keys:
+            col = "config." + key
+            common = Counter(r.get(col, "") for r in others).most_common(1)
+            held.append(common[0][0] if common else "")
+        held_txt = "+".join(f"{_float(h):g}" for h in held)
+        agree = all(math.isclose(_float(h), m / 2) for h, m in zip(held, maxima, strict=True))
+        out.append([param, held_txt, half, "yes" if agree else "**no**"])
+    return out
+
+
+def write_report(out: Path) -> list[Path]:
+    """summary.csv, one PNG per study and report.md from ``out/episodes.csv``; returns the
+    paths written."""
+    rows = read_episodes(out / "episodes.csv")
+    if not rows:
+        raise ValueError(f"{str(out / 'episodes.csv')!r} has no episodes")
+    groups = summarize(rows)
+    written = [out / "summary.csv"]
+    write_summary(groups, written[0])
+    studies = list(dict.fromkeys(g.study for g in groups))
+    for study in studies:
+        written.append(plot_study(groups, study, out / f"{study}.png"))
+    info: dict[str, Any] = {}
+    if (out / "run.json").exists():
+        info = json.loads((out / "run.json").read_text())
+    n_err = sum(bool(r.get("error")) for r in rows)
+    n_to = sum(r.get("timeout") == "True" for r in rows)
+    md = [f"# iknap-env benchmark: {', '.join(studies)}", ""]
+    md += [f"- preset: `{info.get('preset', '?')}` — {info.get('preset_description', '')}",
+           f"- episodes: {len(rows)} ({n_err} failed, {n_to} timed out); evaluation seeds "
+           f"{sorted({int(r['seed']) for r in rows})[0]} … "
+           f"{sorted({int(r['seed']) for r in rows})[-1]}, the same scenarios for every policy",
+           f"- version {rows[0].get('version', '?')}, commit `{rows[0].get('git_commit', '?')}`"
+           + (f", overrides `{info['set']}`" if info.get("set") else "")
+           + (f", wall time {info['wall_s']:.0f} s on {info.get('workers')} "
+              f"{info.get('backend')} workers" if "wall_s" in info else ""), ""]
+    md += ["Cells: mean ± 95% CI half-width (t-distribution) over the episodes with a finite "
+           "value. **Makespan is NaN for a timed-out episode**: its mean is over finished "
+           "episodes only and the timeouts are counted beside it (`n/N, k to`: n finished of "
+           "N, k timeouts). `unlimited` is the ceiling: every fresh observation to everyone "
+           "with bandwidth = inf (also in the bandwidth sweep).", ""]
+    for study in studies:
+        sg = [g for g in groups if g.study == study]
+        md += [f"## {study}", "", f"![{study}]({study}.png)", ""]
+        if study != "runtime":
+            md += ["Protocol: one parameter swept, the others at the config defaults. The "
+                   "paper holds them at half of the largest tested value; does the held value "
+                   "equal that?", ""]
+            md += _table(["swept", "held in the other sweeps", "half of max tested",
+                          "paper rule"], _held_values(rows, study))
+            md += [""]
+        metric = "optimizer_ms" if study == "runtime" else "makespan"
+        for param in dict.fromkeys(g.param for g in sg):
+            pg = [g for g in sg if g.param == param]
+            pols = sorted(dict.fromkeys(g.policy for g in pg), key=_policy_rank)
+            points = sorted(dict.fromkeys((g.x, g.value) for g in pg))
+            cellmap = {(g.value, g.policy): g for g in pg}
+            md += [f"### {param}: {METRIC_LABEL.get(metric, metric)}", ""]
+            lines = []
+            for _, value in points:
+                line = [value]
+                for pol in pols:
+                    g = cellmap.get((value, pol))
+                    if g is None:
+                        line.append("")
+                        continue
+                    s = g.stats[metric]
+                    txt = _ms(s) if metric == "optimizer_ms" else _pm(s)
+                    notes = [f"{s.n}/{g.episodes}"]
+                    if g.timeouts:
+                        notes.append(f"{g.timeouts} to")
+                    if g.errors:
+                        notes.append(f"{g.errors} err")
+                    line.append(f"{txt} ({', '.join(notes)})")
+                lines.append(line)
+            md += _table([param] + [_style(p)[0] for p in pols], lines) + [""]
+            md += [f"<details><summary>{param}: all metrics</summary>", ""]
+            md += _table(
+                [param, "policy", "N", "timeouts", "errors", "makespan (s)", "travel (s)",
+                 "collisions", "slowdown (s)", "bandwidth used", "dropped", "select (ms)"],
+                ([g.value, _style(g.policy)[0], str(g.episodes), str(g.timeouts),
+                  str(g.errors), _pm(g.stats["makespan"]), _pm(g.stats["mean_travel_time"]),
+                  _pm(g.stats["collisions"], 2), _pm(g.stats["slowdown_time"]),
+                  _pm(g.stats["bandwidth_used"], 0), _pm(g.stats["messages_dropped"], 0),
+                  _ms(g.stats["optimizer_ms"])] for g in pg))
+            md += ["", "</details>", ""]
+    failed = [r for r in rows if r.get("error")]
+    if failed:
+        md += ["## Failed episodes", ""]
+        md += _table(["study", "point", "policy", "seed", "error"],
+                     ([r["study"], r["point"], r["policy"], r["seed"],
+                       r["error"].replace("|", "\\|")] for r in failed[:200]))
+        if len(failed) > 200:
+            md += ["", f"… and {len(failed) - 200} more (see episodes.csv)"]
+        md += [""]
+    report = out / "report.md"
+    report.write_text("\n".join(md))
+    written.append(report)
+    return written
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.report",
+        description="Rebuild summary.csv, the study plots and report.md from DIR/episodes.csv")
+    parser.add_argument("dir", type=Path, help="a benchmark output folder")
+    args = parser.parse_args(argv)
+    if not (args.dir / "episodes.csv").is_file():
+        parser.error(f"{str(args.dir / 'episodes.csv')!r} does not exist")
+    for path in write_report(args.dir):
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,515 @@
+"""The benchmark CLI: the paper's studies in one command, on local processes or on Ray.
+
+Run ``python -m benchmarks.run --help`` for the usage. Module layout:
+
+* :func:`main` parses the arguments, plans the episodes (``benchmarks.studies``), skips those
+  already in ``episodes.csv`` (``--resume``), runs the rest on a backend and writes the report
+  (``benchmarks.report``);
+* :func:`execute` is the unit of work a worker runs (process pool or Ray task): one
+  :func:`benchmarks.episode.run_episode`, never raising;
+* :class:`EpisodeLog` appends rows to ``episodes.csv``: one row per line, each written with a
+  single ``write`` on an ``O_APPEND`` descriptor and ``fsync``-ed, so a run killed at any moment
+  keeps every finished episode and never leaves half a row (a torn last line, should the OS
+  ever leave one, is cut off on resume).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import importlib
+import io
+import json
+import math
+import multiprocessing
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+import iknap_env
+from benchmarks.episode import EVAL_SEED_BASE, format_error, make_config, run_episode
+from benchmarks.studies import (
+    STUDIES,
+    STUDY_HELP,
+    Task,
+    available_presets,
+    load_preset,
+    parse_seed_range,
+    plan_tasks,
+)
+
+__all__ = ["main", "execute", "EpisodeLog", "metric_names", "git_commit", "parse_set"]
+
+#: Columns that place a row in its study (then the metrics, timing, provenance and config).
+META_COLUMNS = ("study", "point", "param", "value", "x", "policy", "seed", "seed_offset", "error")
+TIMING_COLUMNS = ("optimizer_ms", "wall_s")
+PROVENANCE_COLUMNS = ("version", "git_commit")
+CONFIG_PREFIX = "config."
+EPISODES_FILE = "episodes.csv"
+
+
+# ---------------------------------------------------------------------------- helpers
+def git_commit() -> str:
+    """``git rev-parse HEAD`` of the checkout this package lives in, else ``"unknown"``."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                             capture_output=True, text=True, timeout=5, check=True)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() or "unknown"
+
+
+def metric_names() -> list[str]:
+    """The names of ``Simulation.metrics`` (probed on a reset default simulation)."""
+    import numpy as np
+
+    from iknap_env.config import EnvConfig
+    from iknap_env.simulation import Simulation
+
+    sim = Simulation(EnvConfig())
+    sim.reset(np.random.default_rng(EVAL_SEED_BASE))
+    return list(sim.metrics(False))
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: JSON (numbers, true/false/null, Infinity), ``inf``/``nan``, else a
+    string (``--set sensors.noise_model=paper``)."""
+    low = text.strip().lower()
+    if low in ("inf", "+inf", "infinity"):
+        return math.inf
+    if low == "-inf":
+        return -math.inf
+    if low in ("none", "null"):
+        return None
+    if low in ("true", "false"):
+        return low == "true"
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def parse_set(items: Sequence[str]) -> dict[str, Any]:
+    """``["bandwidth=30", "comm.beta_dist=0.1"]`` -> overrides (validated by EnvConfig)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise ValueError(f"--set {item!r} is malformed; allowed: KEY=VALUE, e.g. "
+                             "bandwidth=30 or comm.beta_dist=0.1")
+        out[key.strip()] = parse_value(value)
+    make_config(out)  # raises ValueError naming an unknown key or a bad value
+    return out
+
+
+def cell(value: Any) -> str:
+    """One CSV cell. Floats round-trip (``repr``); ``None`` is empty; newlines are escaped so
+    that every row stays on one line."""
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return repr(value)
+    return str(value).replace("\\", "\\\\").replace("\r", "\\r").replace("\n", "\\n")
+
+
+def _import_all(modules: Sequence[str]) -> None:
+    for name in modules:
+        importlib.import_module(name)
+
+
+def execute(task: Task, imports: Sequence[str] = ()) -> dict[str, Any]:
+    """Run one task and return :func:`run_episode`'s row. Never raises an ``Exception``: a
+    failure (including a bad policy or config reaching a worker) becomes a row with
+    ``error`` set, so one episode cannot end a sweep."""
+    t0 = time.perf_counter()
+    try:
+        _import_all(imports)
+        return run_episode(dict(task.config), task.policy, task.seed)
+    except Exception as exc:
+        return {"policy": task.policy, "seed": task.seed, "optimizer_ms": math.nan,
+                "wall_s": time.perf_counter() - t0, "error": format_error(exc)}
+
+
+# ---------------------------------------------------------------------------- the CSV log
+class EpisodeLog:
+    """``episodes.csv``: header once, then one row per finished episode, appended atomically.
+
+    ``columns`` fixes the header of a new file; an existing file keeps its own header
+    (``resume``). ``done`` holds the rows already present, by (study, point, policy, seed).
+    """
+
+    def __init__(self, path: Path, columns: Sequence[str], *, resume: bool) -> None:
+        self.path = path
+        self.done: dict[tuple[str, str, str, int], dict[str, str]] = {}
+        if path.exists() and path.stat().st_size > 0:
+            if not resume:
+                raise ValueError(f"{str(path)!r} exists; pass --resume to continue that run, "
+                                 "--overwrite to start over, or choose another --out")
+            self._cut_torn_line()
+            with path.open(newline="") as f:
+                reader = csv.DictReader(f)
+                self.columns = list(reader.fieldnames or [])
+                missing = [c for c in META_COLUMNS if c not in self.columns]
+                if missing:
+                    raise ValueError(f"{str(path)!r} is not a benchmark episodes file "
+                                     f"(missing columns {missing})")
+                for row in reader:
+                    self.done[(row["study"], row["point"], row["policy"],
+                               int(row["seed"]))] = row
+            self._fd = os.open(path, os.O_WRONLY | os.O_APPEND)
+        else:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self.columns = list(columns)
+            self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_TRUNC, 0o644)
+            self._write_line(self.columns)
+
+    def _cut_torn_line(self) -> None:
+        data = self.path.read_bytes()
+        if data and not data.endswith(b"\n"):
+            with self.path.open("r+b") as f:
+                f.truncate(data.rfind(b"\n") + 1)
+
+    def _write_line(self, cells: Iterable[str]) -> None:
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(list(cells))
+        os.write(self._fd, buf.getvalue().encode())
+        os.fsync(self._fd)
+
+    def append(self, row: Mapping[str, Any]) -> None:
+        extra = sorted(set(row) - set(self.columns))
+        if extra:
+            raise ValueError(f"{str(self.path)!r} has no columns {extra} (written by another "
+                             "version?); use a new --out or --overwrite")
+        self._write_line(cell(row.get(c)) for c in self.columns)
+
+    def close(self) -> None:
+        os.close(self._fd)
+
+    def check_config(self, task: Task, config_row: Mapping[str, Any]) -> None:
+        """ValueError if the row already logged for ``task`` ran another config."""
+        row = self.done[task.key]
+        for key, value in config_row.items():
+            if key in row and row[key] != cell(value):
+                raise ValueError(
+                    f"cannot resume: {str(self.path)!r} has {task.key} with {key} = "
+                    f"{row[key]!r}, this run plans {cell(value)!r}; use the same --set/preset "
+                    "as the interrupted run, or another --out")
+
+
+class RowBuilder:
+    """Turns a task and its :func:`execute` result into a full ``episodes.csv`` row."""
+
+    def __init__(self, seed_base: int, version: str, commit: str) -> None:
+        self.seed_base = seed_base
+        self.version, self.commit = version, commit
+        self._configs: dict[str, dict[str, Any]] = {}
+
+    def config_columns(self, task: Task) -> dict[str, Any]:
+        key = json.dumps(dict(task.config), sort_keys=True, default=str)
+        if key not in self._configs:
+            flat = make_config(task.config).flat_dict()
+            self._configs[key] = {CONFIG_PREFIX + k: v for k, v in flat.items()}
+        return self._configs[key]
+
+    def row(self, task: Task, result: Mapping[str, Any]) -> dict[str, Any]:
+        row: dict[str, Any] = {
+            "study": task.study, "point": task.point, "param": task.param,
+            "value": task.value, "x": task.x, "policy": task.policy, "seed": task.seed,
+            "seed_offset": task.seed - self.seed_base,
+        }
+        row.update({k: v for k, v in result.items() if k not in ("policy", "seed")})
+        row.update(version=self.version, git_commit=self.commit)
+        row.update(self.config_columns(task))
+        return row
+
+
+# ---------------------------------------------------------------------------- backends
+def run_local(tasks: Sequence[Task], workers: int,
+              imports: Sequence[str]) -> Iterator[tuple[Task, dict[str, Any]]]:
+    """Yield (task, row) as episodes finish, on ``workers`` processes (1: in this process)."""
+    if workers == 1:
+        for task in tasks:
+            yield task, execute(task, imports)
+        return
+    ctx = multiprocessing.get_context("spawn")  # no fork of a process holding threads
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                               initializer=_import_all, initargs=(tuple(imports),))
+    futures: dict[Future, Task] = {}
+    queue = iter(tasks)
+    try:
+        for task in queue:  # keep a bounded number in flight (cheap cancel on Ctrl-C)
+            futures[pool.submit(execute, task, tuple(imports))] = task
+            if len(futures) >= 2 * workers:
+                break
+        while futures:
+            done, _ = wait(futures, return_when=FIRST_COMPLETED)
+            for fut in done:
+                task = futures.pop(fut)
+                try:
+                    result = fut.result()
+                except BrokenProcessPool as exc:
+                    raise RuntimeError(
+                        "a worker process died (killed or out of memory) while running "
+                        f"{task.key} or a neighbour; finished episodes are saved, rerun "
+                        "with --resume") from exc
+                except Exception as exc:  # e.g. a result that cannot be pickled
+                    result = {"error": format_error(exc), "optimizer_ms": math.nan}
+                yield task, result
+                nxt = next(queue, None)
+                if nxt is not None:
+                    futures[pool.submit(execute, nxt, tuple(imports))] = nxt
+    finally:
+        pool.shutdown(wait=not futures, cancel_futures=True)
+
+
+def run_ray(tasks: Sequence[Task], workers: int, address: str | None,
+            imports: Sequence[str]) -> Iterator[tuple[Task, dict[str, Any]]]:
+    """Yield (task, row) as Ray tasks finish. ``address``: an existing cluster
+    (``ray.init(address=...)``, e.g. ``auto``); else a local Ray with ``num_cpus=workers``."""
+    try:
+        import ray
+    except ImportError as exc:
+        raise ValueError("--backend ray needs Ray: pip install 'iknap-env[ray]' "
+                         "(or 'ray[default]')") from exc
+    started = False
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, logging_level="warning")
+        else:  # local: workers import this checkout's packages like the driver does
+            path = os.pathsep.join([os.getcwd(), *[p for p in sys.path if p]])
+            ray.init(num_cpus=workers, include_dashboard=False, logging_level="warning",
+                     runtime_env={"env_vars": {"PYTHONPATH": path}})
+        started = True
+    remote = ray.remote(num_cpus=1, max_retries=0)(execute)
+    in_flight = max(2 * int(ray.cluster_resources().get("CPU", workers)), 2)
+    refs: dict[Any, Task] = {}
+    queue = iter(tasks)
+    try:
+        for task in queue:
+            refs[remote.remote(task, tuple(imports))] = task
+            if len(refs) >= in_flight:
+                break
+        while refs:
+            done, _ = ray.wait(list(refs), num_returns=1)
+            for ref in done:
+                task = refs.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except Exception as exc:  # a worker crash, a lost node: record, go on
+                    result = {"error": format_error(exc), "optimizer_ms": math.nan}
+                yield task, result
+                nxt = next(queue, None)
+                if nxt is not None:
+                    refs[remote.remote(nxt, tuple(imports))] = nxt
+    finally:
+        for ref in refs:
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
+
+
+# ---------------------------------------------------------------------------- CLI
+_EPILOG = f"""\
+studies:
+{chr(10).join(f"  {name:<11} {text}" for name, text in STUDY_HELP.items())}
+  all         every study the preset defines (quick and paper: the three above), into
+              one output folder
+
+presets (benchmarks/presets/*.json; sweep values, seeds per point, policies):
+  quick       2 seeds, 2-3 points per sweep, a few policies: a smoke run of minutes
+  paper       the paper's protocol: 20 seeds per point, iknap, ocbc, random_pairwise,
+              random_broadcast, none, plus unlimited (bandwidth = inf) as the ceiling
+
+protocol: one parameter swept at a time, every other one at the EnvConfig defaults (the
+paper holds them at half of the largest tested value; report.md says per sweep whether the
+default is that). Every policy runs on the same scenarios: evaluation seed = {EVAL_SEED_BASE}
++ offset (training uses 0 ... {EVAL_SEED_BASE - 1}); the selector is seeded with the episode
+seed + 2**31.
+
+outputs (in --out, default results/<study>-<preset>):
+  episodes.csv  one row per episode: study, point, param, value, x, policy, seed,
+                seed_offset, error, every metric of the episode, optimizer_ms (median
+                select() time), wall_s, version, git_commit and the full config
+                (config.<section>.<field>); appended and fsync-ed per episode
+  summary.csv   per study point and policy: mean, std, 95% CI (t), n for makespan,
+                mean_travel_time, collisions, slowdown_time, bandwidth_used,
+                messages_dropped, optimizer_ms; episodes, timeouts, errors. Makespan is NaN
+                for a timed-out episode: means are over finished episodes, timeouts counted
+  <study>.png   the paper's figure: makespan (and mean travel time) vs each swept
+                parameter, one line per policy, 95% CI bands; runtime.png: optimizer ms vs
+                n+m, log scale
+  report.md     the tables and the plots
+  run.json      how the run was invoked (arguments, version, commit, wall time)
+
+interrupting (Ctrl-C, kill) loses no finished episode; --resume skips the (study, point,
+policy, seed) rows already in episodes.csv (failed ones included: delete their lines to
+rerun them). Exit status: 0 all episodes ran, 1 some failed (see the error column),
+2 bad arguments, 130 interrupted.
+
+examples:
+  python -m benchmarks.run --study all --preset quick
+  python -m benchmarks.run --study capability --preset paper --workers 16
+  python -m benchmarks.run --study robustness --preset paper --policies iknap ocbc \\
+      --seeds 0:5 --set max_time_s=120 --out results/rob-small
+  python -m benchmarks.run --study all --preset paper --backend ray --address auto
+  python -m benchmarks.run --study runtime --preset quick --policies iknap "ppo:ckpt/ppo.zip"
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.run",
+        description="Run the iKnap paper's benchmark studies (capability, robustness, "
+                    "optimizer runtime) over seeded warehouse scenarios and write CSV rows, "
+                    "summary tables with 95% confidence intervals, plots and a report.",
+        epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--study", required=True, choices=[*STUDIES, "all"],
+                        help="which study to run (see below)")
+    parser.add_argument("--preset", default="quick", metavar="{" + ",".join(
+        available_presets()) + "} or FILE.json",
+                        help="sweep values, seeds and policies (default: quick)")
+    parser.add_argument("--policies", nargs="+", metavar="POLICY",
+                        help="replace the preset's policies: registry names (iknap, ocbc, "
+                             "random_pairwise, random_broadcast, none, unlimited), "
+                             "NAME:key=value,... (random_pairwise:p=0.3) or ppo:PATH / "
+                             "ppo_knapsack:PATH")
+    parser.add_argument("--seeds", metavar="A:B",
+                        help=f"evaluation seed offsets A..B-1 (seeds {EVAL_SEED_BASE}+A ...); "
+                             "default: 0:<preset seeds>")
+    parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                        help="config override for every episode (repeatable), flat "
+                             "(bandwidth=30) or dotted (comm.beta_dist=0.1); a swept key "
+                             "is still swept")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                        help="parallel episodes (local processes, or local Ray CPUs); "
+                             "default: the number of CPUs")
+    parser.add_argument("--backend", choices=["local", "ray"], default="local",
+                        help="local: a process pool; ray: one Ray task per episode")
+    parser.add_argument("--address", default=None,
+                        help="Ray cluster address (e.g. auto or ray://host:10001); "
+                             "default: start a local Ray with --workers CPUs")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="output folder (default: results/<study>-<preset>)")
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--resume", action="store_true",
+                       help="continue the run in --out, skipping episodes already logged")
+    group.add_argument("--overwrite", action="store_true",
+                       help="discard an existing episodes.csv in --out")
+    parser.add_argument("--import", dest="imports", action="append", default=[],
+                        metavar="MODULE",
+                        help="import MODULE in every worker first (e.g. one that calls "
+                             "policies.register for a custom selector); repeatable")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.workers < 1:
+        parser.error(f"--workers {args.workers} is invalid; allowed: an integer >= 1")
+    if args.address and args.backend != "ray":
+        parser.error("--address needs --backend ray")
+    try:
+        _import_all(args.imports)
+    except ImportError as exc:
+        parser.error(f"--import: {exc}")
+    try:
+        overrides = parse_set(args.sets)
+        preset = load_preset(args.preset, overrides)
+        studies = ([s for s in STUDIES if s in preset.studies] if args.study == "all"
+                   else [args.study])
+        seeds = parse_seed_range(args.seeds) if args.seeds else None
+        tasks = plan_tasks(preset, studies, policies=args.policies, seeds=seeds,
+                           overrides=overrides)
+    except ValueError as exc:
+        parser.error(str(exc))
+    out: Path = args.out or Path("results") / f"{args.study}-{preset.name}"
+    version, commit = iknap_env.__version__, git_commit()
+    builder = RowBuilder(EVAL_SEED_BASE, version, commit)
+    columns = [*META_COLUMNS, *metric_names(), *TIMING_COLUMNS, *PROVENANCE_COLUMNS,
+               *builder.config_columns(tasks[0]).keys()]
+    log_path = out / EPISODES_FILE
+    if args.overwrite and log_path.exists():
+        log_path.unlink()
+    try:
+        log = EpisodeLog(log_path, columns, resume=args.resume)
+        todo = []
+        for task in tasks:
+            if task.key in log.done:
+                log.check_config(task, builder.config_columns(task))
+            else:
+                todo.append(task)
+    except ValueError as exc:
+        parser.error(str(exc))
+    (out / "run.json").write_text(json.dumps({
+        "argv": list(argv if argv is not None else sys.argv[1:]), "studies": studies,
+        "preset": preset.name, "preset_description": preset.description,
+        "seeds": list(seeds or (0, preset.seeds)), "set": overrides, "backend": args.backend,
+        "workers": args.workers, "version": version, "git_commit": commit,
+        "episodes_planned": len(tasks), "episodes_skipped": len(tasks) - len(todo),
+    }, indent=2, default=str) + "\n")
+
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    t0 = time.perf_counter()
+    errors = 0
+    progress = tqdm(total=len(todo), unit="ep", desc=f"{args.study} ({preset.name})",
+                    disable=args.no_progress, dynamic_ncols=True, smoothing=0.05)
+    if len(todo) < len(tasks):
+        progress.write(f"resuming: {len(tasks) - len(todo)} of {len(tasks)} episodes already "
+                       f"in {log_path}")
+    try:
+        results = (run_ray(todo, args.workers, args.address, args.imports)
+                   if args.backend == "ray" else run_local(todo, args.workers, args.imports))
+        for task, result in results:
+            log.append(builder.row(task, result))
+            if result.get("error"):
+                errors += 1
+                progress.write(f"episode failed: {task.key}: {result['error']}")
+                progress.set_postfix(failed=errors)
+            progress.update(1)
+    except KeyboardInterrupt:
+        progress.close()
+        print(f"\ninterrupted: finished episodes are in {log_path}; continue with the same "
+              "arguments plus --resume", file=sys.stderr)
+        return 130
+    except (RuntimeError, ValueError) as exc:
+        progress.close()
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        log.close()
+        signal.signal(signal.SIGTERM, previous)
+    progress.close()
+    wall = time.perf_counter() - t0
+
+    from benchmarks.report import write_report
+
+    run_info = json.loads((out / "run.json").read_text())
+    run_info["wall_s"] = wall
+    (out / "run.json").write_text(json.dumps(run_info, indent=2, default=str) + "\n")
+    written = write_report(out)
+    print(f"{len(todo)} episodes in {wall:.1f} s ({errors} failed); wrote "
+          + ", ".join(str(p) for p in [log_path, *written]))
+    if errors:
+        print(f"warning: {errors} episodes failed; see the error column of {log_path}",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
