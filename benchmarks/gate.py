@@ -122,13 +122,23 @@ def main(argv: list[str] | None = None) -> int:
             lines.append(f"| {key} | " + " | ".join(cells) + f" | {fmt(dm, dh)}{verdict} |")
         if not args.no_sweeps:
             for key, values in (("noise_alpha", [0.0, 0.02, 0.05, 0.1]), ("n_walls", [0, 4, 8, 12])):
-                lines += ["", f"No communication, makespan vs {key} ({args.seeds} seeds each)", "",
-                          f"| {key} | makespan | mean travel time | collisions |", "|---|---|---|---|"]
+                lines += ["", f"No communication, makespan vs {key} ({args.seeds} seeds each; "
+                          f"Δ = paired difference to {key} = {values[0]})", "",
+                          f"| {key} | makespan | Δ makespan | mean travel time | Δ travel | "
+                          "collisions |", "|---|---|---|---|---|---|"]
+                ref: dict[str, np.ndarray] = {}
                 for v in values:
                     jobs = [(s, "none", {**overrides, key: v}) for s in seeds]
                     rs = list(ex.map(run_arm, jobs))
-                    cells = [fmt(*mean_ci(np.array([float(r[k]) for r in rs]))[:2])
-                             for k in ("makespan", "mean_travel_time", "collisions")]
+                    arr = {k: np.array([float(r[k]) for r in rs])
+                           for k in ("makespan", "mean_travel_time", "collisions")}
+                    if not ref:
+                        ref = arr
+                    cells = [fmt(*mean_ci(arr["makespan"])[:2]),
+                             fmt(*mean_ci(arr["makespan"] - ref["makespan"])[:2]),
+                             fmt(*mean_ci(arr["mean_travel_time"])[:2]),
+                             fmt(*mean_ci(arr["mean_travel_time"] - ref["mean_travel_time"])[:2]),
+                             fmt(*mean_ci(arr["collisions"])[:2])]
                     lines.append(f"| {v} | " + " | ".join(cells) + " |")
     lines += ["", f"wall time {time.perf_counter() - t0:.0f} s"]
     text = "\n".join(lines)

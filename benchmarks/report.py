@@ -225,7 +225,7 @@ def plot_study(groups: Sequence[Group], study: str, path: Path) -> Path:
     params = list(dict.fromkeys(g.param for g in mine))
     metrics = ["optimizer_ms"] if study == "runtime" else ["makespan", "mean_travel_time"]
     fig, axes = plt.subplots(len(metrics), len(params), squeeze=False,
-                             figsize=(4.0 * len(params), 3.2 * len(metrics)))
+                             figsize=(max(4.0 * len(params), 6.0), 3.2 * len(metrics) + 0.6))
     for col, param in enumerate(params):
         pg = [g for g in mine if g.param == param]
         pols = sorted(dict.fromkeys(g.policy for g in pg), key=_policy_rank)
@@ -242,17 +242,24 @@ def plot_study(groups: Sequence[Group], study: str, path: Path) -> Path:
                 ax.fill_between(xs, [m - c for m, c in zip(mean, ci, strict=True)],
                                 [m + c for m, c in zip(mean, ci, strict=True)],
                                 color=line.get_color(), alpha=0.18, lw=0)
-            positive = [g.stats[metric].mean for g in pg if g.stats[metric].mean > 0]
-            if metric == "optimizer_ms" and positive:
+            means = [g.stats[metric].mean for g in pg if math.isfinite(g.stats[metric].mean)]
+            if metric == "optimizer_ms" and any(m > 0 for m in means):
                 ax.set_yscale("log")
+                pos = [m for m in means if m > 0]
+                ax.set_ylim(min(pos) / 3.0, max(pos) * 3.0)
+            elif means:  # few seeds give huge t intervals: keep the lines readable
+                lo, hi = min(means), max(means)
+                pad = max(hi - lo, 0.1 * abs(hi), 1e-9)
+                ax.set_ylim(max(lo - pad, 0.0) if lo >= 0 else lo - pad, hi + pad)
             ax.set_xlabel(PARAM_LABEL.get(param, param))
             ax.set_ylabel(METRIC_LABEL.get(metric, metric))
             ax.grid(alpha=0.3)
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8,
                frameon=False)
-    fig.suptitle(f"{study}: mean ± 95% CI (timeouts excluded from makespan)", fontsize=10)
-    fig.tight_layout(rect=(0, 0.07, 1, 0.95))
+    fig.suptitle(f"{study}: mean and 95% CI band (t, clipped to the axes)\n"
+                 "timed-out episodes are not in the makespan mean (see report.md)", fontsize=9)
+    fig.tight_layout(rect=(0, 0.07, 1, 0.92))
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
@@ -334,7 +341,8 @@ def write_report(out: Path) -> list[Path]:
            f"- episodes: {len(rows)} ({n_err} failed, {n_to} timed out); evaluation seeds "
            f"{sorted({int(r['seed']) for r in rows})[0]} … "
            f"{sorted({int(r['seed']) for r in rows})[-1]}, the same scenarios for every policy",
-           f"- version {rows[0].get('version', '?')}, commit `{rows[0].get('git_commit', '?')}`"
+           f"- version {', '.join(sorted({r.get('version', '?') for r in rows}))}, commit "
+           f"`{', '.join(sorted({r.get('git_commit', '?') for r in rows}))}`"
            + (f", overrides `{info['set']}`" if info.get("set") else "")
            + (f", wall time {info['wall_s']:.0f} s on {info.get('workers')} "
               f"{info.get('backend')} workers" if "wall_s" in info else ""), ""]
@@ -353,6 +361,10 @@ def write_report(out: Path) -> list[Path]:
             md += _table(["swept", "held in the other sweeps", "half of max tested",
                           "paper rule"], _held_values(rows, study))
             md += [""]
+        else:
+            md += ["Median `select()` wall time per episode (utilities included), averaged "
+                   "over the seeds. The episodes are cut short on purpose (the study's "
+                   "`max_time_s`), so their timeouts are expected here.", ""]
         metric = "optimizer_ms" if study == "runtime" else "makespan"
         for param in dict.fromkeys(g.param for g in sg):
             pg = [g for g in sg if g.param == param]

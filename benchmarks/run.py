@@ -158,10 +158,12 @@ class EpisodeLog:
             with path.open(newline="") as f:
                 reader = csv.DictReader(f)
                 self.columns = list(reader.fieldnames or [])
-                missing = [c for c in META_COLUMNS if c not in self.columns]
+                missing = [c for c in columns if c not in self.columns]
                 if missing:
-                    raise ValueError(f"{str(path)!r} is not a benchmark episodes file "
-                                     f"(missing columns {missing})")
+                    raise ValueError(f"cannot resume: {str(path)!r} lacks the columns "
+                                     f"{missing[:5]}{' ...' if len(missing) > 5 else ''} "
+                                     "(another iknap_env version, or not an episodes file); "
+                                     "use another --out or --overwrite")
                 for row in reader:
                     self.done[(row["study"], row["point"], row["policy"],
                                int(row["seed"]))] = row
@@ -201,8 +203,9 @@ class EpisodeLog:
             if key in row and row[key] != cell(value):
                 raise ValueError(
                     f"cannot resume: {str(self.path)!r} has {task.key} with {key} = "
-                    f"{row[key]!r}, this run plans {cell(value)!r}; use the same --set/preset "
-                    "as the interrupted run, or another --out")
+                    f"{row[key]!r}, this run plans {cell(value)!r} (another --set or preset, "
+                    "or the iknap_env defaults changed since); use the same settings as the "
+                    "interrupted run, or another --out")
 
 
 class RowBuilder:
@@ -273,8 +276,12 @@ def run_local(tasks: Sequence[Task], workers: int,
 
 def run_ray(tasks: Sequence[Task], workers: int, address: str | None,
             imports: Sequence[str]) -> Iterator[tuple[Task, dict[str, Any]]]:
-    """Yield (task, row) as Ray tasks finish. ``address``: an existing cluster
-    (``ray.init(address=...)``, e.g. ``auto``); else a local Ray with ``num_cpus=workers``."""
+    """Yield (task, row) as Ray tasks finish (one task per episode, 1 CPU each).
+
+    ``address``: an existing cluster (``ray.init(address=...)``, e.g. ``auto``); its nodes
+    must have this package (and any ``--import`` module) installed in the same version.
+    Without it a local Ray starts with ``num_cpus=workers`` and this process's ``sys.path``.
+    A Ray already initialized by the caller is used as it is and left running."""
     try:
         import ray
     except ImportError as exc:
@@ -329,11 +336,13 @@ presets (benchmarks/presets/*.json; sweep values, seeds per point, policies):
   paper       the paper's protocol: 20 seeds per point, iknap, ocbc, random_pairwise,
               random_broadcast, none, plus unlimited (bandwidth = inf) as the ceiling
 
-protocol: one parameter swept at a time, every other one at the EnvConfig defaults (the
-paper holds them at half of the largest tested value; report.md says per sweep whether the
-default is that). Every policy runs on the same scenarios: evaluation seed = {EVAL_SEED_BASE}
-+ offset (training uses 0 ... {EVAL_SEED_BASE - 1}); the selector is seeded with the episode
-seed + 2**31.
+protocol: one parameter swept at a time, every other one at the EnvConfig defaults. The
+paper holds them at half of the largest tested value: preset sweeps given as "factors" test
+multiples of the held value up to 2x, so that holds by construction; report.md checks it
+per sweep (the default latency, 0 s, is the exception).
+seeds: every policy runs on the same scenarios: evaluation seed = {EVAL_SEED_BASE} + offset
+(training uses 0 ... {EVAL_SEED_BASE - 1}); the selector is seeded with the episode seed +
+2**31.
 
 outputs (in --out, default results/<study>-<preset>):
   episodes.csv  one row per episode: study, point, param, value, x, policy, seed,
@@ -361,6 +370,7 @@ examples:
   python -m benchmarks.run --study robustness --preset paper --policies iknap ocbc \\
       --seeds 0:5 --set max_time_s=120 --out results/rob-small
   python -m benchmarks.run --study all --preset paper --backend ray --address auto
+      (every Ray node needs iknap-env installed, same version)
   python -m benchmarks.run --study runtime --preset quick --policies iknap "ppo:ckpt/ppo.zip"
 """
 
@@ -471,9 +481,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if len(todo) < len(tasks):
         progress.write(f"resuming: {len(tasks) - len(todo)} of {len(tasks)} episodes already "
                        f"in {log_path}")
+    results = (run_ray(todo, args.workers, args.address, args.imports)
+               if args.backend == "ray" else run_local(todo, args.workers, args.imports))
     try:
-        results = (run_ray(todo, args.workers, args.address, args.imports)
-                   if args.backend == "ray" else run_local(todo, args.workers, args.imports))
         for task, result in results:
             log.append(builder.row(task, result))
             if result.get("error"):
@@ -491,6 +501,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     finally:
+        results.close()  # stops the workers (or Ray tasks) still running
         log.close()
         signal.signal(signal.SIGTERM, previous)
     progress.close()

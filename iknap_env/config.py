@@ -80,7 +80,7 @@ class RobotConfig:
     emergency_decel: float = 2.0  # [m/s^2] braking of a protective (hard) stop
     protective_stop_s: float = 2.0  # [s] a hard stop holds the robot this long (safety reset)
     min_goal_distance: float = 15.0  # [m] straight-line start-goal distance at least
-    control_hz: float = 20.0  # [Hz] navigation/control rate
+    control_hz: float = 10.0  # [Hz] navigation/control rate
 
     def validate(self) -> None:
         _check("n_robots", self.n_robots, isinstance(self.n_robots, int) and self.n_robots >= 1,
@@ -109,7 +109,7 @@ class HumanConfig:
     n_stations: int = 16  # pick stations along aisles
     picking_radius: float = 0.6  # [m] footprint of a picking worker with its cart (blocks aisles)
     yield_to_robots: bool = False  # humans treat robots as obstacles in ORCA (paper: no)
-    crowd_hz: float = 20.0  # [Hz] crowd (FSM + ORCA) update rate
+    crowd_hz: float = 10.0  # [Hz] crowd (FSM + ORCA) update rate
 
     def validate(self) -> None:
         _check("n_humans", self.n_humans, isinstance(self.n_humans, int) and self.n_humans >= 0,

@@ -236,14 +236,19 @@ class Simulation:
         active_before = int((~self.at_goal).sum())
         self.cycle_start = self.t
         delivered: list[np.ndarray] = []
-        for _ in range(c.substeps):
+        end = self.k + c.substeps
+        periods = (self.every_control, self.every_crowd, self.every_sense)
+        while self.k < end:
             if self.k % self.every_control == 0:
                 delivered.append(self._deliver())
                 self._control()
             if self.k % self.every_crowd == 0:
                 self._crowd()
-            self.world.step(1)
-            self.k += 1
+            # physics runs uninterrupted up to the next tick of any rate (positions are read
+            # once per chunk, not every 0.01 s step)
+            nxt = min(min(self.k // p * p + p for p in periods), end)
+            self.world.step(nxt - self.k)
+            self.k = nxt
             self.t = self.k * c.world.dt
             self._contacts()
             if self.k % self.every_sense == 0:

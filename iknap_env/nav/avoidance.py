@@ -159,6 +159,19 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
     speed profile v0 -> v_c against the CV predictions of the usable beliefs (``mean`` [m, 4]);
     -1.0 when there is none within the horizon. Interpolated between time steps."""
     m = mean.shape[0]
+    # the robot's trajectory does not depend on the worker: sample it once
+    ds = np.empty(n_t)
+    rx = np.empty(n_t)
+    ry = np.empty(n_t)
+    tx = np.empty(n_t)
+    ty = np.empty(n_t)
+    for k in range(n_t):
+        d = min(_profile_s(v0, v_c, accel, k * dt_pred), path_len - s0)
+        ds[k] = d
+        px, py, ux, uy = point_at(points, arc, count, s0 + d)
+        if k == 0:
+            px, py = x_now, y_now
+        rx[k], ry[k], tx[k], ty[k] = px, py, ux, uy
     best = -1.0
     for j in range(m):
         if not usable[j]:
@@ -169,19 +182,14 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
             t = k * dt_pred
             if t > t_block[j]:
                 break
-            d = min(_profile_s(v0, v_c, accel, t), path_len - s0)
-            if k == 0:
-                rx, ry, tx, ty = x_now, y_now, 1.0, 0.0
-                _, _, tx, ty = point_at(points, arc, count, s0)
-            else:
-                rx, ry, tx, ty = point_at(points, arc, count, s0 + d)
+            d = ds[k]
             hx = mean[j, 0] + mean[j, 2] * t
             hy = mean[j, 1] + mean[j, 3] * t
             sig = min(math.sqrt(sig_p[j] ** 2 + (sig_v[j] * t) ** 2), 1.0)
-            dx, dy = hx - rx, hy - ry
+            dx, dy = hx - rx[k], hy - ry[k]
             gap = math.sqrt(dx * dx + dy * dy) - (R0 + extra[j] + k_sig * sig)
             if gap < 0.0:
-                along = dx * tx + dy * ty
+                along = dx * tx[k] + dy * ty[k]
                 if k == 0 and along < -0.2:
                     break  # beside/behind the robot now: it is not closing on the worker
                 if along < -behind:
@@ -265,7 +273,8 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
         d_max = _first_conflict(points[i], arc[i], count[i], s0, path_len, pose[i, 0],
                                 pose[i, 1], v0, v_max, decel, b_mean[i], b_sig_p[i], b_sig_v[i],
                                 usable, t_block, n_t, dt_pred, R0, extra, k_sig, r_r + r_h)
-        if d_max >= 0.0:
+        floor_c = _field_cap(decel, emergency, d_max) if d_max >= 0.0 else v_max
+        if d_max >= 0.0 and floor_c < cap[i]:  # tuning cannot matter beyond stopping distance
             chosen = -1.0
             for lev in range(n_levels - 1, -1, -1):
                 v_c = v_max * lev / n_levels
@@ -278,7 +287,7 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                     break
             # never slower than needed to stop short of the conflict: tuning only smooths a
             # crossing (it must not creep towards a worker standing on the path)
-            chosen = max(chosen, _field_cap(decel, emergency, d_max))
+            chosen = max(chosen, floor_c)
             if chosen < cap[i]:
                 cap[i] = chosen
                 cause[i] = CAUSE_HUMAN
