@@ -121,7 +121,8 @@ def main(argv: list[str] | None = None) -> int:
             verdict = "" if math.isnan(dh) else (" (apart)" if abs(dm) > dh else " (overlap)")
             lines.append(f"| {key} | " + " | ".join(cells) + f" | {fmt(dm, dh)}{verdict} |")
         if not args.no_sweeps:
-            for key, values in (("noise_alpha", [0.0, 0.02, 0.05, 0.1]), ("n_walls", [0, 4, 8, 12])):
+            sweeps = (("noise_alpha", [0.0, 0.02, 0.05, 0.1]), ("n_walls", [0, 4, 8, 12]))
+            for key, values in sweeps:
                 lines += ["", f"No communication, makespan vs {key} ({args.seeds} seeds each; "
                           f"Δ = paired difference to {key} = {values[0]})", "",
                           f"| {key} | makespan | Δ makespan | mean travel time | Δ travel | "

@@ -293,6 +293,7 @@ class EnvConfig:
         """Return a validated copy. Keys may be flat names (``bandwidth``), dotted paths
         (``comm.bandwidth``) or section dicts (``comm={"bandwidth": 5}``)."""
         sections = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        top_level = [k for k, v in sections.items() if not dataclasses.is_dataclass(v)]
         top: dict[str, Any] = {}
         nested: dict[str, dict[str, Any]] = {}
         for key, value in changes.items():
@@ -312,11 +313,12 @@ class EnvConfig:
                 raise ValueError(
                     f"unknown config key {key!r}; allowed: {sorted(FLAT_KEYS)}, sections "
                     f"{sorted(k for k, v in sections.items() if dataclasses.is_dataclass(v))} "
-                    f"or top-level fields {sorted(k for k, v in sections.items() if not dataclasses.is_dataclass(v))}"
+                    f"or top-level fields {sorted(top_level)}"
                 )
         for sec, subs in nested.items():
             if sec not in sections or not dataclasses.is_dataclass(sections[sec]):
-                raise ValueError(f"unknown config section {sec!r} (in key {sec}.{next(iter(subs))})")
+                raise ValueError(
+                    f"unknown config section {sec!r} (in key {sec}.{next(iter(subs))})")
             names = {f.name for f in dataclasses.fields(sections[sec])}
             for sub in subs:
                 if sub not in names:

@@ -93,7 +93,8 @@ class Simulation:
             v_max=c.robots.v_max, decel=c.robots.decel_max,
             emergency_decel=c.robots.emergency_decel, robot_radius=c.robots.radius,
             human_radius=c.humans.radius,
-            picking_extra=max(c.humans.picking_radius - c.humans.radius, 0.0), horizon_s=c.nav.horizon_s, k_sigma=c.nav.k_sigma,
+            picking_extra=max(c.humans.picking_radius - c.humans.radius, 0.0),
+            horizon_s=c.nav.horizon_s, k_sigma=c.nav.k_sigma,
             safety_margin=c.nav.safety_margin, conflict_sigma_cap=c.nav.conflict_sigma_cap,
             track_timeout_s=c.nav.track_timeout_s, corner_speed=c.nav.corner_speed,
             corner_lookahead=c.nav.corner_lookahead, corner_probe=c.nav.corner_probe,
@@ -437,8 +438,7 @@ class Simulation:
         events = self.world.pop_contacts()
         if not events:
             return
-        rpos, hpos = self.world.robot_pos, self.world.human_pos
-        for r, h in events:
+        for r, _h in events:
             self.stats.contacts += 1
             if self.at_goal[r] or self.recover_until[r] > self.t:
                 continue

@@ -17,7 +17,8 @@ decelerates linearly in distance towards the point it must be slow at):
    without a full stop. Tuning never slows the robot earlier than stopping requires: measured
    here, slowing for conflicts predicted 3-4 s ahead cost more time (CV predictions of
    workers who turn are often wrong) than it saved, and made robots creep towards workers
-   standing on the path. Conflicts with workers behind the robot are ignored (the robot is not closing on them).
+   standing on the path. Conflicts with workers behind the robot are ignored (the robot is not
+   closing on them).
    The prediction is map-aware: it ends where the straight line first enters a shelf or wall
    (a worker does not walk through shelves, so a CV line through one is a false alarm).
 2. **Blind spots (occlusion-aware caution, bounded by the belief).** Along the next
@@ -26,7 +27,8 @@ decelerates linearly in distance towards the point it must be slow at):
    and *hidden* from the robot (an aisle mouth, a door) are places a worker could step out
    from: a blind intersection. Like a driver at a stop sign, the robot must stop before such a
    sample (then creep on at ``corner_speed`` after ``corner_stop_s``, until it sees the
-   approach; the creep floor is passed in ``corner_floor``) if the believed chance that a worker is in
+   approach; the creep floor is passed in ``corner_floor``) if the believed chance that a
+   worker is in
    that hidden approach (area ``2·corner_probe`` m²) when the robot arrives exceeds
    ``corner_risk``. Each worker out of view contributes the share of the zone in the free area
    it could have walked into: a worker never seen could be anywhere (zone / free area, small);
@@ -82,7 +84,8 @@ class AvoidanceParams:
     corner_step: float = 0.25  # [m] spacing of path samples for blind-spot probes
 
     def as_tuple(self) -> tuple[float, ...]:
-        return (self.v_max, self.decel, self.emergency_decel, self.robot_radius, self.human_radius, self.picking_extra, self.horizon_s,
+        return (self.v_max, self.decel, self.emergency_decel, self.robot_radius,
+                self.human_radius, self.picking_extra, self.horizon_s,
                 self.k_sigma, self.safety_margin, self.conflict_sigma_cap, self.track_timeout_s,
                 self.corner_speed, self.corner_lookahead, self.corner_probe, self.reach_speed,
                 self.corner_risk, self.dt_pred, self.corner_step)
@@ -139,7 +142,7 @@ def _field_cap(decel: float, emergency: float, dist: float) -> float:
 
 @numba.njit(cache=True)
 def _profile_s(v0: float, v_c: float, accel: float, t: float) -> float:
-    """Path distance after ``t`` s when changing speed from v0 to v_c at ``accel``, then cruising."""
+    """Path distance after ``t`` s changing speed from v0 to v_c at ``accel``, then cruising."""
     if abs(v_c - v0) < 1e-9:
         return v0 * t
     a = -accel if v_c < v0 else accel

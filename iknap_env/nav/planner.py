@@ -70,8 +70,10 @@ def plan_around(layout, start: np.ndarray, goal: np.ndarray, inflate: float,
     from iknap_env.sim.layout import grid_astar
 
     occ = layout.occupancy(inflate)
-    grid = block_grid(occ, layout.resolution, np.asarray(blockers_xy, dtype=np.float64).reshape(-1, 2),
+    xy = np.asarray(blockers_xy, dtype=np.float64).reshape(-1, 2)
+    grid = block_grid(occ, layout.resolution, xy,
                       float(block_radius))
     j, i = layout.cell_of(start)
-    grid[max(j - 1, 0): j + 2, max(i - 1, 0): i + 2] = occ[max(j - 1, 0): j + 2, max(i - 1, 0): i + 2]
+    rows, cols = slice(max(j - 1, 0), j + 2), slice(max(i - 1, 0), i + 2)
+    grid[rows, cols] = occ[rows, cols]
     return grid_astar(grid, layout.resolution, start, goal)

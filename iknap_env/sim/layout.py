@@ -55,7 +55,7 @@ def _rasterize(boxes: np.ndarray, nx: int, ny: int, res: float, inflate: float) 
 
 @numba.njit(cache=True)
 def _astar(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> np.ndarray:
-    """8-connected A* (octile heuristic, no corner cutting). Returns cells [k, 2] (j, i) or empty."""
+    """8-connected A* (octile heuristic, no corner cutting): cells [k, 2] (j, i), or empty."""
     ny, nx = occ.shape
     n = ny * nx
     g = np.full(n, np.inf)
@@ -288,7 +288,10 @@ class Layout:
         return np.array(pts, dtype=np.float64).reshape(k, 2)
 
 
-def grid_astar(occ: np.ndarray, res: float, start: np.ndarray, goal: np.ndarray) -> np.ndarray | None:
+def grid_astar(occ: np.ndarray, res: float, start: np.ndarray,
+               goal: np.ndarray) -> np.ndarray | None:
+    """A* from ``start`` to ``goal`` [m] on an occupancy grid, smoothed by line-of-sight
+    shortcuts; waypoints [W, 2] with both ends included, or None if unreachable."""
     ny, nx = occ.shape
     sj, si = min(max(int(start[1] / res), 0), ny - 1), min(max(int(start[0] / res), 0), nx - 1)
     gj, gi = min(max(int(goal[1] / res), 0), ny - 1), min(max(int(goal[0] / res), 0), nx - 1)
@@ -304,7 +307,8 @@ def grid_astar(occ: np.ndarray, res: float, start: np.ndarray, goal: np.ndarray)
     return pts
 
 
-def _perimeter(width: float, height: float, t: float = 0.3) -> list[tuple[float, float, float, float]]:
+def _perimeter(width: float, height: float,
+               t: float = 0.3) -> list[tuple[float, float, float, float]]:
     return [(-t, -t, width + t, 0.0), (-t, height, width + t, height + t),
             (-t, 0.0, 0.0, height), (width, 0.0, width + t, height)]
 

@@ -83,7 +83,8 @@ class Paths:
 
 
 @numba.njit(cache=True)
-def point_at(points: np.ndarray, arc: np.ndarray, count: int, s: float) -> tuple[float, float, float, float]:
+def point_at(points: np.ndarray, arc: np.ndarray, count: int,
+             s: float) -> tuple[float, float, float, float]:
     """Point and unit tangent on one path at arc length ``s`` (clamped)."""
     if count == 1:
         return points[0, 0], points[0, 1], 1.0, 0.0
