@@ -4,4 +4,4 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh "dev,train,ray"
 export SDL_VIDEODRIVER=dummy
-.venv/bin/python -m pytest -q -n 2 "$@"
+.venv/bin/python -m pytest -n 2 "$@"
