@@ -1,0 +1,328 @@
+"""Reliability soak test: many short random episodes in debug mode (not part of CI).
+
+    python -m benchmarks.soak [--episodes 1000] [--seed 0] [--workers 1]
+
+Episode ``i`` draws its config, its policy and its env seed from
+``numpy.random.default_rng([seed, i])`` (so any episode can be rerun alone, whatever
+``--workers``): ``n_robots`` 1..6, ``n_humans`` 0..10, ``n_walls`` 0..8, ``noise_alpha`` in
+[0, 0.1], ``latency_s`` in {0, 0.1, 0.5}, ``comm_hz`` in {2, 5, 10}, ``bandwidth`` in
+{0, 5, 30, inf}, ``horizon_s`` in [1, 6], ``max_time_s`` 5..20. The env is built with
+``iknap_env.parallel_env(debug=True, **config)`` (invariants are checked every cycle and
+violations raise) and driven by a selector from ``policies.make(name)`` or by uniformly random
+0/1 actions (masked slots included).
+
+Outcomes:
+
+* **rejected** -- the env refused the config at construction/reset with a ValueError saying
+  the warehouse cannot hold the bodies (correct behaviour, not a failure);
+* **exception** -- anything else raised (traceback, config and seed are kept);
+* **NaN finding** -- NaN/inf in an observation array, a reward or a numeric
+  ``infos[agent]["episode"]`` metric (NaN allowed only for ``makespan`` on a timeout,
+  ``mean_travel_time`` when no robot arrived and ``belief_rmse`` when no robot ever had a
+  belief);
+* **budget violation** -- ``infos[agent]["episode"]["budget_violations"] != 0``.
+
+Memory (``ru_maxrss`` and ``tracemalloc`` current, after ``gc.collect()`` so that finished envs
+held in reference cycles do not count) is sampled every 50 episodes per process and the growth
+after a warm-up of 100 episodes is reported (tracemalloc makes the run several times slower).
+Exit code 1 if any exception, NaN finding or budget violation was seen.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import math
+import resource
+import sys
+import time
+import traceback
+import tracemalloc
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+import iknap_env
+import policies
+from benchmarks.episode import SELECTOR_SEED_OFFSET
+
+SELECTORS = ("none", "random_pairwise", "random_broadcast", "iknap", "ocbc", "unlimited")
+RANDOM_ACTIONS = "random_actions"
+POLICIES = (*SELECTORS, RANDOM_ACTIONS)
+#: ValueError texts of the env refusing a config it cannot lay out (too many bodies/walls)
+REJECT_MARKERS = ("holds only", "could not place", "wall sites", "no free cell")
+MEMORY_EVERY = 50
+WARMUP = 100
+MAX_FINDINGS_PER_EPISODE = 5
+SHOW_EXCEPTIONS = 5
+SHOW_FINDINGS = 10
+
+
+# ---------------------------------------------------------------------------- data
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """What one episode runs: everything needed to reproduce it."""
+
+    index: int
+    seed: int  # env.reset(seed=...); the selector / random actions use seed + offset
+    policy: str
+    config: dict[str, Any]
+
+    def describe(self) -> str:
+        return (f"episode {self.index}, policy {self.policy!r}, seed {self.seed}, "
+                f"config {self.config}")
+
+
+@dataclass
+class Outcome:
+    spec: EpisodeSpec
+    status: str  # "ok", "rejected" or "exception"
+    traceback: str = ""
+    nan_findings: list[str] = field(default_factory=list)
+    budget_violations: int = 0
+
+
+@dataclass(frozen=True)
+class MemorySample:
+    episodes: int  # episodes run by this process so far
+    maxrss_mib: float
+    traced_mib: float
+
+
+@dataclass
+class ChunkReport:
+    worker: int
+    outcomes: list[Outcome]
+    memory: list[MemorySample]
+
+
+# ---------------------------------------------------------------------------- drawing
+def draw_spec(seed: int, index: int) -> EpisodeSpec:
+    """Episode ``index``'s config, policy and env seed, from ``default_rng([seed, index])``."""
+    rng = np.random.default_rng([seed, index])
+    config: dict[str, Any] = {
+        "n_robots": int(rng.integers(1, 7)),
+        "n_humans": int(rng.integers(0, 11)),
+        "n_walls": int(rng.integers(0, 9)),
+        "noise_alpha": float(rng.uniform(0.0, 0.1)),
+        "latency_s": float(rng.choice([0.0, 0.1, 0.5])),
+        "comm_hz": float(rng.choice([2.0, 5.0, 10.0])),
+        "bandwidth": float(rng.choice([0.0, 5.0, 30.0, math.inf])),
+        "horizon_s": float(rng.uniform(1.0, 6.0)),
+        "max_time_s": float(rng.integers(5, 21)),
+    }
+    policy = str(rng.choice(POLICIES))
+    return EpisodeSpec(index, int(rng.integers(2**31)), policy, config)
+
+
+# ---------------------------------------------------------------------------- checks
+def _nonfinite(values: Any) -> list[int]:
+    arr = np.asarray(values, dtype=np.float64).reshape(-1)
+    return np.nonzero(~np.isfinite(arr))[0][:10].tolist()
+
+
+def check_observations(observations: Mapping[str, Any], where: str, out: list[str]) -> None:
+    for agent, obs in observations.items():
+        parts = obs.items() if isinstance(obs, Mapping) else [("observation", obs)]
+        for key, arr in parts:
+            bad = _nonfinite(arr)
+            if bad:
+                out.append(f"{where}: {agent} {key} holds NaN/inf at indices {bad}")
+
+
+def check_rewards(rewards: Mapping[str, Any], where: str, out: list[str]) -> None:
+    for agent, reward in rewards.items():
+        if not math.isfinite(float(reward)):
+            out.append(f"{where}: reward of {agent} is {reward}")
+
+
+def nan_allowed(name: str, metrics: Mapping[str, Any], saw_belief: bool) -> bool:
+    if name == "makespan":
+        return bool(metrics.get("timeout"))
+    if name == "mean_travel_time":
+        return metrics.get("robots_arrived") == 0
+    if name == "belief_rmse":
+        return not saw_belief
+    return False
+
+
+def check_metrics(metrics: Mapping[str, Any], saw_belief: bool, out: list[str]) -> None:
+    for name, value in metrics.items():
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            continue
+        if math.isnan(value) and nan_allowed(name, metrics, saw_belief):
+            continue
+        if not math.isfinite(value):
+            out.append(f"episode metric {name} = {value} (timeout={metrics.get('timeout')}, "
+                       f"robots_arrived={metrics.get('robots_arrived')}, "
+                       f"saw_belief={saw_belief})")
+
+
+# ---------------------------------------------------------------------------- one episode
+def _is_rejection(exc: ValueError) -> bool:
+    return any(marker in str(exc) for marker in REJECT_MARKERS)
+
+
+def run_episode(spec: EpisodeSpec) -> Outcome:
+    """Run one episode; every exception is caught and returned in the outcome."""
+    try:
+        return _run_episode(spec)
+    except Exception:  # the point of a soak: record and go on
+        return Outcome(spec, "exception", traceback=traceback.format_exc())
+
+
+def _run_episode(spec: EpisodeSpec) -> Outcome:
+    try:
+        env = iknap_env.parallel_env(debug=True, **spec.config)
+        observations, _ = env.reset(seed=spec.seed)
+    except ValueError as exc:
+        if _is_rejection(exc):
+            return Outcome(spec, "rejected")
+        raise
+    try:
+        findings: list[str] = []
+        check_observations(observations, "reset", findings)
+        actor_seed = spec.seed + SELECTOR_SEED_OFFSET
+        selector = None
+        if spec.policy != RANDOM_ACTIONS:
+            selector = policies.make(spec.policy)
+            selector.reset(actor_seed)
+        action_rng = np.random.default_rng(actor_seed)
+        base = env.unwrapped
+        saw_belief = False
+        metrics: Mapping[str, Any] | None = None
+        while env.agents:
+            uplink = base.uplink()
+            saw_belief |= bool(uplink.belief_has.any())
+            if selector is not None:
+                actions = policies.to_actions(selector.select(uplink), env)
+            else:
+                actions = {agent: action_rng.integers(0, 2, size=base.n_slots, dtype=np.int8)
+                           for agent in env.agents}
+            observations, rewards, _, _, infos = env.step(actions)
+            where = f"cycle {base.cycles}"
+            check_observations(observations, where, findings)
+            check_rewards(rewards, where, findings)
+            for info in infos.values():
+                if "episode" in info:
+                    metrics = info["episode"]
+        saw_belief |= bool(base.uplink().belief_has.any())
+        if metrics is None:
+            raise RuntimeError("the episode ended without infos[agent]['episode'] metrics")
+        check_metrics(metrics, saw_belief, findings)
+        return Outcome(spec, "ok", nan_findings=findings[:MAX_FINDINGS_PER_EPISODE],
+                       budget_violations=int(metrics.get("budget_violations", 0)))
+    finally:
+        env.close()
+
+
+# ---------------------------------------------------------------------------- a process's share
+def memory_sample(episodes: int) -> MemorySample:
+    """maxrss and the live traced memory; cyclic garbage (finished envs) is collected first."""
+    gc.collect()
+    maxrss_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    current, _peak = tracemalloc.get_traced_memory()
+    return MemorySample(episodes, maxrss_kib / 1024, current / 2**20)
+
+
+def run_chunk(worker: int, seed: int, indices: Sequence[int]) -> ChunkReport:
+    """Run the episodes ``indices`` in this process, sampling memory every MEMORY_EVERY."""
+    tracemalloc.start()
+    outcomes: list[Outcome] = []
+    memory: list[MemorySample] = []
+    t0 = time.perf_counter()
+    for k, index in enumerate(indices, start=1):
+        outcomes.append(run_episode(draw_spec(seed, index)))
+        if k % MEMORY_EVERY == 0 or k == len(indices):
+            sample = memory_sample(k)
+            memory.append(sample)
+            rejected = sum(o.status == "rejected" for o in outcomes)
+            failed = sum(o.status == "exception" for o in outcomes)
+            print(f"[worker {worker}] {k}/{len(indices)} episodes, {rejected} rejected, "
+                  f"{failed} exceptions, maxrss {sample.maxrss_mib:.1f} MiB, traced "
+                  f"{sample.traced_mib:.1f} MiB, {time.perf_counter() - t0:.0f} s",
+                  file=sys.stderr, flush=True)
+    tracemalloc.stop()
+    return ChunkReport(worker, outcomes, memory)
+
+
+# ---------------------------------------------------------------------------- summary
+def memory_lines(report: ChunkReport) -> list[str]:
+    label = f"worker {report.worker}"
+    warm = next((s for s in report.memory if s.episodes == WARMUP), None)
+    if warm is None or not report.memory:
+        return [f"  {label}: fewer than {WARMUP} episodes, no growth figure"]
+    end = report.memory[-1]
+    return [
+        f"  {label}: at {warm.episodes} episodes maxrss {warm.maxrss_mib:.1f} MiB, traced "
+        f"{warm.traced_mib:.1f} MiB; at {end.episodes} episodes maxrss {end.maxrss_mib:.1f} MiB, "
+        f"traced {end.traced_mib:.1f} MiB; growth maxrss {end.maxrss_mib - warm.maxrss_mib:+.1f}"
+        f" MiB, traced {end.traced_mib - warm.traced_mib:+.2f} MiB",
+    ]
+
+
+def summarize(reports: Sequence[ChunkReport], wall_s: float) -> int:
+    """Print the summary; return the exit code."""
+    outcomes = sorted((o for r in reports for o in r.outcomes), key=lambda o: o.spec.index)
+    exceptions = [o for o in outcomes if o.status == "exception"]
+    rejected = sum(o.status == "rejected" for o in outcomes)
+    findings = [(o, f) for o in outcomes for f in o.nan_findings]
+    violations = [o for o in outcomes if o.budget_violations]
+    by_policy = {p: sum(o.spec.policy == p and o.status == "ok" for o in outcomes)
+                 for p in POLICIES}
+
+    print("\n=== soak summary ===")
+    print(f"episodes:          {len(outcomes)} ({len(outcomes) - rejected - len(exceptions)} "
+          f"completed, {rejected} rejected configs, {len(exceptions)} exceptions)")
+    print(f"completed by policy: {by_policy}")
+    print(f"exceptions:        {len(exceptions)}")
+    for o in exceptions[:SHOW_EXCEPTIONS]:
+        print(f"--- {o.spec.describe()}\n{o.traceback.rstrip()}")
+    print(f"NaN findings:      {len(findings)} (in {len({o.spec.index for o, _ in findings})} "
+          f"episodes)")
+    for o, f in findings[:SHOW_FINDINGS]:
+        print(f"  - {f}  [{o.spec.describe()}]")
+    print(f"budget violations: {sum(o.budget_violations for o in violations)} "
+          f"(in {len(violations)} episodes)")
+    for o in violations[:SHOW_FINDINGS]:
+        print(f"  - {o.budget_violations}  [{o.spec.describe()}]")
+    print("memory (per process, after a warm-up of "
+          f"{WARMUP} episodes; samples every {MEMORY_EVERY}):")
+    for report in sorted(reports, key=lambda r: r.worker):
+        for line in memory_lines(report):
+            print(line)
+    print(f"wall time:         {wall_s:.1f} s")
+    failed = bool(exceptions or findings or violations)
+    print("result:            " + ("FAIL" if failed else "OK"))
+    return 1 if failed else 0
+
+
+# ---------------------------------------------------------------------------- CLI
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.soak", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--episodes", type=int, default=1000, help="episodes to run (1000)")
+    parser.add_argument("--seed", type=int, default=0, help="master seed (0)")
+    parser.add_argument("--workers", type=int, default=1, help="processes (1)")
+    args = parser.parse_args(argv)
+    if args.episodes < 1 or args.workers < 1 or args.seed < 0:
+        parser.error("--episodes and --workers must be >= 1, --seed >= 0")
+
+    t0 = time.perf_counter()
+    workers = min(args.workers, args.episodes)
+    chunks = [range(w, args.episodes, workers) for w in range(workers)]
+    if workers == 1:
+        reports = [run_chunk(0, args.seed, chunks[0])]
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(run_chunk, w, args.seed, chunk)
+                       for w, chunk in enumerate(chunks)]
+            reports = [f.result() for f in futures]
+    return summarize(reports, time.perf_counter() - t0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
