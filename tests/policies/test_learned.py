@@ -123,15 +123,13 @@ def _state(model: Any) -> dict[str, Any]:
     return {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
 
 
-def test_same_seed_identical_parameters(tmp_path: Path) -> None:
+@pytest.mark.parametrize("method", ["ppo", "ppo_knapsack"])
+def test_same_seed_identical_parameters(tmp_path: Path, method: str) -> None:
     hyper = PPOHyper(n_steps=16, batch_size=48, n_epochs=2)
     cfg = {**TINY, "n_robots": 3}
-    a = _state(train("ppo_knapsack", 300, tmp_path / "a", cfg, seed=7, hyper=hyper,
-                     progress=False))
-    b = _state(train("ppo_knapsack", 300, tmp_path / "b", cfg, seed=7, hyper=hyper,
-                     progress=False))
-    c = _state(train("ppo_knapsack", 300, tmp_path / "c", cfg, seed=8, hyper=hyper,
-                     progress=False))
+    a = _state(train(method, 300, tmp_path / "a", cfg, seed=7, hyper=hyper, progress=False))
+    b = _state(train(method, 300, tmp_path / "b", cfg, seed=7, hyper=hyper, progress=False))
+    c = _state(train(method, 300, tmp_path / "c", cfg, seed=8, hyper=hyper, progress=False))
     assert a.keys() == b.keys()
     for k in a:
         assert a[k].dtype == b[k].dtype and bool((a[k] == b[k]).all()), k
