@@ -298,9 +298,10 @@ class Simulation:
         dt = c.world.dt * self.every_control
         self.pose[:, 0:2] = self.world.robot_pos
         b = self.beliefs
-        mean = b.mean.copy()
         lag = self.t - self.belief_time
+        mean = b.mean  # read-only below; extrapolated to now when the beliefs are older
         if lag > 0:
+            mean = mean.copy()
             mean[..., 0:2] += mean[..., 2:4] * lag
         sig_p = b.pos_sigma()
         sig_v = np.sqrt(np.maximum(b.cov[..., 2, 2], b.cov[..., 3, 3]))
@@ -382,8 +383,10 @@ class Simulation:
         s.slow_corner += dt * np.count_nonzero(slowed & (cause == CAUSE_CORNER))
         s.slow_robot += dt * np.count_nonzero(slowed & (cause == CAUSE_ROBOT))
         self.cap, self.cause = cap, cause
-        # pose from physics (pymunk may have stopped a robot at a wall)
-        self.world.set_velocities(vel, self.human_cmd)
+        # the crowd tick that follows at the same step sets every body's velocity anyway
+        # (the robots' from the same speed and heading), so only set them here otherwise
+        if self.k % self.every_crowd != 0:
+            self.world.set_velocities(vel, self.human_cmd)
         # arrivals
         d_goal = np.hypot(*(self.world.robot_pos - self.goal).T)
         arrived = active & (d_goal < c.robots.goal_tolerance)
