@@ -129,7 +129,7 @@ class SensorConfig:
     sigma0: float = 0.02  # [m] noise floor
     noise_alpha: float = 0.02  # α: σ(d) = σ0 + α·d² [1/m] (quadratic) or α/d² [m^3] (paper)
     noise_model: str = "quadratic"  # "quadratic" (default) or "paper" (literal α/d²)
-    vel_sigma_ratio: float = 1.0  # σ_vel = ratio · σ_pos [1/s]
+    vel_sigma_ratio: float = 2.0  # σ_vel = ratio · σ_pos [1/s] (velocity estimates are noisier)
     perceived_factor: float = 1.0  # robot's self-assigned σ = factor · true σ
     max_range: float = 6.0  # [m] reliable people-detection range (inf allowed)
     sensor_hz: float = 10.0  # [Hz] perception rate
