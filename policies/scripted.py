@@ -82,18 +82,23 @@ class Unlimited(_Seeded):
         return out
 
 
-class RandomBroadcast(_Seeded):
+class _RandomSelector(_Seeded):
+    """Shared parameters of the random baselines: the send probability ``p`` and whether to stop
+    at the budget (``budget_aware``, visiting the picked items in random order)."""
+
+    def __init__(self, p: float = 0.5, budget_aware: bool = False, seed: int | None = None):
+        super().__init__(seed)
+        self.p = _check_p(p)
+        self.budget_aware = bool(budget_aware)
+
+
+class RandomBroadcast(_RandomSelector):
     """Each fresh ``(a, h)`` is broadcast to all other robots with probability ``p``.
 
     ``budget_aware=False`` (paper): the budget is ignored, overflow is dropped by the channel.
     """
 
     name = "Random broadcast"
-
-    def __init__(self, p: float = 0.5, budget_aware: bool = False, seed: int | None = None):
-        super().__init__(seed)
-        self.p = _check_p(p)
-        self.budget_aware = bool(budget_aware)
 
     def select(self, uplink: Uplink) -> np.ndarray:
         t0 = time.perf_counter()
@@ -111,7 +116,7 @@ class RandomBroadcast(_Seeded):
         return out
 
 
-class RandomPairwise(_Seeded):
+class RandomPairwise(_RandomSelector):
     """Each candidate ``(a, b, h)`` (a holds a fresh observation of h, b != a) is sent
     independently with probability ``p``.
 
@@ -119,11 +124,6 @@ class RandomPairwise(_Seeded):
     """
 
     name = "Random pairwise"
-
-    def __init__(self, p: float = 0.5, budget_aware: bool = False, seed: int | None = None):
-        super().__init__(seed)
-        self.p = _check_p(p)
-        self.budget_aware = bool(budget_aware)
 
     def select(self, uplink: Uplink) -> np.ndarray:
         t0 = time.perf_counter()
