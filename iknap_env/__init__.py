@@ -20,7 +20,13 @@ from iknap_env.comm.uplink import Uplink
 from iknap_env.config import EnvConfig
 from iknap_env.env import WarehouseEnv, action_to_requests, requests_to_actions
 from iknap_env.observations import observation_layout, state_layout
-from iknap_env.perception.belief import cv_predict, fusion_kl_batch, gaussian_fuse, gaussian_kl
+from iknap_env.perception.belief import (
+    cv_predict,
+    fusion_kl,
+    fusion_kl_batch,
+    gaussian_fuse,
+    gaussian_kl,
+)
 
 __all__ = [
     "__version__",
@@ -35,6 +41,7 @@ __all__ = [
     "state_layout",
     "gaussian_fuse",
     "gaussian_kl",
+    "fusion_kl",
     "fusion_kl_batch",
     "cv_predict",
 ]

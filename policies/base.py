@@ -23,10 +23,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-try:
-    from iknap_env import Uplink
-except ImportError:  # pragma: no cover - until iknap_env exports it at top level
-    from iknap_env.comm.uplink import Uplink
+from iknap_env import Uplink
 
 __all__ = [
     "AgentPolicy",

@@ -78,13 +78,9 @@ import numpy as np
 from numba import types
 from numba.typed import Dict
 
+from iknap_env import gaussian_fuse
 from policies.base import Uplink
 from policies.utility import observations_now, planned_motion, time_grid
-
-try:
-    from iknap_env import gaussian_fuse
-except ImportError:  # pragma: no cover - until iknap_env exports it at top level
-    from iknap_env.perception.belief import gaussian_fuse
 
 __all__ = ["OCBC", "OCBCProblem"]
 
@@ -181,18 +177,19 @@ def _error(p_g: np.ndarray, p_ref: np.ndarray, wts: np.ndarray, w_miss: float,
 
 
 @nb.njit(cache=True)
-def _pool(h: int, b: int, fresh: np.ndarray, omean: np.ndarray, osig: np.ndarray,
-          zc: np.ndarray, R: np.ndarray) -> bool:
-    """Precision-weighted pool of the fresh observations of h by all robots other than b."""
-    n = fresh.shape[0]
+def _pool_senders(h: int, b: int, senders: np.ndarray, n_send: int, omean: np.ndarray,
+                  osig: np.ndarray, zc: np.ndarray, R: np.ndarray) -> bool:
+    """Precision-weighted pool of the observations of h by ``senders[:n_send]`` other than b:
+    mean into ``zc``, diagonal covariance into ``R``; False when no sender remains."""
     prec_p = 0.0
     prec_v = 0.0
     a0 = 0.0
     a1 = 0.0
     a2 = 0.0
     a3 = 0.0
-    for a in range(n):
-        if a == b or not fresh[a, h]:
+    for s in range(n_send):
+        a = senders[s]
+        if a == b:
             continue
         ip = 1.0 / (osig[a, h, 0] * osig[a, h, 0])
         iv = 1.0 / (osig[a, h, 1] * osig[a, h, 1])
@@ -214,6 +211,20 @@ def _pool(h: int, b: int, fresh: np.ndarray, omean: np.ndarray, osig: np.ndarray
     R[0, 0] = R[1, 1] = 1.0 / prec_p
     R[2, 2] = R[3, 3] = 1.0 / prec_v
     return True
+
+
+@nb.njit(cache=True)
+def _pool(h: int, b: int, fresh: np.ndarray, omean: np.ndarray, osig: np.ndarray,
+          zc: np.ndarray, R: np.ndarray) -> bool:
+    """Precision-weighted pool of the fresh observations of h by all robots other than b."""
+    n = fresh.shape[0]
+    senders = np.empty(n, dtype=np.int64)
+    k = 0
+    for a in range(n):
+        if fresh[a, h]:
+            senders[k] = a
+            k += 1
+    return _pool_senders(h, b, senders, k, omean, osig, zc, R)
 
 
 @nb.njit(cache=True)
@@ -262,32 +273,8 @@ def _value_h(h: int, senders: np.ndarray, n_send: int, omean: np.ndarray, osig: 
     for b in range(n):
         if not active[b]:
             continue
-        prec_p = 0.0
-        prec_v = 0.0
-        a0 = 0.0
-        a1 = 0.0
-        a2 = 0.0
-        a3 = 0.0
-        for s in range(n_send):
-            a = senders[s]
-            if a == b:
-                continue
-            ip = 1.0 / (osig[a, h, 0] * osig[a, h, 0])
-            iv = 1.0 / (osig[a, h, 1] * osig[a, h, 1])
-            prec_p += ip
-            prec_v += iv
-            a0 += ip * omean[a, h, 0]
-            a1 += ip * omean[a, h, 1]
-            a2 += iv * omean[a, h, 2]
-            a3 += iv * omean[a, h, 3]
-        if prec_p == 0.0:
+        if not _pool_senders(h, b, senders, n_send, omean, osig, zc, R):
             continue
-        zc[0] = a0 / prec_p
-        zc[1] = a1 / prec_p
-        zc[2] = a2 / prec_v
-        zc[3] = a3 / prec_v
-        R[0, 0] = R[1, 1] = 1.0 / prec_p
-        R[2, 2] = R[3, 3] = 1.0 / prec_v
         mu, P = gaussian_fuse(bmean[b, h], bcov[b, h], zc, R)
         _chol4(P, L)
         _conflict_prob(traj[b], times, mu, L, z[h], r_conf, pg)

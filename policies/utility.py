@@ -30,11 +30,7 @@ import math
 import numba as nb
 import numpy as np
 
-try:  # the public API (exported on purpose for selectors)
-    from iknap_env import Uplink, fusion_kl
-except ImportError:  # pragma: no cover - until iknap_env exports them at top level
-    from iknap_env.comm.uplink import Uplink
-    from iknap_env.perception.belief import fusion_kl
+from iknap_env import Uplink, fusion_kl  # the public API, exported on purpose for selectors
 
 __all__ = [
     "Uplink",
