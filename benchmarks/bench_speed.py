@@ -3,7 +3,7 @@
 Runs ``Simulation`` (the core under the env, no PettingZoo overhead) in one process with
 send-everything actions (every fresh observation requested to every teammate), bandwidth inf,
 ``comm_hz`` 10, at n = m = 10 and n = m = 50. The per-phase profile times Simulation's private
-steps through wrappers installed on one instance (and on ``Channel.admit`` / ``speed_caps``), so
+steps through wrappers installed on one instance (and on ``Channel.admit`` / ``control_tick``), so
 it adds a little overhead of its own; the throughput figure is measured on a separate,
 unwrapped run.
 
@@ -80,7 +80,7 @@ def timed(fn: Callable, bucket: str, totals: dict[str, float]) -> Callable:
 PHASES = [
     "physics (pymunk step + read)",
     "control/nav total",
-    "  of which speed_caps",
+    "  of which caps + drive kernel",
     "  of which route replanning",
     "crowd (FSM + ORCA)",
     "perception (sensors + Kalman)",
@@ -104,14 +104,14 @@ def profile(n: int, seconds: float, seed: int) -> tuple[dict[str, float], float]
     sim._deliver = timed(sim._deliver, "comm: delivery + fusion", totals)
     sim._snapshot = timed(sim._snapshot, "comm: uplink snapshot + costs", totals)
     orig_admit = Channel.__dict__["admit"]
-    orig_caps = simulation_module.speed_caps
+    orig_caps = simulation_module.control_tick
     Channel.admit = staticmethod(timed(orig_admit.__func__, "comm: admission", totals))
-    simulation_module.speed_caps = timed(orig_caps, "  of which speed_caps", totals)
+    simulation_module.control_tick = timed(orig_caps, "  of which caps + drive kernel", totals)
     try:
         wall = run_cycles(sim)
     finally:
         Channel.admit = orig_admit
-        simulation_module.speed_caps = orig_caps
+        simulation_module.control_tick = orig_caps
     return dict(totals), wall
 
 

@@ -29,18 +29,15 @@ from iknap_env.comm.channel import Channel, pair_costs
 from iknap_env.comm.uplink import Uplink
 from iknap_env.config import EnvConfig
 from iknap_env.nav.avoidance import (
-    CAUSE_CORNER,
-    CAUSE_HUMAN,
-    CAUSE_ROBOT,
     AvoidanceParams,
-    speed_caps,
 )
+from iknap_env.nav.control import belief_view, control_tick
 from iknap_env.nav.planner import believed_blockers, blockers_on_path, plan_around
 from iknap_env.perception.belief import Beliefs
 from iknap_env.perception.sensors import SensorParams, mutual_occlusion, observe
 from iknap_env.sim.crowd import Crowd, CrowdParams
 from iknap_env.sim.layout import COARSE, Layout, generate_layout
-from iknap_env.sim.robots import DriveParams, Paths, drive_step, pure_pursuit
+from iknap_env.sim.robots import DriveParams, Paths
 from iknap_env.sim.world import World
 
 __all__ = ["Simulation", "EpisodeStats"]
@@ -114,6 +111,14 @@ class Simulation:
         self.every_sense = max(1, round(1.0 / (c.sensors.sensor_hz * dt)))
         self.every_replan = max(1, round(c.nav.replan_s / dt))
         self.layout: Layout | None = None
+        self._control_dt = dt * self.every_control
+        r = c.robots
+        self._tick_params = (
+            r.v_max, r.decel_max, r.emergency_decel, r.radius, c.humans.radius,
+            c.nav.corner_stop_s, c.nav.corner_speed, c.nav.watchdog_s, r.protective_stop_s,
+            r.goal_tolerance, self.drive.accel_max, self.drive.omega_max, self.drive.lookahead,
+            self.drive.heading_gain, self.drive.turn_in_place)
+        self._counts = np.zeros(7, dtype=np.int64)
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator) -> None:
@@ -294,106 +299,50 @@ class Simulation:
         return int(msg.senders.size)
 
     def _control(self) -> None:
+        """Speed caps from beliefs, the protective stop, pure pursuit and the drive limits.
+
+        The safety layer (below the belief-based planner): a human the robot's own sensor sees
+        inside its protective field — ahead, closer than the emergency braking distance —
+        triggers a protective stop: emergency braking, then a hold (safety reset). A robot that
+        knew the human was coming has slowed, so its field is small: knowledge avoids the stop;
+        a human stepping out of a blind corner in front of a fast robot does not. At a blind
+        intersection a robot stopped for ``corner_stop_s`` may creep on at ``corner_speed``.
+        The arithmetic runs in two numba kernels (``nav.control``)."""
         c = self.cfg
-        dt = c.world.dt * self.every_control
-        self.pose[:, 0:2] = self.world.robot_pos
         b = self.beliefs
-        lag = self.t - self.belief_time
-        mean = b.mean  # read-only below; extrapolated to now when the beliefs are older
-        if lag > 0:
-            mean = mean.copy()
-            mean[..., 0:2] += mean[..., 2:4] * lag
-        sig_p = b.pos_sigma()
-        sig_v = np.sqrt(np.maximum(b.cov[..., 2, 2], b.cov[..., 3, 3]))
-        age = np.where(b.has, self.t - b.t_update, np.inf)
-        # a track is acted on once confirmed (tracked for confirm_s); shared tracks arrive early
-        has = b.has & (self.t - self.track_since >= c.sensors.confirm_s - 1e-9)
-        active = ~self.at_goal
+        mean, sig_p, sig_v, age, has = belief_view(
+            b.mean, b.cov, b.has, b.t_update, self.track_since, self.t,
+            self.t - self.belief_time, c.sensors.confirm_s)
         if self.k % self.every_replan == 0:
             self._replan(mean, sig_p, age)
-        ignore = self.ghost_until > self.t
         layout = self.layout
         assert layout is not None
-        rvel = self.world.vel[: self.n]
-        # stop-and-creep at blind intersections: stopped for corner_stop_s -> may creep on
-        at_corner = (self.cause == CAUSE_CORNER) & (self.speed < 0.05)
-        new_stop = at_corner & np.isnan(self.corner_stop_since)
-        self.stats.corner_stops += int(np.count_nonzero(new_stop))
-        self.corner_stop_since[new_stop] = self.t
-        self.corner_stop_since[self.cause != CAUSE_CORNER] = np.nan
-        floor = np.where(self.t - self.corner_stop_since >= c.nav.corner_stop_s,
-                         c.nav.corner_speed, 0.0)
-        cap, cause, robot_cap = speed_caps(
-            self.avoid, self.pose, self.speed, active, self.paths.points, self.paths.arc,
-            self.paths.count, self.paths.progress, mean, sig_p, sig_v, has, age, self.visible,
-            rvel, ignore, layout.boxes, layout._coarse_free, COARSE, layout._geo,
-            layout._geo_done, floor)
-        # watchdog: yielding to robots for too long -> pass through them for 3 s
-        yielding = active & (robot_cap < 0.05)
-        newly = yielding & np.isnan(self.yield_since)
-        self.yield_since[newly] = self.t
-        self.yield_since[~yielding] = np.nan
-        stuck = yielding & (self.t - self.yield_since > c.nav.watchdog_s)
-        if stuck.any():
-            self.ghost_until[stuck] = self.t + 3.0
-            self.yield_since[stuck] = np.nan
-            self.stats.watchdog += int(stuck.sum())
-        omega, factor = pure_pursuit(self.paths.points, self.paths.arc, self.paths.count,
-                                     self.paths.progress, self.pose, self.drive.lookahead,
-                                     self.drive.heading_gain, self.drive.omega_max,
-                                     self.drive.turn_in_place)
-        # slow down on the final approach to the goal
-        remaining = self.paths.length - self.paths.progress
-        goal_cap = np.sqrt(2 * c.robots.decel_max * np.maximum(remaining, 0.0)) + 0.1
-        v_target = np.minimum(np.minimum(cap, goal_cap), c.robots.v_max * factor)
-        v_target[~active] = 0.0
-        v_target[self.recover_until > self.t] = 0.0
-        omega[~active] = 0.0
-        # Safety layer (below the belief-based planner): a human the robot's own sensor sees
-        # inside its protective field — ahead, closer than the emergency braking distance —
-        # triggers a protective stop: emergency braking, then a hold (safety reset). A robot
-        # that knew the human was coming has slowed, so its field is small: knowledge avoids
-        # the stop; a human stepping out of a blind corner in front of a fast robot does not.
-        if self.m:
-            rel = self.world.human_pos[None, :, :] - self.world.robot_pos[:, None, :]
-            head = np.column_stack([np.cos(self.pose[:, 2]), np.sin(self.pose[:, 2])])
-            lon = (rel * head[:, None, :]).sum(-1) - c.robots.radius - c.humans.radius
-            lat = np.abs(rel[..., 0] * head[:, None, 1] - rel[..., 1] * head[:, None, 0])
-            # a rectangle ahead as wide as the robot plus a worker, as long as braking takes
-            field = 0.2 + self.speed ** 2 / (2 * c.robots.emergency_decel)
-            intrude = (self.visible & (lon > -c.robots.radius) & (lon < field[:, None])
-                       & (lat < c.robots.radius + c.humans.radius + 0.1)).any(1)
-            onset = intrude & active & (self.speed > 0.3) & (self.protect_until <= self.t)
-            self.protect_until[onset] = self.t + self.speed[onset] / c.robots.emergency_decel \
-                + c.robots.protective_stop_s
-            self.stats.hard_stops += int(np.count_nonzero(onset))
-        protecting = self.protect_until > self.t
-        v_target[protecting] = 0.0
-        # the planner may brake firmly for a believed worker; other limits brake normally
-        firm = protecting | ((cause == CAUSE_HUMAN) & (cap <= v_target + 1e-9))
-        decel = np.where(firm, c.robots.emergency_decel, c.robots.decel_max)
-        vel = drive_step(self.pose, self.speed, omega, v_target, decel, dt,
-                         self.drive.accel_max, self.drive.omega_max)
-        # bookkeeping: slowdown time (avoidance cap binding below 90% cruise) and hard stops
-        slowed = active & (cap < 0.9 * c.robots.v_max) & (self.recover_until <= self.t) & (
-            self.protect_until <= self.t)
+        counts = self._counts
+        geo = layout.geo
+        cap, cause, vel = control_tick(
+            self.avoid, self._tick_params, self.t, self._control_dt, self.pose, self.speed,
+            self.at_goal, self.goal, self.world.robot_pos, self.world.vel[: self.n],
+            self.world.human_pos, self.paths.points, self.paths.arc, self.paths.count,
+            self.paths.progress, mean, sig_p, sig_v, has, age, self.visible, layout.boxes,
+            layout.coarse_free, COARSE, *layout.geo_args(), self.cause,
+            self.corner_stop_since, self.ghost_until, self.yield_since, self.recover_until,
+            self.protect_until, self.stats.slowdown, self.stats.arrival, counts)
         s = self.stats
-        s.slowdown[slowed] += dt
-        s.slow_human += dt * np.count_nonzero(slowed & (cause == CAUSE_HUMAN))
-        s.slow_corner += dt * np.count_nonzero(slowed & (cause == CAUSE_CORNER))
-        s.slow_robot += dt * np.count_nonzero(slowed & (cause == CAUSE_ROBOT))
+        s.corner_stops += int(counts[0])
+        s.watchdog += int(counts[1])
+        s.hard_stops += int(counts[2])
+        dt = self._control_dt
+        s.slow_human += dt * int(counts[3])
+        s.slow_corner += dt * int(counts[4])
+        s.slow_robot += dt * int(counts[5])
+        counts[:3] = 0
+        if 2 * len(geo) > geo.rows.shape[0]:
+            geo.reserve(geo.rows.shape[0])  # keep room for the rows the next ticks add
         self.cap, self.cause = cap, cause
         # the crowd tick that follows at the same step sets every body's velocity anyway
         # (the robots' from the same speed and heading), so only set them here otherwise
         if self.k % self.every_crowd != 0:
             self.world.set_velocities(vel, self.human_cmd)
-        # arrivals
-        d_goal = np.hypot(*(self.world.robot_pos - self.goal).T)
-        arrived = active & (d_goal < c.robots.goal_tolerance)
-        if arrived.any():
-            self.at_goal |= arrived
-            self.stats.arrival[arrived] = self.t
-            self.speed[arrived] = 0.0
 
     def _replan(self, mean: np.ndarray, sig_p: np.ndarray, age: np.ndarray) -> None:
         """Route choice from beliefs: replan around believed picking workers on the route when

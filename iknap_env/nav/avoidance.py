@@ -215,14 +215,16 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                b_mean: np.ndarray, b_sig_p: np.ndarray, b_sig_v: np.ndarray, b_has: np.ndarray,
                b_age: np.ndarray, visible: np.ndarray, robot_vel: np.ndarray,
                ignore_robots: np.ndarray, boxes: np.ndarray, coarse_free: np.ndarray,
-               cell: float, geo: np.ndarray, geo_done: np.ndarray, corner_floor: np.ndarray
+               cell: float, geo_rows: np.ndarray, geo_slot: np.ndarray, geo_used: np.ndarray,
+               corner_floor: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Speed cap [n], binding cause [n] (CAUSE_*), and robot-caused cap [n] for the watchdog.
 
     ``b_*`` are robot i's beliefs about human j ([n, m] or [n, m, 4]), already predicted to now;
     ``visible[i, j]`` whether i sees j at its latest sensor reading; ``active`` robots still
-    driving. ``geo``/``geo_done`` are the layout's lazily filled geodesic-distance rows
-    (filled here when a probe needs a row that is not computed yet).
+    driving. ``geo_rows``/``geo_slot``/``geo_used`` are the layout's lazily filled
+    geodesic-distance rows (``sim.layout.GeoRows``; a row a probe needs is computed here and
+    kept while there is room).
     """
     (v_max, decel, emergency, r_r, r_h, pick_extra, horizon, k_sig, margin, sig_cap, track_to,
      v_corner, look, probe, reach, risk_max, dt_pred, c_step) = p
@@ -239,7 +241,8 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
     ty_ = np.empty(n_t)
     R0 = r_r + r_h + margin
     n_levels = 10  # candidate speeds v_max·k/10 for speed tuning
-    row = np.empty(geo.shape[1])
+    row = np.empty(geo_rows.shape[1])
+    row32 = np.empty(geo_rows.shape[1], dtype=np.float32)  # a row that found no room
     n_free = 0
     for jj in range(ny):
         for ii in range(nx):
@@ -324,6 +327,8 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                     continue  # the robot sees the approach: nothing hides there
                 t_arr = (s - s0) / v_max
                 risk = 0.0
+                q_row = geo_slot[qc]
+                q_tmp = False
                 for j in range(m):
                     if visible[i, j]:
                         continue
@@ -331,11 +336,17 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                         risk += zone / free_area  # never seen: anywhere in the free space
                     else:
                         hc = _coarse(b_mean[i, j, 0], b_mean[i, j, 1], nx, ny, cell)
-                        if not geo_done[qc]:
+                        if q_row < 0 and not q_tmp:
                             _dijkstra_row(coarse_free, qc, row)
-                            geo[qc, :] = row
-                            geo_done[qc] = True
-                        d = geo[qc, hc]
+                            if geo_used[0] < geo_rows.shape[0]:
+                                q_row = geo_used[0]
+                                geo_rows[q_row, :] = row
+                                geo_slot[qc] = q_row
+                                geo_used[0] += 1
+                            else:
+                                row32[:] = row
+                                q_tmp = True
+                        d = row32[hc] if q_tmp else geo_rows[q_row, hc]
                         if not math.isfinite(d):  # believed inside a shelf (noise): Euclidean
                             d = math.hypot(b_mean[i, j, 0] - qx, b_mean[i, j, 1] - qy)
                         rho = reach * (b_age[i, j] + t_arr) + k_sig * b_sig_p[i, j] + 0.5

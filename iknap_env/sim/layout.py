@@ -141,18 +141,67 @@ def _shortcut(occ: np.ndarray, cells: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
+def _sift_up(key: np.ndarray, val: np.ndarray, where: np.ndarray, i: int) -> None:
+    k, v = key[i], val[i]
+    while i > 0:
+        parent = (i - 1) >> 1
+        if key[parent] <= k:
+            break
+        key[i] = key[parent]
+        val[i] = val[parent]
+        where[val[i]] = i
+        i = parent
+    key[i] = k
+    val[i] = v
+    where[v] = i
+
+
+@numba.njit(cache=True)
+def _sift_down(key: np.ndarray, val: np.ndarray, where: np.ndarray, size: int) -> None:
+    k, v = key[0], val[0]
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and key[c + 1] < key[c]:
+            c += 1
+        if key[c] >= k:
+            break
+        key[i] = key[c]
+        val[i] = val[c]
+        where[val[i]] = i
+        i = c
+    key[i] = k
+    val[i] = v
+    where[v] = i
+
+
+@numba.njit(cache=True)
 def _dijkstra_row(free: np.ndarray, src: int, out: np.ndarray) -> None:
-    """Walking distance [m] from coarse cell ``src`` to every coarse cell (inf if unreachable)."""
+    """Walking distance [m] from coarse cell ``src`` to every coarse cell (inf if unreachable).
+
+    Dijkstra on an indexed binary heap with decrease-key (numba's ``heapq`` on tuples was
+    several times slower). The distances do not depend on the order in which equal keys are
+    popped: each is the minimum over its neighbours u of fl(d_u + w), a fixed point."""
     ny, nx = free.shape
+    n_cells = nx * ny
     out[:] = np.inf
     out[src] = 0.0
-    heap = [(0.0, src)]
-    di = np.array([1, -1, 0, 0, 1, 1, -1, -1])
-    dj = np.array([0, 0, 1, -1, 1, -1, 1, -1])
-    while len(heap) > 0:
-        d, cur = heapq.heappop(heap)
-        if d > out[cur]:
-            continue
+    key = np.empty(n_cells)
+    val = np.empty(n_cells, dtype=np.int64)
+    where = np.full(n_cells, -1, dtype=np.int64)  # heap slot of a cell, -1 if not queued
+    key[0], val[0], where[src] = 0.0, src, 0
+    size = 1
+    di = (1, -1, 0, 0, 1, 1, -1, -1)
+    dj = (0, 0, 1, -1, 1, -1, 1, -1)
+    while size > 0:
+        d, cur = key[0], val[0]
+        where[cur] = -2  # settled
+        size -= 1
+        if size > 0:
+            key[0], val[0] = key[size], val[size]
+            _sift_down(key, val, where, size)
         cj, ci = cur // nx, cur % nx
         for k in range(8):
             ni, nj = ci + di[k], cj + dj[k]
@@ -164,7 +213,43 @@ def _dijkstra_row(free: np.ndarray, src: int, out: np.ndarray) -> None:
             nd = d + (0.5 if k < 4 else 0.7071067811865476)
             if nd < out[nxt]:
                 out[nxt] = nd
-                heapq.heappush(heap, (nd, nxt))
+                slot = where[nxt]
+                if slot == -1:
+                    slot = size
+                    size += 1
+                key[slot] = nd
+                val[slot] = nxt
+                _sift_up(key, val, where, slot)
+
+
+class GeoRows:
+    """Geodesic-distance rows computed so far, stored compactly: ``rows[slot[c]]`` is the
+    float32 distance row [n_cells] of coarse cell ``c`` when ``slot[c] >= 0``; ``used[0]`` rows
+    are filled. Kernels that fill rows (``nav.avoidance.speed_caps``) only add while
+    ``used[0] < len(rows)`` and otherwise compute the row without keeping it; callers grow the
+    store between kernel calls with ``reserve``.
+
+    An episode needs ~100 of the ~2,400 rows of the default map: a dense n_cells² matrix
+    (23 MB) cost more in first-touch page faults (transparent huge pages) than the rows did
+    to compute."""
+
+    def __init__(self, n_cells: int, capacity: int = 128):
+        self.n_cells = n_cells
+        self.rows = np.empty((min(capacity, n_cells), n_cells), dtype=np.float32)
+        self.slot = np.full(n_cells, -1, dtype=np.int64)
+        self.used = np.zeros(1, dtype=np.int64)
+
+    def reserve(self, extra: int) -> None:
+        """Make room for ``extra`` more rows (capacity doubles)."""
+        need = min(int(self.used[0]) + extra, self.n_cells)
+        if need > self.rows.shape[0]:
+            cap = min(max(need, 2 * self.rows.shape[0]), self.n_cells)
+            rows = np.empty((cap, self.n_cells), dtype=np.float32)
+            rows[: self.used[0]] = self.rows[: self.used[0]]
+            self.rows = rows
+
+    def __len__(self) -> int:
+        return int(self.used[0])
 
 
 # --------------------------------------------------------------------------- layout
@@ -180,8 +265,7 @@ class Layout:
     stations: np.ndarray  # float64 [S, 2] human work stations (picking points)
     resolution: float = 0.25
     _occ_cache: dict[float, np.ndarray] = field(default_factory=dict, repr=False)
-    _geo: np.ndarray | None = field(default=None, repr=False)
-    _geo_done: np.ndarray | None = field(default=None, repr=False)
+    _geo: GeoRows | None = field(default=None, repr=False)
 
     # -- grids
     @property
@@ -221,22 +305,33 @@ class Layout:
     # -- geodesic distances (coarse grid, lazy rows)
     @property
     def coarse_free(self) -> np.ndarray:
-        if self._geo_done is None:
+        if self._geo is None:
             self._init_geo()
         return self._coarse_free
+
+    @property
+    def geo(self) -> GeoRows:
+        """The lazily filled geodesic-distance rows of this layout (shared with navigation)."""
+        if self._geo is None:
+            self._init_geo()
+        assert self._geo is not None
+        return self._geo
+
+    def geo_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rows, slot, used) of ``geo``: the arguments the numba kernels take."""
+        geo = self.geo
+        return geo.rows, geo.slot, geo.used
 
     def _init_geo(self) -> None:
         nx, ny = math.ceil(self.width / COARSE), math.ceil(self.height / COARSE)
         self._coarse_free = ~_rasterize(self.boxes, nx, ny, COARSE, 0.0)
-        n = nx * ny
         self._coarse_shape = (ny, nx)
-        self._geo = np.empty((n, n), dtype=np.float32)
-        self._geo_done = np.zeros(n, dtype=np.bool_)
+        self._geo = GeoRows(nx * ny)
 
     def coarse_index(self, xy: np.ndarray) -> np.ndarray:
         """Coarse cell index of points [..., 2] (clamped to the map; shelves are allowed —
         callers snap to free cells when needed)."""
-        if self._geo_done is None:
+        if self._geo is None:
             self._init_geo()
         ny, nx = self._coarse_shape
         xy = np.asarray(xy, dtype=np.float64)
@@ -246,16 +341,18 @@ class Layout:
 
     def geodesic_rows(self, sources: np.ndarray) -> np.ndarray:
         """Distance matrix rows [k, n_coarse] for coarse source indices (computed on demand)."""
-        if self._geo_done is None:
-            self._init_geo()
-        assert self._geo is not None and self._geo_done is not None
-        row = np.empty(self._geo.shape[1], dtype=np.float64)
+        geo = self.geo
+        sources = np.asarray(sources, dtype=np.int64)
+        geo.reserve(int(np.unique(sources).size))
+        row = np.empty(geo.n_cells, dtype=np.float64)
         for s in np.unique(sources):
-            if not self._geo_done[s]:
+            if geo.slot[s] < 0:
                 _dijkstra_row(self._coarse_free, int(s), row)
-                self._geo[s] = row
-                self._geo_done[s] = True
-        return self._geo[sources]
+                k = int(geo.used[0])
+                geo.rows[k] = row
+                geo.slot[s] = k
+                geo.used[0] = k + 1
+        return geo.rows[geo.slot[sources]]
 
     def geodesic(self, a: np.ndarray, b: np.ndarray) -> float:
         """Walking distance [m] between two points on the coarse grid (inf if disconnected)."""

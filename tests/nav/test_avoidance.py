@@ -105,7 +105,7 @@ class Scene:
             self.p, pose, np.array([self.speed]), np.ones(1, dtype=bool), paths.points,
             paths.arc, paths.count, paths.progress, mean, sig, sig * CFG.sensors.vel_sigma_ratio,
             has, age, vis, np.zeros((1, 2)), np.zeros(1, dtype=bool), lay.boxes, free, COARSE,
-            lay._geo, lay._geo_done, np.zeros(1))
+            *lay.geo_args(), np.zeros(1))
         return float(cap[0]), int(cause[0])
 
 
@@ -261,7 +261,7 @@ def robot_caps(pose: np.ndarray, goals: np.ndarray, vel: np.ndarray,
         params(), pose, np.full(n, V_MAX), np.ones(n, dtype=bool), paths.points, paths.arc,
         paths.count, paths.progress, np.zeros((n, 0, 4)), z, z, z.astype(bool), z,
         z.astype(bool), vel, np.zeros(n, dtype=bool) if ignore is None else ignore, lay.boxes,
-        lay.coarse_free, COARSE, lay._geo, lay._geo_done, np.zeros(n))
+        lay.coarse_free, COARSE, *lay.geo_args(), np.zeros(n))
 
 
 def test_lower_priority_robot_yields_to_a_crossing_higher_priority_robot() -> None:

@@ -1,0 +1,177 @@
+"""One robot control tick as two numba kernels (belief view, then caps → safety → drive).
+
+``Simulation._control`` used to do this as ~60 small numpy operations per tick; at n = m = 10
+their Python overhead cost more than the arithmetic (DESIGN.md speed goal: 200 simulated s per
+wall s). The kernels do exactly the same floating-point operations in the same order as that
+numpy code did (elementwise IEEE arithmetic, two-term sums, libm ``cos``/``sin``/``hypot``), so
+episodes are bit-identical to the numpy version; ``tests/test_control_kernel.py`` keeps a
+plain-numpy reference of the tick and checks equality on random states.
+
+The rules themselves are documented where they live: belief-based speed caps in
+``nav.avoidance``, path following and the drive limits in ``sim.robots``, the protective stop
+and the stop-and-creep floor in ``Simulation._control``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from iknap_env.nav.avoidance import CAUSE_CORNER, CAUSE_HUMAN, CAUSE_ROBOT, speed_caps
+from iknap_env.perception.belief import _pos_sigma_all
+from iknap_env.sim.robots import drive_step, pure_pursuit
+
+__all__ = ["belief_view", "control_tick"]
+
+
+@numba.njit(cache=True)
+def belief_view(mean: np.ndarray, cov: np.ndarray, has: np.ndarray, t_update: np.ndarray,
+                track_since: np.ndarray, t: float, lag: float, confirm_s: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What navigation reads from the beliefs now: (mean extrapolated by ``lag`` [n, m, 4],
+    worst-direction σ_pos [n, m], σ_vel [n, m], age [n, m] (inf without a belief),
+    confirmed [n, m]: has a belief tracked for at least ``confirm_s``)."""
+    n, m = has.shape
+    out = mean.copy()
+    if lag > 0:
+        for i in range(n):
+            for j in range(m):
+                out[i, j, 0] += out[i, j, 2] * lag
+                out[i, j, 1] += out[i, j, 3] * lag
+    sig_p = _pos_sigma_all(cov)
+    sig_v = np.empty((n, m))
+    age = np.empty((n, m))
+    confirmed = np.empty((n, m), dtype=np.bool_)
+    for i in range(n):
+        for j in range(m):
+            sig_v[i, j] = math.sqrt(max(cov[i, j, 2, 2], cov[i, j, 3, 3]))
+            age[i, j] = t - t_update[i, j] if has[i, j] else np.inf
+            confirmed[i, j] = has[i, j] and (t - track_since[i, j] >= confirm_s - 1e-9)
+    return out, sig_p, sig_v, age, confirmed
+
+
+@numba.njit(cache=True)
+def control_tick(avoid: tuple, p: tuple, t: float, dt: float,
+                 pose: np.ndarray, speed: np.ndarray, at_goal: np.ndarray, goal: np.ndarray,
+                 robot_pos: np.ndarray, robot_vel: np.ndarray, human_pos: np.ndarray,
+                 points: np.ndarray, arc: np.ndarray, count: np.ndarray, progress: np.ndarray,
+                 mean: np.ndarray, sig_p: np.ndarray, sig_v: np.ndarray, has: np.ndarray,
+                 age: np.ndarray, visible: np.ndarray,
+                 boxes: np.ndarray, coarse_free: np.ndarray, cell: float,
+                 geo_rows: np.ndarray, geo_slot: np.ndarray, geo_used: np.ndarray,
+                 cause: np.ndarray, corner_stop_since: np.ndarray, ghost_until: np.ndarray,
+                 yield_since: np.ndarray, recover_until: np.ndarray, protect_until: np.ndarray,
+                 slowdown: np.ndarray, arrival: np.ndarray, counts: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One control tick of every robot; returns (cap [n], cause [n], body velocities [n, 2]).
+
+    Updates in place: ``pose`` (x, y from ``robot_pos``; heading), ``speed``, ``progress``,
+    ``at_goal``, the timers ``corner_stop_since``, ``ghost_until``, ``yield_since``,
+    ``protect_until``, and the statistics ``slowdown``, ``arrival`` and ``counts`` (int64 [7]:
+    new corner stops, watchdog releases, protective stops, then the robots slowed by a
+    human, a corner and a robot this tick; the last three are overwritten, the first three
+    incremented). ``cause`` is the previous tick's binding cause (read only).
+    ``p`` = (v_max, decel_max, emergency_decel, robot radius, human radius, corner_stop_s,
+    corner_speed, watchdog_s, protective_stop_s, goal_tolerance, accel_max, omega_max,
+    lookahead, heading_gain, turn_in_place).
+    """
+    (v_max, decel_max, emergency, r_r, r_h, corner_stop_s, corner_speed, watchdog_s,
+     protect_s, goal_tol, accel_max, omega_max, lookahead, heading_gain, turn_in_place) = p
+    n = pose.shape[0]
+    m = human_pos.shape[0]
+    active = np.empty(n, dtype=np.bool_)
+    ignore = np.empty(n, dtype=np.bool_)
+    floor = np.empty(n)
+    for i in range(n):
+        pose[i, 0] = robot_pos[i, 0]
+        pose[i, 1] = robot_pos[i, 1]
+        active[i] = not at_goal[i]
+        ignore[i] = ghost_until[i] > t
+        # stop-and-creep at blind intersections: stopped for corner_stop_s -> may creep on
+        if cause[i] == CAUSE_CORNER:
+            if speed[i] < 0.05 and math.isnan(corner_stop_since[i]):
+                counts[0] += 1
+                corner_stop_since[i] = t
+        else:
+            corner_stop_since[i] = np.nan
+        floor[i] = corner_speed if t - corner_stop_since[i] >= corner_stop_s else 0.0
+    cap, new_cause, robot_cap = speed_caps(
+        avoid, pose, speed, active, points, arc, count, progress, mean, sig_p, sig_v, has, age,
+        visible, robot_vel, ignore, boxes, coarse_free, cell, geo_rows, geo_slot, geo_used,
+        floor)
+    # watchdog: yielding to robots for too long -> pass through them for 3 s
+    for i in range(n):
+        yielding = active[i] and robot_cap[i] < 0.05
+        if not yielding:
+            yield_since[i] = np.nan
+            continue
+        if math.isnan(yield_since[i]):
+            yield_since[i] = t
+        if t - yield_since[i] > watchdog_s:
+            ghost_until[i] = t + 3.0
+            yield_since[i] = np.nan
+            counts[1] += 1
+    omega, factor = pure_pursuit(points, arc, count, progress, pose, lookahead, heading_gain,
+                                 omega_max, turn_in_place)
+    v_target = np.empty(n)
+    decel = np.empty(n)
+    field_w = r_r + r_h + 0.1
+    for i in range(n):
+        # slow down on the final approach to the goal
+        remaining = arc[i, count[i] - 1] - progress[i]
+        goal_cap = math.sqrt(2 * decel_max * max(remaining, 0.0)) + 0.1
+        v = min(min(cap[i], goal_cap), v_max * factor[i])
+        if not active[i]:
+            v = 0.0
+            omega[i] = 0.0
+        if recover_until[i] > t:
+            v = 0.0
+        # protective field: a visible worker ahead closer than the emergency braking distance
+        if m > 0:
+            hx, hy = math.cos(pose[i, 2]), math.sin(pose[i, 2])
+            field = 0.2 + speed[i] ** 2 / (2 * emergency)
+            intrude = False
+            for j in range(m):
+                if not visible[i, j]:
+                    continue
+                rx = human_pos[j, 0] - robot_pos[i, 0]
+                ry = human_pos[j, 1] - robot_pos[i, 1]
+                lon = (rx * hx + ry * hy) - r_r - r_h
+                lat = abs(rx * hy - ry * hx)
+                if lon > -r_r and lon < field and lat < field_w:
+                    intrude = True
+                    break
+            if intrude and active[i] and speed[i] > 0.3 and protect_until[i] <= t:
+                protect_until[i] = t + speed[i] / emergency + protect_s
+                counts[2] += 1
+        protecting = protect_until[i] > t
+        if protecting:
+            v = 0.0
+        v_target[i] = v
+        # the planner may brake firmly for a believed worker; other limits brake normally
+        firm = protecting or (new_cause[i] == CAUSE_HUMAN and cap[i] <= v + 1e-9)
+        decel[i] = emergency if firm else decel_max
+    vel = drive_step(pose, speed, omega, v_target, decel, dt, accel_max, omega_max)
+    # bookkeeping: slowdown time (avoidance cap binding below 90% cruise)
+    counts[3] = 0
+    counts[4] = 0
+    counts[5] = 0
+    for i in range(n):
+        if active[i] and cap[i] < 0.9 * v_max and recover_until[i] <= t and protect_until[i] <= t:
+            slowdown[i] += dt
+            if new_cause[i] == CAUSE_HUMAN:
+                counts[3] += 1
+            elif new_cause[i] == CAUSE_CORNER:
+                counts[4] += 1
+            elif new_cause[i] == CAUSE_ROBOT:
+                counts[5] += 1
+    # arrivals
+    for i in range(n):
+        if active[i] and math.hypot(robot_pos[i, 0] - goal[i, 0],
+                                    robot_pos[i, 1] - goal[i, 1]) < goal_tol:
+            at_goal[i] = True
+            arrival[i] = t
+            speed[i] = 0.0
+    return cap, new_cause, vel
