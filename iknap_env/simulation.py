@@ -35,6 +35,7 @@ from iknap_env.nav.control import belief_view, control_tick
 from iknap_env.nav.planner import believed_blockers, blockers_on_path, plan_around
 from iknap_env.perception.belief import Beliefs
 from iknap_env.perception.sensors import SensorParams, mutual_occlusion, observe
+from iknap_env.perception.tick import sense_tick
 from iknap_env.sim.crowd import Crowd, CrowdParams
 from iknap_env.sim.layout import COARSE, Layout, generate_layout
 from iknap_env.sim.robots import DriveParams, Paths
@@ -411,15 +412,15 @@ class Simulation:
         self.beliefs.predict(self.t - self.belief_time)
         self.belief_time = self.t
         vis = obs.visible
-        # surprises: a worker first seen within 2.5 m of a driving robot that knew nothing recent
-        if self.m:
-            d = np.hypot(*(w.robot_pos[:, None, :] - w.human_pos[None, :, :]).transpose(2, 0, 1))
-            stale = ~self.beliefs.has | (self.t - self.beliefs.t_update > 1.0)
-            new = vis & ~self.visible & stale & (d < 2.5) & (self.speed > 0.3)[:, None]
-            self.stats.surprises += int(np.count_nonzero(new))
-        stale = self._stale()
-        self.beliefs.update(obs.mean, np.where(vis[..., None], obs.sigma, 1.0), vis, self.t)
-        self._mark_tracks(vis, stale)
+        b = self.beliefs
+        surprises = sense_tick(
+            w.robot_pos, w.human_pos, self.speed, vis, self.visible, b.mean, b.cov, b.has,
+            b.t_update, self.track_since, obs.mean, obs.sigma, self.last_obs_mean,
+            self.last_obs_sigma, self.last_obs_time, self.t, self.cfg.nav.track_timeout_s)
+        if surprises < 0:
+            raise ValueError("observation sigma must be > 0 for every visible worker; allowed: "
+                             "sensors.sigma0 > 0 or sensors.noise_alpha > 0")
+        self.stats.surprises += surprises
         if self.cfg.nav.oracle:  # analysis bound: perfect, complete knowledge (never default)
             self.beliefs.mean[..., 0:2] = w.human_pos[None, :, :]
             self.beliefs.mean[..., 2:4] = w.human_vel[None, :, :]
@@ -428,9 +429,6 @@ class Simulation:
             self.beliefs.t_update[...] = self.t
             self.track_since[...] = -np.inf
         self.visible = vis
-        self.last_obs_mean[vis] = obs.mean[vis]
-        self.last_obs_sigma[vis] = obs.sigma[vis]
-        self.last_obs_time[vis] = self.t
         has = self.beliefs.has
         if has.any():
             err = self.beliefs.mean[..., 0:2] - w.human_pos[None, :, :]

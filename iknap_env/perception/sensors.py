@@ -25,6 +25,7 @@ against static box polygons (checked in the tests).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numba as nb
@@ -293,6 +294,41 @@ class Observation:
     true_sigma: np.ndarray
 
 
+@nb.njit(cache=True)
+def _observe_kernel(rp: np.ndarray, hp: np.ndarray, hv: np.ndarray, boxes: np.ndarray,
+                    max_range: float, noise: np.ndarray, sigma0: float, alpha: float,
+                    paper: bool, d_min: float, vel_ratio: float, perceived: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Visibility and noisy observations in one pass (the arithmetic of ``noise_sigma``)."""
+    n, m = rp.shape[0], hp.shape[0]
+    vis = _visibility_kernel(rp, hp, boxes, max_range)
+    mean = np.zeros((n, m, 4))
+    sigma = np.zeros((n, m, 2))
+    true_sigma = np.zeros((n, m, 2))
+    for i in range(n):
+        for j in range(m):
+            if not vis[i, j]:
+                continue
+            dx = hp[j, 0] - rp[i, 0]
+            dy = hp[j, 1] - rp[i, 1]
+            d = math.sqrt(dx * dx + dy * dy)
+            if paper:
+                dc = max(d, d_min)
+                sp = alpha / (dc * dc)
+            else:
+                sp = sigma0 + alpha * d * d
+            sv = vel_ratio * sp
+            true_sigma[i, j, 0] = sp
+            true_sigma[i, j, 1] = sv
+            mean[i, j, 0] = hp[j, 0] + sp * noise[i, j, 0]
+            mean[i, j, 1] = hp[j, 1] + sp * noise[i, j, 1]
+            mean[i, j, 2] = hv[j, 0] + sv * noise[i, j, 2]
+            mean[i, j, 3] = hv[j, 1] + sv * noise[i, j, 3]
+            sigma[i, j, 0] = perceived * sp
+            sigma[i, j, 1] = perceived * sv
+    return vis, mean, sigma, true_sigma
+
+
 def observe(
     robot_pos: np.ndarray,
     human_pos: np.ndarray,
@@ -316,21 +352,11 @@ def observe(
         raise ValueError(f"human_vel shape {hv.shape} != human_pos shape {hp.shape}")
     n, m = rp.shape[0], hp.shape[0]
 
-    vis = visibility(rp, hp, boxes, params.max_range)
+    if params.model not in NOISE_MODELS:
+        raise ValueError(f"unknown noise model {params.model!r}; allowed values: {NOISE_MODELS}")
     noise = rng.standard_normal((n, m, 4))
-
-    d = np.sqrt(((hp[None, :, :] - rp[:, None, :]) ** 2).sum(axis=-1))  # [n, m]
-    s_pos = noise_sigma(d, params.sigma0, params.alpha, params.model, params.d_min)
-    s_vel = params.vel_sigma_ratio * s_pos
-
-    true_sigma = np.zeros((n, m, 2), dtype=np.float64)
-    true_sigma[..., 0] = np.where(vis, s_pos, 0.0)
-    true_sigma[..., 1] = np.where(vis, s_vel, 0.0)
-
-    mean = np.zeros((n, m, 4), dtype=np.float64)
-    mean[..., 0:2] = hp[None, :, :] + true_sigma[..., 0:1] * noise[..., 0:2]
-    mean[..., 2:4] = hv[None, :, :] + true_sigma[..., 1:2] * noise[..., 2:4]
-    mean[~vis] = 0.0
-
-    sigma = params.perceived_factor * true_sigma
+    vis, mean, sigma, true_sigma = _observe_kernel(
+        rp, hp, hv, _as_boxes(boxes), float(params.max_range), noise, params.sigma0,
+        params.alpha, params.model == "paper", params.d_min, params.vel_sigma_ratio,
+        params.perceived_factor)
     return Observation(visible=vis, mean=mean, sigma=sigma, true_sigma=true_sigma)

@@ -224,6 +224,71 @@ def crowd_velocities_nb(
     return out
 
 
+@numba.njit(cache=True)
+def _fsm_events(pos: np.ndarray, state: np.ndarray, stations: np.ndarray, goal_idx: np.ndarray,
+                dwell_until: np.ndarray, walk_start: np.ndarray, target: np.ndarray,
+                is_final: np.ndarray, t: float, goal_radius: float, walk_timeout: float,
+                waypoint_radius: float) -> bool:
+    """Whether any FSM transition is due (``Crowd._fsm_transitions`` handles them)."""
+    for i in range(pos.shape[0]):
+        if state[i] == WALK:
+            dx = pos[i, 0] - stations[goal_idx[i], 0]
+            dy = pos[i, 1] - stations[goal_idx[i], 1]
+            if math.sqrt(dx * dx + dy * dy) < goal_radius or t - walk_start[i] > walk_timeout:
+                return True
+            if not is_final[i]:
+                dx = pos[i, 0] - target[i, 0]
+                dy = pos[i, 1] - target[i, 1]
+                if math.sqrt(dx * dx + dy * dy) < waypoint_radius:
+                    return True
+        elif t >= dwell_until[i]:
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def _fsm_progress(pos: np.ndarray, target: np.ndarray, state: np.ndarray,
+                  best_dist: np.ndarray, progress_t: np.ndarray, t: float, min_progress: float,
+                  stall_timeout: float) -> tuple[np.ndarray, bool]:
+    """Distance to the waypoint [m]; updates the best distance and the time of the last
+    progress in place; returns whether a walking human has stalled."""
+    m = pos.shape[0]
+    d_wp = np.empty(m)
+    stalled = False
+    for i in range(m):
+        dx = pos[i, 0] - target[i, 0]
+        dy = pos[i, 1] - target[i, 1]
+        d = math.sqrt(dx * dx + dy * dy)
+        d_wp[i] = d
+        improved = d < best_dist[i] - min_progress
+        if improved:
+            best_dist[i] = d
+        walking = state[i] == WALK
+        if improved or not walking:
+            progress_t[i] = t
+        if walking and t - progress_t[i] > stall_timeout:
+            stalled = True
+    return d_wp, stalled
+
+
+@numba.njit(cache=True)
+def _pref_velocities(pos: np.ndarray, target: np.ndarray, d_wp: np.ndarray,
+                     is_final: np.ndarray, state: np.ndarray, noise: np.ndarray,
+                     pref_speed: float, slow_radius: float) -> np.ndarray:
+    """Preferred velocities [m, 2]: towards the waypoint at ``pref_speed`` (ramping down within
+    ``slow_radius`` of the final one) plus ``noise``; zero while dwelling."""
+    m = pos.shape[0]
+    pref = np.zeros((m, 2))
+    for i in range(m):
+        if state[i] != WALK:
+            continue
+        speed = pref_speed * min(1.0, d_wp[i] / slow_radius) if is_final[i] else pref_speed
+        k = speed / max(d_wp[i], 1e-9)
+        pref[i, 0] = (target[i, 0] - pos[i, 0]) * k + noise[i, 0]
+        pref[i, 1] = (target[i, 1] - pos[i, 1]) * k + noise[i, 1]
+    return pref
+
+
 class Crowd:
     """A crowd of ``m`` humans moving between stations.
 
@@ -285,6 +350,7 @@ class Crowd:
         self._progress_t = np.zeros(m)
         self._stall_count = np.zeros(m, dtype=np.int64)
         self.goals_reached = np.zeros(m, dtype=np.int64)
+        self._radius = np.full(m, self.params.radius)
 
     @property
     def state(self) -> np.ndarray:
@@ -355,6 +421,40 @@ class Crowd:
         k = rng.integers(0, s - 1, size=exclude.shape[0])
         return k + (k >= exclude)
 
+    def _fsm_transitions(self, pos: np.ndarray, t: float, rng: np.random.Generator) -> None:
+        """Goal reached -> DWELL; dwell over or walk timeout -> a new station; waypoints."""
+        p = self.params
+        # ---- goal reached -> DWELL
+        walking = self._state == WALK
+        gpos = self.stations[self._goal_idx]
+        d_goal = np.sqrt(np.sum((pos - gpos) ** 2, axis=1))
+        reached = walking & (d_goal < p.goal_radius)
+        if reached.any():
+            idx = np.flatnonzero(reached)
+            self._state[idx] = DWELL
+            self._dwell_until[idx] = t + rng.uniform(p.dwell_min_s, p.dwell_max_s, size=idx.size)
+            self.goals_reached[idx] += 1
+        # ---- DWELL finished -> new station
+        done = (self._state == DWELL) & (t >= self._dwell_until)
+        if done.any():
+            idx = np.flatnonzero(done)
+            new = self._pick_other(rng, self._goal_idx[idx])
+            for i, g in zip(idx, new, strict=True):
+                self._assign(int(i), pos[i], int(g), t, int(self._goal_idx[i]), True)
+        # ---- WALK timeout -> new station
+        walking = self._state == WALK
+        timeout = walking & (t - self._walk_start > p.walk_timeout_s)
+        if timeout.any():
+            idx = np.flatnonzero(timeout)
+            new = self._pick_other(rng, self._goal_idx[idx])
+            for i, g in zip(idx, new, strict=True):
+                self._assign(int(i), pos[i], int(g), t, None, True)
+        # ---- waypoint advance (per-human loop only for the few that advance)
+        d_wp = np.sqrt(np.sum((pos - self._target) ** 2, axis=1))
+        adv = walking & ~self._is_final & (d_wp < p.waypoint_radius)
+        for i in np.flatnonzero(adv):
+            self._set_wp(int(i), int(self._wp_idx[i]) + 1, pos[i], t)
+
     # ------------------------------------------------------------------ API
     def reset(self, positions: np.ndarray, rng: np.random.Generator) -> None:
         """Place humans at ``positions`` [m, 2]; each starts walking to a random station that
@@ -400,48 +500,20 @@ class Crowd:
         if m == 0:
             return np.zeros((0, 2))
 
-        # ---- FSM: goal reached -> DWELL
-        walking = self._state == WALK
-        gpos = self.stations[self._goal_idx]
-        d_goal = np.sqrt(np.sum((pos - gpos) ** 2, axis=1))
-        reached = walking & (d_goal < p.goal_radius)
-        if reached.any():
-            idx = np.flatnonzero(reached)
-            self._state[idx] = DWELL
-            self._dwell_until[idx] = t + rng.uniform(p.dwell_min_s, p.dwell_max_s, size=idx.size)
-            self.goals_reached[idx] += 1
-
-        # ---- DWELL finished -> new station
-        done = (self._state == DWELL) & (t >= self._dwell_until)
-        if done.any():
-            idx = np.flatnonzero(done)
-            new = self._pick_other(rng, self._goal_idx[idx])
-            for i, g in zip(idx, new, strict=True):
-                self._assign(int(i), pos[i], int(g), t, int(self._goal_idx[i]), True)
-
-        # ---- WALK timeout -> new station
-        walking = self._state == WALK
-        timeout = walking & (t - self._walk_start > p.walk_timeout_s)
-        if timeout.any():
-            idx = np.flatnonzero(timeout)
-            new = self._pick_other(rng, self._goal_idx[idx])
-            for i, g in zip(idx, new, strict=True):
-                self._assign(int(i), pos[i], int(g), t, None, True)
-
-        # ---- waypoint advance (rare; per-human loop only for the few that advance)
-        d_wp = np.sqrt(np.sum((pos - self._target) ** 2, axis=1))
-        adv = walking & ~self._is_final & (d_wp < p.waypoint_radius)
-        if adv.any():
-            for i in np.flatnonzero(adv):
-                self._set_wp(int(i), int(self._wp_idx[i]) + 1, pos[i], t)
-            d_wp = np.sqrt(np.sum((pos - self._target) ** 2, axis=1))
+        # ---- FSM events (goal reached, dwell over, walk timeout, waypoint reached) are rare:
+        # one kernel tells whether any happens this tick, the vectorised handling runs if so
+        if _fsm_events(pos, self._state, self.stations, self._goal_idx, self._dwell_until,
+                       self._walk_start, self._target, self._is_final, t, p.goal_radius,
+                       p.walk_timeout_s, p.waypoint_radius):
+            self._fsm_transitions(pos, t, rng)
 
         # ---- stall detection: progress towards the current waypoint
-        improved = d_wp < self._best_dist - self.STALL_PROGRESS
-        self._best_dist = np.where(improved, d_wp, self._best_dist)
-        self._progress_t = np.where(improved | ~walking, t, self._progress_t)
-        stalled = walking & (t - self._progress_t > p.stall_timeout_s)
-        if stalled.any():
+        d_wp, any_stalled = _fsm_progress(pos, self._target, self._state, self._best_dist,
+                                          self._progress_t, t, self.STALL_PROGRESS,
+                                          p.stall_timeout_s)
+        if any_stalled:
+            walking = self._state == WALK
+            stalled = walking & (t - self._progress_t > p.stall_timeout_s)
             idx = np.flatnonzero(stalled)
             again = self._stall_count[idx] >= 1
             n_again = int(again.sum())
@@ -453,15 +525,10 @@ class Crowd:
                 self._assign(int(i), pos[i], int(g), t, None, True)
             d_wp = np.sqrt(np.sum((pos - self._target) ** 2, axis=1))
 
-        # ---- preferred velocities
-        walking = self._state == WALK
-        diff = self._target - pos
-        speed = np.where(
-            self._is_final, p.pref_speed * np.minimum(1.0, d_wp / self.SLOW_RADIUS), p.pref_speed
-        )
-        pref = diff * (speed / np.maximum(d_wp, 1e-9))[:, None]
+        # ---- preferred velocities (towards the waypoint, slowing near the goal, plus noise)
         noise = rng.normal(0.0, p.pref_noise, size=(m, 2))
-        pref = np.where(walking[:, None], pref + noise, 0.0)
+        pref = _pref_velocities(pos, self._target, d_wp, self._is_final, self._state, noise,
+                                p.pref_speed, self.SLOW_RADIUS)
 
         # ---- ORCA (humans active, others passive) + kinematic limits, one numba call
         if others_pos is not None and len(others_pos) > 0:
@@ -477,7 +544,7 @@ class Crowd:
             radius = np.concatenate([np.full(m, p.radius), np.full(op.shape[0], others_radius)])
         else:
             all_pos, all_vel, all_pref = pos, vel, pref
-            radius = np.full(m, p.radius)
+            radius = self._radius
         ob = self._obst
         return crowd_velocities_nb(
             all_pos, all_vel, all_pref, radius, p.max_speed, m,
