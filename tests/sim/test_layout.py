@@ -11,7 +11,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from iknap_env.config import WorldConfig
-from iknap_env.sim.layout import COARSE, generate_layout, grid_astar, layout_from_ascii
+from iknap_env.sim.layout import (
+    COARSE,
+    _dijkstra_row,
+    generate_layout,
+    grid_astar,
+    layout_from_ascii,
+)
 from tests.conftest import make_sim
 
 HUMAN_INFLATE = 0.25 + 0.05  # what Simulation and the crowd plan humans with
@@ -260,3 +266,62 @@ def test_geodesic_is_at_least_euclidean_and_walks_around_walls() -> None:
 def test_geodesic_unreachable_is_inf() -> None:
     layout = layout_from_ascii("....\n####\n....")
     assert layout.geodesic(np.array([1.25, 0.25]), np.array([1.25, 2.75])) == math.inf
+
+
+def heapq_dijkstra_row(free: np.ndarray, src: int) -> np.ndarray:
+    """The same relaxation as ``_dijkstra_row`` with Python's heapq (lazy deletion)."""
+    import heapq
+
+    ny, nx = free.shape
+    out = np.full(nx * ny, np.inf)
+    out[src] = 0.0
+    heap = [(0.0, src)]
+    steps = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)]
+    while heap:
+        d, cur = heapq.heappop(heap)
+        if d > out[cur]:
+            continue
+        cj, ci = divmod(cur, nx)
+        for k, (di, dj) in enumerate(steps):
+            ni, nj = ci + di, cj + dj
+            if not (0 <= ni < nx and 0 <= nj < ny) or not free[nj, ni]:
+                continue
+            if k >= 4 and not (free[cj, ni] and free[nj, ci]):
+                continue
+            nxt = nj * nx + ni
+            nd = d + (0.5 if k < 4 else 0.7071067811865476)
+            if nd < out[nxt]:
+                out[nxt] = nd
+                heapq.heappush(heap, (nd, nxt))
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 0.45), st.integers(3, 25), st.integers(3, 25))
+def test_dijkstra_row_equals_a_heapq_dijkstra_bit_for_bit(seed: int, density: float, nx: int,
+                                                         ny: int) -> None:
+    rng = np.random.default_rng(seed)
+    free = rng.random((ny, nx)) >= density
+    cells = np.flatnonzero(free)
+    if cells.size == 0:
+        return
+    src = int(rng.choice(cells))
+    row = np.empty(nx * ny)
+    _dijkstra_row(free, src, row)
+    np.testing.assert_array_equal(row, heapq_dijkstra_row(free, src))
+    # and the lengths are those of the octile reference (0.5 m cells)
+    ref = octile_dijkstra(free, divmod(src, nx)).ravel() * 0.5
+    np.testing.assert_allclose(row, ref, rtol=1e-12)
+
+
+def test_geo_rows_store_grows_and_keeps_rows() -> None:
+    layout = layout_from_ascii("\n".join(["." * 12] * 8))
+    geo = layout.geo
+    cap = geo.rows.shape[0]
+    cells = np.arange(min(cap + 5, geo.n_cells))
+    rows = layout.geodesic_rows(cells)
+    assert len(geo) == cells.size and geo.rows.shape[0] >= cells.size
+    for c in (0, 7, cells[-1]):
+        row = np.empty(geo.n_cells)
+        _dijkstra_row(layout.coarse_free, int(c), row)
+        np.testing.assert_array_equal(rows[c], row.astype(np.float32))
