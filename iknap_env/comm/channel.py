@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 __all__ = ["pair_costs", "Admission", "Channel"]
@@ -26,9 +27,21 @@ __all__ = ["pair_costs", "Admission", "Channel"]
 def pair_costs(robot_pos: np.ndarray, occluded: np.ndarray, beta_base: float, beta_dist: float,
                beta_occl: float) -> np.ndarray:
     """β_ab for all robot pairs [n, n]; the diagonal is 0 (a robot never messages itself)."""
-    d = np.hypot(*(robot_pos[:, None, :] - robot_pos[None, :, :]).transpose(2, 0, 1))
-    c = beta_base + beta_dist * d + beta_occl * occluded.astype(np.float64)
-    np.fill_diagonal(c, 0.0)
+    return _pair_costs(np.ascontiguousarray(robot_pos, dtype=np.float64),
+                       np.ascontiguousarray(occluded, dtype=np.bool_), float(beta_base),
+                       float(beta_dist), float(beta_occl))
+
+
+@numba.njit(cache=True)
+def _pair_costs(pos: np.ndarray, occluded: np.ndarray, beta_base: float, beta_dist: float,
+                beta_occl: float) -> np.ndarray:
+    n = pos.shape[0]
+    c = np.zeros((n, n))
+    for a in range(n):
+        for b in range(n):
+            if a != b:
+                d = math.hypot(pos[a, 0] - pos[b, 0], pos[a, 1] - pos[b, 1])
+                c[a, b] = beta_base + beta_dist * d + beta_occl * (1.0 if occluded[a, b] else 0.0)
     return c
 
 
@@ -104,6 +117,8 @@ class Channel:
         if not due:
             return None
         self.queue = [p for p in self.queue if p.due > now + 1e-9]
+        if len(due) == 1:
+            return due[0]
         cat = lambda name: np.concatenate([getattr(p, name) for p in due])  # noqa: E731
         return _Pending(max(p.due for p in due), cat("senders"), cat("receivers"),
                         cat("subjects"), cat("obs_mean"), cat("obs_sigma"), cat("obs_time"))
