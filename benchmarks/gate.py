@@ -10,9 +10,12 @@ Runs paired episodes (same seed = same warehouse, starts, goals and crowd) with
 and prints makespan, mean travel time, collisions, slowdown time and the chain of mechanisms
 (blind-intersection stops, surprises, hard stops) as mean ± 95% CI, with the paired difference
 "everything − none". Then two sweeps under no communication (``noise_alpha`` and ``n_walls``)
-that must rise. Usage::
+that must rise, on ``--sweep-seeds`` paired seeds (default 100): one step of either sweep moves
+mean makespan by ~0.5-3 s while makespan varies by ~7 s (sd) from seed to seed, so 20 seeds
+(±3 s per level) cannot order the levels; each row also shows the paired step to the previous
+level. Usage::
 
-    python -m benchmarks.gate                 # 20 seeds, both sweeps (~3 min on 2 cores)
+    python -m benchmarks.gate                 # 20 + 100 seeds (~1 min on 2 cores)
     python -m benchmarks.gate --seeds 10 --no-sweeps --oracle
     python -m benchmarks.gate --markdown gate.md   # also write the tables as markdown
 
@@ -78,6 +81,8 @@ def fmt(m: float, h: float) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--seeds", type=int, default=20, help="paired seeds (default 20)")
+    ap.add_argument("--sweep-seeds", type=int, default=100,
+                    help="paired seeds of each sweep level (default 100)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed0", type=int, default=EVAL_SEED0,
                     help=f"first seed (default {EVAL_SEED0}, the evaluation range; use 0 to tune)")
@@ -89,6 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.seeds < 2:
         ap.error(f"--seeds must be >= 2 (got {args.seeds}) to give a confidence interval")
+    if args.sweep_seeds < 2:
+        ap.error(f"--sweep-seeds must be >= 2 (got {args.sweep_seeds}) to give a confidence "
+                 "interval")
     overrides: dict[str, Any] = {}
     for item in args.set:
         if "=" not in item:
@@ -121,26 +129,37 @@ def main(argv: list[str] | None = None) -> int:
             verdict = "" if math.isnan(dh) else (" (apart)" if abs(dm) > dh else " (overlap)")
             lines.append(f"| {key} | " + " | ".join(cells) + f" | {fmt(dm, dh)}{verdict} |")
         if not args.no_sweeps:
+            sweep_seeds = [args.seed0 + k for k in range(args.sweep_seeds)]
             sweeps = (("noise_alpha", [0.0, 0.02, 0.05, 0.1]), ("n_walls", [0, 4, 8, 12]))
             for key, values in sweeps:
-                lines += ["", f"No communication, makespan vs {key} ({args.seeds} seeds each; "
-                          f"Δ = paired difference to {key} = {values[0]})", "",
-                          f"| {key} | makespan | Δ makespan | mean travel time | Δ travel | "
-                          "collisions |", "|---|---|---|---|---|---|"]
+                lines += ["", f"No communication, makespan vs {key} ({args.sweep_seeds} paired "
+                          f"seeds each; Δ = paired difference to {key} = {values[0]}, step = "
+                          "to the previous level)", "",
+                          f"| {key} | makespan | Δ makespan | step | mean travel time | "
+                          "Δ travel | collisions |", "|---|---|---|---|---|---|---|"]
                 ref: dict[str, np.ndarray] = {}
+                prev: dict[str, np.ndarray] = {}
+                means = []
                 for v in values:
-                    jobs = [(s, "none", {**overrides, key: v}) for s in seeds]
+                    jobs = [(s, "none", {**overrides, key: v}) for s in sweep_seeds]
                     rs = list(ex.map(run_arm, jobs))
                     arr = {k: np.array([float(r[k]) for r in rs])
                            for k in ("makespan", "mean_travel_time", "collisions")}
                     if not ref:
-                        ref = arr
+                        ref = prev = arr
+                    means.append(float(np.nanmean(arr["makespan"])))
+                    step = ("—" if arr is ref else
+                            fmt(*mean_ci(arr["makespan"] - prev["makespan"])[:2]))
                     cells = [fmt(*mean_ci(arr["makespan"])[:2]),
-                             fmt(*mean_ci(arr["makespan"] - ref["makespan"])[:2]),
+                             fmt(*mean_ci(arr["makespan"] - ref["makespan"])[:2]), step,
                              fmt(*mean_ci(arr["mean_travel_time"])[:2]),
                              fmt(*mean_ci(arr["mean_travel_time"] - ref["mean_travel_time"])[:2]),
                              fmt(*mean_ci(arr["collisions"])[:2])]
                     lines.append(f"| {v} | " + " | ".join(cells) + " |")
+                    prev = arr
+                rises = all(b > a for a, b in zip(means, means[1:], strict=False))
+                lines += ["", f"mean makespan rises with {key} at every step: "
+                          + ("yes" if rises else "no")]
     lines += ["", f"wall time {time.perf_counter() - t0:.0f} s"]
     text = "\n".join(lines)
     print(text)
