@@ -126,12 +126,35 @@ def python_heap_peak(n: int, seconds: float, seed: int) -> float:
     return peak / 2**20
 
 
+def env_rate(episodes: int, seed: int) -> tuple[float, float, int]:
+    """PettingZoo ``parallel_env()`` at the default config, a fixed random action per agent per
+    episode: (env steps per wall s, simulated s per wall s, steps). Observations, action
+    validation, rewards and infos included."""
+    import iknap_env
+
+    env = iknap_env.parallel_env()
+    rng = np.random.default_rng(seed)
+    steps = 0
+    t0 = time.perf_counter()
+    for ep in range(episodes):
+        env.reset(seed=seed + ep)
+        acts = {a: rng.integers(0, 2, env.action_space(a).shape, dtype=np.int8)
+                for a in env.possible_agents}
+        while env.agents:
+            env.step(acts)
+            steps += 1
+    wall = time.perf_counter() - t0
+    return steps / wall, steps / wall / env.config.comm.comm_hz, steps
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[10, 50], help="n = m values")
     ap.add_argument("--sim-seconds", type=float, default=60.0, help="simulated seconds per run")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-profile", action="store_true")
+    ap.add_argument("--env-episodes", type=int, default=4,
+                    help="episodes of the PettingZoo env at the default config (0: skip)")
     args = ap.parse_args(argv)
     # compile/warm numba kernels outside the measurements (every code path of a short episode)
     sim, _ = make(10, 10.0, args.seed + 1)
@@ -164,6 +187,12 @@ def main(argv: list[str] | None = None) -> None:
         accounted = sum(v for k, v in totals.items() if not k.startswith("  "))
         print(f"    {'cycle loop / other':<34s} {pwall - accounted:7.3f} s  "
               f"{100 * (pwall - accounted) / pwall:5.1f}%")
+
+    if args.env_episodes > 0:
+        rate, sim_rate, steps = env_rate(args.env_episodes, args.seed)
+        print(f"PettingZoo parallel_env (default config, fixed random actions, "
+              f"{args.env_episodes} episodes, {steps} steps): {rate:.0f} env steps per wall s "
+              f"= {sim_rate:.0f} sim-s per wall s")
 
 
 if __name__ == "__main__":

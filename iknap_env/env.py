@@ -74,9 +74,10 @@ def _validate_action(agent: str, action: Any, slots: int) -> np.ndarray:
     if arr.shape != (slots,):
         raise ValueError(f"action of agent {agent!r} has shape {arr.shape} (value {action!r}); "
                          f"{allowed}")
-    if arr.dtype == np.bool_:
+    kind = arr.dtype.kind
+    if kind == "b":
         return arr.copy()
-    if np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating):
+    if kind in "iuf":
         binary = (arr == 0) | (arr == 1)
         if not np.all(binary):
             bad = arr[~binary]

@@ -46,6 +46,7 @@ Every value is clipped to the range in the last column, so there is never a NaN 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -160,14 +161,21 @@ def observation_size(n: int, m: int, flat: bool = False) -> int:
     return observation_layout(n, m, flat)[-1][2]
 
 
+@functools.lru_cache(maxsize=64)
 def observation_bounds(n: int, m: int, flat: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Per-element ``(low, high)`` float32 bounds of the observation vector."""
+    """Per-element ``(low, high)`` float32 bounds of the observation vector (cached, read-only
+    arrays)."""
     fields = _fields_layout(n, m)
     if flat:
         fields.append(("action_mask", (n - 1) * m, 0.0, 1.0))
     low = np.concatenate([np.full(size, lo, np.float32) for _, size, lo, _ in fields])
     high = np.concatenate([np.full(size, hi, np.float32) for _, size, _, hi in fields])
-    return low, high
+    return _frozen(low), _frozen(high)
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
 
 
 def _state_fields(n: int, m: int) -> list[tuple[str, int, float, float]]:
@@ -188,18 +196,22 @@ def state_size(n: int, m: int) -> int:
     return 9 * n + 4 * m + 1
 
 
+@functools.lru_cache(maxsize=64)
 def state_bounds(n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-element ``(low, high)`` float32 bounds of the state vector (cached, read-only)."""
     fields = _state_fields(n, m)
     low = np.concatenate([np.full(size, lo, np.float32) for _, size, lo, _ in fields])
     high = np.concatenate([np.full(size, hi, np.float32) for _, size, _, hi in fields])
-    return low, high
+    return _frozen(low), _frozen(high)
 
 
 # ---------------------------------------------------------------------------- builders
+@functools.lru_cache(maxsize=64)
 def receivers_of(n: int) -> np.ndarray:
-    """int [n, n-1]: row a lists the receivers b != a in increasing order (slot order r)."""
+    """int [n, n-1]: row a lists the receivers b != a in increasing order (slot order r)
+    (cached, read-only)."""
     idx = np.arange(n)
-    return np.array([idx[idx != a] for a in range(n)], dtype=np.int64).reshape(n, n - 1)
+    return _frozen(np.array([idx[idx != a] for a in range(n)], dtype=np.int64).reshape(n, n - 1))
 
 
 def _path_fraction(up: Uplink) -> np.ndarray:
