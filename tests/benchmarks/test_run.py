@@ -316,3 +316,17 @@ def test_help_describes_studies_and_outputs(capsys: pytest.CaptureFixture[str]) 
     for word in ("capability", "robustness", "runtime", "episodes.csv", "summary.csv",
                  "report.md", "--resume", "1000000"):
         assert word in text, word
+
+
+@pytest.mark.parametrize("name", __import__("benchmarks.studies").studies.available_presets())
+def test_every_shipped_preset_plans_valid_episodes(name: str) -> None:
+    """Each preset in benchmarks/presets loads and every one of its episodes has a valid
+    config (plan_tasks validates them), with seeds x points x policies episodes per study."""
+    from benchmarks.studies import load_preset, plan_tasks
+
+    preset = load_preset(name)
+    tasks = plan_tasks(preset, sorted(preset.studies))
+    expected = sum(len(st.policies) * sum(len(sw.values) for sw in st.sweeps)
+                   for st in preset.studies.values()) * preset.seeds
+    assert len(tasks) == expected
+    assert {t.seed for t in tasks} == set(range(1_000_000, 1_000_000 + preset.seeds))
