@@ -1,5 +1,6 @@
 """Invariants of the simulation core over a few seeds and configs: finite state, valid belief
-covariances, robots out of shelves, determinism, and clear errors for bad configs."""
+covariances, bodies out of shelves, workers not overlapping, determinism, and clear errors for
+bad configs."""
 
 from __future__ import annotations
 
@@ -44,6 +45,11 @@ def check_state(sim: Simulation) -> None:
     if sim.m:
         depth = sim.cfg.humans.radius - box_distance(w.human_pos, sim.layout.boxes).min(axis=1)
         assert (depth < TOL).all(), f"human {int(depth.argmax())} {depth.max():.3f} m into a shelf"
+    if sim.m > 1:  # workers never overlap (ORCA keeps them apart; pymunk resolves contacts)
+        hp = w.human_pos
+        d = np.hypot(*(hp[:, None, :] - hp[None, :, :]).transpose(2, 0, 1)) + np.eye(sim.m) * 1e9
+        overlap = 2 * sim.cfg.humans.radius - d.min()
+        assert overlap < 0.05, f"two workers overlap by {overlap:.3f} m"
 
 
 def check_metrics(sim: Simulation, metrics: dict) -> None:

@@ -4,7 +4,11 @@ Bodies are velocity-driven: every control tick the caller sets the velocities of
 once (``pymunk.batch``, 3-5x faster than per-body attributes), and pymunk integrates them and
 resolves contacts with the static map and between humans. Collision categories:
 
-* robot-static, human-static, human-human: solid (pymunk resolves the contact);
+* robot-static, human-static, human-human: solid (pymunk resolves the contact). A velocity
+  re-imposed every physics step overrides pymunk's correction, so bodies commanded into a box
+  would sink in (``guard_velocities`` removes the inward component first) and two humans
+  commanded into each other would overlap; keeping workers apart is the crowd model's job
+  (ORCA), and the simulation holds each command for a 0.1 s chunk;
 * robot-human: *not* solid. The contact is detected by pymunk (``begin`` callback), reported to
   the caller once per contact, and the bodies pass through each other: humans do not yield and
   squeeze past; the robot reacts by stopping (its recovery is decided above this layer);
