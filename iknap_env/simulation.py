@@ -20,6 +20,7 @@ draws from the one ``numpy.random.Generator`` passed to ``reset``.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -148,7 +149,7 @@ class Simulation:
             stations = stations[np.sort(rng.choice(len(stations), c.humans.n_stations,
                                                    replace=False))]
         self.crowd = Crowd(self.crowd_params, layout.boxes, stations,
-                           lambda a, b: self._route(a, b, inflate_h))
+                           functools.partial(_route_on, layout, inflate=inflate_h))
         self.crowd.reset(humans, self.rng_crowd)
         self.goal = goals
         self.paths = Paths(paths)
@@ -185,11 +186,6 @@ class Simulation:
         layout.coarse_free  # noqa: B018 - allocate the coarse grid
         self._sense()
         self._snapshot()
-
-    def _route(self, a: np.ndarray, b: np.ndarray, inflate: float) -> np.ndarray:
-        assert self.layout is not None
-        p = self.layout.plan(a, b, inflate)
-        return np.zeros((0, 2)) if p is None else p
 
     def _place(self, layout: Layout, rng: np.random.Generator):
         c = self.cfg
@@ -500,6 +496,14 @@ class Simulation:
             "budget_violations": s.budget_violations,
             "belief_rmse": math.sqrt(s.rmse_sq / s.rmse_count) if s.rmse_count else float("nan"),
         }
+
+
+def _route_on(layout: Layout, a: np.ndarray, b: np.ndarray, inflate: float) -> np.ndarray:
+    """The crowd's router: a walking route from a to b on ``layout`` (empty if none). A free
+    function, not a bound method, so the crowd holds no reference back to the simulation (no
+    reference cycle: a finished env is freed at once, without waiting for the GC)."""
+    p = layout.plan(a, b, inflate)
+    return np.zeros((0, 2)) if p is None else p
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

@@ -153,3 +153,23 @@ def test_more_bodies_than_the_warehouse_holds_is_a_clear_error() -> None:
     sim = Simulation(EnvConfig().replace(n_humans=5000))
     with pytest.raises(ValueError, match="holds only"):
         sim.reset(np.random.default_rng(0))
+
+
+def test_a_finished_simulation_is_freed_without_the_garbage_collector() -> None:
+    """No reference cycles: dropping the last reference frees the simulation, its pymunk world
+    and its crowd at once (long benchmark processes do not wait for the GC)."""
+    import gc
+    import weakref
+
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        sim = make_sim(0, n_humans=4)
+        for _ in range(5):
+            sim.cycle(broadcast_fresh(sim))
+        refs = [weakref.ref(o) for o in (sim, sim.world, sim.crowd, sim.beliefs, sim.channel)]
+        del sim
+        assert [r() is None for r in refs] == [True] * len(refs)
+    finally:
+        if was_enabled:
+            gc.enable()

@@ -20,6 +20,9 @@ This module knows nothing of perception, navigation or the RL API.
 
 from __future__ import annotations
 
+import weakref
+from collections.abc import Callable
+
 import numba
 import numpy as np
 import pymunk
@@ -60,6 +63,17 @@ def guard_velocities(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, boxes
                 vel[k, 1] += (v_in - allowed) * ny
 
 
+def _weak_begin(world: World) -> Callable[[pymunk.Arbiter, pymunk.Space, object], None]:
+    ref = weakref.ref(world)
+
+    def begin(arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        w = ref()
+        if w is not None:
+            w._begin(arbiter, space, data)
+
+    return begin
+
+
 class World:
     """pymunk space of one episode. Robots are bodies ``0..n-1``, humans ``n..n+m-1``."""
 
@@ -96,7 +110,10 @@ class World:
             self.bodies.append(body)
             self._index[body.id] = k
         self.contacts: list[tuple[int, int]] = []  # (robot, human) contact begins since last read
-        self.space.on_collision(TYPE_ROBOT, TYPE_HUMAN, begin=self._begin, pre_solve=self._ghost)
+        # the space must not hold the World (a reference cycle keeps every finished episode's
+        # space alive until the GC runs): the callback reaches it through a weak reference
+        self.space.on_collision(TYPE_ROBOT, TYPE_HUMAN, begin=_weak_begin(self),
+                                pre_solve=self._ghost)
         self._buf = pymunk.batch.Buffer()
         self._fields = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
         self._vel_field = pymunk.batch.BodyFields.VELOCITY
