@@ -9,6 +9,13 @@ NaN values are left out of the means and counted: ``makespan`` is NaN for a time
 (and ``mean_travel_time`` when no robot arrived), so its mean is over *finished* episodes and
 the tables show the timeouts beside it; failed episodes (``error`` set) have no metrics and
 are counted as errors.
+
+Every policy runs on the same seeded scenarios (common random numbers, down to the crowd), so
+policies are also compared *paired by seed*: ``paired.csv`` and the report's "paired" tables give
+the mean difference (policy − reference, the reference being iKnap where it ran) over the seeds
+both finished, with the t-interval of that mean. Seed-to-seed variation (one warehouse is simply
+slower than another) cancels in the differences, so they resolve effects that the per-policy
+intervals hide.
 """
 
 from __future__ import annotations
@@ -30,6 +37,8 @@ __all__ = [
     "read_episodes",
     "summarize",
     "write_summary",
+    "paired_differences",
+    "write_paired",
     "plot_study",
     "write_report",
     "main",
@@ -39,6 +48,10 @@ __all__ = [
 SUMMARY_METRICS: tuple[str, ...] = ("makespan", "mean_travel_time", "collisions",
                                     "slowdown_time", "bandwidth_used", "messages_dropped",
                                     "optimizer_ms")
+
+#: Metrics compared paired by seed (paired.csv and the report's paired tables).
+PAIRED_METRICS: tuple[str, ...] = ("makespan", "mean_travel_time", "collisions", "hard_stops",
+                                   "slowdown_time")
 
 #: Display name and colour per policy (the paper's figure colours); others get defaults.
 POLICY_STYLE: dict[str, tuple[str, str, str]] = {
@@ -205,6 +218,80 @@ def write_summary(groups: Sequence[Group], path: Path) -> None:
 
 
 # ---------------------------------------------------------------------------- plots
+@dataclass(frozen=True)
+class Paired:
+    """Seed-paired difference ``policy − reference`` of one metric at one study point."""
+
+    study: str
+    param: str
+    point: str
+    value: str
+    x: float
+    policy: str
+    reference: str
+    metric: str
+    stats: Stats
+
+    @property
+    def apart(self) -> bool:
+        """The 95% interval of the mean difference excludes 0."""
+        s = self.stats
+        return s.n >= 2 and math.isfinite(s.ci95) and abs(s.mean) > s.ci95
+
+
+def _reference(policies: Iterable[str]) -> str:
+    pols = sorted(set(policies), key=_policy_rank)
+    return "iknap" if "iknap" in pols else pols[0]
+
+
+def paired_differences(rows: Sequence[Mapping[str, str]]) -> list[Paired]:
+    """Per (study, point, policy != reference, metric): the differences policy − reference
+    over the seeds where both have a finite value (failed episodes left out). The runtime
+    study is left out: its episodes are cut short on purpose."""
+    ok = [r for r in rows if not r.get("error") and r["study"] != "runtime"]
+    points: dict[tuple[str, str, str], list[Mapping[str, str]]] = defaultdict(list)
+    for r in ok:
+        points[(r["study"], r["param"], r["point"])].append(r)
+    out = []
+    for (study, param, point), items in points.items():
+        ref = _reference(r["policy"] for r in items)
+        by_pol: dict[str, dict[str, Mapping[str, str]]] = defaultdict(dict)
+        for r in items:
+            by_pol[r["policy"]][r["seed"]] = r
+        for pol in sorted(by_pol, key=_policy_rank):
+            if pol == ref:
+                continue
+            common = sorted(set(by_pol[pol]) & set(by_pol[ref]), key=int)
+            for metric in PAIRED_METRICS:
+                diffs = [_float(by_pol[pol][sd].get(metric)) - _float(by_pol[ref][sd].get(metric))
+                         for sd in common]
+                out.append(Paired(study, param, point, items[0]["value"], _float(items[0]["x"]),
+                                  pol, ref, metric, describe(diffs)))
+    order = {s: i for i, s in enumerate(dict.fromkeys(r["study"] for r in rows))}
+    out.sort(key=lambda p: (order[p.study], p.param, p.x, _policy_rank(p.policy),
+                            PAIRED_METRICS.index(p.metric)))
+    return out
+
+
+def write_paired(pairs: Sequence[Paired], path: Path) -> None:
+    with path.open("w", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(["study", "param", "point", "value", "x", "policy", "reference", "metric",
+                    "diff_mean", "diff_std", "diff_ci95", "n", "apart"])
+        for p in pairs:
+            s = p.stats
+            w.writerow([p.study, p.param, p.point, p.value, repr(p.x), p.policy, p.reference,
+                        p.metric, repr(s.mean), repr(s.std), repr(s.ci95), s.n, p.apart])
+
+
+def _paired_cell(p: Paired, digits: int) -> str:
+    s = p.stats
+    if s.n == 0:
+        return "–"
+    txt = f"{s.mean:+.{digits}f}" + (f" ± {s.ci95:.{digits}f}" if math.isfinite(s.ci95) else "")
+    return f"**{txt}**" if p.apart else txt
+
+
 def _style(policy: str) -> tuple[str, str | None, str]:
     """(label, colour, line style); a variant such as ``random_pairwise:p=0.3`` is labelled
     by its string and gets the next default colour."""
@@ -326,8 +413,10 @@ def write_report(out: Path) -> list[Path]:
     if not rows:
         raise ValueError(f"{str(out / 'episodes.csv')!r} has no episodes")
     groups = summarize(rows)
-    written = [out / "summary.csv"]
+    written = [out / "summary.csv", out / "paired.csv"]
     write_summary(groups, written[0])
+    pairs = paired_differences(rows)
+    write_paired(pairs, written[1])
     studies = list(dict.fromkeys(g.study for g in groups))
     for study in studies:
         written.append(plot_study(groups, study, out / f"{study}.png"))
@@ -350,7 +439,11 @@ def write_report(out: Path) -> list[Path]:
            "value. **Makespan is NaN for a timed-out episode**: its mean is over finished "
            "episodes only and the timeouts are counted beside it (`n/N, k to`: n finished of "
            "N, k timeouts). `unlimited` is the ceiling: every fresh observation to everyone "
-           "with bandwidth = inf (also in the bandwidth sweep).", ""]
+           "with bandwidth = inf (also in the bandwidth sweep). **Paired** tables: mean "
+           "difference policy − iKnap over the same seeds, ± its 95% CI; **bold** where the "
+           "interval excludes 0 (negative = lower than iKnap's: faster, fewer collisions); "
+           "with this many cells, about one in twenty is bold by chance alone.",
+           ""]
     for study in studies:
         sg = [g for g in groups if g.study == study]
         md += [f"## {study}", "", f"![{study}]({study}.png)", ""]
@@ -390,6 +483,24 @@ def write_report(out: Path) -> list[Path]:
                     line.append(f"{txt} ({', '.join(notes)})")
                 lines.append(line)
             md += _table([param] + [_style(p)[0] for p in pols], lines) + [""]
+            pp = [p for p in pairs if p.study == study and p.param == param]
+            if study != "runtime" and pp:
+                ref = pp[0].reference
+                others = sorted(dict.fromkeys(p.policy for p in pp), key=_policy_rank)
+                pmap = {(p.value, p.policy, p.metric): p for p in pp}
+                md += [f"Paired by seed, policy − {_style(ref)[0]}: makespan (s) / travel (s) / "
+                       "collisions / hard stops", ""]
+                lines = []
+                for _, value in points:
+                    line = [value]
+                    for pol in others:
+                        cells = [pmap.get((value, pol, met)) for met in
+                                 ("makespan", "mean_travel_time", "collisions", "hard_stops")]
+                        line.append(" / ".join(
+                            "" if c is None else _paired_cell(c, 2 if i >= 2 else 1)
+                            for i, c in enumerate(cells)))
+                    lines.append(line)
+                md += _table([param] + [_style(p)[0] for p in others], lines) + [""]
             md += [f"<details><summary>{param}: all metrics</summary>", ""]
             md += _table(
                 [param, "policy", "N", "timeouts", "errors", "makespan (s)", "travel (s)",

@@ -353,6 +353,10 @@ outputs (in --out, default results/<study>-<preset>):
                 mean_travel_time, collisions, slowdown_time, bandwidth_used,
                 messages_dropped, optimizer_ms; episodes, timeouts, errors. Makespan is NaN
                 for a timed-out episode: means are over finished episodes, timeouts counted
+  paired.csv    per study point and policy: the mean difference policy − iKnap over the
+                seeds both finished (same scenarios), its std, 95% CI, n and whether the
+                interval excludes 0, for makespan, mean_travel_time, collisions,
+                hard_stops, slowdown_time
   <study>.png   the paper's figure: makespan (and mean travel time) vs each swept
                 parameter, one line per policy, 95% CI bands; runtime.png: optimizer ms vs
                 n+m, log scale

@@ -23,8 +23,9 @@ Outcomes:
 * **budget violation** -- ``infos[agent]["episode"]["budget_violations"] != 0``.
 
 Memory (``ru_maxrss`` and ``tracemalloc`` current, after ``gc.collect()``; the simulation holds
-no reference cycles, so this only tidies what callers leave behind) is sampled every 50 episodes per process and the growth
-after a warm-up of 100 episodes is reported (tracemalloc makes the run several times slower).
+no reference cycles, so this only tidies what callers leave behind) is sampled every 50
+episodes per process and the growth after a warm-up of 100 episodes is reported (tracemalloc
+makes the run several times slower).
 Exit code 1 if any exception, NaN finding or budget violation was seen.
 """
 

@@ -219,6 +219,10 @@ def test_cli_writes_all_outputs(tmp_path: Path) -> None:
     assert len(summary) == 14
     assert {"makespan_mean", "makespan_std", "makespan_ci95", "makespan_n", "timeouts",
             "optimizer_ms_mean", "messages_dropped_ci95"} <= set(summary[0])
+    with (out / "paired.csv").open(newline="") as f:
+        paired = list(csv.DictReader(f))
+    assert paired and {r["reference"] for r in paired} == {"iknap"}
+    assert "iknap" not in {r["policy"] for r in paired}
     for name in ("capability.png", "runtime.png", "report.md", "run.json"):
         assert (out / name).stat().st_size > 0, name
     report = (out / "report.md").read_text()
@@ -330,3 +334,48 @@ def test_every_shipped_preset_plans_valid_episodes(name: str) -> None:
                    for st in preset.studies.values()) * preset.seeds
     assert len(tasks) == expected
     assert {t.seed for t in tasks} == set(range(1_000_000, 1_000_000 + preset.seeds))
+
+
+def _row(policy: str, seed: int, makespan: float, collisions: float = 0.0,
+         error: str = "") -> dict[str, str]:
+    return {"study": "capability", "param": "n_walls", "point": "n_walls=4", "value": "4",
+            "x": "4.0", "policy": policy, "seed": str(seed), "error": error,
+            "makespan": "" if math.isnan(makespan) else repr(makespan),
+            "mean_travel_time": "10.0", "collisions": repr(collisions), "hard_stops": "1",
+            "slowdown_time": "0.0"}
+
+
+def test_paired_differences_are_per_seed_against_iknap() -> None:
+    from benchmarks.report import paired_differences
+
+    rows = [_row("iknap", 1, 30.0, 1), _row("iknap", 2, 40.0, 2), _row("iknap", 3, 50.0, 0),
+            _row("iknap", 4, 35.0, 0),
+            # none is slower by 2, 4, 6 on seeds 1-3; seed 4 timed out (NaN) -> left out
+            _row("none", 1, 32.0, 3), _row("none", 2, 44.0, 4), _row("none", 3, 56.0, 2),
+            _row("none", 4, math.nan, 1),
+            # a failed episode has no metrics and is left out of every difference
+            _row("random_pairwise", 1, 30.0), _row("random_pairwise", 2, 99.0, error="boom")]
+    pairs = {(p.policy, p.metric): p for p in paired_differences(rows)}
+    assert {p.reference for p in pairs.values()} == {"iknap"}
+    mk = pairs[("none", "makespan")].stats
+    assert (mk.n, mk.mean) == (3, pytest.approx(4.0))
+    assert mk.ci95 == pytest.approx(t_quantile(2) * 2.0 / math.sqrt(3))  # std of 2, 4, 6 = 2
+    assert not pairs[("none", "makespan")].apart  # 4.0 < t(2)·2/√3 ≈ 4.97
+    col = pairs[("none", "collisions")]  # differences 2, 2, 2, 1: seed 4 counts here
+    assert (col.stats.n, col.stats.mean) == (4, pytest.approx(1.75)) and col.apart
+    rp = pairs[("random_pairwise", "makespan")].stats  # only seed 1 ran without error
+    assert (rp.n, rp.mean) == (1, 0.0) and not pairs[("random_pairwise", "makespan")].apart
+
+
+def test_paired_differences_equal_numpy_on_random_episodes() -> None:
+    from benchmarks.report import paired_differences
+
+    rng = np.random.default_rng(5)
+    ref, other = rng.uniform(20, 60, 25), rng.uniform(20, 60, 25)
+    rows = [_row("iknap", s, float(ref[s])) for s in range(25)]
+    rows += [_row("ocbc", s, float(other[s])) for s in range(25)]
+    p = next(p for p in paired_differences(rows) if p.metric == "makespan")
+    d = other - ref
+    assert p.stats.mean == pytest.approx(d.mean(), rel=1e-12)
+    assert p.stats.ci95 == pytest.approx(t_quantile(24) * d.std(ddof=1) / 5.0, rel=1e-9)
+    assert p.apart == (abs(d.mean()) > p.stats.ci95)
