@@ -217,7 +217,7 @@ def write_summary(groups: Sequence[Group], path: Path) -> None:
             w.writerow(line)
 
 
-# ---------------------------------------------------------------------------- plots
+# ---------------------------------------------------------------------------- paired comparisons
 @dataclass(frozen=True)
 class Paired:
     """Seed-paired difference ``policy − reference`` of one metric at one study point."""
@@ -292,6 +292,7 @@ def _paired_cell(p: Paired, digits: int) -> str:
     return f"**{txt}**" if p.apart else txt
 
 
+# ---------------------------------------------------------------------------- plots
 def _style(policy: str) -> tuple[str, str | None, str]:
     """(label, colour, line style); a variant such as ``random_pairwise:p=0.3`` is labelled
     by its string and gets the next default colour."""
