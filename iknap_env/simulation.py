@@ -120,7 +120,7 @@ class Simulation:
             c.nav.corner_stop_s, c.nav.corner_speed, c.nav.watchdog_s, r.protective_stop_s,
             r.goal_tolerance, self.drive.accel_max, self.drive.omega_max, self.drive.lookahead,
             self.drive.heading_gain, self.drive.turn_in_place)
-        self._counts = np.zeros(7, dtype=np.int64)
+        self._counts = np.zeros(6, dtype=np.int64)
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator) -> None:

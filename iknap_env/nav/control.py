@@ -69,7 +69,7 @@ def control_tick(avoid: tuple, p: tuple, t: float, dt: float,
 
     Updates in place: ``pose`` (x, y from ``robot_pos``; heading), ``speed``, ``progress``,
     ``at_goal``, the timers ``corner_stop_since``, ``ghost_until``, ``yield_since``,
-    ``protect_until``, and the statistics ``slowdown``, ``arrival`` and ``counts`` (int64 [7]:
+    ``protect_until``, and the statistics ``slowdown``, ``arrival`` and ``counts`` (int64 [6]:
     new corner stops, watchdog releases, protective stops, then the robots slowed by a
     human, a corner and a robot this tick; the last three are overwritten, the first three
     incremented). ``cause`` is the previous tick's binding cause (read only).
