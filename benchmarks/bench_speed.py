@@ -26,6 +26,7 @@ from collections.abc import Callable
 import numpy as np
 
 import iknap_env.simulation as simulation_module
+from iknap_env import to_other_robots
 from iknap_env.comm.channel import Channel
 from iknap_env.config import EnvConfig
 from iknap_env.simulation import Simulation
@@ -50,11 +51,7 @@ def make(n: int, seconds: float, seed: int) -> tuple[Simulation, str]:
 
 
 def send_everything(sim: Simulation) -> np.ndarray:
-    fresh = sim.uplink.fresh
-    req = np.broadcast_to(fresh[:, None, :], (sim.n, sim.n, sim.m)).copy()
-    idx = np.arange(sim.n)
-    req[idx, idx, :] = False
-    return req
+    return to_other_robots(sim.uplink.fresh)
 
 
 def run_cycles(sim: Simulation) -> float:

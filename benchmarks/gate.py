@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from iknap_env import to_other_robots
 from iknap_env.config import EnvConfig
 from iknap_env.simulation import Simulation
 
@@ -50,11 +51,10 @@ def run_arm(args: tuple[int, str, dict[str, Any]]) -> dict[str, float]:
     sim = Simulation(cfg)
     sim.reset(np.random.default_rng(seed))
     n, m = sim.n, sim.m
-    off_diag = ~np.eye(n, dtype=bool)[:, :, None]
     for _ in range(cfg.max_cycles):
         up = sim.uplink
         if arm == "everything":
-            req = up.fresh[:, None, :] & off_diag
+            req = to_other_robots(up.fresh)
         else:
             req = np.zeros((n, n, m), dtype=bool)
         sim.cycle(req)

@@ -16,7 +16,7 @@ from typing import Any
 
 from pettingzoo.utils import parallel_to_aec, wrappers
 
-from iknap_env.comm.uplink import Uplink
+from iknap_env.comm.uplink import Uplink, to_other_robots
 from iknap_env.config import EnvConfig
 from iknap_env.env import WarehouseEnv, action_to_requests, requests_to_actions
 from iknap_env.observations import observation_layout, state_layout
@@ -35,6 +35,7 @@ __all__ = [
     "WarehouseEnv",
     "EnvConfig",
     "Uplink",
+    "to_other_robots",
     "action_to_requests",
     "requests_to_actions",
     "observation_layout",

@@ -54,6 +54,7 @@ import numpy as np
 
 from iknap_env.comm.uplink import Uplink
 from iknap_env.config import EnvConfig
+from iknap_env.perception.belief import _pos_sigma_all
 
 __all__ = [
     "ObsScales",
@@ -220,13 +221,6 @@ def _path_fraction(up: Uplink) -> np.ndarray:
     return np.where(length > 1e-9, up.path_progress / np.maximum(length, 1e-9), 1.0)
 
 
-def _pos_sigma(cov: np.ndarray) -> np.ndarray:
-    """sqrt of the largest eigenvalue of the 2x2 position block [m] (worst-axis std)."""
-    a, b, c = cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 1]
-    lam = 0.5 * (a + c) + np.sqrt(0.25 * (a - c) ** 2 + b * b)
-    return np.sqrt(np.maximum(lam, 0.0))
-
-
 def _log_scaled(sigma: np.ndarray) -> np.ndarray:
     return np.log(np.maximum(sigma, 1e-12)) / LOG_SCALE
 
@@ -270,7 +264,7 @@ def build_observations(up: Uplink, scales: ObsScales) -> np.ndarray:
         np.where(has, (mean[..., 0] - pos[:, None, 0]) / L, 0.0),
         np.where(has, (mean[..., 1] - pos[:, None, 1]) / L, 0.0),
         mean[..., 2] / scales.human_speed, mean[..., 3] / scales.human_speed,
-        _log_scaled(_pos_sigma(cov)), _log_scaled(sig_v), age,
+        _log_scaled(_pos_sigma_all(cov)), _log_scaled(sig_v), age,
     ]
     # cost of every candidate slot r·m + h
     cost = up.costs[np.arange(n)[:, None], recv] / scales.cost_max  # [n, n-1]

@@ -315,7 +315,6 @@ class Simulation:
         layout = self.layout
         assert layout is not None
         counts = self._counts
-        geo = layout.geo
         cap, cause, vel = control_tick(
             self.avoid, self._tick_params, self.t, self._control_dt, self.pose, self.speed,
             self.at_goal, self.goal, self.world.robot_pos, self.world.vel[: self.n],
@@ -333,8 +332,6 @@ class Simulation:
         s.slow_corner += dt * int(counts[4])
         s.slow_robot += dt * int(counts[5])
         counts[:3] = 0
-        if 2 * len(geo) > geo.rows.shape[0]:
-            geo.reserve(geo.rows.shape[0])  # keep room for the rows the next ticks add
         self.cap, self.cause = cap, cause
         # the crowd tick that follows at the same step sets every body's velocity anyway
         # (the robots' from the same speed and heading), so only set them here otherwise

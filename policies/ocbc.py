@@ -78,7 +78,7 @@ import numpy as np
 from numba import types
 from numba.typed import Dict
 
-from iknap_env import gaussian_fuse
+from iknap_env import gaussian_fuse, to_other_robots
 from policies.base import Uplink
 from policies.utility import observations_now, planned_motion, time_grid
 
@@ -559,7 +559,7 @@ class OCBC:
         n = uplink.n
         pick = np.zeros((n, uplink.m), dtype=bool)
         pick[prob.item_a[chosen], prob.item_h[chosen]] = True
-        out = pick[:, None, :] & ~np.eye(n, dtype=bool)[:, :, None]
+        out = to_other_robots(pick)
         t2 = time.perf_counter()
         self.last_ms = (t2 - t0) * 1e3
         self.last_info = {

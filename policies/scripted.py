@@ -19,13 +19,10 @@ import time
 
 import numpy as np
 
+from iknap_env import to_other_robots
 from policies.base import Uplink
 
 __all__ = ["NoComm", "RandomBroadcast", "RandomPairwise", "Unlimited"]
-
-
-def _others_mask(n: int) -> np.ndarray:
-    return ~np.eye(n, dtype=bool)
 
 
 def _check_p(p: float) -> float:
@@ -77,7 +74,7 @@ class Unlimited(_Seeded):
 
     def select(self, uplink: Uplink) -> np.ndarray:
         t0 = time.perf_counter()
-        out = np.asarray(uplink.fresh, dtype=bool)[:, None, :] & _others_mask(uplink.n)[:, :, None]
+        out = to_other_robots(uplink.fresh)
         self.last_ms = (time.perf_counter() - t0) * 1e3
         return out
 
@@ -111,7 +108,7 @@ class RandomBroadcast(_RandomSelector):
             keep = _fit_in_order(cost, self.rng.permutation(a.size), float(uplink.budget))
             pick = np.zeros((n, m), dtype=bool)
             pick[a[keep], h[keep]] = True
-        out = pick[:, None, :] & _others_mask(n)[:, :, None]
+        out = to_other_robots(pick)
         self.last_ms = (time.perf_counter() - t0) * 1e3
         return out
 
@@ -128,7 +125,7 @@ class RandomPairwise(_RandomSelector):
     def select(self, uplink: Uplink) -> np.ndarray:
         t0 = time.perf_counter()
         n, m = uplink.n, uplink.m
-        cand = np.asarray(uplink.fresh, dtype=bool)[:, None, :] & _others_mask(n)[:, :, None]
+        cand = to_other_robots(uplink.fresh)
         pick = cand & (self.rng.random((n, n, m)) < self.p)
         if self.budget_aware and np.isfinite(uplink.budget):
             a, b, h = np.nonzero(pick)

@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from iknap_env.comm.uplink import to_other_robots
+
 __all__ = ["pair_costs", "Admission", "Channel"]
 
 
@@ -78,8 +80,7 @@ class Channel:
     def admit(requests: np.ndarray, fresh: np.ndarray, costs: np.ndarray, budget: float,
               rng: np.random.Generator) -> Admission:
         """Budget admission of one cycle's requests (bool [n, n, m], sender-receiver-subject)."""
-        n = requests.shape[0]
-        allowed = fresh[:, None, :] & ~np.eye(n, dtype=bool)[:, :, None]
+        allowed = to_other_robots(fresh)
         valid = requests & allowed
         masked = int(np.count_nonzero(requests & ~allowed))
         a, b, h = np.nonzero(valid)

@@ -8,11 +8,26 @@ through ``env.unwrapped.uplink()``. Arrays are read-only copies.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Uplink"]
+__all__ = ["Uplink", "to_other_robots"]
+
+
+@functools.lru_cache(maxsize=64)
+def _off_diagonal(n: int) -> np.ndarray:
+    mask = ~np.eye(n, dtype=bool)[:, :, None]
+    mask.flags.writeable = False
+    return mask
+
+
+def to_other_robots(per_sender: np.ndarray) -> np.ndarray:
+    """bool [n, n, m]: ``per_sender[a, h]`` addressed to every robot b != a (a robot never
+    messages itself) — e.g. ``to_other_robots(uplink.fresh)`` is every sendable message."""
+    per_sender = np.asarray(per_sender, dtype=bool)
+    return per_sender[:, None, :] & _off_diagonal(per_sender.shape[0])
 
 
 @dataclass(frozen=True)
@@ -62,6 +77,4 @@ class Uplink:
 
     def candidates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """All sendable (a, b, h): a != b and a holds a fresh observation of h."""
-        n = self.n
-        ok = self.fresh[:, None, :] & ~np.eye(n, dtype=bool)[:, :, None]
-        return np.nonzero(ok)
+        return np.nonzero(to_other_robots(self.fresh))

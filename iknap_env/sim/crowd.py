@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from iknap_env.sim.orca import agent_lines_nb, boxes_to_obstacles, solve_lp_nb
+from iknap_env.sim.orca import agent_lines_nb, boxes_to_obstacles, orca_scratch, solve_lp_nb
 
 WALK: int = 0
 DWELL: int = 1
@@ -194,17 +194,8 @@ def crowd_velocities_nb(
     box) may the turn/acceleration limits be exceeded.  ``poly_aabb`` is used as the box set,
     which is exact for box obstacles.
     """
-    n_obs = o_point.shape[0]
-    max_nb = max(max_neighbors, 1)
-    cap = n_obs + max_nb + 1
-    lp = np.zeros((cap, 2))
-    ld = np.zeros((cap, 2))
-    proj_p = np.zeros((cap, 2))
-    proj_d = np.zeros((cap, 2))
-    ob_idx = np.zeros(n_obs + 1, dtype=np.int64)
-    ob_dist = np.zeros(n_obs + 1)
-    nb_idx = np.zeros(max_nb, dtype=np.int64)
-    nb_dist = np.zeros(max_nb)
+    lp, ld, proj_p, proj_d, ob_idx, ob_dist, nb_idx, nb_dist = orca_scratch(o_point.shape[0],
+                                                                            max_neighbors)
     ms = np.full(pos.shape[0], max_speed)
     out = np.zeros((n_active, 2))
     for i in range(n_active):

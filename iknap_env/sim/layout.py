@@ -226,8 +226,8 @@ class GeoRows:
     """Geodesic-distance rows computed so far, stored compactly: ``rows[slot[c]]`` is the
     float32 distance row [n_cells] of coarse cell ``c`` when ``slot[c] >= 0``; ``used[0]`` rows
     are filled. Kernels that fill rows (``nav.avoidance.speed_caps``) only add while
-    ``used[0] < len(rows)`` and otherwise compute the row without keeping it; callers grow the
-    store between kernel calls with ``reserve``.
+    ``used[0] < len(rows)`` and otherwise compute the row without keeping it; ``kernel_args``
+    (what callers hand to such kernels) first doubles the store once it is half full.
 
     An episode needs ~100 of the ~2,400 rows of the default map: a dense n_cells² matrix
     (23 MB) cost more in first-touch page faults (transparent huge pages) than the rows did
@@ -247,6 +247,13 @@ class GeoRows:
             rows = np.empty((cap, self.n_cells), dtype=np.float32)
             rows[: self.used[0]] = self.rows[: self.used[0]]
             self.rows = rows
+
+    def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rows, slot, used) for a kernel that may add rows, with room for as many rows again
+        as are stored (the capacity doubles once it is half full)."""
+        if 2 * int(self.used[0]) > self.rows.shape[0]:
+            self.reserve(self.rows.shape[0])
+        return self.rows, self.slot, self.used
 
     def __len__(self) -> int:
         return int(self.used[0])
@@ -318,9 +325,9 @@ class Layout:
         return self._geo
 
     def geo_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(rows, slot, used) of ``geo``: the arguments the numba kernels take."""
-        geo = self.geo
-        return geo.rows, geo.slot, geo.used
+        """(rows, slot, used) of ``geo``: the arguments the numba kernels take
+        (``GeoRows.kernel_args``)."""
+        return self.geo.kernel_args()
 
     def _init_geo(self) -> None:
         nx, ny = math.ceil(self.width / COARSE), math.ceil(self.height / COARSE)

@@ -682,6 +682,19 @@ def agent_lines_nb(
 
 
 @numba.njit(cache=True)
+def orca_scratch(n_obs: int, max_neighbors: int) -> tuple[np.ndarray, ...]:
+    """Work arrays for :func:`agent_lines_nb` and :func:`solve_lp_nb`, allocated once per call
+    of a kernel and reused for every agent: (lines point, lines direction, LP projection point,
+    projection direction, obstacle indices, obstacle distances, neighbour indices, neighbour
+    distances)."""
+    max_nb = max(max_neighbors, 1)
+    cap = n_obs + max_nb + 1
+    return (np.zeros((cap, 2)), np.zeros((cap, 2)), np.zeros((cap, 2)), np.zeros((cap, 2)),
+            np.zeros(n_obs + 1, dtype=np.int64), np.zeros(n_obs + 1),
+            np.zeros(max_nb, dtype=np.int64), np.zeros(max_nb))
+
+
+@numba.njit(cache=True)
 def orca_velocities_nb(
     pos: np.ndarray,
     vel: np.ndarray,
@@ -703,17 +716,8 @@ def orca_velocities_nb(
     dt: float,
 ) -> np.ndarray:
     """Numba kernel behind :func:`orca_velocities` (obstacle arrays passed unpacked)."""
-    n_obs = o_point.shape[0]
-    max_nb = max(max_neighbors, 1)
-    cap = n_obs + max_nb + 1
-    lp = np.zeros((cap, 2))
-    ld = np.zeros((cap, 2))
-    proj_p = np.zeros((cap, 2))
-    proj_d = np.zeros((cap, 2))
-    ob_idx = np.zeros(n_obs + 1, dtype=np.int64)
-    ob_dist = np.zeros(n_obs + 1)
-    nb_idx = np.zeros(max_nb, dtype=np.int64)
-    nb_dist = np.zeros(max_nb)
+    lp, ld, proj_p, proj_d, ob_idx, ob_dist, nb_idx, nb_dist = orca_scratch(o_point.shape[0],
+                                                                            max_neighbors)
     out = np.zeros((n_active, 2))
     for i in range(n_active):
         n, n_o = agent_lines_nb(
