@@ -5,16 +5,21 @@
 >>> obs, infos = env.reset(seed=0)
 
 ``parallel_env`` returns the PettingZoo ParallelEnv (:class:`WarehouseEnv`), ``env`` the AEC
-form. Selectors use :class:`Uplink` (``env.unwrapped.uplink()``) and the belief math exported
-here; never the simulation internals.
+form (order-enforced), ``raw_env`` the AEC form without PettingZoo's wrappers. The submodules
+``iknap_env.render`` (frames, GIFs) and ``iknap_env.wrappers`` (TorchRL) load on first use.
+Selectors use :class:`Uplink` (``env.unwrapped.uplink()``) and the belief math exported here;
+never the simulation internals.
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Mapping
+from types import ModuleType
 from typing import Any
 
-from pettingzoo.utils import parallel_to_aec, wrappers
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from iknap_env.comm.uplink import Uplink, to_other_robots
 from iknap_env.config import EnvConfig
@@ -32,6 +37,7 @@ __all__ = [
     "__version__",
     "parallel_env",
     "env",
+    "raw_env",
     "WarehouseEnv",
     "EnvConfig",
     "Uplink",
@@ -58,10 +64,30 @@ def parallel_env(config: EnvConfig | Mapping[str, Any] | None = None, *,
     return WarehouseEnv(config, render_mode=render_mode, **overrides)
 
 
+def raw_env(config: EnvConfig | Mapping[str, Any] | None = None, *,
+            render_mode: str | None = None, **overrides: Any) -> parallel_to_aec_wrapper:
+    """The AEC form without PettingZoo's order-enforcing wrapper (PettingZoo's ``raw_env``
+    convention); same arguments as :func:`parallel_env`."""
+    return parallel_to_aec_wrapper(parallel_env(config, render_mode=render_mode, **overrides))
+
+
 def env(config: EnvConfig | Mapping[str, Any] | None = None, *,
-        render_mode: str | None = None, **overrides: Any):
-    """The AEC form: ``parallel_to_aec(parallel_env(...))`` (order-enforced by PettingZoo)."""
-    aec = parallel_to_aec(parallel_env(config, render_mode=render_mode, **overrides))
-    if not isinstance(aec, wrappers.OrderEnforcingWrapper):
-        aec = wrappers.OrderEnforcingWrapper(aec)
-    return aec
+        render_mode: str | None = None, **overrides: Any) -> OrderEnforcingWrapper:
+    """The AEC form: :func:`raw_env` wrapped by PettingZoo's ``OrderEnforcingWrapper``
+    (what ``parallel_to_aec(parallel_env(...))`` returns)."""
+    return OrderEnforcingWrapper(raw_env(config, render_mode=render_mode, **overrides))
+
+
+_LAZY_SUBMODULES = ("render", "wrappers")
+
+
+def __getattr__(name: str) -> ModuleType:
+    """``iknap_env.render`` / ``iknap_env.wrappers`` after a bare ``import iknap_env``: imported
+    on first access (they pull matplotlib, imageio, pygame or TorchRL only when used)."""
+    if name in _LAZY_SUBMODULES:
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_LAZY_SUBMODULES])

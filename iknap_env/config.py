@@ -28,7 +28,14 @@ __all__ = [
 
 
 def _check(name: str, value: Any, ok: bool, allowed: str) -> None:
+    """ValueError naming the field, the value and what is allowed; a value of the wrong type
+    (a string where a number is wanted, ...) is reported as such, not as out of range."""
     if not ok:
+        wants_number = "string" not in allowed and "'" not in allowed
+        is_number = isinstance(value, int | float) and not isinstance(value, bool)
+        if wants_number and not is_number:
+            raise ValueError(f"config field {name!r} = {value!r} has the wrong type "
+                             f"({type(value).__name__}); allowed: {allowed}")
         raise ValueError(f"config field {name!r} = {value!r} is out of range; allowed: {allowed}")
 
 
@@ -296,6 +303,8 @@ class EnvConfig:
         top_level = [k for k, v in sections.items() if not dataclasses.is_dataclass(v)]
         top: dict[str, Any] = {}
         nested: dict[str, dict[str, Any]] = {}
+        if "max_cycles" in changes:  # PettingZoo's name for the cycle cap
+            return self._replace_max_cycles(dict(changes))
         for key, value in changes.items():
             if key in FLAT_KEYS:
                 sec, sub = FLAT_KEYS[key]
@@ -322,9 +331,27 @@ class EnvConfig:
             names = {f.name for f in dataclasses.fields(sections[sec])}
             for sub in subs:
                 if sub not in names:
-                    raise ValueError(f"unknown config key {sec}.{sub!r}; allowed: {sorted(names)}")
+                    raise ValueError(f"unknown config key {sec + '.' + sub!r}; allowed: "
+                                     f"{sorted(names)}")
             top[sec] = dataclasses.replace(sections[sec], **subs)
         return dataclasses.replace(self, **top).validate()
+
+    def _replace_max_cycles(self, changes: dict[str, Any]) -> EnvConfig:
+        """``replace(max_cycles=N, ...)``: the other changes, then ``max_time_s`` set so that
+        the episode is truncated after exactly N cycles (``max_time_s = N * cycle_s``)."""
+        cycles = changes.pop("max_cycles")
+        if "max_time_s" in changes:
+            raise ValueError(f"max_cycles = {cycles!r} and max_time_s = "
+                             f"{changes['max_time_s']!r} both given; allowed: one of them "
+                             f"(max_cycles is an alias of max_time_s / cycle_s)")
+        if isinstance(cycles, bool) or not isinstance(cycles, int) or cycles < 1:
+            raise ValueError(f"config key 'max_cycles' = {cycles!r} is not allowed; allowed: "
+                             f"an integer >= 1 (communication cycles per episode)")
+        base = self.replace(**changes) if changes else self.validate()
+        t = cycles * base.cycle_s
+        while math.ceil(t / base.cycle_s) > cycles:  # floating-point round-up
+            t = math.nextafter(t, 0.0)
+        return dataclasses.replace(base, max_time_s=t).validate()
 
 
 #: Flat override names (the paper's swept parameters) -> (section, field).

@@ -28,7 +28,7 @@ from iknap_env.observations import (
     receivers_of,
     state_bounds,
 )
-from iknap_env.rewards import reward_components, total_reward
+from iknap_env.rewards import REWARD_COMPONENTS, reward_components, total_reward
 from iknap_env.simulation import Simulation
 
 __all__ = [
@@ -38,9 +38,13 @@ __all__ = [
     "action_to_requests",
     "requests_to_actions",
     "coerce_config",
+    "COMM_INFO_KEYS",
 ]
 
 AGENT_PREFIX = "robot_"
+#: The system-wide keys of ``infos[agent]["comm"]`` (this cycle), before the per-agent ones.
+COMM_INFO_KEYS: tuple[str, ...] = ("requested", "masked", "admitted", "dropped", "delivered",
+                                   "bandwidth_used", "bandwidth_budget")
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -213,20 +217,22 @@ class WarehouseEnv(ParallelEnv):
 
     ## Episode End
     Termination (all agents) when every robot is at its goal; truncation (all agents) after
-    ``max_cycles = ceil(max_time_s / cycle_s)`` cycles. At the last step
+    ``max_cycles = ceil(max_time_s / cycle_s)`` cycles (``parallel_env(max_cycles=N)`` sets
+    ``max_time_s = N * cycle_s``: PettingZoo's name for the same cap). At the last step
     ``infos[agent]["episode"]`` holds the episode metrics (makespan, collisions, messages, ...).
 
     ## Infos (every step)
     ``infos[agent]["comm"]``: ``requested, masked, admitted, dropped, delivered, bandwidth_used,
     bandwidth_budget`` (system-wide this cycle) and ``own_requested, own_masked`` (this agent's);
-    ``infos[agent]["reward_components"]``. Reset infos are ``{}`` per agent.
+    ``infos[agent]["reward_components"]``. Reset infos carry the same keys (zero counts, zero
+    components, the budget), so wrappers that infer an info spec from the reset keep them.
 
     ## Arguments
     ``parallel_env(config=None, *, render_mode=None, **overrides)``: ``config`` an
     :class:`EnvConfig`, a dict or None; overrides are flat names (``n_robots, n_humans, n_walls,
-    noise_alpha, latency_s, comm_hz, bandwidth, horizon_s, max_time_s, flat_observation,
-    debug``) or dotted ones (``"comm.beta_dist"``). ``debug=True`` checks invariants every
-    cycle. ``render_mode`` is ``None``, ``"rgb_array"`` or ``"human"``.
+    noise_alpha, latency_s, comm_hz, bandwidth, horizon_s, max_time_s`` or ``max_cycles``,
+    ``flat_observation, debug``) or dotted ones (``"comm.beta_dist"``). ``debug=True`` checks
+    invariants every cycle. ``render_mode`` is ``None``, ``"rgb_array"`` or ``"human"``.
 
     ## Version History
     * v0: initial release.
@@ -313,7 +319,17 @@ class WarehouseEnv(ParallelEnv):
             self._check_finite("observation", observations)
         if self.render_mode == "human":
             self.render()
-        return observations, {agent: {} for agent in self.agents}
+        return observations, self._reset_infos()
+
+    def _reset_infos(self) -> dict[str, dict[str, Any]]:
+        """Reset infos with the same keys as a step's (zero counts, zero reward components):
+        wrappers that infer an info spec from the reset (TorchRL) then keep every step info."""
+        comm: dict[str, Any] = dict.fromkeys(COMM_INFO_KEYS, 0)
+        comm.update(bandwidth_used=0.0, bandwidth_budget=float(self.sim.uplink.budget))
+        comm.update(own_requested=0, own_masked=0)
+        zeros = dict.fromkeys(REWARD_COMPONENTS, 0.0)
+        return {agent: {"comm": dict(comm), "reward_components": dict(zeros)}
+                for agent in self.agents}
 
     def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """One communication cycle: validate the actions, run the cycle, observe, reward."""
@@ -335,9 +351,7 @@ class WarehouseEnv(ParallelEnv):
         observations = self._observe()
         components = reward_components(cycle, cfg)
         reward = total_reward(components)
-        comm = {key: _plain(cycle[key]) for key in ("requested", "masked", "admitted", "dropped",
-                                                    "delivered", "bandwidth_used",
-                                                    "bandwidth_budget")}
+        comm = {key: _plain(cycle[key]) for key in COMM_INFO_KEYS}
         agents = self.agents
         infos: dict[str, dict[str, Any]] = {}
         for a, agent in enumerate(agents):

@@ -37,7 +37,7 @@ def test_spaces_contain_observations_dict_and_flat() -> None:
     for flat in (False, True):
         env = iknap_env.parallel_env(flat_observation=flat, **SMALL)
         obs, infos = env.reset(seed=3)
-        assert infos == {a: {} for a in env.possible_agents}
+        assert set(infos) == set(env.possible_agents)
         n, m = 3, 4
         for agent in env.possible_agents:
             space = env.observation_space(agent)

@@ -1,0 +1,10 @@
+"""Adapters to RL libraries. Each imports its library only when called.
+
+* :func:`torchrl_env` — a TorchRL ``EnvBase`` (``pip install -e ".[torchrl]"``).
+"""
+
+from __future__ import annotations
+
+from iknap_env.wrappers.torchrl import TorchRLView, flat_info_keys, torchrl_env
+
+__all__ = ["torchrl_env", "TorchRLView", "flat_info_keys"]
