@@ -23,9 +23,11 @@ import json
 import math
 import multiprocessing
 import os
+import re
 import signal
 import subprocess
 import sys
+import textwrap
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -36,8 +38,15 @@ from typing import Any
 from tqdm import tqdm
 
 import iknap_env
-from benchmarks.episode import EVAL_SEED_BASE, format_error, make_config, run_episode
+from benchmarks.episode import (
+    EVAL_SEED_BASE,
+    format_error,
+    make_config,
+    make_selector,
+    run_episode,
+)
 from benchmarks.studies import (
+    PRESET_DIR,
     STUDIES,
     STUDY_HELP,
     Task,
@@ -46,8 +55,10 @@ from benchmarks.studies import (
     parse_seed_range,
     plan_tasks,
 )
+from iknap_env.config import EnvConfig
 
-__all__ = ["main", "execute", "EpisodeLog", "metric_names", "git_commit", "parse_set"]
+__all__ = ["main", "execute", "EpisodeLog", "metric_names", "git_commit", "parse_set",
+           "check_policies", "policy_problem"]
 
 #: Columns that place a row in its study (then the metrics, timing, provenance and config).
 META_COLUMNS = ("study", "point", "param", "value", "x", "policy", "seed", "seed_offset", "error")
@@ -324,7 +335,73 @@ def run_ray(tasks: Sequence[Task], workers: int, address: str | None,
             ray.shutdown()
 
 
+# ---------------------------------------------------------------------------- fail fast
+def policy_problem(selector: Any, config: EnvConfig) -> str | None:
+    """Why ``selector`` cannot run episodes of ``config``, or None. Asks the selector's own
+    ``check_config(config)`` (raising ValueError) when it has one; a learned selector's
+    checkpoint (``meta`` with ``n_robots`` / ``n_humans``) must match the point's sizes."""
+    check = getattr(selector, "check_config", None)
+    if callable(check):
+        try:
+            check(config)
+        except ValueError as exc:
+            return str(exc)
+    meta = getattr(selector, "meta", None)
+    if isinstance(meta, Mapping) and {"n_robots", "n_humans"} <= set(meta):
+        trained = (int(meta["n_robots"]), int(meta["n_humans"]))
+        if trained != (config.n_robots, config.n_humans):
+            where = getattr(selector, "path", "")
+            return (f"checkpoint {where!r} was trained for n_robots={trained[0]}, "
+                    f"n_humans={trained[1]}; this point has n_robots={config.n_robots}, "
+                    f"n_humans={config.n_humans}")
+    return None
+
+
+def check_policies(tasks: Sequence[Task]) -> None:
+    """Reject, before the first episode, a policy that cannot run at some study point
+    (a checkpoint trained for other sizes, a selector's own ``check_config``): ValueError
+    naming the policy, the study, the point and the reason. Each selector is built once;
+    each (policy, point) is checked once."""
+    selectors: dict[str, Any] = {}
+    seen: set[tuple[str, str, str]] = set()
+    problems: list[str] = []
+    for task in tasks:
+        key = (task.policy, task.study, task.point)
+        if key in seen:
+            continue
+        seen.add(key)
+        if task.policy not in selectors:
+            selectors[task.policy] = make_selector(task.policy)
+        problem = policy_problem(selectors[task.policy], make_config(task.config))
+        if problem:
+            problems.append(f"policy {task.policy!r} cannot run at study {task.study!r} point "
+                            f"{task.point!r} ({task.param} = {task.value}): {problem}")
+    if problems:
+        more = f" (and {len(problems) - 3} more points)" if len(problems) > 3 else ""
+        raise ValueError("; ".join(problems[:3]) + more + "; allowed: policies that run at "
+                         "every point: drop the policy (--policies) or the study")
+
+
 # ---------------------------------------------------------------------------- CLI
+def _preset_help(width: int = 88) -> str:
+    """One entry per preset file: its name, seeds per point, studies and the first sentence
+    of its description (so that ``--help`` lists every preset there is)."""
+    lines = []
+    for name in available_presets():
+        try:
+            data = json.loads((PRESET_DIR / f"{name}.json").read_text())
+            description = str(data.get("description", ""))
+            first = re.split(r"(?<!Sec)(?<=[a-z0-9)\]])\.\s+(?=[A-Z'\"])", description)[0]
+            first = first.rstrip(".") + "."
+            extra = (f" [{data.get('seeds', '?')} seeds per point; studies: "
+                     f"{', '.join(data.get('studies', {}))}]")
+        except (OSError, ValueError, AttributeError) as exc:
+            first, extra = f"(unreadable: {exc})", ""
+        text = textwrap.wrap(first + extra, width - 14)
+        lines.append(f"  {name:<11} " + f"\n{' ' * 14}".join(text))
+    return "\n".join(lines)
+
+
 _EPILOG = f"""\
 studies:
 {chr(10).join(f"  {name:<11} {text}" for name, text in STUDY_HELP.items())}
@@ -332,9 +409,7 @@ studies:
               one output folder
 
 presets (benchmarks/presets/*.json; sweep values, seeds per point, policies):
-  quick       2 seeds, 2-3 points per sweep, a few policies: a smoke run of minutes
-  paper       the paper's protocol: 20 seeds per point, iknap, ocbc, random_pairwise,
-              random_broadcast, none, plus unlimited (bandwidth = inf) as the ceiling
+{_preset_help()}
 
 protocol: one parameter swept at a time, every other one at the EnvConfig defaults. The
 paper holds them at half of the largest tested value: preset sweeps given as "factors" test
@@ -449,6 +524,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         seeds = parse_seed_range(args.seeds) if args.seeds else None
         tasks = plan_tasks(preset, studies, policies=args.policies, seeds=seeds,
                            overrides=overrides)
+        check_policies(tasks)
     except ValueError as exc:
         parser.error(str(exc))
     out: Path = args.out or Path("results") / f"{args.study}-{preset.name}"

@@ -250,6 +250,10 @@ class WarehouseEnv(ParallelEnv):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode = {render_mode!r} is not allowed; allowed: None or "
                              f"one of {self.metadata['render_modes']}")
+        if render_mode is not None:  # fail here, naming the extra, not at the first render()
+            from iknap_env.render import require_pygame
+
+            require_pygame()
         self.config: EnvConfig = coerce_config(config, **overrides)
         self.render_mode = render_mode
         cfg = self.config

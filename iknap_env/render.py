@@ -4,10 +4,14 @@ Draws shelves (brown), interior walls (grey), the perimeter (black), every robot
 planned path, goal cross), humans (red discs), lines of sight (thin lines robot -> human it
 sees), the messages delivered in the latest cycle as arcs sender -> receiver, and the 2-sigma
 position ellipses of the beliefs of one robot (``belief_robot=i``), of all robots
-(``"all"``) or none (``None``).
+(``"all"``) or none (``None``). An ellipse wider than ``belief_cap_m`` (an old, uncertain
+belief) is drawn as a dashed circle of that radius, so that stale beliefs mark where a human
+was last believed to be without burying the scene. A legend strip below the map names every
+mark (``legend=False`` leaves the frame the size of the map).
 
 ``rgb_array`` frames are drawn on an off-screen surface, so no display (and no
-``SDL_VIDEODRIVER``) is needed for them; ``human`` mode opens a window.
+``SDL_VIDEODRIVER``) is needed for them; ``human`` mode opens a window. Both need pygame-ce
+(``pip install -e ".[render]"``): without it, an ImportError says so.
 
 Helpers: :func:`record_episode` runs one episode with a policy and returns its frames;
 :func:`save_episode_gif` writes frames (or a freshly recorded episode) to a GIF with imageio.
@@ -27,7 +31,12 @@ from iknap_env.config import EnvConfig
 if TYPE_CHECKING:  # pragma: no cover
     from iknap_env.simulation import Simulation
 
-__all__ = ["Renderer", "record_episode", "save_episode_gif"]
+__all__ = ["Renderer", "record_episode", "save_episode_gif", "require_pygame", "RENDER_EXTRA"]
+
+#: How to install what rendering needs.
+RENDER_EXTRA = 'pip install -e ".[render]"  (or: pip install pygame-ce)'
+LEGEND_HEIGHT = 38  # [px] the legend strip below the map
+LEGEND_COLOR = (60, 60, 60)
 
 BACKGROUND = (245, 245, 240)
 BOX_COLORS = {0: (160, 120, 80), 1: (110, 110, 110), 2: (30, 30, 30)}
@@ -37,6 +46,16 @@ ROBOT_COLORS = [
     (31, 119, 180), (255, 127, 14), (44, 160, 44), (148, 103, 189), (140, 86, 75),
     (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207), (57, 59, 121),
 ]
+
+
+def require_pygame() -> Any:
+    """The ``pygame`` module, or ImportError naming the extra to install."""
+    try:
+        import pygame
+    except ImportError as exc:
+        raise ImportError(f"rendering (render_mode 'rgb_array' or 'human', iknap_env.render) "
+                          f"needs pygame-ce: {RENDER_EXTRA}") from exc
+    return pygame
 
 
 def _robot_color(i: int) -> tuple[int, int, int]:
@@ -56,13 +75,22 @@ class Renderer:
     scale: pixels per metre.
     belief_robot: whose belief ellipses to draw: a robot index, ``"all"`` or ``None``.
     sight_lines: draw the lines of sight.
+    belief_cap_m: the largest 2-sigma radius drawn as an ellipse [m]; wider beliefs are drawn
+        as a dashed circle of this radius (``math.inf``: draw every ellipse at its size).
+    legend: draw the legend strip below the map (``LEGEND_HEIGHT`` px).
     """
 
     def __init__(self, config: EnvConfig, scale: float = 20.0,
-                 belief_robot: int | str | None = "all", sight_lines: bool = True):
+                 belief_robot: int | str | None = "all", sight_lines: bool = True,
+                 belief_cap_m: float = 1.0, legend: bool = True):
+        require_pygame()
         if not (isinstance(scale, int | float) and math.isfinite(scale) and scale > 0):
             raise ValueError(f"scale = {scale!r} is not allowed; allowed: a number > 0 "
                              f"[px/m]")
+        if not (isinstance(belief_cap_m, int | float) and not isinstance(belief_cap_m, bool)
+                and belief_cap_m > 0):
+            raise ValueError(f"belief_cap_m = {belief_cap_m!r} is not allowed; allowed: a "
+                             f"number > 0 [m] (math.inf: no cap)")
         if not (belief_robot is None or belief_robot == "all"
                 or (isinstance(belief_robot, int) and 0 <= belief_robot < config.n_robots)):
             raise ValueError(f"belief_robot = {belief_robot!r} is not allowed; allowed: None, "
@@ -71,17 +99,25 @@ class Renderer:
         self.scale = float(scale)
         self.belief_robot = belief_robot
         self.sight_lines = sight_lines
+        self.belief_cap_m = float(belief_cap_m)
+        self.legend = bool(legend)
         self._window: Any = None
         self._clock: Any = None
         self._font: Any = None
 
     # -- geometry
     def _size(self, sim: Simulation) -> tuple[int, int]:
+        """(width, height) of the map in pixels (the frame adds the legend strip below)."""
         layout = sim.layout
         assert layout is not None
         w = int(math.ceil(layout.width * self.scale))
         h = int(math.ceil(layout.height * self.scale))
         return w + (w % 2), h + (h % 2)  # even sizes suit video encoders
+
+    def frame_size(self, sim: Simulation) -> tuple[int, int]:
+        """(width, height) of a frame in pixels: the map plus the legend strip."""
+        w, h = self._size(sim)
+        return w, h + (LEGEND_HEIGHT if self.legend else 0)
 
     def _px(self, sim: Simulation, p: np.ndarray) -> tuple[int, int]:
         """World point [m] (y up) -> screen pixel (y down)."""
@@ -92,12 +128,12 @@ class Renderer:
     def draw(self, sim: Simulation, delivered: bool = True) -> Any:
         """A pygame Surface with the current state of ``sim``; ``delivered``: whether the latest
         cycle delivered messages (``sim.last_delivered`` is drawn only then)."""
-        import pygame
+        pygame = require_pygame()
 
         layout = sim.layout
         if layout is None:
             raise RuntimeError("the simulation has not been reset; nothing to draw")
-        surf = pygame.Surface(self._size(sim))
+        surf = pygame.Surface(self.frame_size(sim))
         surf.fill(BACKGROUND)
         s = self.scale
         h_px = self._size(sim)[1]
@@ -151,6 +187,8 @@ class Renderer:
             for a, b in {(int(a), int(b)) for a, b in zip(senders, receivers, strict=True)}:
                 self._arc(surf, sim, rpos[a], rpos[b])
         self._caption(surf, sim)
+        if self.legend:
+            self._legend(surf, sim)
         return surf
 
     def _ellipse(self, surf: Any, sim: Simulation, mean: np.ndarray, cov: np.ndarray,
@@ -161,10 +199,15 @@ class Renderer:
             return
         vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
         radii = 2.0 * np.sqrt(np.maximum(vals, 0.0))
-        if radii.max() > 2 * max(self.config.world.width, self.config.world.height):
-            return  # a broad prior covers the whole map: not worth drawing
         t = np.linspace(0.0, 2 * math.pi, 32, endpoint=False)
-        pts = mean[None, :] + (vecs @ (radii[:, None] * np.stack([np.cos(t), np.sin(t)]))).T
+        unit = np.stack([np.cos(t), np.sin(t)])
+        if radii.max() > self.belief_cap_m:  # uncertain: a dashed circle of the cap radius
+            pix = [self._px(sim, p) for p in (mean[:, None] + self.belief_cap_m * unit).T]
+            faint = _light(color, 0.5)
+            for k in range(0, len(pix), 2):
+                pygame.draw.line(surf, faint, pix[k], pix[(k + 1) % len(pix)], 1)
+            return
+        pts = mean[None, :] + (vecs @ (radii[:, None] * unit)).T
         pix = [self._px(sim, p) for p in pts]
         if len(set(pix)) >= 3:
             pygame.draw.polygon(surf, color, pix, 1)
@@ -180,22 +223,82 @@ class Renderer:
         pygame.draw.lines(surf, MESSAGE_COLOR, False, [self._px(sim, p) for p in curve], 2)
         pygame.draw.circle(surf, MESSAGE_COLOR, self._px(sim, p1), 3)
 
-    def _caption(self, surf: Any, sim: Simulation) -> None:
+    def _text(self, surf: Any, text: str, at: tuple[int, int]) -> int:
+        """Blit ``text`` at ``at``; its width in pixels (0 when no font is available)."""
         import pygame
 
         try:
             if self._font is None:
                 pygame.font.init()
                 self._font = pygame.font.Font(None, 18)
-            text = f"t = {sim.t:6.1f} s   at goal {int(sim.at_goal.sum())}/{sim.n}"
-            surf.blit(self._font.render(text, True, (0, 0, 0)), (6, 4))
+            img = self._font.render(text, True, (0, 0, 0))
         except (pygame.error, FileNotFoundError, OSError):  # no font available: skip the text
             self._font = None
+            return 0
+        surf.blit(img, at)
+        return int(img.get_width())
+
+    def _caption(self, surf: Any, sim: Simulation) -> None:
+        self._text(surf, f"t = {sim.t:6.1f} s   at goal {int(sim.at_goal.sum())}/{sim.n}",
+                   (6, 4))
+
+    def _legend(self, surf: Any, sim: Simulation) -> None:
+        """The legend strip below the map: one sample mark and its name per kind of mark."""
+        import pygame
+
+        w, h = self._size(sim)
+        pygame.draw.rect(surf, (255, 255, 255), pygame.Rect(0, h, w, LEGEND_HEIGHT))
+        pygame.draw.line(surf, LEGEND_COLOR, (0, h), (w, h), 1)
+        robot = _robot_color(0)
+        cap = ("beyond" if math.isfinite(self.belief_cap_m) else "")
+
+        def mark(kind: str, x: int, y: int) -> None:
+            if kind == "robot":
+                pygame.draw.circle(surf, robot, (x + 6, y), 6)
+                pygame.draw.line(surf, (0, 0, 0), (x + 6, y), (x + 14, y), 2)
+            elif kind == "goal":
+                pygame.draw.line(surf, robot, (x + 1, y - 5), (x + 11, y + 5), 2)
+                pygame.draw.line(surf, robot, (x + 1, y + 5), (x + 11, y - 5), 2)
+            elif kind == "path":
+                pygame.draw.line(surf, _light(robot, 0.5), (x, y), (x + 14, y), 1)
+            elif kind == "human":
+                pygame.draw.circle(surf, HUMAN_COLOR, (x + 5, y), 5)
+            elif kind == "sight":
+                pygame.draw.line(surf, _light(robot, 0.75), (x, y + 4), (x + 14, y - 4), 1)
+            elif kind == "message":
+                pygame.draw.line(surf, MESSAGE_COLOR, (x, y), (x + 12, y), 2)
+                pygame.draw.circle(surf, MESSAGE_COLOR, (x + 13, y), 3)
+            elif kind == "belief":
+                pygame.draw.ellipse(surf, _light(robot, 0.3), pygame.Rect(x, y - 4, 14, 8), 1)
+            elif kind == "stale":
+                for k in range(0, 12, 2):
+                    a0, a1 = 2 * math.pi * k / 12, 2 * math.pi * (k + 1) / 12
+                    pygame.draw.line(surf, _light(_light(robot, 0.3), 0.5),
+                                     (x + 7 + 6 * math.cos(a0), y + 6 * math.sin(a0)),
+                                     (x + 7 + 6 * math.cos(a1), y + 6 * math.sin(a1)), 1)
+            elif kind == "shelf":
+                pygame.draw.rect(surf, BOX_COLORS[0], pygame.Rect(x, y - 5, 12, 10))
+            elif kind == "wall":
+                pygame.draw.rect(surf, BOX_COLORS[1], pygame.Rect(x, y - 5, 12, 10))
+
+        items = [("robot", "robot (colour = id)"), ("goal", "its goal"), ("path", "its path"),
+                 ("human", "human"), ("sight", "line of sight"), ("message", "message sent"),
+                 ("belief", "belief 2σ"),
+                 ("stale", f"belief {cap} {self.belief_cap_m:g} m".replace("  ", " ")),
+                 ("shelf", "shelf"), ("wall", "wall")]
+        x, y = 6, h + 11
+        for kind, label in items:
+            label_w = (self._font.size(label)[0] if self._font is not None else 6 * len(label))
+            if x + 20 + label_w > w and x > 6:  # wrap to the second row
+                x, y = 6, y + 17
+            mark(kind, x, y)
+            used = self._text(surf, label, (x + 18, y - 6))
+            x += 18 + (used or label_w) + 12
 
     # -- outputs
     def rgb_array(self, sim: Simulation, delivered: bool = True) -> np.ndarray:
-        """H x W x 3 uint8 frame (no display needed)."""
-        import pygame
+        """H x W x 3 uint8 frame (no display needed); H includes the legend strip."""
+        pygame = require_pygame()
 
         surf = self.draw(sim, delivered)
         return np.ascontiguousarray(pygame.surfarray.array3d(surf).transpose(1, 0, 2),
@@ -203,7 +306,7 @@ class Renderer:
 
     def show(self, sim: Simulation, delivered: bool = True, fps: float | None = None) -> None:
         """Draw to a window (opened on first use), at most ``fps`` frames per second."""
-        import pygame
+        pygame = require_pygame()
 
         surf = self.draw(sim, delivered)
         if self._window is None:

@@ -9,7 +9,7 @@ if [ ! -x .venv/bin/python ]; then
   .venv/bin/pip install -q --upgrade pip
 fi
 extras=${1:-dev}
-if [[ "$extras" == *train* ]]; then
+if [[ "$extras" == *train* || "$extras" == *torchrl* ]]; then
   .venv/bin/pip install -q "torch==2.13.0"
 fi
 .venv/bin/pip install -q -e ".[${extras}]"

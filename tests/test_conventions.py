@@ -101,3 +101,63 @@ def test_config_error_wordings(changes: dict, message: str) -> None:
     with pytest.raises(ValueError) as e:
         EnvConfig().replace(**changes)
     assert message in str(e.value)
+
+
+# ---------------------------------------------------------------------------- benchmark CLI
+def test_help_lists_every_preset(capsys: pytest.CaptureFixture[str]) -> None:
+    from benchmarks.run import main
+    from benchmarks.studies import available_presets
+
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    presets = out[out.index("presets ("):out.index("\nprotocol:")]
+    assert len(available_presets()) >= 4
+    for name in available_presets():
+        assert f"\n  {name} " in presets, name
+
+
+def test_a_policy_that_cannot_run_at_a_point_fails_before_any_episode(
+        tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("stable_baselines3")
+    from benchmarks.run import main
+    from policies.learned.train import PPOHyper, train
+
+    ckpt = tmp_path / "ppo"
+    train("ppo", 64, ckpt, {"n_robots": 3, "n_humans": 2, "max_time_s": 5.0}, seed=0,
+          hyper=PPOHyper(n_steps=32, batch_size=32, n_epochs=1), progress=False)
+    out = tmp_path / "results"
+    with pytest.raises(SystemExit) as e:
+        main(["--study", "capability", "--preset", "quick", "--policies", f"ppo:{ckpt}",
+              "iknap", "--seeds", "0:1", "--workers", "1", "--no-progress", "--out", str(out)])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "policy 'ppo:" in err and "cannot run at study 'capability' point" in err
+    assert "was trained for n_robots=3, n_humans=2; this point has n_robots=" in err
+    assert not (out / "episodes.csv").exists()  # rejected before the first episode
+
+
+def test_a_selectors_own_check_config_is_asked(monkeypatch: pytest.MonkeyPatch) -> None:
+    import policies
+    from benchmarks.run import check_policies
+    from benchmarks.studies import load_preset, plan_tasks
+
+    class SmallOnly(policies.make("none").__class__):
+        def check_config(self, config: EnvConfig) -> None:
+            if config.n_robots > 8:
+                raise ValueError(f"n_robots = {config.n_robots} is too many; allowed: <= 8")
+
+    monkeypatch.setattr(policies, "_REGISTRY", dict(policies._REGISTRY))
+    policies.register("small_only", SmallOnly)
+    tasks = plan_tasks(load_preset("quick"), ["capability"], policies=["small_only"],
+                       seeds=(0, 1))
+    with pytest.raises(ValueError, match=r"policy 'small_only' cannot run at study "
+                                         r"'capability' point .*too many"):
+        check_policies(tasks)
+    check_policies([t for t in tasks if make_n(t.config) <= 8])
+
+
+def make_n(config: dict) -> int:
+    from benchmarks.episode import make_config
+
+    return make_config(config).n_robots

@@ -10,7 +10,12 @@ pytest.importorskip("pygame")
 from pettingzoo.test import render_test  # noqa: E402
 
 import iknap_env  # noqa: E402
-from iknap_env.render import Renderer, record_episode, save_episode_gif  # noqa: E402
+from iknap_env.render import (  # noqa: E402
+    LEGEND_HEIGHT,
+    Renderer,
+    record_episode,
+    save_episode_gif,
+)
 
 SMALL = dict(n_robots=3, n_humans=4, max_time_s=20.0)
 
@@ -20,7 +25,7 @@ def test_rgb_array_shape_dtype_and_changes() -> None:
     env.reset(seed=0)
     f0 = env.render()
     assert isinstance(f0, np.ndarray) and f0.dtype == np.uint8
-    assert f0.shape == (400, 600, 3)  # 30 m x 20 m at 20 px/m
+    assert f0.shape == (400 + LEGEND_HEIGHT, 600, 3)  # 30 m x 20 m at 20 px/m, the legend
     for _ in range(5):
         env.step({a: np.ones(env.n_slots, np.int8) for a in env.agents})
     f1 = env.render()
@@ -33,7 +38,8 @@ def test_rgb_array_shape_dtype_and_changes() -> None:
 def test_render_without_mode_returns_none() -> None:
     env = iknap_env.parallel_env(**SMALL)
     env.reset(seed=0)
-    assert env.render() is None
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert env.render() is None
 
 
 def test_pettingzoo_render_test_aec(monkeypatch) -> None:
@@ -60,10 +66,10 @@ def test_gif_from_frames_and_from_env(tmp_path) -> None:
 
     env = iknap_env.parallel_env(**SMALL)
     frames = record_episode(env, policy=None, seed=0, max_steps=6)
-    assert len(frames) == 7 and frames[0].shape == (400, 600, 3)
+    assert len(frames) == 7 and frames[0].shape == (400 + LEGEND_HEIGHT, 600, 3)
     path = save_episode_gif(frames, tmp_path / "ep.gif", fps=5)
     back = imageio.mimread(path)
-    assert len(back) >= 2 and back[0].shape[:2] == (400, 600)
+    assert len(back) >= 2 and back[0].shape[:2] == (400 + LEGEND_HEIGHT, 600)
 
     class AllFresh:  # a selector: every fresh observation to everyone
         def reset(self, seed=None) -> None:
@@ -78,3 +84,62 @@ def test_gif_from_frames_and_from_env(tmp_path) -> None:
     assert sel.calls == 4 and len(imageio.mimread(path2)) >= 2
     with pytest.raises(ValueError, match="fps"):
         save_episode_gif(frames, tmp_path / "bad.gif", fps=0)
+
+
+def test_legend_strip_and_no_legend() -> None:
+    env = iknap_env.parallel_env(**SMALL)
+    env.reset(seed=0)
+    sim = env.unwrapped.sim
+    with_legend = Renderer(env.unwrapped.config).rgb_array(sim)
+    bare = Renderer(env.unwrapped.config, legend=False).rgb_array(sim)
+    assert bare.shape == (400, 600, 3)
+    assert np.array_equal(with_legend[:400], bare)  # the legend never covers the map
+    strip = with_legend[400:]
+    assert len(np.unique(strip.reshape(-1, 3), axis=0)) > 5  # marks and labels drawn
+
+
+def test_uncertain_beliefs_are_capped() -> None:
+    """A stale belief (2-sigma radius far beyond the cap) draws only within the cap radius."""
+    import math
+
+    env = iknap_env.parallel_env(**SMALL)
+    env.reset(seed=0)
+    for _ in range(60):  # beliefs age without messages
+        env.step({})
+    sim = env.unwrapped.sim
+    cfg = env.unwrapped.config
+    base = Renderer(cfg, belief_robot=None, sight_lines=False, legend=False)
+    plain = base.rgb_array(sim)
+    cap = 1.0
+    for robot in range(sim.n):
+        beliefs = np.nonzero(sim.beliefs.has[robot])[0]
+        wide = [j for j in beliefs
+                if 2 * math.sqrt(np.linalg.eigvalsh(sim.beliefs.cov[robot, j, :2, :2]).max())
+                > 3 * cap]
+        if wide:
+            break
+    assert wide, "no stale belief to draw"
+    rend = Renderer(cfg, belief_robot=robot, sight_lines=False, legend=False, belief_cap_m=cap)
+    changed = np.any(rend.rgb_array(sim) != plain, axis=2)
+    assert changed.any()
+    ys, xs = np.nonzero(changed)
+    pts = np.stack([xs / 20.0, (400 - ys) / 20.0], axis=1)  # pixels -> metres
+    means = sim.beliefs.mean[robot, beliefs, :2]
+    near = np.min(np.linalg.norm(pts[:, None] - means[None], axis=2), axis=1)
+    big = [2 * math.sqrt(np.linalg.eigvalsh(sim.beliefs.cov[robot, j, :2, :2]).max())
+           for j in beliefs]
+    assert near.max() <= max(min(r, cap) for r in big) + 0.2
+    for j in wide:  # each stale belief is still shown: a circle of the cap radius at its mean
+        d = np.linalg.norm(pts - sim.beliefs.mean[robot, j, :2], axis=1)
+        assert np.any(np.abs(d - cap) < 0.15), j
+    with pytest.raises(ValueError, match="belief_cap_m"):
+        Renderer(cfg, belief_cap_m=0)
+
+
+def test_missing_pygame_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pygame", None)
+    with pytest.raises(ImportError, match=r"pygame-ce: pip install -e \"\.\[render\]\""):
+        iknap_env.parallel_env(render_mode="rgb_array", **SMALL)
+    iknap_env.parallel_env(**SMALL).reset(seed=0)  # no render mode: no pygame needed
