@@ -1,0 +1,63 @@
+"""The TorchRL MAPPO / IPPO example trainer: a handful of frames per algorithm, the written
+policy, and its evaluation by the benchmark through ``--import``."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torchrl")
+
+from benchmarks.run import main as bench  # noqa: E402
+from iknap_env.wrappers.torchrl_ppo import TorchRLPPOSelector, main, train  # noqa: E402
+
+TINY = {"n_robots": 3, "n_humans": 2, "max_time_s": 3.0}
+SETS = [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]
+
+
+@pytest.mark.parametrize("algo", ["mappo", "ippo"])
+def test_train_a_few_frames(algo: str, tmp_path: Path) -> None:
+    out = train(algo, 60, tmp_path / algo, TINY, frames_per_batch=30, epochs=1, minibatch=30,
+                progress=False)
+    assert [r["frames"] for r in out["progress"]] == [30, 60]
+    assert all(r["masked_requests"] == 0 for r in out["progress"])  # masks honoured
+    assert (tmp_path / algo / "policy.pt").is_file()
+    with (tmp_path / algo / "progress.csv").open() as f:
+        assert len(list(csv.DictReader(f))) == 2
+
+
+def test_cli_then_benchmark_evaluation(tmp_path: Path) -> None:
+    ckpt = tmp_path / "mappo"
+    assert main(["--algo", "mappo", "--frames", "40", "--frames-per-batch", "20", *SETS,
+                 "--quiet", "--out", str(ckpt)]) == 0
+    sel = TorchRLPPOSelector(ckpt)
+    assert (sel.n, sel.m) == (3, 2)
+    out = tmp_path / "eval"
+    rc = bench(["--study", "robustness", "--preset", "quick", "--import",
+                "iknap_env.wrappers.torchrl_ppo", "--policies", f"torchrl_ppo:path={ckpt}",
+                "none", "--seeds", "0:1", "--workers", "1", "--no-progress", *SETS,
+                "--out", str(out)])
+    assert rc == 0
+    with (out / "episodes.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert {r["error"] for r in rows} == {""}
+    mine = [r for r in rows if r["policy"].startswith("torchrl_ppo")]
+    assert mine and all(np.isfinite(float(r["bandwidth_used"])) for r in mine)
+    # trained for 3 + 2: a study point of other sizes is rejected before any episode
+    with pytest.raises(SystemExit):
+        bench(["--study", "capability", "--preset", "quick", "--import",
+               "iknap_env.wrappers.torchrl_ppo", "--policies", f"torchrl_ppo:path={ckpt}",
+               "--seeds", "0:1", "--workers", "1", "--out", str(tmp_path / "cap")])
+    assert not (tmp_path / "cap" / "episodes.csv").exists()
+
+
+def test_bad_arguments() -> None:
+    with pytest.raises(ValueError, match="algo = 'sac'"):
+        train("sac", 10)
+    with pytest.raises(ValueError, match="frames = 0"):
+        train("ippo", 0)
+    with pytest.raises(ValueError, match="not found"):
+        TorchRLPPOSelector("/nonexistent/run")
