@@ -7,10 +7,12 @@ import csv
 import importlib
 import re
 import shlex
+import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import iknap_env
 import policies
@@ -58,3 +60,106 @@ def test_your_own_selector_example(tmp_path: Path, monkeypatch) -> None:
     assert all(r["error"] == "" for r in rows)
     assert "| nearest |" in (out / "report.md").read_text()
     sys.modules.pop("my_selectors", None)
+
+
+# ---------------------------------------------------------------------------- every block
+def _blocks() -> list[tuple[str, str, str]]:
+    """(section title, language, code) of every fenced block in the README."""
+    out = []
+    text = README.read_text()
+    for match in re.finditer(r"```(\w+)\n(.*?)```", text, re.S):
+        title = re.findall(r"(?m)^#+ (.*)$", text[:match.start()])[-1]
+        out.append((title, match.group(1), match.group(2)))
+    return out
+
+
+def _commands(code: str) -> list[list[str]]:
+    """The shell commands of a bash block (continuations joined, comments dropped)."""
+    lines = code.replace("\\\n", " ").splitlines()
+    return [shlex.split(line, comments=True) for line in lines if line.split("#")[0].strip()]
+
+
+def _parse_only(argv: list[str]) -> None:
+    """Check that a documented command's module exists and its parser accepts the arguments
+    (``...`` in the README stands for more of the same and is dropped)."""
+    argv = [a for a in argv if a != "..."]
+    if argv[:2] == ["bash", argv[1]] and argv[1].endswith(".sh"):
+        script = README.parent / argv[1]
+        assert script.is_file(), argv
+        assert subprocess.run(["bash", "-n", str(script)]).returncode == 0
+        return
+    if argv[:2] == ["source", ".venv/bin/activate"]:
+        return
+    if argv[0].startswith("iknap-"):
+        assert argv[0] in CONSOLE_SCRIPTS, argv
+        module, func = CONSOLE_SCRIPTS[argv[0]].split(":")
+        with pytest.raises(SystemExit) as e:
+            getattr(importlib.import_module(module), func)(argv[1:])
+        assert e.value.code == 0, argv
+        return
+    assert argv[:2] == ["python", "-m"], argv
+    module, args = argv[2], argv[3:]
+    if module == "benchmarks.run":
+        from benchmarks.run import build_parser
+
+        build_parser().parse_args(args)
+    elif module == "policies.learned.train":
+        pytest.importorskip("stable_baselines3")
+        from policies.learned.train import _parser
+
+        _parser().parse_args(args)
+    else:
+        importlib.import_module(module)
+
+
+CONSOLE_SCRIPTS = {
+    line.split("=")[0].strip(): line.split("=")[1].strip().strip('"')
+    for line in (README.parent / "pyproject.toml").read_text().split("[project.scripts]")[1]
+    .split("\n[")[0].strip().splitlines()
+}
+
+
+def test_every_code_block_is_run_by_a_test(tmp_path: Path, monkeypatch) -> None:
+    """Python blocks run as written (in a temporary folder); shell commands are parsed by
+    their own CLIs; the selector and TorchRL blocks are run by the tests for them."""
+    monkeypatch.chdir(tmp_path)
+    seen = 0
+    for title, lang, code in _blocks():
+        if title in ("Your own selector",):  # test_your_own_selector_example
+            continue
+        if lang == "python":
+            if "torchrl" in code:
+                pytest.importorskip("torchrl")
+            exec(compile(code, f"README.md ({title})", "exec"), {"__name__": "__readme__"})
+        elif lang == "bash":
+            for argv in _commands(code):
+                _parse_only(argv)
+        else:
+            raise AssertionError(f"README block in {title!r} has language {lang!r}")
+        seen += 1
+    assert seen >= 6
+    assert (tmp_path / "episode.gif").is_file()
+
+
+def test_torchrl_training_commands_run(tmp_path: Path, monkeypatch) -> None:
+    """The TorchRL section's train-then-evaluate commands, as written but with a handful of
+    frames, one seed and short episodes."""
+    pytest.importorskip("torchrl")
+    from benchmarks.run import main as bench
+    from iknap_env.wrappers.torchrl_ppo import main as train_main
+
+    monkeypatch.chdir(tmp_path)
+    code = [c for t, lang, c in _blocks() if t == "TorchRL / BenchMARL" and lang == "bash"]
+    commands = _commands(code[0])
+    assert [c[2] for c in commands] == ["iknap_env.wrappers.torchrl_ppo"] * 2 + ["benchmarks.run"]
+    for argv in commands[:2]:
+        args = argv[3:]
+        args[args.index("--frames") + 1] = "40"
+        assert train_main([*args, "--frames-per-batch", "20", "--quiet"]) == 0
+    args = commands[2][3:] + ["--seeds", "0:1", "--workers", "1", "--no-progress",
+                              "--set", "max_time_s=2"]
+    assert bench(args) == 0
+    with (tmp_path / "results" / "torchrl" / "episodes.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["error"] for r in rows} == {""}
+    assert len({r["policy"] for r in rows}) == 4
