@@ -6,6 +6,7 @@ Physics, perception, navigation and the channel live in the RL-free simulation c
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -104,11 +105,55 @@ def action_to_requests(actions: Mapping[str, Any] | None, n: int, m: int) -> np.
         raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}"
                          f" {actions!r}")
     recv = receivers_of(n)
+    stacked = _stacked_actions(actions, n, (n - 1) * m)
+    if stacked is not None:
+        rows, vec = stacked
+        requests[rows[:, None], recv[rows], :] = vec.reshape(len(rows), n - 1, m)
+        return requests
     for agent, action in actions.items():
         a = agent_index(agent, n)
         vec = _validate_action(agent, action, (n - 1) * m)
         requests[a, recv[a], :] = vec.reshape(n - 1, m)
     return requests
+
+
+@functools.lru_cache(maxsize=64)
+def _agent_indices(n: int) -> dict[str, int]:
+    """``{robot_i: i}`` of n robots: exactly the names :func:`agent_index` accepts."""
+    return {agent_name(i): i for i in range(n)}
+
+
+def _stacked_actions(actions: Mapping[str, Any], n: int,
+                     slots: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The common case of an RL loop in one pass: every action a numpy array of shape
+    ``(slots,)`` and one dtype, every value 0/1, every name known. Returns (robot indices,
+    bool [k, slots]); None for anything else, which the per-agent path then handles (and
+    raises on, with its messages). Validating k agents at once instead of one by one is what
+    makes ``step()`` cheap at 10 robots; the result is the one the per-agent path gives."""
+    if not actions:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, slots), dtype=bool)
+    index = _agent_indices(n)
+    rows = []
+    dtype = None
+    for agent, action in actions.items():
+        a = index.get(agent) if isinstance(agent, str) else None
+        if a is None or type(action) is not np.ndarray or action.shape != (slots,):
+            return None
+        if dtype is None:
+            dtype = action.dtype
+        elif action.dtype != dtype:
+            return None
+        rows.append(a)
+    assert dtype is not None
+    kind = dtype.kind
+    if kind not in "biuf":
+        return None
+    vec = np.stack(list(actions.values()))
+    if kind != "b":
+        if not np.all((vec == 0) | (vec == 1)):
+            return None
+        vec = vec == 1
+    return np.array(rows, dtype=np.int64), vec
 
 
 def requests_to_actions(requests: np.ndarray, agents: Sequence[str]) -> dict[str, np.ndarray]:

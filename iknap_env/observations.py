@@ -232,47 +232,75 @@ def build_action_masks(up: Uplink) -> np.ndarray:
         np.int8)
 
 
+@functools.lru_cache(maxsize=64)
+def _obs_offsets(n: int, m: int) -> tuple[int, int, int, int]:
+    """(start of robots.*, of humans.*, of slot_cost, D): the blocks :func:`build_observations`
+    fills in place."""
+    spans = dict((name, (a, b)) for name, a, b in observation_layout(n, m))
+    return (spans["robots.dx"][0], spans["humans.has"][0], spans["slot_cost"][0],
+            observation_size(n, m))
+
+
 def build_observations(up: Uplink, scales: ObsScales) -> np.ndarray:
-    """float32 [n, D]: the observation vector of every agent (layout: module docstring)."""
+    """float32 [n, D]: the observation vector of every agent (layout: module docstring).
+
+    The env calls this every step, so it fills one preallocated ``[n, D]`` float64 buffer block
+    by block (a few dozen numpy calls, not one array per field and a concatenate). Every value
+    is the same IEEE operation on the same operands as the field-by-field formulas of the
+    layout table, and the transcendental functions (cos, sin, log) run on the same contiguous
+    arrays, so the result is bit-identical to computing each field on its own."""
     n, m = up.n, up.m
     L, W, H = scales.length, scales.width, scales.height
+    rs, hs, cs, size = _obs_offsets(n, m)
     recv = receivers_of(n)  # [n, n-1]
+    out = np.empty((n, size))
     pos, head, vel = up.robot_pos, up.robot_heading, up.robot_vel
     cos, sin = np.cos(head), np.sin(head)
-    at_goal = up.at_goal.astype(np.float64)
-    speed = (vel[:, 0] * cos + vel[:, 1] * sin) / scales.v_max
-    blocks: list[np.ndarray] = [
-        pos[:, 0:1] / W, pos[:, 1:2] / H, cos[:, None], sin[:, None], speed[:, None],
-        (up.goal[:, 0:1] - pos[:, 0:1]) / L, (up.goal[:, 1:2] - pos[:, 1:2]) / L,
-        _path_fraction(up)[:, None], at_goal[:, None],
-        np.full((n, 1), up.time / scales.max_time_s),
-    ]
-    # other robots, field-major in receiver order
-    blocks += [
-        (pos[recv, 0] - pos[:, None, 0]) / L, (pos[recv, 1] - pos[:, None, 1]) / L,
-        vel[recv, 0] / scales.v_max, vel[recv, 1] / scales.v_max,
-        cos[recv], sin[recv], at_goal[recv],
-    ]
-    # beliefs about humans
+    # self: x/W, y/H, cos, sin, speed, goal offset / L, progress, at_goal, time
+    np.divide(pos, (W, H), out=out[:, 0:2])
+    out[:, 2] = cos
+    out[:, 3] = sin
+    out[:, 4] = (vel[:, 0] * cos + vel[:, 1] * sin) / scales.v_max
+    np.divide(up.goal - pos, L, out=out[:, 5:7])
+    out[:, 7] = _path_fraction(up)
+    out[:, 8] = up.at_goal
+    out[:, 9] = up.time / scales.max_time_s
+    # other robots, field-major in receiver order: one gather of [n, n-1, 7]
+    per_robot = np.empty((n, 7))
+    per_robot[:, 0:2] = pos
+    per_robot[:, 2:4] = vel
+    per_robot[:, 4] = cos
+    per_robot[:, 5] = sin
+    per_robot[:, 6] = up.at_goal
+    other = per_robot[recv]  # [n, n-1, 7]
+    other[..., 0:2] -= pos[:, None, :]
+    other[..., 0:2] /= L
+    other[..., 2:4] /= scales.v_max
+    out[:, rs:hs].reshape(n, 7, n - 1)[...] = other.transpose(0, 2, 1)
+    # beliefs about humans: [n, 9, m] field-major
+    hum = out[:, hs:cs].reshape(n, 9, m)
     has = up.belief_has
-    mean = np.where(has[..., None], up.belief_mean, 0.0)
+    has3 = has[..., None]
     cov = up.belief_cov
     sig_v = np.sqrt(np.maximum(np.maximum(cov[..., 2, 2], cov[..., 3, 3]), 0.0))
-    age = np.where(has, np.minimum(up.belief_age, AGE_MAX_S), AGE_MAX_S) / AGE_MAX_S
-    blocks += [
-        has.astype(np.float64), up.fresh.astype(np.float64),
-        np.where(has, (mean[..., 0] - pos[:, None, 0]) / L, 0.0),
-        np.where(has, (mean[..., 1] - pos[:, None, 1]) / L, 0.0),
-        mean[..., 2] / scales.human_speed, mean[..., 3] / scales.human_speed,
-        _log_scaled(_pos_sigma_all(cov)), _log_scaled(sig_v), age,
-    ]
+    hum[:, 0] = has
+    hum[:, 1] = up.fresh
+    mean = up.belief_mean
+    hum[:, 2:4] = np.where(has3, (mean[..., 0:2] - pos[:, None, :]) / L, 0.0).transpose(0, 2, 1)
+    hum[:, 4:6] = (np.where(has3, mean[..., 2:4], 0.0) / scales.human_speed).transpose(0, 2, 1)
+    hum[:, 6] = _log_scaled(_pos_sigma_all(cov))
+    hum[:, 7] = _log_scaled(sig_v)
+    hum[:, 8] = np.where(has, np.minimum(up.belief_age, AGE_MAX_S), AGE_MAX_S) / AGE_MAX_S
     # cost of every candidate slot r·m + h
     cost = up.costs[np.arange(n)[:, None], recv] / scales.cost_max  # [n, n-1]
-    blocks.append(np.repeat(cost[:, :, None], m, axis=2).reshape(n, (n - 1) * m))
-    obs = np.concatenate([b.reshape(n, -1) for b in blocks], axis=1)
+    out[:, cs:].reshape(n, n - 1, m)[...] = cost[:, :, None]
+    # NaN/inf -> 0 (as np.nan_to_num), then the documented bounds (as np.clip)
+    bad = ~np.isfinite(out)
+    if bad.any():
+        out[bad] = 0.0
     low, high = observation_bounds(n, m)
-    obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
-    return np.clip(obs, low, high).astype(np.float32)
+    np.clip(out, low, high, out=out)
+    return out.astype(np.float32)
 
 
 def build_state(sim, scales: ObsScales) -> np.ndarray:

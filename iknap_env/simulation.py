@@ -438,17 +438,18 @@ class Simulation:
         occl = mutual_occlusion(w.robot_pos, layout.boxes)
         costs = pair_costs(w.robot_pos, occl, c.comm.beta_base, c.comm.beta_dist, c.comm.beta_occl)
         b = self.beliefs
-        ro = lambda a: _readonly(np.array(a, copy=True))  # noqa: E731
+        ro = lambda a: _readonly(np.array(a, copy=True))  # noqa: E731 - state the sim mutates
+        new = _readonly  # arrays built here and nowhere else referenced: no second copy
         self._uplink = Uplink(
             time=self.t, robot_pos=ro(w.robot_pos), robot_heading=ro(self.pose[:, 2]),
             robot_vel=ro(w.vel[: self.n]), goal=ro(self.goal), at_goal=ro(self.at_goal),
             path_points=ro(self.paths.points), path_arc=ro(self.paths.arc),
             path_count=ro(self.paths.count), path_progress=ro(self.paths.progress),
-            fresh=ro(fresh), obs_mean=ro(np.where(fresh[..., None], self.last_obs_mean, 0.0)),
-            obs_sigma=ro(np.where(fresh[..., None], self.last_obs_sigma, 0.0)),
+            fresh=new(fresh), obs_mean=new(np.where(fresh[..., None], self.last_obs_mean, 0.0)),
+            obs_sigma=new(np.where(fresh[..., None], self.last_obs_sigma, 0.0)),
             obs_time=ro(self.last_obs_time), belief_mean=ro(b.mean), belief_cov=ro(b.cov),
-            belief_has=ro(b.has), belief_age=ro(np.where(b.has, self.t - b.t_update, np.inf)),
-            belief_time=self.belief_time, costs=ro(costs), occluded=ro(occl),
+            belief_has=ro(b.has), belief_age=new(np.where(b.has, self.t - b.t_update, np.inf)),
+            belief_time=self.belief_time, costs=new(costs), occluded=new(occl),
             budget=float(c.comm.bandwidth), latency_s=c.comm.latency_s,
             horizon_s=c.nav.horizon_s, v_max=c.robots.v_max, robot_radius=c.robots.radius,
             human_radius=c.humans.radius, process_noise=c.belief.process_noise)

@@ -16,6 +16,7 @@ slot ``r * m + h`` requests sending its observation of human h to receiver b, wh
 
 from __future__ import annotations
 
+import functools
 import re
 import time
 from collections.abc import Mapping
@@ -24,6 +25,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from iknap_env import Uplink
+from iknap_env.observations import receivers_of
 
 __all__ = [
     "AgentPolicy",
@@ -79,10 +81,6 @@ def agent_name(a: int) -> str:
     return f"robot_{a}"
 
 
-def _others(a: int, n: int) -> np.ndarray:
-    return np.array([b for b in range(n) if b != a], dtype=np.int64)
-
-
 def _possible_agents(env: Any) -> list[str]:
     base = getattr(env, "unwrapped", env)
     agents = getattr(base, "possible_agents", None)
@@ -99,17 +97,16 @@ def to_actions(selection: np.ndarray, env: Any) -> dict[str, np.ndarray]:
     ``env`` is the ParallelEnv or any wrapper around it (``env.unwrapped.possible_agents``
     gives the order ``robot_0 ... robot_{n-1}``). The diagonal ``selection[a, a]`` is
     ignored. Each action is an ``int8`` vector of length ``(n - 1) * m`` in the slot layout of
-    the module docstring.
+    the module docstring (rows of one ``[n, (n - 1) * m]`` array: one gather for all agents,
+    since an RL loop calls this every step).
     """
     agents = _possible_agents(env)
     sel = np.asarray(selection, dtype=bool)
     n = len(agents)
     if sel.ndim != 3 or sel.shape[0] != n or sel.shape[1] != n:
         raise ValueError(f"selection must have shape (n, n, m) with n = {n}, got {sel.shape}")
-    return {
-        agent: sel[a, _others(a, n), :].reshape(-1).astype(np.int8)
-        for a, agent in enumerate(agents)
-    }
+    flat = sel[np.arange(n)[:, None], receivers_of(n)].reshape(n, -1).astype(np.int8)
+    return dict(zip(agents, flat, strict=True))
 
 
 def from_actions(actions: Mapping[str, Any], n: int, m: int) -> np.ndarray:
@@ -118,6 +115,17 @@ def from_actions(actions: Mapping[str, Any], n: int, m: int) -> np.ndarray:
     Missing agents send nothing. Raises ValueError for unknown agent names or wrong lengths.
     """
     out = np.zeros((n, n, m), dtype=bool)
+    recv = receivers_of(n)
+    names = _names(n)
+    rows = [names.get(agent) for agent in actions]
+    vecs = list(actions.values())
+    if (None not in rows and all(type(v) is np.ndarray and v.size == (n - 1) * m for v in vecs)
+            and len({v.dtype for v in vecs}) <= 1):  # common case: one pass for all agents
+        if rows:
+            idx = np.array(rows, dtype=np.int64)
+            stacked = np.stack([v.reshape(-1) for v in vecs]).reshape(len(idx), n - 1, m)
+            out[idx[:, None], recv[idx], :] = stacked != 0
+        return out
     for agent, act in actions.items():
         match = _AGENT_RE.match(agent)
         if match is None or int(match.group(1)) >= n:
@@ -128,8 +136,14 @@ def from_actions(actions: Mapping[str, Any], n: int, m: int) -> np.ndarray:
             raise ValueError(
                 f"action of {agent} must have (n - 1) * m = {(n - 1) * m} entries, got {vec.size}"
             )
-        out[a, _others(a, n), :] = vec.reshape(n - 1, m) != 0
+        out[a, recv[a], :] = vec.reshape(n - 1, m) != 0
     return out
+
+
+@functools.lru_cache(maxsize=64)
+def _names(n: int) -> dict[str, int]:
+    """``{robot_a: a}`` of n robots (names the regular expression accepts, canonical form)."""
+    return {agent_name(a): a for a in range(n)}
 
 
 # ---------------------------------------------------------------------------
