@@ -248,16 +248,21 @@ def paired_differences(rows: Sequence[Mapping[str, str]]) -> list[Paired]:
     """Per (study, point, policy != reference, metric): the differences policy − reference
     over the seeds where both have a finite value (failed episodes left out). The runtime
     study is left out: its episodes are cut short on purpose."""
-    ok = [r for r in rows if not r.get("error") and r["study"] != "runtime"]
     points: dict[tuple[str, str, str], list[Mapping[str, str]]] = defaultdict(list)
-    for r in ok:
-        points[(r["study"], r["param"], r["point"])].append(r)
+    for r in rows:
+        if r["study"] != "runtime":
+            points[(r["study"], r["param"], r["point"])].append(r)
     out = []
     for (study, param, point), items in points.items():
+        # the reference is chosen among every policy that ran at the point, failed or not: a
+        # failed iKnap leaves its point without pairs instead of silently changing the reference
         ref = _reference(r["policy"] for r in items)
         by_pol: dict[str, dict[str, Mapping[str, str]]] = defaultdict(dict)
         for r in items:
-            by_pol[r["policy"]][r["seed"]] = r
+            if not r.get("error"):
+                by_pol[r["policy"]][r["seed"]] = r
+        if ref not in by_pol:
+            continue
         for pol in sorted(by_pol, key=_policy_rank):
             if pol == ref:
                 continue
@@ -345,8 +350,11 @@ def plot_study(groups: Sequence[Group], study: str, path: Path) -> Path:
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8,
                frameon=False)
-    fig.suptitle(f"{study}: mean and 95% CI band (t, clipped to the axes)\n"
-                 "timed-out episodes are not in the makespan mean (see report.md)", fontsize=9)
+    caption = ("median select() time per episode, short episodes cut on purpose"
+               if study == "runtime" else
+               "timed-out episodes are not in the makespan mean (see report.md)")
+    fig.suptitle(f"{study}: mean and 95% CI band (t, clipped to the axes)\n{caption}",
+                 fontsize=9)
     fig.tight_layout(rect=(0, 0.07, 1, 0.92))
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -367,6 +375,10 @@ def _ms(s: Stats) -> str:
         return "–"
     digits = 3 if abs(s.mean) < 1 else 2
     return _pm(s, digits)
+
+
+#: The cell of a study point where every episode of a policy failed (no metrics to show).
+FAILED_CELL = "failed (see episodes.csv)"
 
 
 def _table(header: Sequence[str], lines: Iterable[Sequence[str]]) -> list[str]:
@@ -407,6 +419,11 @@ def _held_values(rows: Sequence[Mapping[str, str]], study: str) -> list[list[str
     return out
 
 
+def _all_failed(g: Group | None) -> bool:
+    """Every episode of the group failed (it has no metrics)."""
+    return g is not None and g.episodes > 0 and g.errors == g.episodes
+
+
 def write_report(out: Path) -> list[Path]:
     """summary.csv, one PNG per study and report.md from ``out/episodes.csv``; returns the
     paths written."""
@@ -439,8 +456,12 @@ def write_report(out: Path) -> list[Path]:
     md += ["Cells: mean ± 95% CI half-width (t-distribution) over the episodes with a finite "
            "value. **Makespan is NaN for a timed-out episode**: its mean is over finished "
            "episodes only and the timeouts are counted beside it (`n/N, k to`: n finished of "
-           "N, k timeouts). `unlimited` is the ceiling: every fresh observation to everyone "
-           "with bandwidth = inf (also in the bandwidth sweep). **Paired** tables: mean "
+           "N, k timeouts). "
+           + ("`unlimited` is the ceiling: every fresh observation to everyone with bandwidth "
+              "= inf (also in the bandwidth sweep). "
+              if any(r["policy"].split(":", 1)[0] == "unlimited" for r in rows) else "")
+           + f"A point where every episode of a policy failed reads `{FAILED_CELL}`. "
+           "**Paired** tables: mean "
            "difference policy − iKnap over the same seeds, ± its 95% CI; **bold** where the "
            "interval excludes 0 (negative = lower than iKnap's: faster, fewer collisions); "
            "with this many cells, about one in twenty is bold by chance alone.",
@@ -472,7 +493,10 @@ def write_report(out: Path) -> list[Path]:
                 for pol in pols:
                     g = cellmap.get((value, pol))
                     if g is None:
-                        line.append("")
+                        line.append("not run")
+                        continue
+                    if g.errors == g.episodes:
+                        line.append(f"{FAILED_CELL} ({g.errors} err)")
                         continue
                     s = g.stats[metric]
                     txt = _ms(s) if metric == "optimizer_ms" else _pm(s)
@@ -497,6 +521,12 @@ def write_report(out: Path) -> list[Path]:
                     for pol in others:
                         cells = [pmap.get((value, pol, met)) for met in
                                  ("makespan", "mean_travel_time", "collisions", "hard_stops")]
+                        if all(c is None for c in cells):
+                            failed_ref = _all_failed(cellmap.get((value, ref)))
+                            line.append(f"{_style(ref)[0]} {FAILED_CELL}" if failed_ref else
+                                        FAILED_CELL if _all_failed(cellmap.get((value, pol)))
+                                        else "not run")
+                            continue
                         line.append(" / ".join(
                             "" if c is None else _paired_cell(c, 2 if i >= 2 else 1)
                             for i, c in enumerate(cells)))
@@ -507,10 +537,11 @@ def write_report(out: Path) -> list[Path]:
                 [param, "policy", "N", "timeouts", "errors", "makespan (s)", "travel (s)",
                  "collisions", "slowdown (s)", "bandwidth used", "dropped", "select (ms)"],
                 ([g.value, _style(g.policy)[0], str(g.episodes), str(g.timeouts),
-                  str(g.errors), _pm(g.stats["makespan"]), _pm(g.stats["mean_travel_time"]),
-                  _pm(g.stats["collisions"], 2), _pm(g.stats["slowdown_time"]),
-                  _pm(g.stats["bandwidth_used"], 0), _pm(g.stats["messages_dropped"], 0),
-                  _ms(g.stats["optimizer_ms"])] for g in pg))
+                  str(g.errors)] + ([FAILED_CELL] + ["–"] * 6 if _all_failed(g) else [
+                      _pm(g.stats["makespan"]), _pm(g.stats["mean_travel_time"]),
+                      _pm(g.stats["collisions"], 2), _pm(g.stats["slowdown_time"]),
+                      _pm(g.stats["bandwidth_used"], 0), _pm(g.stats["messages_dropped"], 0),
+                      _ms(g.stats["optimizer_ms"])]) for g in pg))
             md += ["", "</details>", ""]
     failed = [r for r in rows if r.get("error")]
     if failed:
