@@ -10,7 +10,13 @@ unwrapped run.
     python -m benchmarks.bench_speed                # both sizes, 60 simulated seconds each
     python -m benchmarks.bench_speed --sizes 10 --sim-seconds 20
 
-Goals (DESIGN.md): >= 200 sim-s/s at 10+10, >= 10 at 50+50 (one core).
+Then the RL loop through the public API (``env.step`` + ``env.unwrapped.uplink()`` + a selector's
+``select`` + ``policies.to_actions``) at 10 + 10, ``comm_hz`` 10, with iKnap and with the cheap
+``random_pairwise`` (which isolates the env's cost from the selector's), and the PettingZoo env
+at the default config with random actions.
+
+Goals (DESIGN.md): >= 200 sim-s/s at 10+10, >= 10 at 50+50 (one core); through the public API
+>= 200 sim-s/s at 10+10 and >= 2,000 env steps per wall s at the default config.
 """
 
 from __future__ import annotations
@@ -144,6 +150,33 @@ def env_rate(episodes: int, seed: int) -> tuple[float, float, int]:
     return steps / wall, steps / wall / env.config.comm.comm_hz, steps
 
 
+def rl_loop_rate(selector: str, n: int, seconds: float, episodes: int,
+                 seed: int) -> tuple[float, float, float]:
+    """The RL loop through the public API at n robots + n humans, ``comm_hz`` 10:
+    ``env.step(policies.to_actions(sel.select(env.unwrapped.uplink()), env))`` until the
+    episode ends. Returns (simulated s per wall s, env steps per wall s, share of the wall time
+    spent in ``select``) — the last isolates the selector from the env's own cost."""
+    import iknap_env
+    import policies
+
+    env = iknap_env.parallel_env(n_robots=n, n_humans=n, comm_hz=10.0, max_time_s=seconds)
+    sel = policies.make(selector)
+    steps, sim_s, select_s = 0, 0.0, 0.0
+    t0 = time.perf_counter()
+    for ep in range(episodes):
+        env.reset(seed=seed + ep)
+        sel.reset(seed=seed + ep)
+        while env.agents:
+            t1 = time.perf_counter()
+            selection = sel.select(env.unwrapped.uplink())
+            select_s += time.perf_counter() - t1
+            env.step(policies.to_actions(selection, env))
+            steps += 1
+        sim_s += env.unwrapped.sim.t
+    wall = time.perf_counter() - t0
+    return sim_s / wall, steps / wall, select_s / wall
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[10, 50], help="n = m values")
@@ -186,6 +219,14 @@ def main(argv: list[str] | None = None) -> None:
               f"{100 * (pwall - accounted) / pwall:5.1f}%")
 
     if args.env_episodes > 0:
+        for selector in ("random_pairwise", "iknap"):
+            rl_loop_rate(selector, 10, 5.0, 1, args.seed)  # warm the selector's kernels
+            sim_rate, rate, share = rl_loop_rate(selector, 10, args.sim_seconds,
+                                                 args.env_episodes, args.seed)
+            print(f"RL loop (env.step + uplink() + {selector}.select + to_actions, 10 + 10, "
+                  f"comm_hz 10, {args.env_episodes} episodes): {sim_rate:.0f} sim-s per wall "
+                  f"s, {rate:.0f} env steps per wall s, select {100 * share:.0f}% of the wall "
+                  "time")
         rate, sim_rate, steps = env_rate(args.env_episodes, args.seed)
         print(f"PettingZoo parallel_env (default config, fixed random actions, "
               f"{args.env_episodes} episodes, {steps} steps): {rate:.0f} env steps per wall s "

@@ -15,4 +15,6 @@ def test_bench_speed_prints_rates_memory_profile_and_env_rate(capsys) -> None:
     assert "peak memory: process max RSS" in out
     for phase in bench_speed.PHASES:
         assert phase in out
+    for selector in ("random_pairwise", "iknap"):
+        assert re.search(rf"RL loop .*{selector}.*: \d+ sim-s per wall s, \d+ env steps", out)
     assert re.search(r"PettingZoo parallel_env .*: \d+ env steps per wall s", out)
