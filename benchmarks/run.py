@@ -254,6 +254,12 @@ def run_local(tasks: Sequence[Task], workers: int,
         for task in tasks:
             yield task, execute(task, imports)
         return
+    # compile the numba kernels once (in parallel groups) before the workers start, instead of
+    # every worker compiling all of them at once on a fresh clone (benchmarks.warmup)
+    from benchmarks.warmup import DEFAULT_SELECTORS, warm_up
+
+    warm_up([p for p in dict.fromkeys(t.policy for t in tasks) if p in DEFAULT_SELECTORS],
+            processes=workers)
     ctx = multiprocessing.get_context("spawn")  # no fork of a process holding threads
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                initializer=_import_all, initargs=(tuple(imports),))

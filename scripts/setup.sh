@@ -13,3 +13,6 @@ if [[ "$extras" == *train* || "$extras" == *torchrl* ]]; then
   .venv/bin/pip install -q "torch==2.13.0"
 fi
 .venv/bin/pip install -q -e ".[${extras}]"
+# compile the numba kernels into the on-disk cache now (in parallel groups, ~1 min on 2 cores),
+# so that the first episode afterwards takes seconds, not the compile time
+.venv/bin/python -m benchmarks.warmup

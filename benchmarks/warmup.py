@@ -1,0 +1,135 @@
+"""Compile the numba kernels once, in parallel, before episodes run (cold start).
+
+Every kernel is ``numba.njit(cache=True)``: once compiled, a process loads it from the on-disk
+cache (``__pycache__`` beside the source, or ``NUMBA_CACHE_DIR``) in milliseconds. On a fresh
+clone that cache is empty and the first episode compiles everything: ~25 CPU-seconds, almost
+all of it two kernels (the crowd's ORCA step and the robots' control tick, ~13 s each), the
+rest layout search, perception, fusion and the selectors. ``benchmarks.run`` used to let every
+worker compile all of it at once — W workers, W times the work, the first episode of each
+waiting for all of it.
+
+:func:`warm_up` instead compiles the independent groups (crowd; robot control; each selector)
+in separate processes at the same time, each writing the shared cache (after compiling what
+they all share, the reset's layout search and sensing, once here), then runs one short
+episode here that loads those and compiles the few kernels left (message fusion, contacts).
+Wall time is then about the largest group instead of the sum. It is best effort: a group that
+fails only means its kernels compile later, where they are first used.
+
+    python -m benchmarks.warmup                  # the env and the paper's selectors
+    python -m benchmarks.warmup iknap ocbc       # the env and these selectors
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+__all__ = ["warm_up", "DEFAULT_SELECTORS"]
+
+#: [s] a reset faster than this loaded its kernels from the cache (a cold one compiles ~5-10 s).
+WARM_RESET_S = 2.0
+
+#: Selectors warmed when none are named (those with numba kernels of their own).
+DEFAULT_SELECTORS: tuple[str, ...] = ("iknap", "ocbc")
+
+
+def _reset_sim(**overrides: float):
+    from iknap_env.config import EnvConfig
+    from iknap_env.simulation import Simulation
+
+    sim = Simulation(EnvConfig().replace(max_time_s=2.0, **overrides))
+    sim.reset(np.random.default_rng(0))
+    return sim
+
+
+def _group_crowd() -> None:
+    _reset_sim()._crowd()
+
+
+def _group_control() -> None:
+    _reset_sim()._control()
+
+
+def _group_selector(spec: str) -> None:
+    from benchmarks.episode import make_selector
+
+    sim = _reset_sim()
+    sel = make_selector(spec)
+    sel.reset(seed=0)
+    if not getattr(sel, "needs_observations", False):
+        sel.select(sim.uplink)
+
+
+def _run_group(name: str, arg: str | None) -> tuple[str, float, str]:
+    """One group in a worker process: (name, seconds, error or '')."""
+    t0 = time.perf_counter()
+    groups: dict[str, Callable[..., None]] = {"crowd": _group_crowd, "control": _group_control,
+                                              "selector": _group_selector}
+    try:
+        groups[name](*(() if arg is None else (arg,)))
+        return name if arg is None else f"{name} {arg}", time.perf_counter() - t0, ""
+    except Exception as exc:  # best effort: these kernels then compile where first used
+        return name, time.perf_counter() - t0, f"{type(exc).__name__}: {exc}"
+
+
+def _short_episode(selectors: Sequence[str]) -> None:
+    """Everything left (delivery, fusion, contacts, the cycle loop), with messages flowing."""
+    from iknap_env.comm.uplink import to_other_robots
+
+    sim = _reset_sim(**{"comm.latency_s": 0.0})
+    for _ in range(sim.cfg.max_cycles):
+        sim.cycle(to_other_robots(sim.uplink.fresh))
+
+
+def warm_up(selectors: Sequence[str] = DEFAULT_SELECTORS, processes: int | None = None,
+            verbose: bool = False) -> float:
+    """Fill the numba cache for the env and ``selectors`` (policy strings as in
+    ``benchmarks.run``); returns the wall seconds taken. ``processes`` defaults to one per
+    group, at most the CPU count; 1 compiles everything in this process."""
+    import os
+
+    t0 = time.perf_counter()
+    _reset_sim()  # the kernels every group needs (layout search, sensing), compiled once here
+    t_reset = time.perf_counter()
+    jobs: list[tuple[str, str | None]] = [("crowd", None), ("control", None)]
+    jobs += [("selector", s) for s in dict.fromkeys(selectors)]
+    procs = min(len(jobs), processes or os.cpu_count() or 1)
+    if t_reset - t0 < WARM_RESET_S:  # the reset's kernels came from the cache: so will the
+        procs = 1                     # rest, and starting processes would only cost time
+    if procs > 1:
+        ctx = multiprocessing.get_context("spawn")  # as benchmarks.run: no fork of threads
+        with ProcessPoolExecutor(max_workers=procs, mp_context=ctx) as pool:
+            results = list(pool.map(_run_group, *zip(*jobs, strict=True)))
+    else:
+        results = [_run_group(name, arg) for name, arg in jobs]
+    t1 = time.perf_counter()
+    _short_episode(selectors)
+    for sel in selectors:  # load (or compile) each selector's kernels here too
+        _run_group("selector", sel)
+    if verbose:
+        for name, sec, err in results:
+            print(f"  {name:<20s} {sec:6.1f} s" + (f"  (failed: {err})" if err else ""))
+        print(f"  reset {t_reset - t0:.1f} s, parallel groups {t1 - t_reset:.1f} s, "
+              f"short episode + rest "
+              f"{time.perf_counter() - t1:.1f} s")
+    return time.perf_counter() - t0
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("selectors", nargs="*", default=list(DEFAULT_SELECTORS),
+                    help="policy strings whose kernels to compile too (default: iknap ocbc)")
+    ap.add_argument("--processes", type=int, default=None,
+                    help="worker processes (default: one per group, at most the CPU count)")
+    args = ap.parse_args(argv)
+    wall = warm_up(args.selectors, args.processes, verbose=True)
+    print(f"numba kernels compiled or loaded in {wall:.1f} s")
+
+
+if __name__ == "__main__":
+    main()

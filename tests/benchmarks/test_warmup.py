@@ -1,0 +1,33 @@
+"""The numba warm-up (benchmarks.warmup) runs its groups in worker processes or here, and a
+failing group does not stop it (best effort: those kernels then compile where first used)."""
+
+from __future__ import annotations
+
+from benchmarks import warmup
+
+
+def test_warm_up_in_process(capsys) -> None:
+    wall = warmup.warm_up(["iknap"], processes=1, verbose=True)
+    out = capsys.readouterr().out
+    assert wall > 0
+    for group in ("crowd", "control", "selector iknap"):
+        assert group in out
+    assert "failed" not in out
+
+
+def test_warm_up_in_worker_processes(monkeypatch, capsys) -> None:
+    monkeypatch.setattr(warmup, "WARM_RESET_S", 0.0)  # as on a cold cache: use the processes
+    warmup.warm_up([], processes=2, verbose=True)
+    out = capsys.readouterr().out
+    assert "crowd" in out and "control" in out and "failed" not in out
+
+
+def test_a_failing_group_is_reported_not_raised() -> None:
+    name, _sec, err = warmup._run_group("selector", "no_such_policy")
+    assert name == "selector" and err
+
+
+def test_main_prints_the_total(capsys) -> None:
+    warmup.main(["--processes", "1", "iknap"])
+    assert "numba kernels compiled or loaded in" in capsys.readouterr().out
+
