@@ -1,95 +1,243 @@
-"""The "information matters" gate: does knowing more make robots faster and safer?
+"""The gate: does information matter here, and does *which* information is sent matter?
 
-Runs paired episodes (same seed = same warehouse, starts, goals and crowd) with
+Paired episodes (same seed = same warehouse, starts, goals, crowd and sensor noise) at the
+default config (or ``--world v0`` / ``--set``), on evaluation seeds. Three parts:
 
-* ``none``      — no communication: every robot knows only what it sees itself;
-* ``everything``— every fresh observation to every robot, unlimited budget;
-* ``oracle``    — (reference, optional) every robot believes the true human states: the bound
-                  on what any communication could give,
+1. **Selection** (the world-v2 acceptance, issue 9): arms
 
-and prints makespan, mean travel time, collisions, slowdown time and the chain of mechanisms
-(blind-intersection stops, surprises, hard stops) as mean ± 95% CI, with the paired difference
-"everything − none". Then two sweeps under no communication (``noise_alpha`` and ``n_walls``)
-that must rise, on ``--sweep-seeds`` paired seeds (default 100): one step of either sweep moves
-mean makespan by ~0.5-3 s while makespan varies by ~7 s (sd) from seed to seed, so 20 seeds
-(±3 s per level) cannot order the levels; each row also shows the paired step to the previous
-level. Usage::
+   * ``none``             — no communication (each robot knows what it sees);
+   * ``unlimited``        — every fresh observation to every robot, B = ∞ (the ceiling);
+   * ``random_pairwise``  — the paper's random baseline at the default budget B;
+   * ``BEST`` (``--best``, default ``aoi``) at B, at B/4 and at 2B;
+   * ``iknap`` (the paper's selector) at B, and with ``--iknap-curve`` also at B/4 and 2B,
 
-    python -m benchmarks.gate                 # 20 + 100 seeds (~1 min on 2 cores)
-    python -m benchmarks.gate --seeds 10 --no-sweeps --oracle
-    python -m benchmarks.gate --markdown gate.md   # also write the tables as markdown
+   a table of makespan, mean travel time, collisions and the chain (corner stops, hard stops,
+   slowdown) per arm, and the paired checks with 95% intervals and a verdict each:
+   headroom (none − unlimited ≥ ``--headroom`` of none's makespan, collisions apart), the
+   budget binds (random pairwise − unlimited > 0), the selection matters (random pairwise −
+   BEST > 0), bandwidth matters to BEST (BEST at B/4 − at 2B > 0), and where iKnap stands.
+2. **Sweeps under no communication** (``noise_alpha`` and ``n_walls``, ``--sweep-seeds``
+   paired seeds each, default 100): a step of either moves mean makespan by ~0.5-3 s while
+   makespan varies by ~7 s between seeds, so few seeds cannot order the levels.
+3. Optional ``--oracle`` arm: every robot believes the true human states (the bound).
 
-Seeds are the evaluation seeds 1_000_000 + k (see README, "Seeds").
+Timeouts: makespan is NaN on a timeout (``timeout`` counted per arm); paired differences use
+the seeds where both arms finished, and the count is printed.
+
+Usage::
+
+    python -m benchmarks.gate                          # ≈ 5 min on 2 cores
+    python -m benchmarks.gate --seeds 10 --no-sweeps
+    python -m benchmarks.gate --world v0 --markdown docs/gate_v0.md
+    python -m benchmarks.gate --log gate.jsonl         # resumable: finished episodes are kept
+
+Seeds are the evaluation seeds ``EVAL_SEED_BASE + k`` (``--seed0 0`` for training seeds).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from iknap_env import to_other_robots
-from iknap_env.config import EnvConfig
-from iknap_env.simulation import Simulation
+from benchmarks.episode import EVAL_SEED_BASE, run_episode
+from benchmarks.report import describe
+from iknap_env.config import WORLDS, EnvConfig
 
-EVAL_SEED0 = 1_000_000
-METRICS = ["makespan", "mean_travel_time", "collisions", "slowdown_time", "slowdown_corner",
-           "slowdown_human", "corner_stops", "hard_stops", "surprises", "contacts", "timeout"]
+__all__ = ["main", "plan_arms", "checks"]
 
-
-def run_arm(args: tuple[int, str, dict[str, Any]]) -> dict[str, float]:
-    """One episode of one arm; returns the episode metrics."""
-    seed, arm, overrides = args
-    extra = {"nav.oracle": True} if arm == "oracle" else {}
-    budget = {"bandwidth": math.inf} if arm == "everything" else {}
-    cfg = EnvConfig().replace(**{**overrides, **extra, **budget})
-    sim = Simulation(cfg)
-    sim.reset(np.random.default_rng(seed))
-    n, m = sim.n, sim.m
-    for _ in range(cfg.max_cycles):
-        up = sim.uplink
-        if arm == "everything":
-            req = to_other_robots(up.fresh)
-        else:
-            req = np.zeros((n, n, m), dtype=bool)
-        sim.cycle(req)
-        if sim.done:
-            break
-    return sim.metrics(truncated=not sim.done)
+METRICS = ["makespan", "mean_travel_time", "collisions", "slowdown_time", "corner_stops",
+           "hard_stops", "surprises"]
+TABLE_METRICS = ["makespan", "mean_travel_time", "collisions", "corner_stops", "hard_stops",
+                 "slowdown_time"]
 
 
-def mean_ci(x: np.ndarray) -> tuple[float, float, int]:
-    """Mean and 95% CI half-width (t-distribution) ignoring NaN."""
-    from scipy import stats
+def plan_arms(budget: float, best: str, iknap_curve: bool,
+              oracle: bool) -> dict[str, tuple[str, dict[str, Any]]]:
+    """Arm name -> (policy string, config overrides) of the selection part."""
+    arms: dict[str, tuple[str, dict[str, Any]]] = {
+        "none": ("none", {}),
+        "unlimited": ("unlimited", {"bandwidth": math.inf}),
+        "random_pairwise": ("random_pairwise", {}),
+        best: (best, {}),
+        f"{best} @ B/4": (best, {"bandwidth": budget / 4}),
+        f"{best} @ 2B": (best, {"bandwidth": budget * 2}),
+        "iknap": ("iknap", {}),
+    }
+    if best == "iknap":
+        del arms["iknap"]
+    if iknap_curve and best != "iknap":
+        arms["iknap @ B/4"] = ("iknap", {"bandwidth": budget / 4})
+        arms["iknap @ 2B"] = ("iknap", {"bandwidth": budget * 2})
+    if oracle:
+        arms["oracle"] = ("none", {"nav.oracle": True})
+    return arms
 
-    x = x[~np.isnan(x)]
-    if x.size < 2:
-        return (float(x.mean()) if x.size else float("nan")), float("nan"), int(x.size)
-    half = stats.t.ppf(0.975, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size)
-    return float(x.mean()), float(half), int(x.size)
+
+def _job(args: tuple[str, str, dict[str, Any], int]) -> dict[str, Any]:
+    arm, policy, config, seed = args
+    row = run_episode(config, policy, seed)
+    out = {k: (float(row[k]) if k in row else math.nan) for k in METRICS}
+    out.update(arm=arm, seed=seed, timeout=bool(row.get("timeout", False)),
+               error=row.get("error", ""))
+    return out
 
 
-def fmt(m: float, h: float) -> str:
-    return f"{m:.2f} ± {h:.2f}"
+class _Log:
+    """Finished episodes as JSON lines, appended with one ``write`` + ``fsync`` each, so an
+    interrupted gate keeps every finished episode and a rerun with the same ``--log`` skips
+    them (keyed by arm, seed and the config the arm ran)."""
+
+    def __init__(self, path: Path | None) -> None:
+        self.path = path
+        self.done: dict[str, dict[str, Any]] = {}
+        self._fd: int | None = None
+        if path is None:
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.exists():
+            for line in path.read_text().splitlines():
+                try:
+                    rec = json.loads(line)
+                except json.JSONDecodeError:
+                    continue  # a torn last line
+                self.done[rec["key"]] = rec["row"]
+        self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+
+    def append(self, key: str, row: Mapping[str, Any]) -> None:
+        self.done[key] = dict(row)
+        if self._fd is not None:
+            os.write(self._fd, (json.dumps({"key": key, "row": row}) + "\n").encode())
+            os.fsync(self._fd)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+
+
+def _key(arm: str, config: Mapping[str, Any], seed: int) -> str:
+    return json.dumps([arm, seed, {k: str(v) for k, v in sorted(config.items())}])
+
+
+def run_arms(arms: Mapping[str, tuple[str, dict[str, Any]]], base: Mapping[str, Any],
+             seeds: Sequence[int], ex: ProcessPoolExecutor | None,
+             log: _Log) -> dict[str, list[dict[str, Any]]]:
+    """Run every arm on every seed (skipping logged ones) -> arm -> rows in seed order."""
+    jobs = [(arm, pol, {**base, **ov}, s) for arm, (pol, ov) in arms.items() for s in seeds]
+    todo = [j for j in jobs if _key(j[0], j[2], j[3]) not in log.done]
+    results = ex.map(_job, todo, chunksize=2) if ex is not None else map(_job, todo)
+    for job, row in zip(todo, results, strict=True):
+        log.append(_key(job[0], job[2], job[3]), row)
+    out: dict[str, list[dict[str, Any]]] = {arm: [] for arm in arms}
+    for job in jobs:
+        row = log.done[_key(job[0], job[2], job[3])]
+        if row.get("error"):
+            raise RuntimeError(f"episode {job[0]} seed {job[3]} failed: {row['error']}")
+        out[job[0]].append(row)
+    return out
+
+
+def _paired(rows: Mapping[str, list[dict[str, Any]]], a: str, b: str,
+            key: str) -> tuple[float, float, int]:
+    x = np.array([r[key] for r in rows[a]], dtype=float)
+    y = np.array([r[key] for r in rows[b]], dtype=float)
+    s = describe((x - y).tolist())
+    return s.mean, s.ci95, s.n
+
+
+def _fmt(mean: float, half: float, digits: int = 2) -> str:
+    return f"{mean:.{digits}f} ± {half:.{digits}f}"
+
+
+def checks(rows: Mapping[str, list[dict[str, Any]]], best: str, headroom: float,
+           iknap_curve: bool) -> list[tuple[str, str, str, bool | None]]:
+    """(check, difference, paired result, verdict) rows; verdict None = reported, not judged.
+
+    A check passes when the paired 95% interval lies entirely above 0 (and, for the headroom,
+    the mean is at least ``headroom`` of none's mean makespan)."""
+    out: list[tuple[str, str, str, bool | None]] = []
+
+    def add(name: str, a: str, b: str, key: str, judged: bool = True,
+            min_frac: float = 0.0) -> None:
+        if a not in rows or b not in rows:
+            return
+        m, h, n = _paired(rows, a, b, key)
+        ref = math.nan
+        ok: bool | None = None
+        text = f"{_fmt(m, h)} ({n} seeds)"
+        if min_frac:
+            ref = describe(r[key] for r in rows[a]).mean
+            text += f", {100 * m / ref:.1f}% of {a}"
+        if judged:
+            ok = bool(math.isfinite(h) and m - h > 0 and (not min_frac or m >= min_frac * ref))
+        out.append((name, f"{a} − {b}: {key}", text, ok))
+
+    add("headroom", "none", "unlimited", "makespan", min_frac=headroom)
+    add("headroom", "none", "unlimited", "collisions")
+    add("the budget binds", "random_pairwise", "unlimited", "makespan")
+    add("the selection matters", "random_pairwise", best, "makespan")
+    add("bandwidth matters", f"{best} @ B/4", f"{best} @ 2B", "makespan")
+    add("the selection matters (safety)", "random_pairwise", best, "collisions", judged=False)
+    add("where iKnap stands", "iknap", "random_pairwise", "makespan", judged=False)
+    add("where iKnap stands", "iknap", best, "makespan", judged=False)
+    add("where iKnap stands", "iknap", "unlimited", "makespan", judged=False)
+    if iknap_curve:
+        add("bandwidth matters to iKnap", "iknap @ B/4", "iknap @ 2B", "makespan",
+            judged=False)
+    return out
+
+
+def _table(header: Sequence[str], lines: Sequence[Sequence[str]]) -> list[str]:
+    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header),
+            *("| " + " | ".join(line) + " |" for line in lines)]
+
+
+def _parse_sets(items: Sequence[str], ap: argparse.ArgumentParser) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            ap.error(f"--set expects KEY=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        try:
+            val: Any = json.loads(v)
+        except json.JSONDecodeError:
+            val = {"inf": math.inf}.get(v, v)
+        out[k] = val
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--seeds", type=int, default=20, help="paired seeds (default 20)")
+    ap.add_argument("--seeds", type=int, default=40, help="paired seeds per arm (default 40)")
     ap.add_argument("--sweep-seeds", type=int, default=100,
                     help="paired seeds of each sweep level (default 100)")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--seed0", type=int, default=EVAL_SEED0,
-                    help=f"first seed (default {EVAL_SEED0}, the evaluation range; use 0 to tune)")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--seed0", type=int, default=EVAL_SEED_BASE,
+                    help=f"first seed (default {EVAL_SEED_BASE}, the evaluation range; 0 to tune)")
+    ap.add_argument("--world", choices=sorted(WORLDS), default=None,
+                    help="a named world version (default: the installed defaults, "
+                         f"{max(WORLDS)})")
+    ap.add_argument("--best", default="aoi",
+                    help="the selector whose bandwidth curve is checked (default aoi)")
+    ap.add_argument("--headroom", type=float, default=0.15,
+                    help="required none − unlimited makespan gap, share of none (default 0.15)")
+    ap.add_argument("--iknap-curve", action="store_true", help="also run iKnap at B/4 and 2B")
     ap.add_argument("--oracle", action="store_true", help="also run the oracle reference arm")
+    ap.add_argument("--no-selection", action="store_true", help="skip the selection part")
     ap.add_argument("--no-sweeps", action="store_true", help="skip the alpha and wall sweeps")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="config overrides for all arms (flat or dotted names)")
+    ap.add_argument("--log", type=Path, default=None,
+                    help="JSON-lines log of finished episodes (resumable)")
     ap.add_argument("--markdown", default=None, help="also write the tables to this file")
     args = ap.parse_args(argv)
     if args.seeds < 2:
@@ -97,75 +245,80 @@ def main(argv: list[str] | None = None) -> int:
     if args.sweep_seeds < 2:
         ap.error(f"--sweep-seeds must be >= 2 (got {args.sweep_seeds}) to give a confidence "
                  "interval")
-    overrides: dict[str, Any] = {}
-    for item in args.set:
-        if "=" not in item:
-            ap.error(f"--set expects KEY=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        try:
-            overrides[k] = float(v) if v.replace(".", "", 1).replace("-", "", 1).isdigit() else v
-        except ValueError:
-            overrides[k] = v
-        if isinstance(overrides[k], float) and overrides[k].is_integer() and "." not in v:
-            overrides[k] = int(overrides[k])
-    EnvConfig().replace(**overrides)  # validate early, with the config's own error messages
+    base: dict[str, Any] = dict(WORLDS[args.world]) if args.world else {}
+    base.update(_parse_sets(args.set, ap))
+    cfg = EnvConfig().replace(**base)  # validate early, with the config's own error messages
+    budget = float(cfg.comm.bandwidth)
     seeds = [args.seed0 + k for k in range(args.seeds)]
-    arms = ["none", "everything"] + (["oracle"] if args.oracle else [])
-    lines: list[str] = []
+    world = args.world or f"{max(WORLDS)} (defaults)"
+    lines: list[str] = [f"Gate: world {world}, n = {cfg.n_robots} robots, m = {cfg.n_humans} "
+                        f"workers, B = {budget:g} per cycle"
+                        + (f", overrides {args.set}" if args.set else "")]
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(args.workers) as ex:
-        jobs = [(s, a, overrides) for s in seeds for a in arms]
-        res = list(ex.map(run_arm, jobs))
-        by = {a: [r for (s, aa, _), r in zip(jobs, res, strict=True) if aa == a] for a in arms}
-        head = "| metric | " + " | ".join(arms) + " | everything − none (paired) |"
-        lines += [f"Information gate: {args.seeds} paired seeds, default config"
-                  + (f" with {overrides}" if overrides else ""), "", head,
-                  "|" + "---|" * (len(arms) + 2)]
-        for key in METRICS:
-            vals = {a: np.array([float(r[key]) for r in by[a]]) for a in arms}
-            cells = [fmt(*mean_ci(vals[a])[:2]) for a in arms]
-            d = vals["everything"] - vals["none"]
-            dm, dh, _ = mean_ci(d)
-            verdict = "" if math.isnan(dh) else (" (apart)" if abs(dm) > dh else " (overlap)")
-            lines.append(f"| {key} | " + " | ".join(cells) + f" | {fmt(dm, dh)}{verdict} |")
+    log = _Log(args.log)
+    ex = ProcessPoolExecutor(args.workers) if args.workers > 1 else None
+    try:
+        if not args.no_selection:
+            arms = plan_arms(budget, args.best, args.iknap_curve, args.oracle)
+            rows = run_arms(arms, base, seeds, ex, log)
+            lines += ["", f"Selection: {args.seeds} paired evaluation seeds from {args.seed0} "
+                      "(mean ± 95% CI per arm)", ""]
+            body = []
+            for arm in arms:
+                cells = [_fmt(describe(r[k] for r in rows[arm]).mean,
+                              describe(r[k] for r in rows[arm]).ci95) for k in TABLE_METRICS]
+                body.append([arm, *cells, str(sum(bool(r["timeout"]) for r in rows[arm]))])
+            lines += _table(["arm", *TABLE_METRICS, "timeouts"], body)
+            lines += ["", "Paired checks (difference, 95% CI; PASS = interval above 0)", ""]
+            res = checks(rows, args.best, args.headroom, args.iknap_curve)
+            lines += _table(["check", "difference", "paired", "verdict"],
+                            [[c, d, t, "—" if ok is None else ("PASS" if ok else "FAIL")]
+                             for c, d, t, ok in res])
+            judged = [ok for *_, ok in res if ok is not None]
+            lines += ["", f"selection gate: {'PASS' if all(judged) else 'FAIL'} "
+                      f"({sum(judged)}/{len(judged)} checks)"]
         if not args.no_sweeps:
             sweep_seeds = [args.seed0 + k for k in range(args.sweep_seeds)]
-            sweeps = (("noise_alpha", [0.0, 0.02, 0.05, 0.1]), ("n_walls", [0, 4, 8, 12]))
+            held = {"noise_alpha": cfg.sensors.noise_alpha, "n_walls": cfg.world.n_walls}
+            sweeps = (("noise_alpha", [0.0, held["noise_alpha"], 0.05, 0.1]),
+                      ("n_walls", [0, held["n_walls"], 8, 12]))
             for key, values in sweeps:
+                values = sorted(set(values))
+                arms = {f"{key}={v}": ("none", {key: v}) for v in values}
+                rows = run_arms(arms, base, sweep_seeds, ex, log)
                 lines += ["", f"No communication, makespan vs {key} ({args.sweep_seeds} paired "
                           f"seeds each; Δ = paired difference to {key} = {values[0]}, step = "
-                          "to the previous level)", "",
-                          f"| {key} | makespan | Δ makespan | step | mean travel time | "
-                          "Δ travel | collisions |", "|---|---|---|---|---|---|---|"]
-                ref: dict[str, np.ndarray] = {}
-                prev: dict[str, np.ndarray] = {}
+                          "to the previous level)", ""]
+                body = []
                 means = []
-                for v in values:
-                    jobs = [(s, "none", {**overrides, key: v}) for s in sweep_seeds]
-                    rs = list(ex.map(run_arm, jobs))
-                    arr = {k: np.array([float(r[k]) for r in rs])
-                           for k in ("makespan", "mean_travel_time", "collisions")}
-                    if not ref:
-                        ref = prev = arr
-                    means.append(float(np.nanmean(arr["makespan"])))
-                    step = ("—" if arr is ref else
-                            fmt(*mean_ci(arr["makespan"] - prev["makespan"])[:2]))
-                    cells = [fmt(*mean_ci(arr["makespan"])[:2]),
-                             fmt(*mean_ci(arr["makespan"] - ref["makespan"])[:2]), step,
-                             fmt(*mean_ci(arr["mean_travel_time"])[:2]),
-                             fmt(*mean_ci(arr["mean_travel_time"] - ref["mean_travel_time"])[:2]),
-                             fmt(*mean_ci(arr["collisions"])[:2])]
-                    lines.append(f"| {v} | " + " | ".join(cells) + " |")
-                    prev = arr
+                names = list(arms)
+                for k, name in enumerate(names):
+                    ms = describe(r["makespan"] for r in rows[name])
+                    means.append(ms.mean)
+                    d = _paired(rows, name, names[0], "makespan")
+                    step = "—" if k == 0 else _fmt(*_paired(rows, name, names[k - 1],
+                                                            "makespan")[:2])
+                    tt = describe(r["mean_travel_time"] for r in rows[name])
+                    dt = _paired(rows, name, names[0], "mean_travel_time")
+                    col = describe(r["collisions"] for r in rows[name])
+                    body.append([str(values[k]), _fmt(ms.mean, ms.ci95), _fmt(*d[:2]), step,
+                                 _fmt(tt.mean, tt.ci95), _fmt(*dt[:2]),
+                                 _fmt(col.mean, col.ci95)])
+                lines += _table([key, "makespan", "Δ makespan", "step", "mean travel time",
+                                 "Δ travel", "collisions"], body)
                 rises = all(b > a for a, b in zip(means, means[1:], strict=False))
                 lines += ["", f"mean makespan rises with {key} at every step: "
                           + ("yes" if rises else "no")]
-    lines += ["", f"wall time {time.perf_counter() - t0:.0f} s"]
+    finally:
+        if ex is not None:
+            ex.shutdown()
+        log.close()
+    lines += ["", f"wall time {time.perf_counter() - t0:.0f} s "
+              f"(command: python -m benchmarks.gate {' '.join(argv or sys.argv[1:])})".rstrip()]
     text = "\n".join(lines)
     print(text)
     if args.markdown:
-        with open(args.markdown, "w") as f:
-            f.write(text + "\n")
+        Path(args.markdown).write_text(text + "\n")
     return 0
 
 

@@ -16,8 +16,10 @@ Studies:
 * ``runtime`` (Sec. V-G, Fig. 4): the selectors' ``select()`` time (``optimizer_ms``) vs
   ``n + m`` for iKnap and OCBC, on short episodes (the study's ``base`` sets ``max_time_s``).
 
-A preset (``presets/<name>.json``) holds ``seeds`` (evaluation seeds per point), ``base``
-(config overrides for every study), ``policy_overrides`` (config overrides per policy name: the
+A preset (``presets/<name>.json``) holds ``seeds`` (evaluation seeds per point), an optional
+``world`` (a named world version of ``iknap_env.config.WORLDS``, e.g. ``"v0"`` for the first
+release's world, applied beneath everything else), ``base`` (config overrides for every
+study), ``policy_overrides`` (config overrides per policy name: the
 ``unlimited`` ceiling runs with ``bandwidth = inf``, as its selector assumes) and per study its
 ``policies``, an optional ``base`` and its ``sweeps``: ``{"name", "key", "values"}`` for one
 config key (flat or dotted, as ``EnvConfig.replace`` takes them) or ``{"name", "keys",
@@ -38,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.episode import EVAL_SEED_BASE, make_config, make_selector, parse_policy
-from iknap_env.config import FLAT_KEYS
+from iknap_env.config import FLAT_KEYS, WORLDS
 
 __all__ = [
     "STUDIES",
@@ -183,8 +185,14 @@ def _held_value(base: Mapping[str, Any], key: str) -> Any:
 
 def _preset_from(name: str, data: Mapping[str, Any],
                  overrides: Mapping[str, Any]) -> Preset:
-    unknown = set(data) - {"description", "seeds", "base", "policy_overrides", "studies"}
+    unknown = set(data) - {"description", "seeds", "world", "base", "policy_overrides",
+                           "studies"}
     _need(not unknown, name, f"unknown fields {sorted(unknown)}")
+    world = data.get("world")
+    _need(world is None or world in WORLDS, name,
+          f"'world' must be one of {sorted(WORLDS)}, got {world!r}")
+    # a named world version (iknap_env.config.WORLDS) is the bottom of the preset's base
+    data = {**data, "base": {**(WORLDS[world] if world else {}), **dict(data.get("base", {}))}}
     seeds = data.get("seeds")
     _need(isinstance(seeds, int) and seeds >= 1, name, f"'seeds' must be an int >= 1, got "
           f"{seeds!r}")

@@ -24,6 +24,7 @@ __all__ = [
     "RewardConfig",
     "EnvConfig",
     "FLAT_KEYS",
+    "WORLDS",
 ]
 
 
@@ -115,7 +116,11 @@ class HumanConfig:
     dwell_max_s: float = 8.0  # [s]
     n_stations: int = 16  # pick stations along aisles
     picking_radius: float = 0.6  # [m] footprint of a picking worker with its cart (blocks aisles)
-    yield_to_robots: bool = False  # humans treat robots as obstacles in ORCA (paper: no)
+    # how humans react to robots (ORCA, the robots passive — robots never rely on it):
+    # "none" ignores robots; "seen" avoids the robots in line of sight within the sensing range
+    # (symmetric: exactly the robots that see the human); "all" avoids every robot. The paper
+    # (Sec. V-F) runs ORCA among all agents, i.e. its humans do react; see README for the choice.
+    avoid_robots: str = "none"
     crowd_hz: float = 10.0  # [Hz] crowd (FSM + ORCA) update rate
 
     def validate(self) -> None:
@@ -127,6 +132,8 @@ class HumanConfig:
             _check(f"humans.{name}", v, _finite(v) and v > 0, "a finite number > 0")
         _check("humans.dwell_min_s", self.dwell_min_s, _finite(self.dwell_min_s)
                and 0 <= self.dwell_min_s <= self.dwell_max_s, "0 <= dwell_min_s <= dwell_max_s")
+        _check("humans.avoid_robots", self.avoid_robots,
+               self.avoid_robots in ("none", "seen", "all"), "'none', 'seen' or 'all'")
         _check("humans.n_stations", self.n_stations,
                isinstance(self.n_stations, int) and self.n_stations >= 2, "an integer >= 2")
 
@@ -187,6 +194,11 @@ class NavConfig:
     replan_s: float = 0.5  # [s] how often robots check their route against believed blockers
     blocker_memory_s: float = 10.0  # [s] a picking worker is believed there this long unseen
     wait_estimate_s: float = 6.0  # [s] expected wait behind a picker; longer detours are refused
+    # anticipation c in [0, 1): a conflict predicted within horizon_s beyond stopping distance
+    # slows the robot to v_max·(1 - c·σ/(σ + R0)) at the conflict point, σ the prediction's
+    # uncertainty there (capped at anticipation_sigma_cap); 0 = off (world v0)
+    anticipation: float = 0.0
+    anticipation_sigma_cap: float = 3.0  # [m]
     oracle: bool = False  # analysis only: every robot believes the true human states (bound)
 
     def validate(self) -> None:
@@ -195,9 +207,11 @@ class NavConfig:
         for name in ("k_sigma", "safety_margin", "conflict_sigma_cap", "track_timeout_s",
                      "corner_speed", "corner_lookahead", "corner_probe", "reach_speed",
                      "corner_risk", "corner_stop_s", "watchdog_s", "replan_s", "blocker_memory_s",
-                     "wait_estimate_s"):
+                     "wait_estimate_s", "anticipation_sigma_cap"):
             v = getattr(self, name)
             _check(f"nav.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")
+        _check("nav.anticipation", self.anticipation, _finite(self.anticipation)
+               and 0 <= self.anticipation < 1, "a number in [0, 1)")
 
 
 @dataclass(frozen=True)
@@ -366,4 +380,24 @@ FLAT_KEYS: dict[str, tuple[str, str]] = {
     "bandwidth": ("comm", "bandwidth"),
     "horizon_s": ("nav", "horizon_s"),
     "ascii_map": ("world", "ascii_map"),
+}
+
+
+#: Named world versions: config overrides that rebuild each published world on top of the
+#: installed defaults (``EnvConfig.from_dict(WORLDS["v0"])``, ``parallel_env(**WORLDS["v0"])``,
+#: ``python -m benchmarks.gate --world v0``, ``"world": "v0"`` in a benchmark preset). Every
+#: field a later version changed is listed, so an old world stays exactly reproducible.
+#:
+#: * ``v0`` — the first release: 8 robots, 12 workers, B = 60 per cycle, 6 m sensing, 2 s stop
+#:   at blind intersections, 3 s collision recovery. At its default the budget bound nothing
+#:   and the selectors tied (README "World versions").
+#: * ``v1`` — the installed defaults: 12 robots, 18 workers, B = 15, 5 m sensing, 3 s corner
+#:   stop, 5 s recovery (chosen on training seeds so that *which* messages are sent matters).
+WORLDS: dict[str, dict[str, Any]] = {
+    "v0": {
+        "n_robots": 8, "n_humans": 12, "bandwidth": 60.0,
+        "sensors.max_range": 6.0, "nav.corner_stop_s": 2.0, "robots.recovery_s": 3.0,
+        "nav.anticipation": 0.0, "humans.avoid_robots": "none",
+    },
+    "v1": {},
 }

@@ -97,7 +97,9 @@ class Simulation:
             safety_margin=c.nav.safety_margin, conflict_sigma_cap=c.nav.conflict_sigma_cap,
             track_timeout_s=c.nav.track_timeout_s, corner_speed=c.nav.corner_speed,
             corner_lookahead=c.nav.corner_lookahead, corner_probe=c.nav.corner_probe,
-            reach_speed=c.nav.reach_speed, corner_risk=c.nav.corner_risk).as_tuple()
+            reach_speed=c.nav.reach_speed, corner_risk=c.nav.corner_risk,
+            anticipation=c.nav.anticipation,
+            anticipation_sigma_cap=c.nav.anticipation_sigma_cap).as_tuple()
         self.sensor = SensorParams(sigma0=c.sensors.sigma0, alpha=c.sensors.noise_alpha,
                                    model=c.sensors.noise_model,
                                    vel_sigma_ratio=c.sensors.vel_sigma_ratio,
@@ -373,9 +375,12 @@ class Simulation:
         c = self.cfg
         dt = c.world.dt * self.every_crowd
         w = self.world
-        others = (w.robot_pos, w.vel[: self.n]) if c.humans.yield_to_robots else (None, None)
+        mode = c.humans.avoid_robots
+        others = (w.robot_pos, w.vel[: self.n]) if mode != "none" else (None, None)
+        seen = self.visible.T if mode == "seen" else None  # line of sight is symmetric
         self.human_cmd = self.crowd.step(w.human_pos.copy(), w.human_vel.copy(), self.t, dt,
-                                         self.rng_crowd, others[0], others[1], c.robots.radius)
+                                         self.rng_crowd, others[0], others[1], c.robots.radius,
+                                         seen)
         robot_vel = np.column_stack([self.speed * np.cos(self.pose[:, 2]),
                                      self.speed * np.sin(self.pose[:, 2])])
         w.set_velocities(robot_vel, self.human_cmd)

@@ -9,6 +9,7 @@
 ``ocbc``            :class:`OCBC` — broadcasts by forward simulation + bandit (reconstructed)
 ``iknap``           :class:`IKnap` — pairwise utility + exact knapsack (the paper's method)
 ``unlimited``       :class:`Unlimited` — every fresh observation to everyone (budget ignored)
+``aoi``             :class:`AoI` — age of information × path relevance, one per (receiver, worker)
 ================== ==========================================================================
 
 Learned policies (``ppo``, ``ppo_knapsack``) register themselves with :func:`register` from
@@ -23,6 +24,7 @@ import inspect
 from collections.abc import Callable
 from typing import Any
 
+from policies.aoi import AoI
 from policies.base import (
     AgentPolicy,
     AgentPolicySelector,
@@ -37,6 +39,7 @@ from policies.ocbc import OCBC
 from policies.scripted import NoComm, RandomBroadcast, RandomPairwise, Unlimited
 
 __all__ = [
+    "AoI",
     "AgentPolicy",
     "AgentPolicySelector",
     "IKnap",
@@ -62,6 +65,7 @@ _REGISTRY: dict[str, Callable[..., Any]] = {
     "ocbc": OCBC,
     "iknap": IKnap,
     "unlimited": Unlimited,
+    "aoi": AoI,
 }
 
 #: names whose factories live in a module that registers them on import

@@ -80,6 +80,8 @@ class AvoidanceParams:
     corner_probe: float
     reach_speed: float
     corner_risk: float
+    anticipation: float = 0.0  # caution c in [0, 1) for conflicts beyond stopping distance
+    anticipation_sigma_cap: float = 3.0  # [m] cap of the prediction σ(t) for anticipation
     dt_pred: float = 0.25  # [s] time step of the CV conflict check
     corner_step: float = 0.25  # [m] spacing of path samples for blind-spot probes
 
@@ -88,7 +90,8 @@ class AvoidanceParams:
                 self.human_radius, self.picking_extra, self.horizon_s,
                 self.k_sigma, self.safety_margin, self.conflict_sigma_cap, self.track_timeout_s,
                 self.corner_speed, self.corner_lookahead, self.corner_probe, self.reach_speed,
-                self.corner_risk, self.dt_pred, self.corner_step)
+                self.corner_risk, self.anticipation, self.anticipation_sigma_cap, self.dt_pred,
+                self.corner_step)
 
 
 @numba.njit(cache=True)
@@ -157,10 +160,13 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
                     x_now: float, y_now: float, v0: float, v_c: float, accel: float,
                     mean: np.ndarray, sig_p: np.ndarray, sig_v: np.ndarray, usable: np.ndarray,
                     t_block: np.ndarray, n_t: int, dt_pred: float, R0: float,
-                    extra: np.ndarray, k_sig: float, behind: float) -> float:
+                    extra: np.ndarray, k_sig: float, behind: float,
+                    sig_max: float = 1.0) -> tuple[float, float]:
     """Path distance [m] to the first predicted conflict of the robot driving its path with the
-    speed profile v0 -> v_c against the CV predictions of the usable beliefs (``mean`` [m, 4]);
-    -1.0 when there is none within the horizon. Interpolated between time steps."""
+    speed profile v0 -> v_c against the CV predictions of the usable beliefs (``mean`` [m, 4]),
+    and the prediction σ [m] of that conflict; (-1.0, 0.0) when there is none within the
+    horizon. The prediction σ(t) = sqrt(σ_p² + (σ_v t)²) is capped at ``sig_max``.
+    Interpolated between time steps."""
     m = mean.shape[0]
     # the robot's trajectory does not depend on the worker: sample it once
     ds = np.empty(n_t)
@@ -176,6 +182,7 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
             px, py = x_now, y_now
         rx[k], ry[k], tx[k], ty[k] = px, py, ux, uy
     best = -1.0
+    best_sig = 0.0
     for j in range(m):
         if not usable[j]:
             continue
@@ -188,7 +195,7 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
             d = ds[k]
             hx = mean[j, 0] + mean[j, 2] * t
             hy = mean[j, 1] + mean[j, 3] * t
-            sig = min(math.sqrt(sig_p[j] ** 2 + (sig_v[j] * t) ** 2), 1.0)
+            sig = min(math.sqrt(sig_p[j] ** 2 + (sig_v[j] * t) ** 2), sig_max)
             dx, dy = hx - rx[k], hy - ry[k]
             gap = math.sqrt(dx * dx + dy * dy) - (R0 + extra[j] + k_sig * sig)
             if gap < 0.0:
@@ -204,9 +211,10 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
                     dc = prev_d + f * (d - prev_d)
                 if best < 0.0 or dc < best:
                     best = dc
+                    best_sig = sig
                 break
             prev_gap, prev_d = gap, d
-    return best
+    return best, best_sig
 
 
 @numba.njit(cache=True)
@@ -227,7 +235,7 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
     kept while there is room).
     """
     (v_max, decel, emergency, r_r, r_h, pick_extra, horizon, k_sig, margin, sig_cap, track_to,
-     v_corner, look, probe, reach, risk_max, dt_pred, c_step) = p
+     v_corner, look, probe, reach, risk_max, anticip, anticip_sig, dt_pred, c_step) = p
     n = pose.shape[0]
     m = b_mean.shape[1]
     ny, nx = coarse_free.shape
@@ -276,24 +284,47 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                     b_mean[i, j, 0], b_mean[i, j, 1], b_mean[i, j, 2] * horizon,
                     b_mean[i, j, 3] * horizon, boxes)
         v0 = speed[i]
-        d_max = _first_conflict(points[i], arc[i], count[i], s0, path_len, pose[i, 0],
-                                pose[i, 1], v0, v_max, decel, b_mean[i], b_sig_p[i], b_sig_v[i],
-                                usable, t_block, n_t, dt_pred, R0, extra, k_sig, r_r + r_h)
+        d_max, _ = _first_conflict(points[i], arc[i], count[i], s0, path_len, pose[i, 0],
+                                   pose[i, 1], v0, v_max, decel, b_mean[i], b_sig_p[i],
+                                   b_sig_v[i], usable, t_block, n_t, dt_pred, R0, extra, k_sig,
+                                   r_r + r_h)
         floor_c = _field_cap(decel, emergency, d_max) if d_max >= 0.0 else v_max
         if d_max >= 0.0 and floor_c < cap[i]:  # tuning cannot matter beyond stopping distance
             chosen = -1.0
             for lev in range(n_levels - 1, -1, -1):
                 v_c = v_max * lev / n_levels
-                d_c = _first_conflict(points[i], arc[i], count[i], s0, path_len, pose[i, 0],
-                                      pose[i, 1], v0, v_c, decel, b_mean[i], b_sig_p[i],
-                                      b_sig_v[i], usable, t_block, n_t, dt_pred, R0, extra,
-                                      k_sig, r_r + r_h)
+                d_c, _ = _first_conflict(points[i], arc[i], count[i], s0, path_len,
+                                         pose[i, 0], pose[i, 1], v0, v_c, decel, b_mean[i],
+                                         b_sig_p[i], b_sig_v[i], usable, t_block, n_t, dt_pred,
+                                         R0, extra, k_sig, r_r + r_h)
                 if d_c < 0.0:
                     chosen = v_c
                     break
             # never slower than needed to stop short of the conflict: tuning only smooths a
             # crossing (it must not creep towards a worker standing on the path)
             chosen = max(chosen, floor_c)
+            if chosen < cap[i]:
+                cap[i] = chosen
+                cause[i] = CAUSE_HUMAN
+        if anticip > 0.0 and cap[i] > (1.0 - anticip) * v_max:
+            # 1b. anticipation: against conflicts predicted anywhere within the horizon (also
+            # beyond stopping distance), keep the fastest speed level v_max·k/10 whose profile
+            # conflicts with no prediction, the prediction radius growing with σ(t) (capped at
+            # anticipation_sigma_cap instead of 1 m): a longer horizon sees conflicts sooner,
+            # and predicts them worse. Bounded: never below (1 - c)·v_max (no freeze).
+            v_lo = (1.0 - anticip) * v_max
+            chosen = v_lo
+            for lev in range(n_levels, -1, -1):
+                v_c = v_max * lev / n_levels
+                if v_c < v_lo:
+                    break
+                d_c, _ = _first_conflict(points[i], arc[i], count[i], s0, path_len,
+                                         pose[i, 0], pose[i, 1], v0, v_c, decel, b_mean[i],
+                                         b_sig_p[i], b_sig_v[i], usable, t_block, n_t, dt_pred,
+                                         R0, extra, k_sig, r_r + r_h, anticip_sig)
+                if d_c < 0.0:
+                    chosen = v_c
+                    break
             if chosen < cap[i]:
                 cap[i] = chosen
                 cause[i] = CAUSE_HUMAN

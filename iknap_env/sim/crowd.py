@@ -184,8 +184,14 @@ def crowd_velocities_nb(
     max_dv: float,
     max_dtheta: float,
     min_turn_speed: float,
+    others_seen: np.ndarray,
 ) -> np.ndarray:
     """ORCA + kinematic limits + obstacle safety for the ``n_active`` humans, in one pass.
+
+    Agents ``n_active..`` of ``pos`` are passive "others" (robots). ``others_seen`` is bool
+    ``[n_active, k]`` (human i reacts to other k) or of shape ``(0, 0)`` (every human reacts to
+    every other): an other a human does not see is moved out of its neighbour range for that
+    human only, so it is simply not among its ORCA neighbours.
 
     Per human: ORCA lines and LP (orca.py), then :func:`_limit_one`.  If the limited velocity
     would carry the human into a static box within this step, it is moved along the segment
@@ -198,9 +204,17 @@ def crowd_velocities_nb(
                                                                             max_neighbors)
     ms = np.full(pos.shape[0], max_speed)
     out = np.zeros((n_active, 2))
+    n_others = pos.shape[0] - n_active
+    masked = others_seen.shape[0] > 0 and n_others > 0
+    view = pos.copy() if masked else pos
     for i in range(n_active):
+        if masked:
+            for k in range(n_others):
+                far = not others_seen[i, k]
+                view[n_active + k, 0] = pos[n_active + k, 0] + (1e9 if far else 0.0)
+                view[n_active + k, 1] = pos[n_active + k, 1]
         n, n_o = agent_lines_nb(
-            i, pos, vel, radius, ms, n_active,
+            i, view, vel, radius, ms, n_active,
             o_point, o_dir, o_next, o_prev, o_convex, poly_start, poly_aabb,
             time_horizon, obstacle_time_horizon, neighbor_dist, max_neighbors, dt,
             lp, ld, ob_idx, ob_dist, nb_idx, nb_dist,
@@ -471,6 +485,7 @@ class Crowd:
         others_pos: np.ndarray | None = None,
         others_vel: np.ndarray | None = None,
         others_radius: float = 0.3,
+        others_seen: np.ndarray | None = None,
     ) -> np.ndarray:
         """Advance the FSM to time ``t`` [s] and return commanded velocities [m, 2] [m/s].
 
@@ -481,6 +496,8 @@ class Crowd:
             others_pos, others_vel: float [k, 2] agents the humans avoid with full
                 responsibility (they are assumed not to react); None -> ignored.
             others_radius: radius of those agents [m].
+            others_seen: optional bool [m, k]: human i avoids other k only where True (e.g.
+                line of sight); None -> every human avoids every other.
         """
         p = self.params
         pos = np.ascontiguousarray(pos, dtype=np.float64).reshape(-1, 2)
@@ -533,14 +550,17 @@ class Crowd:
             all_vel = np.concatenate([vel, ov])
             all_pref = np.concatenate([pref, np.zeros_like(op)])
             radius = np.concatenate([np.full(m, p.radius), np.full(op.shape[0], others_radius)])
+            seen = (np.zeros((0, 0), dtype=np.bool_) if others_seen is None
+                    else np.ascontiguousarray(others_seen, dtype=np.bool_).reshape(m, op.shape[0]))
         else:
             all_pos, all_vel, all_pref = pos, vel, pref
             radius = self._radius
+            seen = np.zeros((0, 0), dtype=np.bool_)
         ob = self._obst
         return crowd_velocities_nb(
             all_pos, all_vel, all_pref, radius, p.max_speed, m,
             ob.point, ob.unit_dir, ob.next_idx, ob.prev_idx, ob.convex, ob.poly_start,
             ob.poly_aabb, p.time_horizon, p.obstacle_time_horizon, p.neighbor_dist,
             self.MAX_NEIGHBORS, float(dt), p.max_accel * dt, p.max_omega * dt,
-            self.MIN_TURN_SPEED,
+            self.MIN_TURN_SPEED, seen,
         )  # fmt: skip

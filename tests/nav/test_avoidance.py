@@ -47,7 +47,8 @@ xxxxxxxx..xxxxxxxxxxxxxx
 
 
 def params(**nav: float) -> tuple:
-    c = CFG.replace(**{f"nav.{k}": v for k, v in nav.items()}) if nav else CFG
+    c = CFG.replace(**{(k if k == "horizon_s" else f"nav.{k}"): v for k, v in nav.items()}) \
+        if nav else CFG
     return AvoidanceParams(
         v_max=c.robots.v_max, decel=c.robots.decel_max, emergency_decel=c.robots.emergency_decel,
         robot_radius=c.robots.radius, human_radius=c.humans.radius,
@@ -56,7 +57,8 @@ def params(**nav: float) -> tuple:
         conflict_sigma_cap=c.nav.conflict_sigma_cap, track_timeout_s=c.nav.track_timeout_s,
         corner_speed=c.nav.corner_speed, corner_lookahead=c.nav.corner_lookahead,
         corner_probe=c.nav.corner_probe, reach_speed=c.nav.reach_speed,
-        corner_risk=c.nav.corner_risk).as_tuple()
+        corner_risk=c.nav.corner_risk, anticipation=c.nav.anticipation,
+        anticipation_sigma_cap=c.nav.anticipation_sigma_cap).as_tuple()
 
 
 @dataclass
@@ -307,3 +309,48 @@ def test_crossing_passes_safely_whenever_it_is_known() -> None:
         assert t < 15.0
 
 
+
+
+# --------------------------------------------------------------------------- anticipation
+def _crossing(sigma: float = 0.05) -> Human:
+    # reaches the path (y = 4.5) at x = 6.5 after 3 s, when the robot driving on at cruise speed
+    # is there too: a conflict ~4 m ahead, beyond stopping distance
+    return Human((6.5, 1.5), v=(0.0, 1.0), sigma=sigma)
+
+
+def test_conflict_beyond_stopping_distance_is_ignored_without_anticipation() -> None:
+    assert open_scene(_crossing()).caps() == (V_MAX, CAUSE_NONE)
+
+
+def test_anticipation_slows_early_and_bounded() -> None:
+    c = 0.5
+    scene = open_scene(_crossing())
+    scene.p = params(anticipation=c)
+    cap, cause = scene.caps()
+    assert cause == CAUSE_HUMAN
+    assert (1.0 - c) * V_MAX <= cap < V_MAX  # slows, never below the bound (no freeze)
+
+
+def test_anticipation_is_more_cautious_for_vaguer_predictions() -> None:
+    # a worker crossing 1-2 m ahead of where the robot will be: a sharp prediction lets the
+    # robot pass behind it with a small slowdown, a vague one (σ grows over the horizon) asks
+    # for the floor; a worker that passes in front in time needs none at all
+    caps = {}
+    for x in (8.5, 9.5):
+        for sigma in (0.05, 0.4, 0.9):
+            scene = open_scene(Human((x, 1.5), v=(0.0, 1.0), sigma=sigma))
+            scene.p = params(anticipation=0.5)
+            caps[x, sigma] = scene.caps()[0]
+    floor = 0.5 * V_MAX
+    assert floor < caps[8.5, 0.05] < V_MAX
+    assert caps[8.5, 0.4] == caps[8.5, 0.9] == floor
+    assert caps[9.5, 0.05] == V_MAX and caps[9.5, 0.9] == floor
+
+
+def test_anticipation_needs_the_horizon_to_see_the_conflict() -> None:
+    short = open_scene(_crossing())
+    short.p = params(anticipation=0.5, horizon_s=2.0)  # the worker arrives after 3 s
+    assert short.caps() == (V_MAX, CAUSE_NONE)
+    long = open_scene(_crossing())
+    long.p = params(anticipation=0.5, horizon_s=6.0)
+    assert long.caps()[1] == CAUSE_HUMAN

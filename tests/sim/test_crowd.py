@@ -315,6 +315,40 @@ def test_yields_to_others() -> None:
     assert pos[0, 0] > 9.0  # got past the robot
 
 
+def _head_on(others_seen: np.ndarray | None, with_robot: bool = True) -> tuple[float, float]:
+    """(closest approach, final x) of a human walking head-on at a robot (test_yields_to_others)."""
+    stations = np.array([[2.0, 6.0], [12.0, 6.05]])
+    crowd = Crowd(PARAMS, WALLS, stations, GridRouter(WALLS))
+    rng = np.random.default_rng(0)
+    pos = np.array([[2.0, 6.0]])
+    vel = np.zeros((1, 2))
+    crowd.reset(pos, rng)
+    robot = np.array([[12.0, 6.0]])
+    robot_v = np.array([[-1.0, 0.0]])
+    dmin = np.inf
+    for k in range(int(10 / DT)):
+        if with_robot:
+            v = crowd.step(pos, vel, k * DT, DT, rng, robot, robot_v, 0.3, others_seen)
+        else:
+            v = crowd.step(pos, vel, k * DT, DT, rng)
+        pos = pos + v * DT
+        vel = v
+        robot = robot + robot_v * DT
+        dmin = min(dmin, float(np.linalg.norm(pos[0] - robot[0])))
+    return dmin, float(pos[0, 0])
+
+
+def test_others_seen_mask_selects_whom_humans_avoid() -> None:
+    """``others_seen`` (humans.avoid_robots = "seen"): a robot the human sees is avoided exactly
+    as without a mask; a robot it does not see is ignored exactly as if it were absent."""
+    unmasked = _head_on(None)
+    assert _head_on(np.ones((1, 1), dtype=bool)) == unmasked
+    assert unmasked[0] >= R + 0.3 - 0.05
+    ignored = _head_on(np.zeros((1, 1), dtype=bool))
+    assert ignored == _head_on(None, with_robot=False)
+    assert ignored[0] < R + 0.3  # walks straight into it (the robot must avoid)
+
+
 def test_limit_velocities_unit() -> None:
     cur = np.array([[1.0, 0.0], [0.05, 0.0], [1.0, 0.0]])
     des = np.array([[0.0, 1.0], [0.0, 0.1], [3.0, 0.0]])
