@@ -31,7 +31,7 @@ from iknap_env.simulation import Simulation
 
 REPO = Path(__file__).resolve().parents[2]
 THIS_MODULE = "tests.benchmarks.test_run"
-TINY = {"n_robots": 2, "n_humans": 2, "max_time_s": 10.0}
+TINY = {"n_robots": 2, "n_humans": 4, "max_time_s": 10.0}
 TIMING = {"optimizer_ms", "wall_s"}
 
 

@@ -42,7 +42,7 @@ def test_rollout_honours_masks_and_carries_infos() -> None:
     info = td["next", "robot", "info"]
     assert info["comm_own_masked"].sum() == 0
     assert info["comm_requested"].sum() > 0 and info["comm_delivered"].sum() > 0
-    assert (info["comm_bandwidth_budget"] == 60.0).all()
+    assert (info["comm_bandwidth_budget"] == iknap_env.EnvConfig().comm.bandwidth).all()
     # the episode metrics arrive at the last step only, the same for every agent
     assert (info["episode_sim_time"][:-1] == 0).all()
     assert info["episode_sim_time"][-1].tolist() == pytest.approx([5.0] * 3)

@@ -1,0 +1,59 @@
+"""A guard in CI: information, and *which* information is sent, must keep mattering at the
+default config (the fast cousin of ``python -m benchmarks.gate``).
+
+24 paired training seeds (never evaluation seeds), mean travel time (less fragile than the
+makespan of the slowest of 12 robots), loose thresholds (on these seeds, at the commit that
+added the guard: none − unlimited +5.2 s, random pairwise − unlimited +3.8 s, random pairwise −
+aoi +1.2 s, aoi at B/4 − at 2B +3.3 s; the gate's evaluation seeds are in README "The gate"),
+so this fails only if a change flattens the world — e.g. sharing stops paying, the budget
+stops binding, or the age-of-information selector stops beating random pairwise. It is not a
+measurement: figures come from the gate.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from benchmarks import run_episode
+from iknap_env.config import EnvConfig
+
+SEEDS = range(500, 524)
+B = EnvConfig().comm.bandwidth
+ARMS = {
+    "none": ("none", {}),
+    "unlimited": ("unlimited", {"bandwidth": math.inf}),
+    "random_pairwise": ("random_pairwise", {}),
+    "aoi": ("aoi", {}),
+    "aoi@B/4": ("aoi", {"bandwidth": B / 4}),
+    "aoi@2B": ("aoi", {"bandwidth": 2 * B}),
+}
+
+
+@pytest.fixture(scope="module")
+def travel() -> dict[str, np.ndarray]:
+    out = {}
+    for arm, (policy, overrides) in ARMS.items():
+        rows = [run_episode(overrides, policy, s) for s in SEEDS]
+        assert all(r["error"] == "" for r in rows), [r["error"] for r in rows]
+        out[arm] = np.array([r["mean_travel_time"] for r in rows])
+    return out
+
+
+def _gap(travel: dict[str, np.ndarray], a: str, b: str) -> float:
+    return float(np.mean(travel[a] - travel[b]))
+
+
+def test_sharing_pays(travel) -> None:
+    assert _gap(travel, "none", "unlimited") > 1.0
+
+
+def test_the_budget_binds_and_the_selection_matters(travel) -> None:
+    assert _gap(travel, "random_pairwise", "unlimited") > 0.5
+    assert _gap(travel, "random_pairwise", "aoi") > 0.0
+
+
+def test_bandwidth_matters_to_a_good_selector(travel) -> None:
+    assert _gap(travel, "aoi@B/4", "aoi@2B") > 0.5
