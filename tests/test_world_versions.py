@@ -1,0 +1,55 @@
+"""World versions: every published world stays reachable, bit for bit.
+
+``iknap_env.config.WORLDS["v0"]`` must rebuild the first release's world exactly. The digest
+below was computed by this file's ``_digest`` with the *code of the first release* (commit
+2c4b615, whose defaults were v0) — so a change that alters v0 episodes, even one that keeps
+the v1 defaults intact, fails here. Policies with a knapsack are left out on purpose (the
+solver became exact for real costs after v0; that is a selector change, not a world change).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import pytest
+
+from benchmarks import run_episode
+from benchmarks.studies import load_preset
+from iknap_env.config import WORLDS, EnvConfig
+
+V0_DIGEST = "c25069902bb3f52a18ab163bb929ec879a50fb3e51c4acabf6af34bf409e1d49"
+KEYS = ["makespan", "mean_travel_time", "collisions", "contacts", "slowdown_time",
+        "corner_stops", "hard_stops", "surprises", "messages_delivered", "messages_dropped",
+        "bandwidth_used", "belief_rmse"]
+
+
+def _digest(base: dict) -> str:
+    out = {}
+    for cfg in [{}, {"n_walls": 8, "latency_s": 0.5}, {"n_robots": 4, "n_humans": 6,
+                                                        "bandwidth": 5.0}]:
+        for pol in ["none", "random_pairwise", "unlimited"]:
+            r = run_episode({**base, **cfg}, pol, 1_000_007)
+            out[f"{json.dumps(cfg, sort_keys=True)} {pol}"] = repr([r[k] for k in KEYS])
+    return hashlib.sha256(json.dumps(out, sort_keys=True).encode()).hexdigest()
+
+
+def test_world_v0_reproduces_the_first_release_bit_for_bit() -> None:
+    assert _digest(dict(WORLDS["v0"])) == V0_DIGEST
+
+
+def test_every_world_is_a_valid_config_and_the_newest_is_the_defaults() -> None:
+    for overrides in WORLDS.values():
+        EnvConfig.from_dict(dict(overrides))  # raises on a bad key or value
+    assert WORLDS[max(WORLDS)] == {}
+    v0 = EnvConfig.from_dict(dict(WORLDS["v0"]))
+    assert (v0.n_robots, v0.n_humans, v0.comm.bandwidth) == (8, 12, 60.0)
+
+
+def test_presets_name_their_world(tmp_path) -> None:
+    v0 = load_preset("paper_v0")
+    assert v0.base["n_robots"] == 8 and v0.base["bandwidth"] == 60.0
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"seeds": 1, "world": "v9", "studies": {}}))
+    with pytest.raises(ValueError, match="'world' must be one of"):
+        load_preset(str(bad))
