@@ -8,6 +8,8 @@
 ``random_pairwise`` :class:`RandomPairwise` — each candidate (a, b, h) with prob. ``p``
 ``ocbc``            :class:`OCBC` — broadcasts by forward simulation + bandit (reconstructed)
 ``iknap``           :class:`IKnap` — pairwise utility + exact knapsack (the paper's method)
+``iknap_mc``        :class:`IKnapMC` — iKnap, at most one message per (receiver, worker): exact MCKP
+``greedy_ratio``    :class:`GreedyRatio` — iKnap's θ, θ/β greedy + best single item (½-approx.)
 ``unlimited``       :class:`Unlimited` — every fresh observation to everyone (budget ignored)
 ``aoi``             :class:`AoI` — age of information × path relevance, one per (receiver, worker)
 ================== ==========================================================================
@@ -34,7 +36,7 @@ from policies.base import (
     from_actions,
     to_actions,
 )
-from policies.iknap import IKnap
+from policies.iknap import GreedyRatio, IKnap, IKnapMC
 from policies.ocbc import OCBC
 from policies.scripted import NoComm, RandomBroadcast, RandomPairwise, Unlimited
 
@@ -42,7 +44,9 @@ __all__ = [
     "AoI",
     "AgentPolicy",
     "AgentPolicySelector",
+    "GreedyRatio",
     "IKnap",
+    "IKnapMC",
     "MaskedRandomAgentPolicy",
     "NoComm",
     "OCBC",
@@ -64,6 +68,8 @@ _REGISTRY: dict[str, Callable[..., Any]] = {
     "random_pairwise": RandomPairwise,
     "ocbc": OCBC,
     "iknap": IKnap,
+    "iknap_mc": IKnapMC,
+    "greedy_ratio": GreedyRatio,
     "unlimited": Unlimited,
     "aoi": AoI,
 }

@@ -22,9 +22,18 @@ of h, b != a) gets the utility
 
 With ``p1 = p2 = 1`` (default) both terms weigh equally on comparable scales: a message about a
 human b has never seen, or about one on b's path, is worth about 1; a refinement of a far-away
-track is worth little. Then ``knapsack.solve(θ, β_ab, B)`` (exact on costs rounded up to
-``units`` integer units of B; never over budget). With ``B = inf`` every candidate with θ > 0
-is selected.
+track is worth little. Then ``knapsack.solve(θ, β_ab, B)``: the exact optimum for the real
+costs (no grid; never over budget, see :mod:`policies.knapsack`). With ``B = inf`` every
+candidate with θ > 0 is selected.
+
+Beyond the paper, same θ and costs:
+
+* :class:`IKnapMC` (``iknap_mc``): at most one message per (receiver b, worker h) per cycle --
+  additive utilities otherwise pay twice for the same news when two senders see the same
+  worker. An exact multiple-choice knapsack over the groups (b, h)
+  (``knapsack.solve_mc``; Sinha & Zoltners 1979, Pisinger 1995).
+* :class:`GreedyRatio` (``greedy_ratio``): θ/β greedy with the best-single-item fix
+  (``knapsack.greedy``), the classic 1/2-approximation: what exactness buys.
 
 Speed: before the DP, candidates that cannot be in any optimal selection are removed exactly
 (:func:`prune_dominated`), so the DP runs on a few hundred items even at n = m = 50.
@@ -45,7 +54,7 @@ from policies import knapsack
 from policies.base import Uplink
 from policies.utility import observations_now, planned_motion, score_candidates, time_grid
 
-__all__ = ["IKnap", "prune_dominated"]
+__all__ = ["GreedyRatio", "IKnap", "IKnapMC", "prune_dominated"]
 
 
 @nb.njit(cache=True)
@@ -116,9 +125,9 @@ def prune_dominated(values: np.ndarray, costs: np.ndarray, budget: float) -> np.
     (ordered before j by value desc, cost asc, index) is dropped: an optimal selection holding
     j has at most k - 1 other items, so one of those i is free and swapping it in for j keeps
     the selection feasible and its value as high. Taking the optimum that is smallest in that
-    order shows one optimum avoids all dropped items at once. Rounding costs up to integer units
-    is monotone, so the argument holds for ``knapsack.solve``'s rounded problem too: the optimal
-    *value* is unchanged. Items with value <= 0 or cost > budget are dropped as well.
+    order shows one optimum avoids all dropped items at once: the optimal *value* is unchanged.
+    Items with value <= 0 or cost > budget are dropped as well. (Not valid for the
+    multiple-choice problem: the swapped-in item may share a group with a selected one.)
     """
     v = np.asarray(values, dtype=np.float64)
     c = np.asarray(costs, dtype=np.float64)
@@ -142,8 +151,8 @@ class IKnap:
     ----------
     p1, p2: weights of the normalized information (κ) and relevance (τ) terms (default 1, 1).
     kappa_ref: KL scale [nats] (default 20: about a first sighting, see module docstring).
-    units: integer cost units of the budget in the knapsack DP (default 4096: rounding loses
-        < 1 % of the value up to ~500 candidates, see ``policies.knapsack``).
+    units: deprecated and ignored (the former DP's cost grid; the knapsack is now exact for
+        real costs). Accepted so that old configurations still load.
     dt: time step [s] of the τ prediction grid (default 0.1; exact between grid points).
     receiver_speed: ``"v_max"`` (default, intended motion) or ``"current"``.
     prune: remove provably useless candidates before the DP (default True; exact in value).
@@ -157,7 +166,7 @@ class IKnap:
         p2: float = 1.0,
         *,
         kappa_ref: float = 20.0,
-        units: int = knapsack.DEFAULT_UNITS,
+        units: int | None = None,
         dt: float = 0.1,
         receiver_speed: str = "v_max",
         prune: bool = True,
@@ -174,7 +183,7 @@ class IKnap:
             raise ValueError(f"dt must be > 0, got {dt!r}")
         self.p1, self.p2 = float(p1), float(p2)
         self.kappa_ref = float(kappa_ref)
-        self.units = int(units)
+        self.units = units
         self.dt = float(dt)
         self.receiver_speed = receiver_speed
         self.prune = bool(prune)
@@ -203,6 +212,21 @@ class IKnap:
         cost = np.asarray(uplink.costs, dtype=np.float64)[a, b]
         return {"a": a, "b": b, "h": h, "kappa": kappa, "tau": tau, "theta": theta, "cost": cost}
 
+    def _solve(self, theta: np.ndarray, cost: np.ndarray, budget: float,
+               u: dict[str, np.ndarray], idx: np.ndarray) -> np.ndarray:
+        """The knapsack over candidates ``idx`` (exact 0/1)."""
+        return knapsack.solve(theta, cost, budget)
+
+    def _prune(self, theta: np.ndarray, cost: np.ndarray, budget: float) -> np.ndarray:
+        if self.prune:
+            return prune_dominated(theta, cost, budget)
+        return np.ones(theta.size, dtype=bool)
+
+    def _unlimited(self, theta: np.ndarray, u: dict[str, np.ndarray], n: int,
+                   m: int) -> np.ndarray:
+        """Selection with ``B = inf``: every candidate with θ > 0."""
+        return theta > 0
+
     def select(self, uplink: Uplink) -> np.ndarray:
         t0 = time.perf_counter()
         u = self.utilities(uplink)
@@ -212,13 +236,13 @@ class IKnap:
         chosen = np.zeros(theta.size, dtype=bool)
         n_dp = 0
         if theta.size and math.isinf(budget):
-            chosen = theta > 0
+            chosen = self._unlimited(theta, u, uplink.n, uplink.m)
         elif theta.size:
-            keep = prune_dominated(theta, cost, budget) if self.prune else np.ones_like(chosen)
+            keep = self._prune(theta, cost, budget)
             idx = np.flatnonzero(keep)
             n_dp = int(idx.size)
             if idx.size:
-                chosen[idx] = knapsack.solve(theta[idx], cost[idx], budget, units=self.units)
+                chosen[idx] = self._solve(theta[idx], cost[idx], budget, u, idx)
         out = np.zeros((uplink.n, uplink.n, uplink.m), dtype=bool)
         out[u["a"][chosen], u["b"][chosen], u["h"][chosen]] = True
         t2 = time.perf_counter()
@@ -228,8 +252,68 @@ class IKnap:
             "n_knapsack": n_dp,
             "n_selected": int(chosen.sum()),
             "value": float(theta[chosen].sum()),
-            "cost": float(cost[chosen].sum()),
+            "cost": math.fsum(cost[chosen].tolist()),
             "utility_ms": (t1 - t0) * 1e3,
             "knapsack_ms": (t2 - t1) * 1e3,
         }
         return out
+
+
+class IKnapMC(IKnap):
+    """iKnap with at most one message per (receiver b, worker h) per cycle (``iknap_mc``).
+
+    Same θ and costs as :class:`IKnap` (:meth:`IKnap.utilities`); the candidates are grouped by
+    (b, h) and ``knapsack.solve_mc(θ, β_ab, group, B)`` chooses at most one sender per group:
+    the exact optimum of the multiple-choice knapsack (Sinha & Zoltners 1979; Pisinger 1995).
+    With ``B = inf`` the most valuable sender of each group is chosen (ties: lowest sender).
+    ``prune`` is accepted for symmetry and ignored: :func:`prune_dominated`'s swap argument
+    does not hold with groups (``solve_mc`` removes dominated items within each group itself).
+    """
+
+    name = "iKnap-MC"
+
+    def _prune(self, theta: np.ndarray, cost: np.ndarray, budget: float) -> np.ndarray:
+        return np.ones(theta.size, dtype=bool)
+
+    @staticmethod
+    def groups(u: dict[str, np.ndarray], m: int) -> np.ndarray:
+        """Group id ``b * m + h`` of every candidate."""
+        return u["b"] * m + u["h"]
+
+    def _solve(self, theta: np.ndarray, cost: np.ndarray, budget: float,
+               u: dict[str, np.ndarray], idx: np.ndarray) -> np.ndarray:
+        m = int(u["h"].max()) + 1 if u["h"].size else 1
+        return knapsack.solve_mc(theta, cost, self.groups(u, m)[idx], budget)
+
+    def _unlimited(self, theta: np.ndarray, u: dict[str, np.ndarray], n: int,
+                   m: int) -> np.ndarray:
+        g = self.groups(u, m)
+        chosen = np.zeros(theta.size, dtype=bool)
+        pos = np.flatnonzero(theta > 0)
+        if pos.size:
+            # per group the largest θ, ties to the lowest sender (candidate order)
+            order = pos[np.lexsort((pos, -theta[pos], g[pos]))]
+            first = np.ones(order.size, dtype=bool)
+            first[1:] = g[order[1:]] != g[order[:-1]]
+            chosen[order[first]] = True
+        return chosen
+
+
+class GreedyRatio(IKnap):
+    """θ/β greedy with the best-single-item fix (``greedy_ratio``): the 1/2-approximation.
+
+    Same θ and costs as :class:`IKnap`. Candidates by decreasing θ/β (ties: candidate order)
+    are taken while they fit; if the single most valuable candidate that fits alone is worth
+    more than that whole selection it is sent alone instead (``knapsack.greedy``). The result
+    is at least half the optimum (e.g. Kellerer, Pferschy & Pisinger 2004, Sec. 2.5) -- the
+    baseline that shows what the exact knapsack buys.
+    """
+
+    name = "greedy-ratio"
+
+    def _prune(self, theta: np.ndarray, cost: np.ndarray, budget: float) -> np.ndarray:
+        return np.ones(theta.size, dtype=bool)
+
+    def _solve(self, theta: np.ndarray, cost: np.ndarray, budget: float,
+               u: dict[str, np.ndarray], idx: np.ndarray) -> np.ndarray:
+        return knapsack.greedy(theta, cost, budget)

@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 from policies import IKnap
 from policies.iknap import prune_dominated
-from policies.knapsack import round_costs, solve
+from policies.knapsack import solve
+from tests.policies.test_knapsack import brute_force
 from tests.policies.test_selectors import synthetic_uplink
 
 
@@ -46,19 +47,20 @@ def test_never_exceeds_budget_and_only_candidates(n: int, m: int, budget: float,
 def test_value_equals_brute_force(seed: int) -> None:
     rng = np.random.default_rng(seed)
     up = synthetic_uplink(3, 3, rng, p_fresh=0.6, budget=float(rng.uniform(3.0, 8.0)))
-    ik = IKnap(units=2**14)
+    ik = IKnap()
     u = ik.utilities(up)
     if not 2 <= u["theta"].size <= 14:
         pytest.skip("instance size outside the brute-force range")
     sel = ik.select(up)
     got = float(sum(u["theta"][i] for i in range(u["a"].size)
                     if sel[u["a"][i], u["b"][i], u["h"][i]]))
-    best = _best_subset(u["theta"], u["cost"], up.budget)
-    # rounding costs up can only lose what a budget short by one unit per item would lose
-    _, res = round_costs(u["cost"], up.budget, ik.units)
-    worst = _best_subset(u["theta"], u["cost"], up.budget - u["theta"].size * res)
-    assert worst - 1e-12 <= got <= best + 1e-12
-    assert got == pytest.approx(best, rel=1e-3)
+    # exact for the real costs: no rounding loss any more
+    assert got == pytest.approx(brute_force(u["theta"], u["cost"], up.budget), rel=1e-12)
+
+
+def test_units_is_accepted_and_ignored() -> None:
+    up = synthetic_uplink(5, 5, np.random.default_rng(1), budget=6.0)
+    np.testing.assert_array_equal(IKnap(units=64).select(up), IKnap().select(up))
 
 
 @settings(max_examples=150, deadline=None)

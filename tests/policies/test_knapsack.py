@@ -1,8 +1,9 @@
-"""Tests for policies.knapsack: exactness, feasibility, rounding loss, validation."""
+"""Tests for policies.knapsack.solve / greedy: exact optimum for real costs, feasibility, ties."""
 
 from __future__ import annotations
 
 import math
+import warnings
 from fractions import Fraction
 
 import numpy as np
@@ -11,103 +12,110 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from ortools.algorithms.python import knapsack_solver as ks
 
-from policies.knapsack import (
-    DEFAULT_UNITS,
-    fractional_upper_bound,
-    round_costs,
-    solve,
-)
+from policies import knapsack
+from policies.knapsack import fractional_upper_bound, greedy, round_costs, solve
 
 # ---------------------------------------------------------------------------
 # oracles
 # ---------------------------------------------------------------------------
 
 
-def _all_subsets(n: int) -> np.ndarray:
-    """(2**n, n) boolean matrix of every subset."""
+def exact_weights(costs: np.ndarray, budget: float) -> tuple[list[int], int]:
+    """Costs and budget as integers over their common power-of-two denominator (exact)."""
+    fr = [Fraction(float(x)) for x in costs.tolist()]
+    fb = Fraction(float(budget))
+    den = max([f.denominator for f in fr] + [fb.denominator])
+    return [int(f * den) for f in fr], int(fb * den)
+
+
+def _subsets(n: int) -> np.ndarray:
     idx = np.arange(2**n, dtype=np.int64)[:, None]
     return ((idx >> np.arange(n, dtype=np.int64)) & 1).astype(bool)
 
 
-def brute_force(values: np.ndarray, weights: np.ndarray, capacity: float) -> float:
-    """Best total value over all subsets with sum(weights) <= capacity."""
+def brute_force(values: np.ndarray, costs: np.ndarray, budget: float,
+                groups: np.ndarray | None = None) -> float:
+    """Best value over all subsets whose exact cost is <= budget (one per group if given)."""
     n = values.size
     if n == 0:
         return 0.0
-    masks = _all_subsets(n)
-    tot_v = masks @ values.astype(np.float64)
-    tot_w = masks @ weights.astype(np.float64)
-    return float(max(0.0, tot_v[tot_w <= capacity].max()))
-
-
-def brute_force_rounded(values: np.ndarray, costs: np.ndarray, budget: float, units: int) -> float:
-    """Brute force on the rounded problem, with the solver's own integer weights."""
-    if budget == 0:
-        return float(values[(values > 0) & (costs == 0)].sum())
-    weights, _ = round_costs(costs, budget, units)
-    return brute_force(values, weights, units)
-
-
-def brute_force_float(values: np.ndarray, costs: np.ndarray, budget: float) -> float:
-    """Brute force on the real problem (float cost sums; exact for our integer data)."""
-    n = values.size
-    if n == 0:
-        return 0.0
-    masks = _all_subsets(n)
+    w, cap = exact_weights(costs, budget)
+    masks = _subsets(n)
+    tot_w = masks.astype(object) @ np.array(w, dtype=object)
+    ok = np.array([x <= cap for x in tot_w], dtype=bool)
+    if groups is not None:
+        for g in np.unique(groups):
+            ok &= masks[:, groups == g].sum(axis=1) <= 1
     tot_v = masks @ values
-    ok = np.array([math.fsum(costs[m].tolist()) <= budget for m in masks])
     return float(max(0.0, tot_v[ok].max()))
-
-
-def ortools_solve(
-    values: np.ndarray,
-    weights: np.ndarray,
-    capacity: int,
-    solver_type: ks.SolverType = ks.SolverType.KNAPSACK_DYNAMIC_PROGRAMMING_SOLVER,
-) -> int:
-    solver = ks.KnapsackSolver(solver_type, "oracle")
-    solver.set_time_limit(60.0)
-    solver.init([int(x) for x in values], [[int(x) for x in weights]], [int(capacity)])
-    best = solver.solve()
-    assert solver.is_solution_optimal(), "OR-Tools did not prove optimality"
-    return int(best)
 
 
 def exact_cost_le(costs: np.ndarray, budget: float) -> bool:
     return sum((Fraction(x) for x in costs.tolist()), Fraction(0)) <= Fraction(budget)
 
 
+def ortools_bb(values: np.ndarray, weights: np.ndarray, capacity: int) -> int:
+    solver = ks.KnapsackSolver(
+        ks.SolverType.KNAPSACK_MULTIDIMENSION_BRANCH_AND_BOUND_SOLVER, "oracle")
+    solver.set_time_limit(30.0)
+    solver.init([int(x) for x in values], [[int(x) for x in weights]], [int(capacity)])
+    best = solver.solve()
+    assert solver.is_solution_optimal(), "OR-Tools did not prove optimality"
+    return int(best)
+
+
+def dp_oracle(values: np.ndarray, weights: np.ndarray, capacity: int) -> int:
+    """Textbook O(N * C) DP over integer capacities (for tied instances, where OR-Tools'
+    branch and bound can take very long)."""
+    best = np.zeros(capacity + 1, dtype=np.int64)
+    for v, w in zip(values.tolist(), weights.tolist(), strict=True):
+        if w <= capacity:
+            best[w:] = np.maximum(best[w:], best[: capacity + 1 - w] + v)
+    return int(best[-1])
+
+
+def check_solution(values: np.ndarray, costs: np.ndarray, budget: float,
+                   sel: np.ndarray) -> float:
+    assert sel.dtype == bool and sel.shape == values.shape
+    assert exact_cost_le(costs[sel], budget)
+    assert math.fsum(costs[sel].tolist()) <= budget
+    assert not np.any(sel & (values <= 0))
+    assert np.all(sel[(values > 0) & (costs == 0)])
+    return float(values[sel].sum())
+
+
 # ---------------------------------------------------------------------------
-# strategies
+# strategies: integer, float, exact-fit, heavily tied
 # ---------------------------------------------------------------------------
 
-_small_values = st.one_of(
-    st.sampled_from([0.0, 1.0, 2.0, 3.0]),  # many ties and zeros
-    st.integers(-5, 50).map(float),
-)
-_small_costs = st.one_of(
-    st.sampled_from([0.0, 1.0, 2.0, 5.0]),
-    st.integers(0, 40).map(float),
-    st.floats(0.0, 40.0, allow_nan=False, allow_infinity=False),
-)
+_int_values = st.integers(-5, 50).map(float)
+_tied_values = st.sampled_from([0.0, 1.0, 1.0, 2.0, 0.7954, 0.7954, 1.0063])
+_float_values = st.floats(-1.0, 100.0, allow_nan=False, allow_infinity=False)
+_int_costs = st.integers(0, 40).map(float)
+_tied_costs = st.sampled_from([0.0, 1.5, 1.5, 1.5, 2.3, 1.7])
+_float_costs = st.floats(0.0, 40.0, allow_nan=False, allow_infinity=False)
+_eighths = st.integers(0, 320).map(lambda k: k / 8)  # exact sums: exact fits are testable
 
 
 @st.composite
-def small_instances(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, float, int]:
-    n = draw(st.integers(0, 12))
-    values = np.array(draw(st.lists(_small_values, min_size=n, max_size=n)), dtype=np.float64)
-    costs = np.array(draw(st.lists(_small_costs, min_size=n, max_size=n)), dtype=np.float64)
-    budget = draw(
-        st.one_of(
-            st.just(0.0),
-            st.integers(0, 60).map(float),
-            st.floats(0.0, 80.0, allow_nan=False, allow_infinity=False),
-            # budget equal to a subset sum: exercises the "exactly fits" edge
-            st.just(float(costs[: n // 2].sum())),
-        )
-    )
-    units = draw(st.one_of(st.just(DEFAULT_UNITS), st.integers(1, 64)))
-    return values, costs, budget, units
+def instances(draw: st.DrawFn, max_n: int = 12) -> tuple[np.ndarray, np.ndarray, float]:
+    n = draw(st.integers(0, max_n))
+    kind = draw(st.sampled_from(["int", "float", "tied", "eighths"]))
+    vs = {"int": _int_values, "float": _float_values, "tied": _tied_values,
+          "eighths": _int_values}[kind]
+    cs = {"int": _int_costs, "float": _float_costs, "tied": _tied_costs,
+          "eighths": _eighths}[kind]
+    values = np.array(draw(st.lists(vs, min_size=n, max_size=n)), dtype=np.float64)
+    costs = np.array(draw(st.lists(cs, min_size=n, max_size=n)), dtype=np.float64)
+    subset = np.array(draw(st.lists(st.booleans(), min_size=n, max_size=n)), dtype=bool)
+    budget = draw(st.one_of(
+        st.just(0.0),
+        st.integers(0, 60).map(float),
+        st.floats(0.0, 80.0, allow_nan=False, allow_infinity=False),
+        # a subset's cost: exactly representable for integer and eighths costs
+        st.just(float(math.fsum(costs[subset].tolist()))),
+    ))
+    return values, costs, budget
 
 
 # ---------------------------------------------------------------------------
@@ -115,197 +123,183 @@ def small_instances(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, float, int
 # ---------------------------------------------------------------------------
 
 
-@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(small_instances())
-def test_matches_brute_force_on_rounded_problem(inst) -> None:
-    values, costs, budget, units = inst
-    sel, info = solve(values, costs, budget, units=units, return_info=True)
-    assert sel.dtype == bool and sel.shape == values.shape
-
-    # feasibility of the real problem, in exact arithmetic
-    assert exact_cost_le(costs[sel], budget)
-    # never selects useless items, always the free ones
-    assert not np.any(sel & (values <= 0))
-    assert np.all(sel[(values > 0) & (costs == 0)])
-
-    value = float(values[sel].sum())
+@settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(instances())
+def test_matches_brute_force(inst) -> None:
+    values, costs, budget = inst
+    sel, info = solve(values, costs, budget, return_info=True)
+    value = check_solution(values, costs, budget, sel)
     assert info["value"] == pytest.approx(value)
-    best_rounded = brute_force_rounded(values, costs, budget, units)
-    best_float = brute_force_float(values, costs, budget)
-    assert value <= best_float + 1e-9
-    if info["n_items_dp"] > 0:
-        # the DP ran: exact optimum of the rounded problem
-        assert value == best_rounded
-    else:
-        # no DP (everything fits, or nothing to choose): the real optimum
-        assert value == best_float
-        assert value >= best_rounded
-    assert info["rounding_bound"] >= best_float - value - 1e-9
+    assert info["cost"] <= budget
+    assert info["lp_bound"] >= value - 1e-9
+    assert value == pytest.approx(brute_force(values, costs, budget), rel=1e-12, abs=1e-12)
+    assert np.array_equal(solve(values, costs, budget), sel)  # deterministic
 
 
-@settings(max_examples=300, deadline=None)
-@given(
-    st.lists(st.floats(1e-300, 1e300, allow_nan=False, allow_infinity=False), max_size=20),
-    st.floats(1e-300, 1e300, allow_nan=False, allow_infinity=False),
-    st.integers(1, 100_000),
-)
-def test_rounding_is_exact_and_tight(costs: list[float], budget: float, units: int) -> None:
-    c = np.array(costs, dtype=np.float64)
-    weights, res = round_costs(c, budget, units)
-    assert Fraction(units) * Fraction(res) <= Fraction(budget)
-    assert res > 0
-    for ci, wi in zip(c.tolist(), weights.tolist(), strict=True):
-        if ci > budget:
-            assert wi > units  # never feasible
-            continue
-        assert 1 <= wi <= units
-        if wi == units:
-            continue  # may be capped: fills the capacity alone, feasible since ci <= budget
-        assert Fraction(wi) * Fraction(res) >= Fraction(ci)  # never rounds down
-        assert Fraction(wi - 1) * Fraction(res) < Fraction(ci)  # smallest such integer
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.integers(1, 200), min_size=1, max_size=12), st.data())
+def test_exact_fit_is_found(ticks: list[int], data: st.DataObject) -> None:
+    """A selection costing exactly the budget is found (costs on a 1/64 grid: exact sums)."""
+    costs = np.array(ticks, dtype=np.float64) / 64.0
+    values = costs.copy()  # value = cost: the optimum is the largest feasible cost sum
+    subset = np.array(data.draw(st.lists(st.booleans(), min_size=costs.size,
+                                         max_size=costs.size)), dtype=bool)
+    budget = float(costs[subset].sum())  # exact
+    sel = solve(values, costs, budget)
+    check_solution(values, costs, budget, sel)
+    assert float(costs[sel].sum()) == budget  # fills the budget exactly
 
 
-def test_item_costing_exactly_the_budget_is_selectable() -> None:
-    values = np.array([1.0, 5.0, 1.0])
-    costs = np.array([0.7, 0.3, 0.2])  # 0.3 + 0.2 + 0.7 > 0.3
-    sel = solve(values, costs, 0.3)
-    assert sel.tolist() == [False, True, False]
+def test_real_costs_no_grid() -> None:
+    # 0.1 + 0.2 > 0.3 in exact arithmetic on these floats: only one of the two fits with 0.3
+    values = np.array([1.0, 1.0, 1.5])
+    costs = np.array([0.1, 0.2, 0.3])
+    assert solve(values, costs, 0.3).tolist() == [False, False, True]
+    assert solve(values, costs, 0.1 + 0.2).tolist() == [True, True, False]
+    # three unit costs in a budget of 3: the old 4096-unit grid fitted only two
+    assert int(solve(np.ones(4), np.ones(4), 3.0).sum()) == 3
+    # an item costing exactly the budget
+    assert solve(np.array([1.0, 5.0, 1.0]), np.array([0.7, 0.3, 0.2]), 0.3).tolist() == [
+        False, True, False]
 
 
-def test_tie_breaking_prefers_lower_indices_and_is_deterministic() -> None:
-    values = np.ones(6)
-    costs = np.ones(6)
-    sel = solve(values, costs, 4.0)  # resolution 1/1024: costs round exactly
-    assert sel.tolist() == [True, True, True, True, False, False]
-
-    rng = np.random.default_rng(3)
-    v = rng.integers(1, 4, 300).astype(float)  # heavy ties
-    c = rng.integers(1, 4, 300).astype(float)
-    first = solve(v, c, 100.0)
-    for _ in range(3):
-        assert np.array_equal(solve(v, c, 100.0), first)
-    # permuting tied duplicates to the front moves the selection with them
-    v2 = np.array([2.0, 2.0, 2.0, 2.0])
-    c2 = np.array([5.0, 5.0, 5.0, 5.0])
-    assert solve(v2, c2, 10.0).tolist() == [True, True, False, False]
+def test_tiny_and_huge_costs_use_the_exact_fallback() -> None:
+    values = np.array([1.0, 2.0, 3.0, 0.5])
+    costs = np.array([1e-300, 40.0, 39.0, 1e-200])
+    sel, info = solve(values, costs, 40.0, return_info=True)
+    assert info["method"] == "exact_fallback"
+    assert sel.tolist() == [True, False, True, True]  # 39 + 1e-300 + 1e-200 <= 40
+    sel = solve(values, costs, 39.0)  # 39 + tiny > 39: the tiny items or item 2
+    assert check_solution(values, costs, 39.0, sel) == brute_force(values, costs, 39.0) == 3.0
 
 
-def test_round_up_can_lose_an_item_that_fits_exactly() -> None:
-    # Documented caveat: budget 3 = three unit costs, but 1 / (3 / 4096) rounds up
-    # to 1366 units and 3 * 1366 > 4096, so the rounded problem fits only two.
-    values, costs = np.ones(4), np.ones(4)
-    assert int(solve(values, costs, 3.0).sum()) == 2
-    assert int(solve(values, costs, 3.0, units=3).sum()) == 3  # grid matches costs
+def test_fallback_agrees_with_the_kernel() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        n = int(rng.integers(1, 40))
+        values = rng.integers(1, 30, n).astype(float)
+        costs = rng.integers(1, 30, n) / 4.0
+        budget = float(rng.uniform(0.1, 0.5) * costs.sum())
+        fast = solve(values, costs, budget)
+        slow = knapsack._solve_mc_exact_py(values, costs, np.arange(n), budget)
+        assert exact_cost_le(costs[slow], budget)
+        assert values[fast].sum() == values[slow].sum()
 
 
 def test_prefilter_cases() -> None:
     values = np.array([3.0, -1.0, 0.0, 2.0, 4.0])
     costs = np.array([1.0, 0.0, 0.0, 0.0, 99.0])
     sel, info = solve(values, costs, 2.0, return_info=True)
-    # free positive item taken, negative/zero-value never, too-expensive never
+    # free positive item taken, negative/zero-value never, too expensive never
     assert sel.tolist() == [True, False, False, True, False]
-    assert info["n_items_dp"] == 0  # item 0 alone fits: no DP needed
+    assert info["method"] == "all_fit"
     assert info["cost"] == 1.0
 
 
 def test_zero_budget_selects_only_free_positive_items() -> None:
     values = np.array([1.0, 2.0, 0.0, -3.0, 5.0])
     costs = np.array([0.0, 1.0, 0.0, 0.0, 1e-12])
-    sel = solve(values, costs, 0.0)
-    assert sel.tolist() == [True, False, False, False, False]
-    sel, info = solve(values, costs, 0, return_info=True)
-    assert sel.tolist() == [True, False, False, False, False]
-    assert math.isnan(info["resolution"])
+    assert solve(values, costs, 0.0).tolist() == [True, False, False, False, False]
+    assert solve(values, costs, 0).tolist() == [True, False, False, False, False]
 
 
 def test_empty_input() -> None:
     sel, info = solve(np.array([]), np.array([]), 5.0, return_info=True)
     assert sel.shape == (0,) and sel.dtype == bool
-    assert info["value"] == 0.0
+    assert info["value"] == 0.0 and info["method"] == "empty"
+
+
+def test_tie_breaking_is_deterministic_and_prefers_lower_indices() -> None:
+    assert solve(np.ones(6), np.ones(6), 4.0).tolist() == [True] * 4 + [False] * 2
+    assert solve(np.full(4, 2.0), np.full(4, 5.0), 10.0).tolist() == [True, True, False, False]
+    # ties in efficiency: the greedy order (value / cost, then index) decides
+    v = np.array([2.0, 1.0, 1.0, 2.0])
+    c = np.array([2.0, 1.0, 1.0, 2.0])
+    assert solve(v, c, 3.0).tolist() == [True, True, False, False]
+    rng = np.random.default_rng(3)
+    v = rng.integers(1, 4, 300).astype(float)
+    c = rng.integers(1, 4, 300).astype(float)
+    first = solve(v, c, 100.0)
+    for _ in range(3):
+        assert np.array_equal(solve(v, c, 100.0), first)
+    assert c[first].sum() <= 100.0
+
+
+@pytest.mark.parametrize("n", [1000, 5000])
+def test_heavily_tied_instances_are_fast_and_exact(n: int) -> None:
+    rng = np.random.default_rng(n)
+    for v_set, c_set in [([1.0], [1.5]), ([1.0, 2.0], [1.5, 3.0]), ([0.7954, 1.0063], [1.7]),
+                         ([0.7954, 1.0063, 0.2512], [1.5, 2.3, 1.9])]:
+        values = rng.choice(v_set, n)
+        costs = rng.choice(c_set, n)
+        budget = float(0.1 * costs.sum()) + 0.01
+        sel, info = solve(values, costs, budget, return_info=True)
+        check_solution(values, costs, budget, sel)
+        # cross-check with a DP on integer versions (values and costs scaled exactly)
+        vi = np.round(values * 10_000).astype(np.int64)
+        ci = np.round(costs * 10).astype(np.int64)
+        assert np.allclose(vi / 10_000, values) and np.allclose(ci / 10, costs)
+        best = dp_oracle(vi, ci, int(math.floor(budget * 10 + 1e-9)))
+        assert int(vi[sel].sum()) == best
+        assert info["n_states"] < 50 * n
 
 
 # ---------------------------------------------------------------------------
-# exactness against OR-Tools on integer instances
+# exactness against OR-Tools on random integer instances
 # ---------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(
-    ("n", "seed", "tied"),
-    [(50, 0, False), (300, 1, True), (1000, 2, False), (2000, 3, True), (2000, 4, False)],
-)
-def test_matches_ortools_dp(n: int, seed: int, tied: bool) -> None:
+@pytest.mark.parametrize(("n", "seed", "kind"), [
+    (50, 0, "uncorrelated"), (300, 1, "weak"), (1000, 2, "uncorrelated"),
+    (2000, 3, "tied"), (10_000, 4, "uncorrelated"),
+])
+def test_matches_ortools_on_integer_instances(n: int, seed: int, kind: str) -> None:
     rng = np.random.default_rng(seed)
-    costs = rng.uniform(1.0, 10.0, n)
-    if tied:
-        values = rng.integers(1, 5, n).astype(np.float64)
+    costs = rng.integers(1, 60, n)
+    if kind == "uncorrelated":
+        values = rng.integers(1, 1001, n)
+    elif kind == "weak":  # weakly correlated: value = 10 * cost +- 50
+        values = np.maximum(1, 10 * costs + rng.integers(-50, 51, n))
     else:
-        values = rng.integers(1, 100_000, n).astype(np.float64)
-    budget = float(rng.uniform(0.1, 0.3) * costs.sum())
-    units = 2048 if n > 1000 else DEFAULT_UNITS  # keep OR-Tools' DP time reasonable
-    sel, info = solve(values, costs, budget, units=units, return_info=True)
-    assert info["n_items_dp"] == n
-    weights, _ = round_costs(costs, budget, units)
-    assert int(weights[sel].sum()) <= units
-    assert exact_cost_le(costs[sel], budget)
-    assert int(values[sel].sum()) == ortools_solve(values, weights, units)
+        values = rng.integers(1, 4, n)
+    budget = int(rng.uniform(0.05, 0.3) * costs.sum())
+    sel, info = solve(values.astype(float), costs.astype(float), float(budget), return_info=True)
+    assert int(costs[sel].sum()) <= budget
+    # OR-Tools' branch and bound is slow on tied values: the textbook DP there
+    oracle = dp_oracle if kind == "tied" else ortools_bb
+    assert int(values[sel].sum()) == oracle(values, costs, budget)
+    assert info["lp_bound"] >= info["value"]
 
 
 # ---------------------------------------------------------------------------
-# rounding loss against the exact float optimum
+# greedy: the 1/2-approximation
 # ---------------------------------------------------------------------------
 
-# Costs are integers in [100, 1000] (i.e. U[1, 10] in units of 0.01) and utilities
-# integers, so the float problem is an integer problem that OR-Tools' branch and
-# bound solves exactly (fast here: untied utilities). Measured loss at
-# units = 4096 over this grid: 0.15-0.37 % at N = 200, 0.5-1.0 % at N = 500,
-# 1.0-1.9 % at N = 1,000, 2.0-3.7 % at N = 2,000; loss / (n_sel / units) was
-# 0.19-0.33 throughout (half a unit of waste per selected item on average).
-LOSS_PER_SELECTED_FRACTION = 0.5  # asserted: loss <= 0.5 * n_sel / units
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(instances())
+def test_greedy_is_a_half_approximation(inst) -> None:
+    values, costs, budget = inst
+    sel = greedy(values, costs, budget)
+    value = check_solution(values, costs, budget, sel)
+    opt = brute_force(values, costs, budget)
+    assert value >= 0.5 * opt - 1e-9
+    assert value <= opt + 1e-9
+    plain = greedy(values, costs, budget, best_single=False)
+    assert value >= float(values[plain].sum())
 
 
-@pytest.mark.parametrize("n", [200, 500, 1000, 2000])
-@pytest.mark.parametrize("frac", [0.1, 0.3])
-def test_rounding_loss_against_float_optimum(n: int, frac: float) -> None:
-    rng = np.random.default_rng(1000 * n + int(100 * frac))
-    costs_i = rng.integers(100, 1001, n)
-    values_i = np.round(rng.lognormal(size=n) * 1e4).astype(np.int64) + 1
-    budget_i = int(frac * costs_i.sum())
-    costs, values, budget = costs_i.astype(float), values_i.astype(float), float(budget_i)
-
-    bb = ks.SolverType.KNAPSACK_MULTIDIMENSION_BRANCH_AND_BOUND_SOLVER
-    float_opt = ortools_solve(values_i, costs_i, budget_i, bb)
-    sel, info = solve(values, costs, budget, return_info=True)
-    value = int(values_i[sel].sum())
-    assert int(costs_i[sel].sum()) <= budget_i
-    assert value <= float_opt
-
-    loss = 1.0 - value / float_opt
-    n_sel = int(sel.sum())
-    print(f"N={n} frac={frac}: loss={100 * loss:.3f}% n_sel/units={n_sel / DEFAULT_UNITS:.4f}")
-    assert loss <= LOSS_PER_SELECTED_FRACTION * n_sel / DEFAULT_UNITS
-    if n <= 500:
-        assert loss <= 0.01
-    # the a-posteriori bound is a valid upper bound on the loss
-    assert info["rounding_bound"] >= float_opt - value - 1e-6
-
-    # guaranteed: at least the float optimum with the budget shrunk by K units,
-    # K = most items that fit together (one unit of rounding per item at most)
-    k_max = int(np.searchsorted(np.cumsum(np.sort(costs_i)), budget_i, side="right"))
-    shrunk = math.floor(budget - k_max * info["resolution"])
-    if shrunk > 0:
-        assert value >= ortools_solve(values_i, costs_i, shrunk, bb)
+def test_greedy_best_single_item_fix() -> None:
+    values = np.array([2.0, 100.0])
+    costs = np.array([1.0, 100.0])  # ratio 2 vs 1: greedy takes item 0, then 100 no longer fits
+    assert greedy(values, costs, 100.0, best_single=False).tolist() == [True, False]
+    assert greedy(values, costs, 100.0).tolist() == [False, True]
+    assert solve(values, costs, 100.0).tolist() == [False, True]
 
 
-def test_more_units_reduce_loss() -> None:
-    rng = np.random.default_rng(7)
-    costs = rng.uniform(1.0, 10.0, 2000)
-    values = rng.lognormal(size=2000)
-    budget = 0.2 * costs.sum()
-    lp = fractional_upper_bound(values, costs, budget)
-    coarse = float(values[solve(values, costs, budget, units=1024)].sum())
-    fine = float(values[solve(values, costs, budget, units=32768)].sum())
-    assert coarse < fine <= lp
-    assert 1.0 - fine / lp < 0.005
+# ---------------------------------------------------------------------------
+# bounds, legacy helpers, validation
+# ---------------------------------------------------------------------------
 
 
 def test_fractional_upper_bound_dominates_brute_force() -> None:
@@ -315,39 +309,46 @@ def test_fractional_upper_bound_dominates_brute_force() -> None:
         values = rng.integers(-2, 10, n).astype(float)
         costs = rng.integers(0, 10, n).astype(float)
         budget = float(rng.integers(0, 30))
-        assert (
-            fractional_upper_bound(values, costs, budget)
-            >= brute_force_float(values, costs, budget) - 1e-9
-        )
+        assert fractional_upper_bound(values, costs, budget) >= brute_force(
+            values, costs, budget) - 1e-9
 
 
-# ---------------------------------------------------------------------------
-# validation
-# ---------------------------------------------------------------------------
+def test_round_costs_legacy_grid() -> None:
+    weights, res = round_costs(np.array([0.0, 1.0, 2.5, 11.0]), 10.0, 16)
+    assert Fraction(16) * Fraction(res) <= 10
+    assert weights.tolist() == [0, 2, 4, 17]
+    with pytest.raises(ValueError, match="budget must be > 0"):
+        round_costs(np.array([1.0]), 0.0, 16)
+
+
+def test_units_is_deprecated_and_ignored() -> None:
+    with pytest.warns(DeprecationWarning, match="units"):
+        sel = solve(np.ones(4), np.ones(4), 3.0, units=4096)
+    assert int(sel.sum()) == 3
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        solve(np.ones(4), np.ones(4), 3.0)  # no warning without units
 
 
 @pytest.mark.parametrize(
-    ("values", "costs", "budget", "units", "match"),
+    ("values", "costs", "budget", "kwargs", "match"),
     [
-        ([1.0, 2.0], [1.0], 1.0, 16, r"costs must have the same shape as values \(2,\)"),
-        ([[1.0]], [[1.0]], 1.0, 16, r"values must be a 1-D array"),
-        ([1.0, np.nan], [1.0, 1.0], 1.0, 16, r"values must be finite, got values\[1\] = nan"),
-        ([1.0, 1.0], [np.inf, 1.0], 1.0, 16, r"costs must be finite, got costs\[0\] = inf"),
-        ([1.0, 1.0], [1.0, -0.5], 1.0, 16, r"costs must be >= 0, got costs\[1\] = -0.5"),
-        ([1.0], [1.0], -1.0, 16, r"budget must be a finite number >= 0, got -1.0"),
-        ([1.0], [1.0], float("nan"), 16, r"budget must be a finite number >= 0, got nan"),
-        ([1.0], [1.0], float("inf"), 16, r"budget must be a finite number >= 0, got inf"),
-        ([1.0], [1.0], "lots", 16, r"budget must be a finite number >= 0, got 'lots'"),
-        ([1.0], [1.0], 1.0, 0, r"units must be an integer >= 1, got 0"),
-        ([1.0], [1.0], 1.0, 2.5, r"units must be an integer >= 1, got 2.5"),
-        ([1.0], [1.0], 1.0, True, r"units must be an integer >= 1, got True"),
+        ([1.0, 2.0], [1.0], 1.0, {}, r"costs must have the same shape as values \(2,\)"),
+        ([[1.0]], [[1.0]], 1.0, {}, r"values must be a 1-D array"),
+        ([1.0, np.nan], [1.0, 1.0], 1.0, {}, r"values must be finite, got values\[1\] = nan"),
+        ([1.0, 1.0], [np.inf, 1.0], 1.0, {}, r"costs must be finite, got costs\[0\] = inf"),
+        ([1.0, 1.0], [1.0, -0.5], 1.0, {}, r"costs must be >= 0, got costs\[1\] = -0.5"),
+        ([1.0], [1.0], -1.0, {}, r"budget must be a finite number >= 0, got -1.0"),
+        ([1.0], [1.0], float("nan"), {}, r"budget must be a finite number >= 0, got nan"),
+        ([1.0], [1.0], float("inf"), {}, r"budget must be a finite number >= 0, got inf"),
+        ([1.0], [1.0], "lots", {}, r"budget must be a finite number >= 0, got 'lots'"),
+        ([1.0], [1.0], 1.0, {"units": 0}, r"units must be an integer >= 1, got 0"),
+        ([1.0], [1.0], 1.0, {"units": 2.5}, r"units must be an integer >= 1, got 2.5"),
     ],
 )
-def test_validation_errors(values, costs, budget, units, match: str) -> None:
+def test_validation_errors(values, costs, budget, kwargs, match: str) -> None:
     with pytest.raises(ValueError, match=match):
-        solve(np.array(values), np.array(costs), budget, units=units)
-
-
-def test_round_costs_rejects_zero_budget() -> None:
-    with pytest.raises(ValueError, match="budget must be > 0"):
-        round_costs(np.array([1.0]), 0.0, 16)
+        solve(np.array(values), np.array(costs), budget, **kwargs)
+    if not kwargs:
+        with pytest.raises(ValueError, match=match):
+            greedy(np.array(values), np.array(costs), budget)
