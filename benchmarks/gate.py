@@ -40,6 +40,7 @@ import argparse
 import json
 import math
 import os
+import shlex
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -55,8 +56,8 @@ from iknap_env.config import WORLDS, EnvConfig
 
 __all__ = ["main", "plan_arms", "checks"]
 
-METRICS = ["makespan", "mean_travel_time", "collisions", "slowdown_time", "corner_stops",
-           "hard_stops", "surprises"]
+METRICS = ["makespan", "mean_travel_time", "collisions", "contacts", "slowdown_time",
+           "corner_stops", "hard_stops", "surprises", "belief_rmse", "messages_delivered"]
 TABLE_METRICS = ["makespan", "mean_travel_time", "collisions", "corner_stops", "hard_stops",
                  "slowdown_time"]
 
@@ -314,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
             ex.shutdown()
         log.close()
     lines += ["", f"wall time {time.perf_counter() - t0:.0f} s "
-              f"(command: python -m benchmarks.gate {' '.join(argv or sys.argv[1:])})".rstrip()]
+              f"(command: python -m benchmarks.gate {shlex.join(argv or sys.argv[1:])})".rstrip()]
     text = "\n".join(lines)
     print(text)
     if args.markdown:

@@ -34,6 +34,7 @@ __all__ = [
     "SUMMARY_METRICS",
     "t_quantile",
     "describe",
+    "sweep_endpoints",
     "read_episodes",
     "summarize",
     "write_summary",
@@ -56,6 +57,7 @@ PAIRED_METRICS: tuple[str, ...] = ("makespan", "mean_travel_time", "collisions",
 #: Display name and colour per policy (the paper's figure colours); others get defaults.
 POLICY_STYLE: dict[str, tuple[str, str, str]] = {
     "iknap": ("iKnap", "tab:blue", "-"),
+    "aoi": ("AoI (age of information)", "tab:cyan", "-"),
     "ocbc": ("OCBC (reconstructed)", "tab:green", "-"),
     "random_pairwise": ("Random pairwise", "tab:red", "-"),
     "random_broadcast": ("Random broadcast", "tab:orange", "-"),
@@ -278,6 +280,37 @@ def paired_differences(rows: Sequence[Mapping[str, str]]) -> list[Paired]:
     return out
 
 
+def sweep_endpoints(rows: Sequence[Mapping[str, str]],
+                    metrics: Sequence[str] = ("makespan", "collisions")
+                    ) -> list[tuple[str, str, str, str, str, dict[str, Stats]]]:
+    """Does each sweep act? Per (study, swept parameter, policy): the paired difference last −
+    first point of the sweep over the seeds where both finished, per metric ->
+    ``(study, param, policy, first value, last value, {metric: Stats})``. The runtime study is
+    left out (its episodes are cut short on purpose)."""
+    by: dict[tuple[str, str, str], dict[float, dict[str, Mapping[str, str]]]] = defaultdict(
+        lambda: defaultdict(dict))
+    values: dict[tuple[str, str, float], str] = {}
+    for r in rows:
+        if r["study"] == "runtime" or r.get("error"):
+            continue
+        x = _float(r["x"])
+        by[(r["study"], r["param"], r["policy"])][x][r["seed"]] = r
+        values[(r["study"], r["param"], x)] = r["value"]
+    out = []
+    for (study, param, pol), points in by.items():
+        if len(points) < 2:
+            continue
+        lo, hi = min(points), max(points)
+        common = sorted(set(points[lo]) & set(points[hi]), key=int)
+        stats = {m: describe([_float(points[hi][sd].get(m)) - _float(points[lo][sd].get(m))
+                              for sd in common]) for m in metrics}
+        out.append((study, param, pol, values[(study, param, lo)], values[(study, param, hi)],
+                    stats))
+    order = {s: i for i, s in enumerate(dict.fromkeys(r["study"] for r in rows))}
+    out.sort(key=lambda t: (order[t[0]], t[1], _policy_rank(t[2])))
+    return out
+
+
 def write_paired(pairs: Sequence[Paired], path: Path) -> None:
     with path.open("w", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
@@ -466,6 +499,24 @@ def write_report(out: Path) -> list[Path]:
            "interval excludes 0 (negative = lower than iKnap's: faster, fewer collisions); "
            "with this many cells, about one in twenty is bold by chance alone.",
            ""]
+    ends = sweep_endpoints(rows)
+    if ends:
+        md += ["## Does each sweep act?", "",
+               "Paired by seed, last − first point of each sweep (mean ± 95% CI; **bold** "
+               "where the interval excludes 0): a sweep acts on a policy when its end points "
+               "are apart.", ""]
+        lines = []
+        for _study, param, pol, lo, hi, st in ends:
+            cells = []
+            for met, digits in (("makespan", 1), ("collisions", 2)):
+                d = st[met]
+                txt = (f"{d.mean:+.{digits}f} ± {d.ci95:.{digits}f}" if math.isfinite(d.ci95)
+                       else "–")
+                apart = math.isfinite(d.ci95) and abs(d.mean) > d.ci95
+                cells.append(f"**{txt}**" if apart else txt)
+            lines.append([param, f"{lo} → {hi}", _style(pol)[0], *cells, str(st["makespan"].n)])
+        md += _table(["sweep", "first → last", "policy", "Δ makespan (s)", "Δ collisions",
+                      "seeds"], lines) + [""]
     for study in studies:
         sg = [g for g in groups if g.study == study]
         md += [f"## {study}", "", f"![{study}]({study}.png)", ""]

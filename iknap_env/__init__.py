@@ -22,7 +22,7 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from iknap_env.comm.uplink import Uplink, to_other_robots
-from iknap_env.config import EnvConfig
+from iknap_env.config import WORLDS, EnvConfig
 from iknap_env.env import WarehouseEnv, action_to_requests, requests_to_actions
 from iknap_env.observations import observation_layout, state_layout
 from iknap_env.perception.belief import (
@@ -34,6 +34,7 @@ from iknap_env.perception.belief import (
 )
 
 __all__ = [
+    "WORLDS",
     "__version__",
     "parallel_env",
     "env",

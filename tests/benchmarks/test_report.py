@@ -106,3 +106,19 @@ def test_runtime_figure_has_no_makespan_caption(tmp_path: Path, monkeypatch) -> 
     by_study = {c.split(":", 1)[0]: c for c in captions}
     assert "makespan" not in by_study["runtime"] and "select()" in by_study["runtime"]
     assert "makespan" in by_study["capability"]
+
+
+def test_sweep_endpoints_pair_the_last_and_first_points_by_seed() -> None:
+    from benchmarks.report import sweep_endpoints
+
+    rows = []
+    for seed, (lo, hi) in enumerate([(10.0, 13.0), (20.0, 22.0), (30.0, 34.0)]):
+        for x, v in ((0.0, lo), (1.0, (lo + hi) / 2), (2.0, hi)):
+            rows.append({"study": "robustness", "param": "bandwidth", "point": f"b={x}",
+                         "value": str(x), "x": str(x), "policy": "aoi", "seed": str(seed),
+                         "makespan": str(v), "collisions": "1", "error": ""})
+    rows.append({**rows[0], "seed": "9", "x": "2.0", "value": "2.0"})  # no first-point pair
+    ((study, param, pol, first, last, st),) = sweep_endpoints(rows)
+    assert (study, param, pol, first, last) == ("robustness", "bandwidth", "aoi", "0.0", "2.0")
+    assert st["makespan"].n == 3 and st["makespan"].mean == 3.0
+    assert st["collisions"].mean == 0.0
