@@ -163,3 +163,13 @@ def test_torchrl_training_commands_run(tmp_path: Path, monkeypatch) -> None:
         rows = list(csv.DictReader(f))
     assert {r["error"] for r in rows} == {""}
     assert len({r["policy"] for r in rows}) == 4
+
+
+def test_generated_result_blocks_match_the_files_the_scripts_wrote() -> None:
+    """README tables between ``<!-- BEGIN generated: FILE -->`` markers are the scripts' own
+    output (``python -m benchmarks.readme`` copies them in); nothing there is typed by hand."""
+    from benchmarks import readme
+
+    text = README.read_text()
+    assert text.count("<!-- BEGIN generated:") >= 2
+    assert readme.render(text, README.parent) == text, "run: python -m benchmarks.readme"
