@@ -25,7 +25,7 @@ from pathlib import Path
 __all__ = ["render", "main"]
 
 ROOT = Path(__file__).resolve().parent.parent
-BLOCK = re.compile(r"(<!-- BEGIN generated: (?P<src>[^ ]+) -->\n)(?P<body>.*?)"
+BLOCK = re.compile(r"(<!-- BEGIN generated: (?P<src>[^\n]+?) -->\n)(?P<body>.*?)"
                    r"(<!-- END generated: (?P=src) -->)", re.S)
 
 

@@ -173,3 +173,18 @@ def test_generated_result_blocks_match_the_files_the_scripts_wrote() -> None:
     text = README.read_text()
     assert text.count("<!-- BEGIN generated:") >= 2
     assert readme.render(text, README.parent) == text, "run: python -m benchmarks.readme"
+
+
+def test_generated_blocks_take_a_file_or_one_section_of_it(tmp_path: Path) -> None:
+    from benchmarks import readme
+
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "r.md").write_text("# t\n\n## A b\n\nx | y\n\n### sub\n\nz\n\n## C\n\nw\n")
+    text = ("<!-- BEGIN generated: docs/r.md#A b -->\nstale\n<!-- END generated: docs/r.md#A b -->"
+            "\n<!-- BEGIN generated: docs/r.md -->\n<!-- END generated: docs/r.md -->\n")
+    out = readme.render(text, tmp_path)
+    assert "x | y\n\n### sub\n\nz\n<!-- END generated: docs/r.md#A b -->" in out
+    assert "stale" not in out and "## C\n\nw\n<!-- END generated: docs/r.md -->" in out
+    with pytest.raises(ValueError, match="does not exist"):
+        readme.render("<!-- BEGIN generated: docs/no.md -->\n<!-- END generated: docs/no.md -->",
+                      tmp_path)
