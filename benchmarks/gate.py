@@ -3,7 +3,7 @@
 Paired episodes (same seed = same warehouse, starts, goals, crowd and sensor noise) at the
 default config (or ``--world v0`` / ``--set``), on evaluation seeds. Three parts:
 
-1. **Selection** (the world-v2 acceptance, issue 9): arms
+1. **Selection** (does *which* message is sent matter? — the acceptance of world v1): arms
 
    * ``none``             — no communication (each robot knows what it sees);
    * ``unlimited``        — every fresh observation to every robot, B = ∞ (the ceiling);
@@ -17,8 +17,8 @@ default config (or ``--world v0`` / ``--set``), on evaluation seeds. Three parts
    budget binds (random pairwise − unlimited > 0), the selection matters (random pairwise −
    BEST > 0), bandwidth matters to BEST (BEST at B/4 − at 2B > 0), and where iKnap stands.
 2. **Sweeps under no communication** (``noise_alpha`` and ``n_walls``, ``--sweep-seeds``
-   paired seeds each, default 100): a step of either moves mean makespan by ~0.5-3 s while
-   makespan varies by ~7 s between seeds, so few seeds cannot order the levels.
+   paired seeds each, default 100): a step of either moves mean makespan by a few seconds
+   while makespan varies by 7-15 s between seeds, so few seeds cannot order the levels.
 3. Optional ``--oracle`` arm: every robot believes the true human states (the bound).
 
 Timeouts: makespan is NaN on a timeout (``timeout`` counted per arm); paired differences use

@@ -473,8 +473,9 @@ def build_parser() -> argparse.ArgumentParser:
         available_presets()) + "} or FILE.json",
                         help="sweep values, seeds and policies (default: quick)")
     parser.add_argument("--policies", nargs="+", metavar="POLICY",
-                        help="replace the preset's policies: registry names (iknap, ocbc, "
-                             "random_pairwise, random_broadcast, none, unlimited), "
+                        help="replace the preset's policies: registry names (iknap, aoi, "
+                             "iknap_mc, greedy_ratio, ocbc, random_pairwise, random_broadcast, "
+                             "none, unlimited), "
                              "NAME:key=value,... (random_pairwise:p=0.3) or ppo:PATH / "
                              "ppo_knapsack:PATH")
     parser.add_argument("--seeds", metavar="A:B",
