@@ -169,6 +169,8 @@ def _bitlen(x: int) -> int:
 @nb.njit(cache=True, inline="always")
 def _mant_exp(x: float) -> tuple[int, int]:
     """``x = M * 2**e`` with odd integer ``M < 2**53`` (``x > 0`` finite)."""
+    if x == 0.0:
+        return 0, 0
     m, e = math.frexp(x)
     mi = np.int64(math.ldexp(m, 53))
     e -= 53
@@ -360,9 +362,10 @@ def _core(
         if inc_to[i] == base[g]:
             down[g] = inc_slope[i]
     key = np.empty(n_groups)
+    gs = max(gstar, 5e-324)  # g* can underflow to 0 with subnormal values
     for g in range(n_groups):
-        ku = up[g] / gstar
-        kd = gstar / down[g]
+        ku = up[g] / gs
+        kd = gs / down[g]
         key[g] = -max(ku, kd)
     key[alt_group[inc_from[order[brk]]]] = -np.inf  # the break group first
     corder = np.argsort(key, kind="mergesort")
@@ -750,11 +753,14 @@ def _solve_mc_kernel(values: np.ndarray, costs: np.ndarray, groups: np.ndarray,
         if costs[cand[i]] > 0.0:
             pos[k] = cand[i]
             k += 1
-    hi_p, lo_p, c_hi, c_lo, ok = _scale(costs, pos, budget)
-    if not ok:
-        return mask, _OVERFLOW, 0, stats
-    if n_pos == 0:
-        c_hi, c_lo = 0, 0
+    c_hi = 0
+    c_lo = 0
+    hi_p = np.zeros(0, dtype=np.int64)
+    lo_p = np.zeros(0, dtype=np.int64)
+    if n_pos > 0:  # then budget > 0
+        hi_p, lo_p, c_hi, c_lo, ok = _scale(costs, pos, budget)
+        if not ok:
+            return mask, _OVERFLOW, 0, stats
     w_hi = np.zeros(n, dtype=np.int64)
     w_lo = np.zeros(n, dtype=np.int64)
     for k in range(n_pos):
