@@ -1,30 +1,34 @@
-"""Benchmark policies.knapsack.solve against OR-Tools' knapsack DP solver.
+"""Benchmark the exact knapsacks against OR-Tools' branch and bound, and iKnap's select().
 
 Run with ``python -m benchmarks.bench_knapsack`` (or ``python benchmarks/bench_knapsack.py``).
 
-For each N: costs ~ U[1, 10] on a 0.001 grid, utilities ~ lognormal, budget =
-20 % of the total cost. Columns:
+1. **Random integer instances**, N = 100, 1,000, 10,000: costs ~ U{1..59}, budget 10 % of the
+   total cost; values uncorrelated (U{1..1000}) and tied (U{1..3}, costs U{1..3}); and
+   "tied reals" at N = 1,000 (three real θ levels, three real β levels: OR-Tools' branch and
+   bound typically runs into its time limit there).
+2. **Instances recorded from real iKnap episodes** at 10 robots + 10 workers and 50 + 50:
+   every cycle of an episode run by iKnap, θ and β_ab from ``IKnap().utilities(uplink)``
+   (all candidates, no pruning), at the default budget (B = 60) and with
+   ``comm.beta_dist = 0`` (integer costs: every β is 1 or 1 + occlusion, heavily tied).
+   For OR-Tools the costs are scaled to integers exactly where they are integers, else on a
+   1e-6 grid, and θ to integers on a 1e-9 grid (so its optimum is of a slightly different
+   problem there: only its time is comparable; ours is exact for the real costs).
 
-* ``solve_ms``: median wall time of :func:`solve` at the default units (after
-  numba warm-up);
-* ``ortools_ms``: median time of OR-Tools' KNAPSACK_DYNAMIC_PROGRAMMING_SOLVER
-  on the *same rounded* integer instance (``init`` + ``solve``); skipped where
-  its estimated time exceeds 10 s;
-* ``ratio``: ortools_ms / solve_ms;
-* ``loss_%``: utility lost by rounding, against the exact optimum of the float
-  problem (OR-Tools branch and bound on the 0.001-grid integer costs, 10 s
-  limit; ``n/a`` where it does not prove optimality);
-* ``lp_bound_%``: ``info["rounding_bound"]`` relative to the value, an upper
-  bound on the loss that needs no oracle.
+For each family: ``ours_ms`` (median ``knapsack.solve`` call, validation included),
+``ortools_ms`` (median ``init`` + ``solve`` of KNAPSACK_MULTIDIMENSION_BRANCH_AND_BOUND_SOLVER,
+list conversion excluded) with a time limit of ``--ortools-limit`` s per call, the ratio
+``ours / ortools`` (median over instances; goal <= 1) and how often OR-Tools hit its limit.
+Then iKnap's and iknap_mc's ``select()`` median ms (utilities included) at 10 + 10 and 50 + 50
+(goals <= 1 ms and <= 50 ms for iKnap).
 """
 
 from __future__ import annotations
 
+import argparse
 import statistics
 import sys
 import time
 from collections.abc import Callable
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -33,112 +37,171 @@ from ortools.algorithms.python import knapsack_solver as ks
 if __package__ in (None, ""):  # run as a plain script
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from policies.knapsack import DEFAULT_UNITS, round_costs, solve  # noqa: E402
+from iknap_env.config import EnvConfig  # noqa: E402
+from iknap_env.simulation import Simulation  # noqa: E402
+from policies import IKnap, IKnapMC  # noqa: E402
+from policies.knapsack import solve, solve_mc  # noqa: E402
 
-SIZES = (100, 900, 5_000, 20_000, 100_000)
-BUDGET_FRACTION = 0.2
-ORTOOLS_LIMIT_S = 10.0
-VALUE_SCALE = 1e6  # utilities are scaled to integers for OR-Tools
-COST_GRID = 1000  # costs are multiples of 1 / COST_GRID
+__all__ = ["main", "record_episode", "random_instances"]
+
+Instance = tuple[np.ndarray, np.ndarray, float]
 
 
-def median_time(fn: Callable[[], object], repeats: int) -> float:
+def _median_ms(fn: Callable[[], object], repeats: int) -> float:
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append((time.perf_counter() - t0) * 1e3)
     return statistics.median(times)
 
 
-def make_instance(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    rng = np.random.default_rng(seed)
-    cost_ticks = rng.integers(COST_GRID, 10 * COST_GRID + 1, n)
-    costs = cost_ticks / COST_GRID
-    values = rng.lognormal(0.0, 1.0, n)
-    budget = BUDGET_FRACTION * float(costs.sum())
-    return values, costs, cost_ticks, budget
+def random_instances(n: int, kind: str, count: int, seed: int = 0) -> list[Instance]:
+    out = []
+    for k in range(count):
+        rng = np.random.default_rng([seed, n, k])
+        if kind == "tied":
+            costs = rng.integers(1, 4, n)
+            values = rng.integers(1, 4, n)
+        elif kind == "tied reals":  # three θ levels, three β levels (as in fresh episodes)
+            values = rng.choice([0.7954, 1.0063, 0.2512], n)
+            costs = rng.choice([1.5, 2.3, 1.9], n)
+            out.append((values, costs, float(0.1 * costs.sum()) + 0.01))
+            continue
+        else:
+            costs = rng.integers(1, 60, n)
+            values = rng.integers(1, 1001, n)
+        out.append((values.astype(float), costs.astype(float), float(int(0.1 * costs.sum()))))
+    return out
 
 
-def ortools_run(
-    solver_type: ks.SolverType,
-    values: list[int],
-    weights: list[int],
-    capacity: int,
-    time_limit: float | None = None,
-) -> tuple[int, bool]:
-    solver = ks.KnapsackSolver(solver_type, "bench")
-    if time_limit is not None:
-        solver.set_time_limit(time_limit)
-    solver.init(values, [weights], [capacity])
-    best = solver.solve()
-    return int(best), bool(solver.is_solution_optimal())
+def _config(n: int, beta_dist: float | None) -> EnvConfig:
+    cfg = EnvConfig().replace(n_robots=n, n_humans=n, max_time_s=60.0)
+    if n > 20:  # room for 50 robots and 50 workers (as benchmarks.bench_selectors)
+        cfg = cfg.replace(**{"world.width": 60.0, "world.height": 40.0,
+                             "humans.n_stations": 60})
+    if beta_dist is not None:
+        cfg = cfg.replace(**{"comm.beta_dist": beta_dist})
+    return cfg
 
 
-def main() -> None:
+def record_episode(n: int, cycles: int, beta_dist: float | None = None, seed: int = 0,
+                   ) -> tuple[list[Instance], list]:
+    """(θ, β, B) of every cycle of an iKnap episode, and the uplinks."""
+    sim = Simulation(_config(n, beta_dist))
+    sim.reset(np.random.default_rng(seed))
+    ik = IKnap()
+    inst, ups = [], []
+    for _ in range(cycles):
+        if sim.done:
+            break
+        up = sim.uplink
+        u = ik.utilities(up)
+        inst.append((u["theta"].copy(), u["cost"].copy(), float(up.budget)))
+        ups.append(up)
+        sim.cycle(ik.select(up))
+    return inst, ups
+
+
+def _to_int(x: np.ndarray, grid: float) -> list[int]:
+    if np.all(x == np.round(x)):
+        return [int(v) for v in x]
+    return [int(round(v / grid)) for v in x]
+
+
+def _ortools(values: list[int], weights: list[int], cap: int, limit: float,
+             ) -> tuple[float, bool]:
+    solver = ks.KnapsackSolver(ks.SolverType.KNAPSACK_MULTIDIMENSION_BRANCH_AND_BOUND_SOLVER,
+                               "bench")
+    solver.set_time_limit(limit)
+    t0 = time.perf_counter()
+    solver.init(values, [weights], [cap])
+    solver.solve()
+    return (time.perf_counter() - t0) * 1e3, bool(solver.is_solution_optimal())
+
+
+def compare(name: str, instances: list[Instance], limit: float, repeats: int) -> None:
+    ratios, ours_all, or_all, limited, mism = [], [], [], 0, 0
+    for values, costs, budget in instances:
+        keep = (values > 0) & (costs <= budget)
+        t_ours = _median_ms(lambda v=values, c=costs, b=budget: solve(v, c, b), repeats)
+        sel = solve(values, costs, budget)
+        vi = _to_int(values[keep], 1e-9)
+        ci = _to_int(costs[keep], 1e-6)
+        integer = np.all(costs == np.round(costs)) and np.all(values == np.round(values))
+        cap = int(budget) if np.all(costs == np.round(costs)) else int(budget / 1e-6)
+        runs = [_ortools(vi, ci, cap, limit)]
+        if runs[0][1] and runs[0][0] < 200.0:  # repeat only the quick ones
+            runs += [_ortools(vi, ci, cap, limit) for _ in range(max(0, min(repeats, 3) - 1))]
+        t_or = statistics.median(r[0] for r in runs)
+        if not all(r[1] for r in runs):
+            limited += 1
+        elif integer:
+            solver = ks.KnapsackSolver(
+                ks.SolverType.KNAPSACK_MULTIDIMENSION_BRANCH_AND_BOUND_SOLVER, "check")
+            solver.init(vi, [ci], [cap])
+            if int(solver.solve()) != int(values[sel].sum()):
+                mism += 1
+        ours_all.append(t_ours)
+        or_all.append(t_or)
+        ratios.append(t_ours / max(t_or, 1e-6))
+    n_med = int(statistics.median(int(((v > 0) & (c <= b)).sum()) for v, c, b in instances))
+    lim = f"{limited}/{len(instances)}"
+    print(f"{name:<28} {n_med:>6} {statistics.median(ours_all):>9.3f} "
+          f"{statistics.median(or_all):>11.3f} {statistics.median(ratios):>8.3f} "
+          f"{max(ratios):>8.3f} {lim:>8} {mism:>5}")
+    sys.stdout.flush()
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--count", type=int, default=5, help="random instances per size")
+    parser.add_argument("--cycles", type=int, default=30, help="recorded cycles per episode")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--ortools-limit", type=float, default=2.0,
+                        help="OR-Tools time limit per call [s]")
+    args = parser.parse_args(argv)
+
     # numba warm-up (compilation or cache load) outside the timings
-    w_values, w_costs, _, w_budget = make_instance(50, 0)
-    solve(w_values, w_costs, w_budget)
+    solve(np.array([1.0, 2.0, 3.0]), np.array([1.0, 2.0, 3.0]), 3.5)
+    solve_mc(np.array([1.0, 2.0]), np.array([1.0, 2.0]), np.array([0, 0]), 1.5)
 
-    dp = ks.SolverType.KNAPSACK_DYNAMIC_PROGRAMMING_SOLVER
-    bb = ks.SolverType.KNAPSACK_MULTIDIMENSION_BRANCH_AND_BOUND_SOLVER
-    ortools_cells_per_s: float | None = None
-    notes: list[str] = []
+    head = (f"{'instances':<28} {'N':>6} {'ours_ms':>9} {'ortools_ms':>11} {'ratio':>8} "
+            f"{'max':>8} {'limit':>8} {'diff':>5}")
+    print("knapsack.solve vs OR-Tools branch and bound (medians; ratio = ours / OR-Tools,")
+    print(f"goal <= 1; 'limit': calls where OR-Tools hit its {args.ortools_limit:g} s limit; "
+          "'diff': optimum differs)")
+    print(head)
+    print("-" * len(head))
+    for n in (100, 1_000, 10_000):
+        for kind in ("uncorrelated", "tied"):
+            count = args.count if n < 10_000 else max(2, args.count // 2)
+            compare(f"random {kind} N={n}", random_instances(n, kind, count), args.ortools_limit,
+                    args.repeats if n < 10_000 else 3)
+    compare("random tied reals N=1000", random_instances(1_000, "tied reals", 2),
+            args.ortools_limit, args.repeats)
+    recorded = {}
+    for n in (10, 50):
+        for beta_dist, label in ((None, "default costs"), (0.0, "beta_dist=0")):
+            inst, ups = record_episode(n, args.cycles, beta_dist)
+            recorded[(n, label)] = ups
+            compare(f"iKnap {n}+{n} {label}", inst, args.ortools_limit, args.repeats)
 
-    header = (
-        f"{'N':>8} {'solve_ms':>10} {'ortools_ms':>11} {'ratio':>7} "
-        f"{'loss_%':>8} {'lp_bound_%':>11}"
-    )
-    print(f"units={DEFAULT_UNITS}, budget={BUDGET_FRACTION:.0%} of total cost")
-    print(header)
-    print("-" * len(header))
-    for n in SIZES:
-        values, costs, cost_ticks, budget = make_instance(n, seed=n)
-        repeats = 7 if n <= 5_000 else 3
-        t_solve = median_time(partial(solve, values, costs, budget), repeats)
-        sel, info = solve(values, costs, budget, return_info=True)
-        value = info["value"]
-
-        # OR-Tools DP on the same rounded instance
-        weights, _ = round_costs(costs, budget, DEFAULT_UNITS)
-        int_values = np.round(values * VALUE_SCALE).astype(np.int64).tolist()
-        int_weights = weights.tolist()
-        cells = n * DEFAULT_UNITS
-        est = None if ortools_cells_per_s is None else cells / ortools_cells_per_s
-        if est is not None and est > ORTOOLS_LIMIT_S:
-            t_ortools = None
-            notes.append(f"N={n}: OR-Tools DP skipped (estimated {est:.0f} s > 10 s)")
-        else:
-            run_dp = partial(ortools_run, dp, int_values, int_weights, DEFAULT_UNITS)
-            t0 = time.perf_counter()
-            or_value, _ = run_dp()
-            first = time.perf_counter() - t0
-            ortools_cells_per_s = cells / first
-            # a few repeats where cheap; the single run otherwise
-            t_ortools = median_time(run_dp, 3) if first < 1.0 else first
-            ours = int(np.asarray(int_values)[sel].sum())
-            if ours != or_value:
-                notes.append(f"N={n}: MISMATCH solve={ours} ortools_dp={or_value}")
-
-        # rounding loss against the exact float optimum (integer cost grid)
-        budget_ticks = int(np.floor(budget * COST_GRID))
-        bb_value, optimal = ortools_run(
-            bb, int_values, cost_ticks.tolist(), budget_ticks, time_limit=ORTOOLS_LIMIT_S
-        )
-        if optimal:
-            ours = int(np.asarray(int_values)[sel].sum())
-            loss = f"{100.0 * (1.0 - ours / bb_value):8.3f}"
-        else:
-            loss = f"{'n/a':>8}"
-            notes.append(f"N={n}: branch and bound did not prove optimality in 10 s")
-
-        lp_bound = 100.0 * info["rounding_bound"] / value
-        or_ms = f"{1e3 * t_ortools:11.1f}" if t_ortools is not None else f"{'skipped':>11}"
-        ratio = f"{t_ortools / t_solve:7.1f}" if t_ortools is not None else f"{'-':>7}"
-        print(f"{n:>8} {1e3 * t_solve:10.2f} {or_ms} {ratio} {loss} {lp_bound:11.3f}")
-        sys.stdout.flush()
-    for note in notes:
-        print(note)
+    print("\nselect() median ms, utilities included (goals for iKnap: <= 1 ms at 10 + 10, "
+          "<= 50 ms at 50 + 50)")
+    print(f"{'episode':<28} {'iknap':>8} {'iknap_mc':>9} {'mc/iknap value':>15}")
+    for (n, label), ups in recorded.items():
+        ik, mc = IKnap(), IKnapMC()
+        ik.select(ups[0])
+        mc.select(ups[0])
+        t_ik, t_mc, ratio = [], [], []
+        for up in ups:
+            t_ik.append(_median_ms(lambda up=up, ik=ik: ik.select(up), 3))
+            t_mc.append(_median_ms(lambda up=up, mc=mc: mc.select(up), 3))
+            if ik.last_info["value"] > 0:
+                ratio.append(mc.last_info["value"] / ik.last_info["value"])
+        print(f"{f'{n}+{n} {label}':<28} {statistics.median(t_ik):>8.3f} "
+              f"{statistics.median(t_mc):>9.3f} {statistics.median(ratio):>15.3f}")
 
 
 if __name__ == "__main__":
