@@ -911,6 +911,8 @@ def _solve_mc_exact_py(values: np.ndarray, costs: np.ndarray, groups: np.ndarray
                 pareto.append(i)
                 lastv = float(values[i])
         alts.append(pareto)
+    # groups with a free choice first: they are never fathomed before they are taken
+    alts.sort(key=lambda a: w[a[0]] != 0)
     rest = [0.0] * (len(alts) + 1)
     for k in range(len(alts) - 1, -1, -1):
         rest[k] = rest[k + 1] + max(float(values[i]) for i in alts[k])
@@ -918,7 +920,9 @@ def _solve_mc_exact_py(values: np.ndarray, costs: np.ndarray, groups: np.ndarray
     states: list[tuple[int, float, tuple]] = [(0, 0.0, ())]
     z, z_sel = 0.0, ()
     for k, group_alts in enumerate(alts):
-        cand = list(states)
+        # a free item of positive value replaces "nothing" (as in the kernel; no reliance on
+        # float sums, which can absorb a tiny value)
+        cand = [] if w[group_alts[0]] == 0 else list(states)
         for wt, p, sel in states:
             for i in group_alts:
                 nw = wt + w[i]
