@@ -54,7 +54,7 @@ __all__ = [
     "cv_predict",
 ]
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 
 def parallel_env(config: EnvConfig | Mapping[str, Any] | None = None, *,

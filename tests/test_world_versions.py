@@ -53,3 +53,13 @@ def test_presets_name_their_world(tmp_path) -> None:
     bad.write_text(json.dumps({"seeds": 1, "world": "v9", "studies": {}}))
     with pytest.raises(ValueError, match="'world' must be one of"):
         load_preset(str(bad))
+
+
+def test_package_version_agrees_with_pyproject() -> None:
+    import re
+    from pathlib import Path
+
+    import iknap_env
+
+    text = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text()
+    assert re.search(r'^version = "([^"]+)"', text, re.M).group(1) == iknap_env.__version__
