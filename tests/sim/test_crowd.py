@@ -296,23 +296,9 @@ def test_dwell_duration_and_new_station() -> None:
 
 def test_yields_to_others() -> None:
     """A human facing a non-reacting robot takes full responsibility and avoids it."""
-    stations = np.array([[2.0, 6.0], [12.0, 6.05]])
-    crowd = Crowd(PARAMS, WALLS, stations, GridRouter(WALLS))
-    rng = np.random.default_rng(0)
-    pos = np.array([[2.0, 6.0]])
-    vel = np.zeros((1, 2))
-    crowd.reset(pos, rng)
-    robot = np.array([[12.0, 6.0]])
-    robot_v = np.array([[-1.0, 0.0]])
-    dmin = np.inf
-    for k in range(int(10 / DT)):
-        v = crowd.step(pos, vel, k * DT, DT, rng, robot, robot_v, others_radius=0.3)
-        pos = pos + v * DT
-        vel = v
-        robot = robot + robot_v * DT
-        dmin = min(dmin, float(np.linalg.norm(pos[0] - robot[0])))
+    dmin, final_x = _head_on(None)
     assert dmin >= R + 0.3 - 0.05
-    assert pos[0, 0] > 9.0  # got past the robot
+    assert final_x > 9.0  # got past the robot
 
 
 def _head_on(others_seen: np.ndarray | None, with_robot: bool = True) -> tuple[float, float]:
