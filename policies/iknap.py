@@ -20,6 +20,16 @@ of h, b != a) gets the utility
 * Receivers at their goal get θ = 0: they no longer move, so nothing changes for them. With θ = 0
   they are never selected, whatever the budget.
 
+Options beyond the paper (all default off, so the paper's θ is unchanged):
+
+* ``latency_aware=True``: value every observation at its delivery time, ``uplink.latency_s``
+  later -- the observation CV-propagated (mean moved, covariance grown by the process noise
+  ``uplink.process_noise``), the receiver's belief predicted to the same time, τ's horizon
+  starting at delivery (:func:`policies.utility.score_candidates_delayed`). With
+  ``latency_s = 0`` θ is exactly the plain one (the same code path).
+* ``unseen_only=True``: θ = 0 where the receiver holds a fresh observation of the worker
+  itself (``uplink.fresh[b, h]``): only news about workers it does not see now is paid for.
+
 With ``p1 = p2 = 1`` (default) both terms weigh equally on comparable scales: a message about a
 human b has never seen, or about one on b's path, is worth about 1; a refinement of a far-away
 track is worth little. Then ``knapsack.solve(θ, β_ab, B)``: the exact optimum for the real
@@ -52,7 +62,13 @@ import numpy as np
 
 from policies import knapsack
 from policies.base import Uplink
-from policies.utility import observations_now, planned_motion, score_candidates, time_grid
+from policies.utility import (
+    observations_now,
+    planned_motion,
+    score_candidates,
+    score_candidates_delayed,
+    time_grid,
+)
 
 __all__ = ["GreedyRatio", "IKnap", "IKnapMC", "prune_dominated"]
 
@@ -156,6 +172,10 @@ class IKnap:
     dt: time step [s] of the τ prediction grid (default 0.1; exact between grid points).
     receiver_speed: ``"v_max"`` (default, intended motion) or ``"current"``.
     prune: remove provably useless candidates before the DP (default True; exact in value).
+    latency_aware: value observations at their delivery time ``uplink.latency_s`` later
+        (default False; module docstring).
+    unseen_only: θ = 0 where the receiver has its own fresh observation of the worker
+        (default False).
     """
 
     name = "iKnap"
@@ -170,6 +190,8 @@ class IKnap:
         dt: float = 0.1,
         receiver_speed: str = "v_max",
         prune: bool = True,
+        latency_aware: bool = False,
+        unseen_only: bool = False,
         seed: int | None = None,
     ) -> None:
         for key, val in (("p1", p1), ("p2", p2)):
@@ -181,12 +203,17 @@ class IKnap:
             raise ValueError(f"receiver_speed must be 'v_max' or 'current', got {receiver_speed!r}")
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt!r}")
+        for key, flag in (("latency_aware", latency_aware), ("unseen_only", unseen_only)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise ValueError(f"{key} must be True or False, got {flag!r}")
         self.p1, self.p2 = float(p1), float(p2)
         self.kappa_ref = float(kappa_ref)
         self.units = units
         self.dt = float(dt)
         self.receiver_speed = receiver_speed
         self.prune = bool(prune)
+        self.latency_aware = bool(latency_aware)
+        self.unseen_only = bool(unseen_only)
         self.last_ms = 0.0
         self.last_info: dict[str, Any] = {}
 
@@ -201,14 +228,26 @@ class IKnap:
             z = np.zeros(0)
             return {"a": a, "b": b, "h": h, "kappa": z, "tau": z, "theta": z, "cost": z}
         times = time_grid(float(uplink.horizon_s), self.dt)
-        traj = planned_motion(uplink, times, self.receiver_speed)
         obs_mean, obs_sigma = observations_now(uplink)
-        kappa, tau = score_candidates(
-            a, b, h, np.ascontiguousarray(uplink.belief_mean, dtype=np.float64),
-            np.ascontiguousarray(uplink.belief_cov, dtype=np.float64), obs_mean, obs_sigma,
-            traj, times, r0)
+        bmean = np.ascontiguousarray(uplink.belief_mean, dtype=np.float64)
+        bcov = np.ascontiguousarray(uplink.belief_cov, dtype=np.float64)
+        latency = float(uplink.latency_s)
+        if self.latency_aware and latency > 0.0:
+            # receiver motion at L + t (the first sample of planned_motion is always "now")
+            shifted = np.concatenate([[0.0], latency + times])
+            traj = np.ascontiguousarray(
+                planned_motion(uplink, shifted, self.receiver_speed)[:, 1:])
+            kappa, tau = score_candidates_delayed(
+                a, b, h, bmean, bcov, obs_mean, obs_sigma, traj, times, r0, latency,
+                float(uplink.process_noise))
+        else:
+            traj = planned_motion(uplink, times, self.receiver_speed)
+            kappa, tau = score_candidates(a, b, h, bmean, bcov, obs_mean, obs_sigma, traj,
+                                          times, r0)
         theta = self.p1 * kappa / self.kappa_ref + self.p2 * tau * (r0 * r0)
         theta[np.asarray(uplink.at_goal, dtype=bool)[b]] = 0.0
+        if self.unseen_only:
+            theta[np.asarray(uplink.fresh, dtype=bool)[b, h]] = 0.0
         cost = np.asarray(uplink.costs, dtype=np.float64)[a, b]
         return {"a": a, "b": b, "h": h, "kappa": kappa, "tau": tau, "theta": theta, "cost": cost}
 

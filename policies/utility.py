@@ -17,6 +17,14 @@ Conventions used by both iKnap and OCBC
   unknown worker would drive on once informed; its current speed would under-rate exactly
   those messages). ``speed="current"`` uses ``|robot_vel|`` instead. Robots at their goal do
   not move.
+* **Delivery time** (``latency_aware`` selectors, :func:`score_candidates_delayed`). A message
+  sent now arrives ``L = latency_s`` later. The observation is moved to that time by the CV
+  model (mean ``p += v L``, covariance ``F R F^T + Q(L)`` with ``Q`` the white-noise
+  acceleration of density ``process_noise``), the receiver's belief is predicted by the same
+  ``L`` (:func:`iknap_env.cv_predict`), and κ is the KL of fusing the one into the other (full
+  covariances: :func:`iknap_env.gaussian_fuse`, :func:`iknap_env.gaussian_kl`). τ's horizon
+  starts at delivery: the receiver's planned motion at ``L + t`` against the propagated
+  observation's CV line at ``t``, ``t`` in ``[0, horizon_s]``.
 * **Minimum distance.** Both trajectories are piecewise linear in time between the grid times
   (the robot's between its samples, the human's constant-velocity line exactly), so the
   minimum distance on each interval is computed in closed form (no sampling error inside an
@@ -30,7 +38,13 @@ import math
 import numba as nb
 import numpy as np
 
-from iknap_env import Uplink, fusion_kl  # the public API, exported on purpose for selectors
+from iknap_env import (  # the public API, exported on purpose for selectors
+    Uplink,
+    cv_predict,
+    fusion_kl,
+    gaussian_fuse,
+    gaussian_kl,
+)
 
 __all__ = [
     "Uplink",
@@ -38,6 +52,7 @@ __all__ = [
     "observations_now",
     "planned_motion",
     "score_candidates",
+    "score_candidates_delayed",
     "time_grid",
 ]
 
@@ -184,6 +199,50 @@ def score_candidates(ca: np.ndarray, cb: np.ndarray, ch: np.ndarray,
         k = fusion_kl(belief_mean[b, h], belief_cov[b, h], obs_mean[a, h], obs_sigma[a, h])
         kappa[i] = k if k == k and k > 0.0 else 0.0
         z = obs_mean[a, h]
+        d = min_distance_cv(traj[b], times, z[0], z[1], z[2], z[3])
+        d2 = d * d
+        tau[i] = 1.0 / (d2 if d2 > r0sq else r0sq)
+    return kappa, tau
+
+
+@nb.njit(cache=True)
+def score_candidates_delayed(ca: np.ndarray, cb: np.ndarray, ch: np.ndarray,
+                             belief_mean: np.ndarray, belief_cov: np.ndarray,
+                             obs_mean: np.ndarray, obs_sigma: np.ndarray,
+                             traj: np.ndarray, times: np.ndarray, r0: float,
+                             latency: float, q: float) -> tuple[np.ndarray, np.ndarray]:
+    """κ [nats] and τ [1/m²] of candidates valued at their delivery time ``latency`` [s] later.
+
+    The observation ``obs[a, h]`` (mean at ``belief_time``, covariance
+    ``diag(sp², sp², sv², sv²)``) and the receiver's belief ``belief[b, h]`` are both
+    CV-predicted by ``latency`` with process noise ``q``; κ = KL(posterior || prior) of fusing
+    the one into the other (NaN -> 0). ``traj[b]`` must be b's planned motion at
+    ``latency + times`` (module doc); τ = 1 / max(d_min, r0)² against the propagated
+    observation's CV line over ``times``.
+    """
+    N = ca.shape[0]
+    kappa = np.empty(N)
+    tau = np.empty(N)
+    r0sq = r0 * r0
+    R = np.zeros((4, 4))
+    for i in range(N):
+        a = ca[i]
+        b = cb[i]
+        h = ch[i]
+        sp = obs_sigma[a, h, 0]
+        sv = obs_sigma[a, h, 1]
+        for j in range(4):
+            for k in range(4):
+                R[j, k] = 0.0
+        R[0, 0] = sp * sp
+        R[1, 1] = sp * sp
+        R[2, 2] = sv * sv
+        R[3, 3] = sv * sv
+        z, Rz = cv_predict(obs_mean[a, h], R, latency, q)
+        mu, P = cv_predict(belief_mean[b, h], belief_cov[b, h], latency, q)
+        mu_post, P_post = gaussian_fuse(mu, P, z, Rz)
+        k = gaussian_kl(mu_post, P_post, mu, P)
+        kappa[i] = k if k == k and k > 0.0 else 0.0
         d = min_distance_cv(traj[b], times, z[0], z[1], z[2], z[3])
         d2 = d * d
         tau[i] = 1.0 / (d2 if d2 > r0sq else r0sq)
