@@ -66,6 +66,9 @@ STUDY_HELP: dict[str, str] = {
                   "horizon (paper Sec. V-H, Fig. 5)",
     "runtime": "optimizer (select) time vs n+m for iKnap and OCBC on short episodes "
                "(paper Sec. V-G, Fig. 4)",
+    "ablation": "iKnap's terms and variants (kappa / tau only, unseen only, multiple choice, "
+                "latency-aware, greedy) beside aoi, random pairwise and none, under latency "
+                "and budget (beyond the paper)",
 }
 STUDIES: tuple[str, ...] = tuple(STUDY_HELP)
 
