@@ -58,6 +58,8 @@ PAIRED_METRICS: tuple[str, ...] = ("makespan", "mean_travel_time", "collisions",
 POLICY_STYLE: dict[str, tuple[str, str, str]] = {
     "iknap": ("iKnap", "tab:blue", "-"),
     "aoi": ("AoI (age of information)", "tab:cyan", "-"),
+    "iknap_mc": ("iKnap MC (one per receiver-worker)", "tab:olive", "-."),
+    "greedy_ratio": ("Greedy θ/β (½-approx.)", "tab:brown", ":"),
     "ocbc": ("OCBC (reconstructed)", "tab:green", "-"),
     "random_pairwise": ("Random pairwise", "tab:red", "-"),
     "random_broadcast": ("Random broadcast", "tab:orange", "-"),
