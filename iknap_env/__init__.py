@@ -31,9 +31,11 @@ from iknap_env.perception.belief import (
     fusion_kl_batch,
     gaussian_fuse,
     gaussian_kl,
+    obs_cov,
 )
 
 __all__ = [
+    "obs_cov",
     "WORLDS",
     "__version__",
     "parallel_env",

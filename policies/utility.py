@@ -44,6 +44,7 @@ from iknap_env import (  # the public API, exported on purpose for selectors
     fusion_kl,
     gaussian_fuse,
     gaussian_kl,
+    obs_cov,
 )
 
 __all__ = [
@@ -229,15 +230,7 @@ def score_candidates_delayed(ca: np.ndarray, cb: np.ndarray, ch: np.ndarray,
         a = ca[i]
         b = cb[i]
         h = ch[i]
-        sp = obs_sigma[a, h, 0]
-        sv = obs_sigma[a, h, 1]
-        for j in range(4):
-            for k in range(4):
-                R[j, k] = 0.0
-        R[0, 0] = sp * sp
-        R[1, 1] = sp * sp
-        R[2, 2] = sv * sv
-        R[3, 3] = sv * sv
+        obs_cov(obs_sigma[a, h, 0], obs_sigma[a, h, 1], R)
         z, Rz = cv_predict(obs_mean[a, h], R, latency, q)
         mu, P = cv_predict(belief_mean[b, h], belief_cov[b, h], latency, q)
         mu_post, P_post = gaussian_fuse(mu, P, z, Rz)

@@ -33,6 +33,7 @@ import numpy as np
 
 __all__ = [
     "Beliefs",
+    "obs_cov",
     "cv_predict",
     "cv_predict_batch",
     "fusion_kl",
@@ -432,7 +433,8 @@ def fusion_kl_batch(
 
 
 @nb.njit(cache=True)
-def _obs_cov(sp: float, sv: float, R: np.ndarray) -> None:
+def obs_cov(sp: float, sv: float, R: np.ndarray) -> None:
+    """Fill ``R`` [4, 4] with the covariance of an observation of σ_pos ``sp``, σ_vel ``sv``."""
     for i in range(4):
         for j in range(4):
             R[i, j] = 0.0
@@ -465,7 +467,7 @@ def _update_all(
     for i in range(n):
         for j in range(m):
             if mask[i, j]:
-                _obs_cov(obs_sigma[i, j, 0], obs_sigma[i, j, 1], R)
+                obs_cov(obs_sigma[i, j, 0], obs_sigma[i, j, 1], R)
                 _fuse_into(mean[i, j], cov[i, j], obs_mean[i, j], R, mean[i, j], cov[i, j], W)
                 has[i, j] = True
                 t_update[i, j] = t
@@ -483,7 +485,7 @@ def _fuse_delayed_all(
     for k in range(receivers.shape[0]):
         i = receivers[k]
         j = subjects[k]
-        _obs_cov(obs_sigma[k, 0], obs_sigma[k, 1], R)
+        obs_cov(obs_sigma[k, 0], obs_sigma[k, 1], R)
         for c in range(4):
             z[c] = obs_mean[k, c]
         tau = t_now - t_obs[k]
