@@ -1,6 +1,6 @@
 """Benchmark the exact knapsacks against OR-Tools' branch and bound, and iKnap's select().
 
-Run with ``python -m benchmarks.bench_knapsack`` (or ``python benchmarks/bench_knapsack.py``).
+Run with ``python -m iknap_bench.bench_knapsack`` (or ``python benchmarks/bench_knapsack.py``).
 
 1. **Random integer instances**, N = 100, 1,000, 10,000: costs ~ U{1..59}, budget 10 % of the
    total cost; values uncorrelated (U{1..1000}) and tied (U{1..3}, costs U{1..3}); and
@@ -39,8 +39,8 @@ if __package__ in (None, ""):  # run as a plain script
 
 from iknap_env.config import EnvConfig  # noqa: E402
 from iknap_env.simulation import Simulation  # noqa: E402
-from policies import IKnap, IKnapMC  # noqa: E402
-from policies.knapsack import solve, solve_mc  # noqa: E402
+from iknap_policies import IKnap, IKnapMC  # noqa: E402
+from iknap_policies.knapsack import solve, solve_mc  # noqa: E402
 
 __all__ = ["main", "record_episode", "random_instances"]
 
@@ -77,7 +77,7 @@ def random_instances(n: int, kind: str, count: int, seed: int = 0) -> list[Insta
 
 def _config(n: int, beta_dist: float | None) -> EnvConfig:
     cfg = EnvConfig().replace(n_robots=n, n_humans=n, max_time_s=60.0)
-    if n > 20:  # room for 50 robots and 50 workers (as benchmarks.bench_selectors)
+    if n > 20:  # room for 50 robots and 50 workers (as iknap_bench.bench_selectors)
         cfg = cfg.replace(**{"world.width": 60.0, "world.height": 40.0,
                              "humans.n_stations": 60})
     if beta_dist is not None:

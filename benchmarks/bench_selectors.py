@@ -4,11 +4,11 @@ Realistic uplinks: a Simulation runs a few cycles with unlimited sharing (so bel
 then the bandwidth of the snapshot is set to the benchmark budget (``6 * n`` by default: 60 at
 n = 10, where a pairwise message costs about 1.5-3) and each selector is timed on it (median
 of ``--repeats`` calls after a warm-up; utilities included). The knapsack rows time
-``policies.knapsack.solve`` alone on iKnap's own instance (θ, β_ab, B; all candidates, no
+``iknap_policies.knapsack.solve`` alone on iKnap's own instance (θ, β_ab, B; all candidates, no
 pruning) and OR-Tools' dynamic-programming solver on the same instance with costs scaled to
 the same integer units (``KNAPSACK_DYNAMIC_PROGRAMMING_SOLVER``).
 
-Run: ``python -m benchmarks.bench_selectors [--sizes 10 50] [--repeats 21] [--budget-per-robot 6]``
+Run: ``python -m iknap_bench.bench_selectors [--sizes 10 50] [--repeats 21] [--budget-per-robot 6]``
 Goals: iKnap <= 1 ms at n = m = 10 and <= 50 ms at n = m = 50.
 """
 
@@ -25,8 +25,8 @@ import numpy as np
 
 from iknap_env.config import EnvConfig
 from iknap_env.simulation import Simulation
-from policies import OCBC, IKnap, Unlimited
-from policies import knapsack as ks
+from iknap_policies import OCBC, IKnap, Unlimited
+from iknap_policies import knapsack as ks
 
 __all__ = ["main", "realistic_uplink"]
 

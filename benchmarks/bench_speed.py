@@ -7,13 +7,13 @@ steps through wrappers installed on one instance (and on ``Channel.admit`` / ``c
 it adds a little overhead of its own; the throughput figure is measured on a separate,
 unwrapped run.
 
-    python -m benchmarks.bench_speed                # both sizes, 60 simulated seconds each
-    python -m benchmarks.bench_speed --sizes 10 --sim-seconds 20
+    python -m iknap_bench.bench_speed                # both sizes, 60 simulated seconds each
+    python -m iknap_bench.bench_speed --sizes 10 --sim-seconds 20
 
-Then the RL loop through the public API (``env.step`` + ``env.unwrapped.uplink()`` + a selector's
-``select`` + ``policies.to_actions``) at 10 + 10, ``comm_hz`` 10, with iKnap and with the cheap
-``random_pairwise`` (which isolates the env's cost from the selector's), and the PettingZoo env
-at the default config with random actions.
+Then the RL loop through the public API (``env.step`` + ``env.unwrapped.uplink()`` + a
+selector's ``select`` + ``iknap_policies.to_actions``) at 10 + 10, ``comm_hz`` 10, with iKnap and
+with the cheap ``random_pairwise`` (which isolates the env's cost from the selector's), and the
+PettingZoo env at the default config with random actions.
 
 Goals (DESIGN.md): >= 200 sim-s/s at 10+10, >= 10 at 50+50 (one core); through the public API
 >= 200 sim-s/s at 10+10 and >= 2,000 env steps per wall s at the default config.
@@ -153,14 +153,14 @@ def env_rate(episodes: int, seed: int) -> tuple[float, float, int]:
 def rl_loop_rate(selector: str, n: int, seconds: float, episodes: int,
                  seed: int) -> tuple[float, float, float]:
     """The RL loop through the public API at n robots + n humans, ``comm_hz`` 10:
-    ``env.step(policies.to_actions(sel.select(env.unwrapped.uplink()), env))`` until the
+    ``env.step(iknap_policies.to_actions(sel.select(env.unwrapped.uplink()), env))`` until the
     episode ends. Returns (simulated s per wall s, env steps per wall s, share of the wall time
     spent in ``select``) — the last isolates the selector from the env's own cost."""
     import iknap_env
-    import policies
+    import iknap_policies
 
     env = iknap_env.parallel_env(n_robots=n, n_humans=n, comm_hz=10.0, max_time_s=seconds)
-    sel = policies.make(selector)
+    sel = iknap_policies.make(selector)
     steps, sim_s, select_s = 0, 0.0, 0.0
     t0 = time.perf_counter()
     for ep in range(episodes):
@@ -170,7 +170,7 @@ def rl_loop_rate(selector: str, n: int, seconds: float, episodes: int,
             t1 = time.perf_counter()
             selection = sel.select(env.unwrapped.uplink())
             select_s += time.perf_counter() - t1
-            env.step(policies.to_actions(selection, env))
+            env.step(iknap_policies.to_actions(selection, env))
             steps += 1
         sim_s += env.unwrapped.sim.t
     wall = time.perf_counter() - t0

@@ -3,16 +3,16 @@
 ``run_episode(config, policy, seed)`` is the unit of work of every study and the public entry
 point for users who want single episodes::
 
-    >>> from benchmarks import run_episode
+    >>> from iknap_bench import run_episode
     >>> row = run_episode({"n_robots": 2, "n_humans": 2, "max_time_s": 10}, "iknap", 1_000_000)
     >>> row["makespan"], row["timeout"], row["optimizer_ms"]  # doctest: +SKIP
 
 Policy strings (:func:`parse_policy`):
 
-* a registry name: ``iknap``, ``ocbc``, ``none``, ... (``policies.available()``);
+* a registry name: ``iknap``, ``ocbc``, ``none``, ... (``iknap_policies.available()``);
 * a name with keyword arguments: ``random_pairwise:p=0.3``, ``iknap:p1=1,p2=0.5``
   (values are Python literals -- numbers, ``True``/``False``, ``None`` -- else strings);
-* a learned checkpoint: ``ppo:PATH`` / ``ppo_knapsack:PATH`` (= ``policies.make("ppo",
+* a learned checkpoint: ``ppo:PATH`` / ``ppo_knapsack:PATH`` (= ``iknap_policies.make("ppo",
   path=PATH)``); further arguments after a comma: ``ppo:path=PATH,deterministic=False``.
 
 Seeds. The scenario (layout, starts, goals, crowd, sensor noise, channel admission order) is
@@ -24,7 +24,7 @@ evaluated on a scenario it was trained on.
 
 Two paths, same episode. Centralized selectors run on :class:`iknap_env.simulation.Simulation`
 directly (the env is a thin adapter over it; this skips building observations). Per-agent
-policies (``needs_observations = True``, e.g. ``policies.AgentPolicySelector``) need the
+policies (``needs_observations = True``, e.g. ``iknap_policies.AgentPolicySelector``) need the
 observations, so they run through ``iknap_env.parallel_env``. Both truncate after
 ``config.max_cycles`` cycles and return the same metrics for the same selections.
 """
@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 import iknap_env
-import policies
+import iknap_policies
 from iknap_env.config import EnvConfig
 from iknap_env.simulation import Simulation
 
@@ -75,17 +75,17 @@ def _literal(text: str) -> Any:
 def parse_policy(spec: str) -> tuple[str, dict[str, Any]]:
     """``"random_pairwise:p=0.3"`` -> ``("random_pairwise", {"p": 0.3})``.
 
-    Raises ValueError for an empty spec, an unknown name (listing ``policies.available()``) or
+    Raises ValueError for an empty spec, an unknown name (listing ``iknap_policies.available()``) or
     a malformed argument list.
     """
     if not isinstance(spec, str) or not spec.strip():
         raise ValueError(f"policy must be a non-empty string, got {spec!r}; "
-                         f"allowed: {policies.available()}")
+                         f"allowed: {iknap_policies.available()}")
     name, _, rest = spec.strip().partition(":")
     name = name.strip()
-    if name not in policies.available():
+    if name not in iknap_policies.available():
         raise ValueError(f"unknown policy {name!r} (in {spec!r}); allowed: "
-                         f"{policies.available()}, optionally as NAME:key=value,...")
+                         f"{iknap_policies.available()}, optionally as NAME:key=value,...")
     kwargs: dict[str, Any] = {}
     if not rest:
         return name, kwargs
@@ -104,7 +104,7 @@ def parse_policy(spec: str) -> tuple[str, dict[str, Any]]:
 def make_selector(spec: str) -> Any:
     """Build the selector a policy string names (ValueError for bad names or arguments)."""
     name, kwargs = parse_policy(spec)
-    return policies.make(name, **kwargs)
+    return iknap_policies.make(name, **kwargs)
 
 
 def make_config(config: EnvConfig | Mapping[str, Any] | None) -> EnvConfig:
@@ -156,7 +156,7 @@ def _run_env(cfg: EnvConfig, selector: Any, seed: int) -> tuple[dict[str, Any], 
             t0 = time.perf_counter()
             selection = selector.select(env.unwrapped.uplink())
             times.append(_select_ms(selector, t0))
-            observations, _, _, _, infos = env.step(policies.to_actions(selection, env))
+            observations, _, _, _, infos = env.step(iknap_policies.to_actions(selection, env))
             if callable(observe):
                 observe(observations)
             for info in infos.values():

@@ -26,10 +26,10 @@ the seeds where both arms finished, and the count is printed.
 
 Usage::
 
-    python -m benchmarks.gate                          # ≈ 5 min on 2 cores
-    python -m benchmarks.gate --seeds 10 --no-sweeps
-    python -m benchmarks.gate --world v0 --markdown docs/gate_v0.md
-    python -m benchmarks.gate --log gate.jsonl         # resumable: finished episodes are kept
+    python -m iknap_bench.gate                          # ≈ 5 min on 2 cores
+    python -m iknap_bench.gate --seeds 10 --no-sweeps
+    python -m iknap_bench.gate --world v0 --markdown docs/gate_v0.md
+    python -m iknap_bench.gate --log gate.jsonl         # resumable: finished episodes are kept
 
 Seeds are the evaluation seeds ``EVAL_SEED_BASE + k`` (``--seed0 0`` for training seeds).
 """
@@ -50,8 +50,8 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.episode import EVAL_SEED_BASE, run_episode
-from benchmarks.report import describe
+from iknap_bench.episode import EVAL_SEED_BASE, run_episode
+from iknap_bench.report import describe
 from iknap_env.config import WORLDS, EnvConfig
 
 __all__ = ["main", "plan_arms", "checks"]
@@ -315,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
             ex.shutdown()
         log.close()
     lines += ["", f"wall time {time.perf_counter() - t0:.0f} s "
-              f"(command: python -m benchmarks.gate {shlex.join(argv or sys.argv[1:])})".rstrip()]
+              f"(command: python -m iknap_bench.gate {shlex.join(argv or sys.argv[1:])})".rstrip()]
     text = "\n".join(lines)
     print(text)
     if args.markdown:

@@ -6,14 +6,14 @@ names, values as JSON or ``inf``), all arms run on the same seeds (training seed
 decisions are tuned there, never on evaluation seeds), and ``--diff A-B`` prints the paired
 difference of two arms with its 95% interval::
 
-    python -m benchmarks.probe --seeds 0:40 \\
+    python -m iknap_bench.probe --seeds 0:40 \\
         none=none aoi=aoi "seen=aoi@humans.avoid_robots=\\"seen\\"" --diff none-aoi seen-aoi
 
-    python -m benchmarks.probe --seeds 0:40 "h1=aoi@horizon_s=1" "h8=aoi@horizon_s=8" \\
+    python -m iknap_bench.probe --seeds 0:40 "h1=aoi@horizon_s=1" "h8=aoi@horizon_s=8" \\
         --diff h8-h1 --metrics makespan collisions
 
 ``--base key=value`` applies to every arm; ``--log`` makes a run resumable (see
-``benchmarks.gate``).
+``iknap_bench.gate``).
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from benchmarks.gate import _fmt, _Log, _paired, run_arms
-from benchmarks.report import describe
+from iknap_bench.gate import _fmt, _Log, _paired, run_arms
+from iknap_bench.report import describe
 from iknap_env.config import EnvConfig
 
 __all__ = ["main", "parse_arm"]
@@ -137,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {a} − {b} | " + " | ".join(cells) + " |")
     print("")
     cmd = shlex.join(argv if argv is not None else sys.argv[1:])
-    print(f"wall time {time.perf_counter() - t0:.0f} s (command: python -m benchmarks.probe {cmd})")
+    print(f"wall time {time.perf_counter() - t0:.0f} s "
+          f"(command: python -m iknap_bench.probe {cmd})")
     return 0
 
 

@@ -6,13 +6,13 @@ A block in README.md between
     ...
     <!-- END generated: docs/gate.md -->
 
-is the file ``docs/gate.md`` (a script's own output, e.g. ``python -m benchmarks.gate
+is the file ``docs/gate.md`` (a script's own output, e.g. ``python -m iknap_bench.gate
 --markdown docs/gate.md``); ``docs/paper/report.md#capability`` takes only the section of
 that file under the heading ``## capability`` (up to the next heading of the same level).
 Nothing in such a block is typed by hand::
 
-    python -m benchmarks.readme          # rewrite the blocks from the files
-    python -m benchmarks.readme --check  # exit 1 if a block differs (tests/test_readme.py)
+    python -m iknap_bench.readme          # rewrite the blocks from the files
+    python -m iknap_bench.readme --check  # exit 1 if a block differs (tests/test_readme.py)
 """
 
 from __future__ import annotations
@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.check:
         if new != text:
             print(f"{args.readme}: generated blocks differ from their sources; run "
-                  "python -m benchmarks.readme", file=sys.stderr)
+                  "python -m iknap_bench.readme", file=sys.stderr)
             return 1
         return 0
     args.readme.write_text(new)

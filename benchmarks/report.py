@@ -1,6 +1,6 @@
 """Summary tables, plots and ``report.md`` from a benchmark folder's ``episodes.csv``.
 
-``python -m benchmarks.report DIR`` rebuilds them (``benchmarks.run`` calls it at the end).
+``python -m iknap_bench.report DIR`` rebuilds them (``iknap_bench.run`` calls it at the end).
 
 Statistics per (study, point, policy) and metric: mean, sample standard deviation, the
 half-width of the 95% confidence interval of the mean from the t-distribution
@@ -615,7 +615,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     import argparse
 
     parser = argparse.ArgumentParser(
-        prog="python -m benchmarks.report",
+        prog="python -m iknap_bench.report",
         description="Rebuild summary.csv, the study plots and report.md from DIR/episodes.csv")
     parser.add_argument("dir", type=Path, help="a benchmark output folder")
     args = parser.parse_args(argv)

@@ -1,12 +1,12 @@
 """The benchmark CLI: the paper's studies in one command, on local processes or on Ray.
 
-Run ``python -m benchmarks.run --help`` for the usage. Module layout:
+Run ``python -m iknap_bench.run --help`` for the usage. Module layout:
 
-* :func:`main` parses the arguments, plans the episodes (``benchmarks.studies``), skips those
+* :func:`main` parses the arguments, plans the episodes (``iknap_bench.studies``), skips those
   already in ``episodes.csv`` (``--resume``), runs the rest on a backend and writes the report
-  (``benchmarks.report``);
+  (``iknap_bench.report``);
 * :func:`execute` is the unit of work a worker runs (process pool or Ray task): one
-  :func:`benchmarks.episode.run_episode`, never raising;
+  :func:`iknap_bench.episode.run_episode`, never raising;
 * :class:`EpisodeLog` appends rows to ``episodes.csv``: one row per line, each written with a
   single ``write`` on an ``O_APPEND`` descriptor and ``fsync``-ed, so a run killed at any moment
   keeps every finished episode and never leaves half a row (a torn last line, should the OS
@@ -38,14 +38,14 @@ from typing import Any
 from tqdm import tqdm
 
 import iknap_env
-from benchmarks.episode import (
+from iknap_bench.episode import (
     EVAL_SEED_BASE,
     format_error,
     make_config,
     make_selector,
     run_episode,
 )
-from benchmarks.studies import (
+from iknap_bench.studies import (
     PRESET_DIR,
     STUDIES,
     STUDY_HELP,
@@ -255,8 +255,8 @@ def run_local(tasks: Sequence[Task], workers: int,
             yield task, execute(task, imports)
         return
     # compile the numba kernels once (in parallel groups) before the workers start, instead of
-    # every worker compiling all of them at once on a fresh clone (benchmarks.warmup)
-    from benchmarks.warmup import DEFAULT_SELECTORS, warm_up
+    # every worker compiling all of them at once on a fresh clone (iknap_bench.warmup)
+    from iknap_bench.warmup import DEFAULT_SELECTORS, warm_up
 
     warm_up([p for p in dict.fromkeys(t.policy for t in tasks) if p in DEFAULT_SELECTORS],
             processes=workers)
@@ -450,19 +450,19 @@ rerun them). Exit status: 0 all episodes ran, 1 some failed (see the error colum
 2 bad arguments, 130 interrupted.
 
 examples:
-  python -m benchmarks.run --study all --preset quick
-  python -m benchmarks.run --study capability --preset paper --workers 16
-  python -m benchmarks.run --study robustness --preset paper --policies iknap ocbc \\
+  python -m iknap_bench.run --study all --preset quick
+  python -m iknap_bench.run --study capability --preset paper --workers 16
+  python -m iknap_bench.run --study robustness --preset paper --policies iknap ocbc \\
       --seeds 0:5 --set max_time_s=120 --out results/rob-small
-  python -m benchmarks.run --study all --preset paper --backend ray --address auto
+  python -m iknap_bench.run --study all --preset paper --backend ray --address auto
       (every Ray node needs iknap-env installed, same version)
-  python -m benchmarks.run --study runtime --preset quick --policies iknap "ppo:ckpt/ppo.zip"
+  python -m iknap_bench.run --study runtime --preset quick --policies iknap "ppo:ckpt/ppo.zip"
 """
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m benchmarks.run",
+        prog="python -m iknap_bench.run",
         description="Run the iKnap paper's benchmark studies (capability, robustness, "
                     "optimizer runtime) over seeded warehouse scenarios and write CSV rows, "
                     "summary tables with 95% confidence intervals, plots and a report.",
@@ -503,7 +503,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--import", dest="imports", action="append", default=[],
                         metavar="MODULE",
                         help="import MODULE in every worker first (e.g. one that calls "
-                             "policies.register for a custom selector); repeatable")
+                             "iknap_policies.register for a custom selector); repeatable")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -594,7 +594,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     progress.close()
     wall = time.perf_counter() - t0
 
-    from benchmarks.report import write_report
+    from iknap_bench.report import write_report
 
     run_info = json.loads((out / "run.json").read_text())
     run_info["wall_s"] = wall

@@ -1,6 +1,6 @@
 """Reliability soak test: many short random episodes in debug mode (not part of CI).
 
-    python -m benchmarks.soak [--episodes 1000] [--seed 0] [--workers 1]
+    python -m iknap_bench.soak [--episodes 1000] [--seed 0] [--workers 1]
 
 Episode ``i`` draws its config, its policy and its env seed from
 ``numpy.random.default_rng([seed, i])`` (so any episode can be rerun alone, whatever
@@ -8,7 +8,7 @@ Episode ``i`` draws its config, its policy and its env seed from
 [0, 0.1], ``latency_s`` in {0, 0.1, 0.5}, ``comm_hz`` in {2, 5, 10}, ``bandwidth`` in
 {0, 5, 30, inf}, ``horizon_s`` in [1, 6], ``max_time_s`` 5..20. The env is built with
 ``iknap_env.parallel_env(debug=True, **config)`` (invariants are checked every cycle and
-violations raise) and driven by a selector from ``policies.make(name)`` or by uniformly random
+violations raise) and driven by a selector from ``iknap_policies.make(name)`` or by uniformly random
 0/1 actions (masked slots included).
 
 Outcomes:
@@ -47,8 +47,8 @@ from typing import Any
 import numpy as np
 
 import iknap_env
-import policies
-from benchmarks.episode import SELECTOR_SEED_OFFSET
+import iknap_policies
+from iknap_bench.episode import SELECTOR_SEED_OFFSET
 
 SELECTORS = ("none", "random_pairwise", "random_broadcast", "iknap", "ocbc", "unlimited")
 RANDOM_ACTIONS = "random_actions"
@@ -189,7 +189,7 @@ def _run_episode(spec: EpisodeSpec) -> Outcome:
         actor_seed = spec.seed + SELECTOR_SEED_OFFSET
         selector = None
         if spec.policy != RANDOM_ACTIONS:
-            selector = policies.make(spec.policy)
+            selector = iknap_policies.make(spec.policy)
             selector.reset(actor_seed)
         action_rng = np.random.default_rng(actor_seed)
         base = env.unwrapped
@@ -199,7 +199,7 @@ def _run_episode(spec: EpisodeSpec) -> Outcome:
             uplink = base.uplink()
             saw_belief |= bool(uplink.belief_has.any())
             if selector is not None:
-                actions = policies.to_actions(selector.select(uplink), env)
+                actions = iknap_policies.to_actions(selector.select(uplink), env)
             else:
                 actions = {agent: action_rng.integers(0, 2, size=base.n_slots, dtype=np.int8)
                            for agent in env.agents}
@@ -303,7 +303,7 @@ def summarize(reports: Sequence[ChunkReport], wall_s: float) -> int:
 
 # ---------------------------------------------------------------------------- CLI
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.soak", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m iknap_bench.soak", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=1000, help="episodes to run (1000)")
     parser.add_argument("--seed", type=int, default=0, help="master seed (0)")

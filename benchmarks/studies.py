@@ -39,7 +39,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from benchmarks.episode import EVAL_SEED_BASE, make_config, make_selector, parse_policy
+from iknap_bench.episode import EVAL_SEED_BASE, make_config, make_selector, parse_policy
 from iknap_env.config import FLAT_KEYS, WORLDS
 
 __all__ = [

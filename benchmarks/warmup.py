@@ -4,7 +4,7 @@ Every kernel is ``numba.njit(cache=True)``: once compiled, a process loads it fr
 cache (``__pycache__`` beside the source, or ``NUMBA_CACHE_DIR``) in milliseconds. On a fresh
 clone that cache is empty and the first episode compiles everything: ~25 CPU-seconds, almost
 all of it two kernels (the crowd's ORCA step and the robots' control tick, ~13 s each), the
-rest layout search, perception, fusion and the selectors. ``benchmarks.run`` used to let every
+rest layout search, perception, fusion and the selectors. ``iknap_bench.run`` used to let every
 worker compile all of it at once — W workers, W times the work, the first episode of each
 waiting for all of it.
 
@@ -15,8 +15,8 @@ episode here that loads those and compiles the few kernels left (message fusion,
 Wall time is then about the largest group instead of the sum. It is best effort: a group that
 fails only means its kernels compile later, where they are first used.
 
-    python -m benchmarks.warmup                  # the env and the paper's selectors
-    python -m benchmarks.warmup iknap ocbc       # the env and these selectors
+    python -m iknap_bench.warmup                  # the env and the paper's selectors
+    python -m iknap_bench.warmup iknap ocbc       # the env and these selectors
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ def _group_control() -> None:
 
 
 def _group_selector(spec: str) -> None:
-    from benchmarks.episode import make_selector
+    from iknap_bench.episode import make_selector
 
     sim = _reset_sim()
     sel = make_selector(spec)
@@ -89,7 +89,7 @@ def _short_episode(selectors: Sequence[str]) -> None:
 def warm_up(selectors: Sequence[str] = DEFAULT_SELECTORS, processes: int | None = None,
             verbose: bool = False) -> float:
     """Fill the numba cache for the env and ``selectors`` (policy strings as in
-    ``benchmarks.run``); returns the wall seconds taken. ``processes`` defaults to one per
+    ``iknap_bench.run``); returns the wall seconds taken. ``processes`` defaults to one per
     group, at most the CPU count; 1 compiles everything in this process."""
     import os
 
@@ -102,7 +102,7 @@ def warm_up(selectors: Sequence[str] = DEFAULT_SELECTORS, processes: int | None 
     if t_reset - t0 < WARM_RESET_S:  # the reset's kernels came from the cache: so will the
         procs = 1                     # rest, and starting processes would only cost time
     if procs > 1:
-        ctx = multiprocessing.get_context("spawn")  # as benchmarks.run: no fork of threads
+        ctx = multiprocessing.get_context("spawn")  # as iknap_bench.run: no fork of threads
         with ProcessPoolExecutor(max_workers=procs, mp_context=ctx) as pool:
             results = list(pool.map(_run_group, *zip(*jobs, strict=True)))
     else:

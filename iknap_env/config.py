@@ -385,7 +385,7 @@ FLAT_KEYS: dict[str, tuple[str, str]] = {
 
 #: Named world versions: config overrides that rebuild each published world on top of the
 #: installed defaults (``EnvConfig.from_dict(WORLDS["v0"])``, ``parallel_env(**WORLDS["v0"])``,
-#: ``python -m benchmarks.gate --world v0``, ``"world": "v0"`` in a benchmark preset). Every
+#: ``python -m iknap_bench.gate --world v0``, ``"world": "v0"`` in a benchmark preset). Every
 #: field a later version changed is listed, so an old world stays exactly reproducible.
 #:
 #: * ``v0`` — the first release: 8 robots, 12 workers, B = 60 per cycle, 6 m sensing, 2 s stop

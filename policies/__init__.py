@@ -1,6 +1,6 @@
 """Communication selectors for iknap-env.
 
-``policies.make(name, **kwargs)`` builds a selector by name:
+``iknap_policies.make(name, **kwargs)`` builds a selector by name:
 
 ================== ==========================================================================
 ``none``            :class:`NoComm` — never sends
@@ -15,7 +15,7 @@
 ================== ==========================================================================
 
 Learned policies (``ppo``, ``ppo_knapsack``) register themselves with :func:`register` from
-``policies.learned``; :func:`make` imports that module on first use of those names.
+``iknap_policies.learned``; :func:`make` imports that module on first use of those names.
 A selection is ``bool[n, n, m]``; :func:`to_actions` turns it into the env's actions dict.
 """
 
@@ -26,8 +26,8 @@ import inspect
 from collections.abc import Callable
 from typing import Any
 
-from policies.aoi import AoI
-from policies.base import (
+from iknap_policies.aoi import AoI
+from iknap_policies.base import (
     AgentPolicy,
     AgentPolicySelector,
     MaskedRandomAgentPolicy,
@@ -36,9 +36,16 @@ from policies.base import (
     from_actions,
     to_actions,
 )
-from policies.iknap import GreedyRatio, IKnap, IKnapMC
-from policies.ocbc import OCBC
-from policies.scripted import NoComm, RandomBroadcast, RandomPairwise, Unlimited
+from iknap_policies.iknap import GreedyRatio, IKnap, IKnapMC
+from iknap_policies.ocbc import OCBC
+from iknap_policies.scripted import NoComm, RandomBroadcast, RandomPairwise, Unlimited
+
+# The folder policies/ is installed as iknap_policies (pyproject: package-dir). Imported by the
+# folder's name (from the repo root, where the folder shadows any installed name), it would run
+# a second copy of every module beside the installed one, with its own selector registry.
+if __name__ != "iknap_policies":
+    raise ImportError(f"the repo folder policies/ is the package iknap_policies: import it by that "
+                      f"name (import iknap_policies), not as {__name__!r}")
 
 __all__ = [
     "AoI",
@@ -75,7 +82,7 @@ _REGISTRY: dict[str, Callable[..., Any]] = {
 }
 
 #: names whose factories live in a module that registers them on import
-_LAZY: dict[str, str] = {"ppo": "policies.learned", "ppo_knapsack": "policies.learned"}
+_LAZY: dict[str, str] = {"ppo": "iknap_policies.learned", "ppo_knapsack": "iknap_policies.learned"}
 
 
 def register(name: str, factory: Callable[..., Any], *, overwrite: bool = False) -> None:

@@ -21,7 +21,7 @@ Value of a candidate message ``(a, b, h)`` — "a sends its fresh observation of
 * ``w_bh`` is the relevance of ``h`` to ``b``'s motion: ``exp(-d² / (2 ℓ²))`` where ``d`` is the
   distance from the observed position of ``h`` (its most accurate fresh observation this cycle,
   moved to ``belief_time``) to the nearest point of ``b``'s planned motion over the next
-  ``lookahead_s`` seconds at cruise speed (``policies.utility.planned_motion``), and
+  ``lookahead_s`` seconds at cruise speed (``iknap_policies.utility.planned_motion``), and
   ``ℓ = relevance_m``. A worker beside the receiver's route matters; one across the warehouse
   hardly does. Receivers already at their goal get ``w = 0`` (they no longer move).
 * The uncertainty of ``b``'s belief enters through its age: beliefs are constant-velocity
@@ -35,7 +35,7 @@ receiver resets the same age once. The selection is a multiple-choice knapsack w
 optimal solution can use the cheapest sender of each group (swapping any chosen sender for a
 cheaper one keeps the value and lowers the cost), so the multiple-choice knapsack reduces
 *exactly* to a 0/1 knapsack over one item per group — the cheapest sender (ties: the smaller
-observation σ, then the lower sender index) — solved by :func:`policies.knapsack.solve`.
+observation σ, then the lower sender index) — solved by :func:`iknap_policies.knapsack.solve`.
 With an unlimited budget every group with a positive value is sent once.
 """
 
@@ -47,9 +47,9 @@ from typing import Any
 
 import numpy as np
 
-from policies import knapsack
-from policies.base import Uplink
-from policies.utility import observations_now, planned_motion, time_grid
+from iknap_policies import knapsack
+from iknap_policies.base import Uplink
+from iknap_policies.utility import observations_now, planned_motion, time_grid
 
 __all__ = ["AoI", "aoi_values"]
 

@@ -16,7 +16,7 @@ of h, b != a) gets the utility
   ``v_max``; ``receiver_speed="current"`` uses its current speed) and h's constant-velocity
   prediction from a's observation; ``r0 = robot_radius + human_radius`` caps it at contact.
   Scaled by ``r0²`` so τ · r0² is in (0, 1]: 1 on a collision course, 0.01 at 10 r0 ≈ 5.5 m.
-  See :mod:`policies.utility` for the geometry.
+  See :mod:`iknap_policies.utility` for the geometry.
 * Receivers at their goal get θ = 0: they no longer move, so nothing changes for them. With θ = 0
   they are never selected, whatever the budget.
 
@@ -25,7 +25,7 @@ Options beyond the paper (all default off, so the paper's θ is unchanged):
 * ``latency_aware=True``: value every observation at its delivery time, ``uplink.latency_s``
   later -- the observation CV-propagated (mean moved, covariance grown by the process noise
   ``uplink.process_noise``), the receiver's belief predicted to the same time, τ's horizon
-  starting at delivery (:func:`policies.utility.score_candidates_delayed`). With
+  starting at delivery (:func:`iknap_policies.utility.score_candidates_delayed`). With
   ``latency_s = 0`` θ is exactly the plain one (the same code path).
 * ``unseen_only=True``: θ = 0 where the receiver holds a fresh observation of the worker
   itself (``uplink.fresh[b, h]``): only news about workers it does not see now is paid for.
@@ -33,7 +33,7 @@ Options beyond the paper (all default off, so the paper's θ is unchanged):
 With ``p1 = p2 = 1`` (default) both terms weigh equally on comparable scales: a message about a
 human b has never seen, or about one on b's path, is worth about 1; a refinement of a far-away
 track is worth little. Then ``knapsack.solve(θ, β_ab, B)``: the exact optimum for the real
-costs (no grid; never over budget, see :mod:`policies.knapsack`). With ``B = inf`` every
+costs (no grid; never over budget, see :mod:`iknap_policies.knapsack`). With ``B = inf`` every
 candidate with θ > 0 is selected.
 
 Beyond the paper, same θ and costs:
@@ -60,9 +60,9 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from policies import knapsack
-from policies.base import Uplink
-from policies.utility import (
+from iknap_policies import knapsack
+from iknap_policies.base import Uplink
+from iknap_policies.utility import (
     observations_now,
     planned_motion,
     score_candidates,

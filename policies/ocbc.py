@@ -28,7 +28,7 @@ For each subject h with at least one fresh observation:
   receiver b's planned motion at time t (``r_conf = robot_radius + human_radius +
   conflict_margin``, ``conflict_margin = 0.2`` m like the navigation's safety margin), on the
   grid ``t = 0, dt, ..., t_H`` (``dt = 0.25`` s, ``t_H = uplink.horizon_s``). The receiver's
-  motion is its path at ``v_max`` (see :mod:`policies.utility`).
+  motion is its path at ``v_max`` (see :mod:`iknap_policies.utility`).
 * **Error** of a belief G of b about h — the expected conflict time it gets wrong against
   the reference: ``E(G) = sum_{t>0} dt · [w_miss · max(p_ref − p_G, 0) + w_fa · max(p_G −
   p_ref, 0)]`` [s] (missed conflict time weighs ``w_miss = 2``: a late reaction risks a
@@ -79,8 +79,8 @@ from numba import types
 from numba.typed import Dict
 
 from iknap_env import gaussian_fuse, to_other_robots
-from policies.base import Uplink
-from policies.utility import observations_now, planned_motion, time_grid
+from iknap_policies.base import Uplink
+from iknap_policies.utility import observations_now, planned_motion, time_grid
 
 __all__ = ["OCBC", "OCBCProblem"]
 

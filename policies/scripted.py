@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from iknap_env import to_other_robots
-from policies.base import Uplink
+from iknap_policies.base import Uplink
 
 __all__ = ["NoComm", "RandomBroadcast", "RandomPairwise", "Unlimited"]
 

@@ -4,5 +4,5 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh "dev"
 out=${1:-results/quick}
-.venv/bin/python -m benchmarks.run --study all --preset quick --out "$out"
+.venv/bin/python -m iknap_bench.run --study all --preset quick --out "$out"
 echo "report: $out/report.md"

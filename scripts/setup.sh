@@ -15,4 +15,4 @@ fi
 .venv/bin/pip install -q -e ".[${extras}]"
 # compile the numba kernels into the on-disk cache now (in parallel groups, ~1 min on 2 cores),
 # so that the first episode afterwards takes seconds, not the compile time
-.venv/bin/python -m benchmarks.warmup
+.venv/bin/python -m iknap_bench.warmup

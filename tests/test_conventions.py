@@ -105,8 +105,8 @@ def test_config_error_wordings(changes: dict, message: str) -> None:
 
 # ---------------------------------------------------------------------------- benchmark CLI
 def test_help_lists_every_preset(capsys: pytest.CaptureFixture[str]) -> None:
-    from benchmarks.run import main
-    from benchmarks.studies import available_presets
+    from iknap_bench.run import main
+    from iknap_bench.studies import available_presets
 
     with pytest.raises(SystemExit):
         main(["--help"])
@@ -120,8 +120,8 @@ def test_help_lists_every_preset(capsys: pytest.CaptureFixture[str]) -> None:
 def test_a_policy_that_cannot_run_at_a_point_fails_before_any_episode(
         tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
     pytest.importorskip("stable_baselines3")
-    from benchmarks.run import main
-    from policies.learned.train import PPOHyper, train
+    from iknap_bench.run import main
+    from iknap_policies.learned.train import PPOHyper, train
 
     ckpt = tmp_path / "ppo"
     train("ppo", 64, ckpt, {"n_robots": 3, "n_humans": 2, "max_time_s": 5.0}, seed=0,
@@ -138,17 +138,17 @@ def test_a_policy_that_cannot_run_at_a_point_fails_before_any_episode(
 
 
 def test_a_selectors_own_check_config_is_asked(monkeypatch: pytest.MonkeyPatch) -> None:
-    import policies
-    from benchmarks.run import check_policies
-    from benchmarks.studies import load_preset, plan_tasks
+    import iknap_policies
+    from iknap_bench.run import check_policies
+    from iknap_bench.studies import load_preset, plan_tasks
 
-    class SmallOnly(policies.make("none").__class__):
+    class SmallOnly(iknap_policies.make("none").__class__):
         def check_config(self, config: EnvConfig) -> None:
             if config.n_robots > 8:
                 raise ValueError(f"n_robots = {config.n_robots} is too many; allowed: <= 8")
 
-    monkeypatch.setattr(policies, "_REGISTRY", dict(policies._REGISTRY))
-    policies.register("small_only", SmallOnly)
+    monkeypatch.setattr(iknap_policies, "_REGISTRY", dict(iknap_policies._REGISTRY))
+    iknap_policies.register("small_only", SmallOnly)
     tasks = plan_tasks(load_preset("quick"), ["capability"], policies=["small_only"],
                        seeds=(0, 1))
     with pytest.raises(ValueError, match=r"policy 'small_only' cannot run at study "
@@ -158,6 +158,6 @@ def test_a_selectors_own_check_config_is_asked(monkeypatch: pytest.MonkeyPatch) 
 
 
 def make_n(config: dict) -> int:
-    from benchmarks.episode import make_config
+    from iknap_bench.episode import make_config
 
     return make_config(config).n_robots

@@ -9,14 +9,15 @@ import re
 import shlex
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import iknap_env
-import policies
-from benchmarks.run import main
+import iknap_policies
+from iknap_bench.run import main
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -35,23 +36,24 @@ def test_your_own_selector_example(tmp_path: Path, monkeypatch) -> None:
     (tmp_path / "my_selectors.py").write_text(code)
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(policies, "_REGISTRY", dict(policies._REGISTRY))  # undone afterwards
+    # undone afterwards
+    monkeypatch.setattr(iknap_policies, "_REGISTRY", dict(iknap_policies._REGISTRY))
     monkeypatch.delitem(sys.modules, "my_selectors", raising=False)
     importlib.import_module("my_selectors")  # registers "nearest"
 
     # the selector never exceeds the budget and sends only sendable messages
     env = iknap_env.parallel_env(bandwidth=8.0)
     env.reset(seed=3)
-    sel = policies.make("nearest")
+    sel = iknap_policies.make("nearest")
     sel.reset(seed=0)
     for _ in range(30):
         up = env.unwrapped.uplink()
         s = sel.select(up)
         assert not (s & ~up.fresh[:, None, :]).any()
         assert up.costs[np.nonzero(s)[:2]].sum() <= up.budget + 1e-9
-        env.step(policies.to_actions(s, env))
+        env.step(iknap_policies.to_actions(s, env))
     # the benchmark command, on one seed and one worker to stay quick
-    args = shlex.split(cmd)[3:]  # drop "python -m benchmarks.run"
+    args = shlex.split(cmd)[3:]  # drop "python -m iknap_bench.run"
     out = tmp_path / "results" / "nearest"
     assert main(args + ["--seeds", "0:1", "--workers", "1", "--no-progress"]) == 0
     with (out / "episodes.csv").open(newline="") as f:
@@ -99,24 +101,21 @@ def _parse_only(argv: list[str]) -> None:
         return
     assert argv[:2] == ["python", "-m"], argv
     module, args = argv[2], argv[3:]
-    if module == "benchmarks.run":
-        from benchmarks.run import build_parser
+    if module == "iknap_bench.run":
+        from iknap_bench.run import build_parser
 
         build_parser().parse_args(args)
-    elif module == "policies.learned.train":
+    elif module == "iknap_policies.learned.train":
         pytest.importorskip("stable_baselines3")
-        from policies.learned.train import _parser
+        from iknap_policies.learned.train import _parser
 
         _parser().parse_args(args)
     else:
         importlib.import_module(module)
 
 
-CONSOLE_SCRIPTS = {
-    line.split("=")[0].strip(): line.split("=")[1].strip().strip('"')
-    for line in (README.parent / "pyproject.toml").read_text().split("[project.scripts]")[1]
-    .split("\n[")[0].strip().splitlines()
-}
+CONSOLE_SCRIPTS: dict[str, str] = tomllib.loads(
+    (README.parent / "pyproject.toml").read_text())["project"]["scripts"]
 
 
 def test_every_code_block_is_run_by_a_test(tmp_path: Path, monkeypatch) -> None:
@@ -145,13 +144,13 @@ def test_torchrl_training_commands_run(tmp_path: Path, monkeypatch) -> None:
     """The TorchRL section's train-then-evaluate commands, as written but with a handful of
     frames, one seed and short episodes."""
     pytest.importorskip("torchrl")
-    from benchmarks.run import main as bench
+    from iknap_bench.run import main as bench
     from iknap_env.wrappers.torchrl_ppo import main as train_main
 
     monkeypatch.chdir(tmp_path)
     code = [c for t, lang, c in _blocks() if t == "TorchRL / BenchMARL" and lang == "bash"]
     commands = _commands(code[0])
-    assert [c[2] for c in commands] == ["iknap_env.wrappers.torchrl_ppo"] * 2 + ["benchmarks.run"]
+    assert [c[2] for c in commands] == ["iknap_env.wrappers.torchrl_ppo"] * 2 + ["iknap_bench.run"]
     for argv in commands[:2]:
         args = argv[3:]
         args[args.index("--frames") + 1] = "40"
@@ -167,16 +166,16 @@ def test_torchrl_training_commands_run(tmp_path: Path, monkeypatch) -> None:
 
 def test_generated_result_blocks_match_the_files_the_scripts_wrote() -> None:
     """README tables between ``<!-- BEGIN generated: FILE -->`` markers are the scripts' own
-    output (``python -m benchmarks.readme`` copies them in); nothing there is typed by hand."""
-    from benchmarks import readme
+    output (``python -m iknap_bench.readme`` copies them in); nothing there is typed by hand."""
+    from iknap_bench import readme
 
     text = README.read_text()
     assert text.count("<!-- BEGIN generated:") >= 2
-    assert readme.render(text, README.parent) == text, "run: python -m benchmarks.readme"
+    assert readme.render(text, README.parent) == text, "run: python -m iknap_bench.readme"
 
 
 def test_generated_blocks_take_a_file_or_one_section_of_it(tmp_path: Path) -> None:
-    from benchmarks import readme
+    from iknap_bench import readme
 
     (tmp_path / "docs").mkdir()
     (tmp_path / "docs" / "r.md").write_text("# t\n\n## A b\n\nx | y\n\n### sub\n\nz\n\n## C\n\nw\n")

@@ -14,8 +14,8 @@ import json
 
 import pytest
 
-from benchmarks import run_episode
-from benchmarks.studies import load_preset
+from iknap_bench import run_episode
+from iknap_bench.studies import load_preset
 from iknap_env.config import WORLDS, EnvConfig
 
 V0_DIGEST = "c25069902bb3f52a18ab163bb929ec879a50fb3e51c4acabf6af34bf409e1d49"

@@ -13,7 +13,7 @@ gives the same two algorithms with TorchRL's own parts:
 Run: ``python -m iknap_env.wrappers.torchrl_ppo --algo mappo --frames 20000 --out runs/mappo``
 (``--set KEY=VALUE`` for the env, as the benchmark). The output folder holds ``policy.pt``
 (actor weights and the env config) and ``progress.csv``. Evaluate it with the benchmark:
-``python -m benchmarks.run --study robustness --preset quick --import
+``python -m iknap_bench.run --study robustness --preset quick --import
 iknap_env.wrappers.torchrl_ppo --policies torchrl_ppo:path=runs/mappo iknap none`` (this
 module registers the ``torchrl_ppo`` selector when imported).
 """
@@ -181,7 +181,7 @@ def train(algo: str, frames: int, out: str | Path | None = None,
 
 
 class TorchRLPPOSelector:
-    """A trained actor as a benchmark selector: ``policies.make("torchrl_ppo", path=DIR)``.
+    """A trained actor as a benchmark selector: ``iknap_policies.make("torchrl_ppo", path=DIR)``.
     Each robot acts on its own observation (greedy: the likelier value per slot, masked slots
     0); ``check_config`` rejects a study point with another number of robots or humans."""
 
@@ -237,13 +237,13 @@ class TorchRLPPOSelector:
 
 
 def _register() -> None:
-    """Make ``policies.make("torchrl_ppo", path=...)`` available (for ``--import``)."""
+    """Make ``iknap_policies.make("torchrl_ppo", path=...)`` available (for ``--import``)."""
     try:
-        import policies
+        import iknap_policies
     except ImportError:  # the benchmark package is not installed: nothing to register
         return
-    if "torchrl_ppo" not in policies.available():
-        policies.register("torchrl_ppo", TorchRLPPOSelector)
+    if "torchrl_ppo" not in iknap_policies.available():
+        iknap_policies.register("torchrl_ppo", TorchRLPPOSelector)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -254,11 +254,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--frames-per-batch", type=int, default=400)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                    help="env config override (repeatable), as in benchmarks.run")
+                    help="env config override (repeatable), as in iknap_bench.run")
     ap.add_argument("--out", type=Path, required=True, help="output folder")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
-    from benchmarks.run import parse_set
+    from iknap_bench.run import parse_set
 
     try:
         config = parse_set(args.sets)

@@ -1,14 +1,15 @@
 """``ppo``: one PPO policy shared by all robots, acting on each robot's own observation.
 
-Training (:mod:`policies.learned.train`) runs SB3 PPO on :class:`~policies.learned.vec_env.
-AgentVecEnv`: every robot is a VecEnv slot, so the robots share one set of parameters
-(parameter sharing) and each acts on its own flat observation (observation + action mask,
-``flat_observation=True``). The action is the env's ``MultiBinary((n-1)*m)`` (one Bernoulli per
-slot, SB3's MultiBinary distribution); the reward is the team reward.
+Training (:mod:`iknap_policies.learned.train`) runs SB3 PPO on
+:class:`~iknap_policies.learned.vec_env.AgentVecEnv`: every robot is a VecEnv slot, so the robots
+share one set of parameters (parameter sharing) and each acts on its own flat observation
+(observation + action mask, ``flat_observation=True``). The action is the env's
+``MultiBinary((n-1)*m)`` (one Bernoulli per slot, SB3's MultiBinary distribution); the reward is the
+team reward.
 
-Evaluation: :class:`PPOSelector` (``policies.make("ppo", path=...)``) is an
-:class:`~policies.base.AgentPolicySelector` over :class:`PPOAgentPolicy`, so the benchmark's env
-path (``needs_observations``) runs it. ``deterministic=True`` by default (a slot is requested
+Evaluation: :class:`PPOSelector` (``iknap_policies.make("ppo", path=...)``) is an
+:class:`~iknap_policies.base.AgentPolicySelector` over :class:`PPOAgentPolicy`, so the benchmark's
+env path (``needs_observations``) runs it. ``deterministic=True`` by default (a slot is requested
 iff its Bernoulli probability > 0.5); requests on masked slots are dropped before they reach the
 env (they would be ignored and counted as masked anyway).
 
@@ -30,7 +31,7 @@ from stable_baselines3 import PPO
 
 from iknap_env import Uplink
 from iknap_env.observations import observation_size
-from policies.base import AgentPolicySelector
+from iknap_policies.base import AgentPolicySelector
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -59,7 +60,7 @@ def resolve_checkpoint(path: str | os.PathLike[str]) -> Path:
         p = p.with_name(p.name + ".zip")
     if not p.is_file():
         raise ValueError(f"checkpoint {str(path)!r} not found (expected an SB3 model.zip written "
-                         f"by python -m policies.learned.train, or its output folder)")
+                         f"by python -m iknap_policies.learned.train, or its output folder)")
     return p
 
 
@@ -79,11 +80,12 @@ def load_checkpoint(path: str | os.PathLike[str], method: str) -> tuple[PPO, dic
     meta = getattr(model, "iknap_meta", None)
     if not isinstance(meta, Mapping) or not {"method", "n_robots", "n_humans"} <= set(meta):
         raise ValueError(f"checkpoint {str(p)!r} has no iknap_meta record (method, n_robots, "
-                         f"n_humans): was it written by python -m policies.learned.train?")
+                         f"n_humans): was it written by python -m iknap_policies.learned.train?")
     meta = dict(meta)
     if meta["method"] != method:
         raise ValueError(f"checkpoint {str(p)!r} was trained with method {meta['method']!r}, "
-                         f"not {method!r}; load it with policies.make({meta['method']!r}, ...)")
+                         f"not {method!r}; load it with "
+                         f"iknap_policies.make({meta['method']!r}, ...)")
     n, m = int(meta["n_robots"]), int(meta["n_humans"])
     obs_dim = observation_size(n, m, flat=True)
     obs_shape = getattr(model.observation_space, "shape", None)
@@ -169,7 +171,7 @@ class LearnedSelectorBase(AgentPolicySelector):
 
 
 class PPOSelector(LearnedSelectorBase):
-    """``policies.make("ppo", path=...)``: the shared PPO policy, run per agent."""
+    """``iknap_policies.make("ppo", path=...)``: the shared PPO policy, run per agent."""
 
     method = "ppo"
 

@@ -7,17 +7,17 @@ the sample to the box before it reaches the env). The score is squashed to a pos
 
     θ = exp(UTILITY_GAIN · clip(score, -1, 1))       (UTILITY_GAIN = 3: θ ∈ [0.05, 20])
 
-and :func:`select_by_scores` runs ``policies.knapsack.solve(θ, β_ab, B)`` over every candidate
+and :func:`select_by_scores` runs ``iknap_policies.knapsack.solve(θ, β_ab, B)`` over every candidate
 the masks allow (a holds a fresh observation of h, b ≠ a; costs ``uplink.costs[a, b]``,
 budget ``uplink.budget``). θ is positive, so — as in iKnap — the budget is always filled as far
 as the costs permit, never exceeded; the policy learns only *which* messages are worth it. With
 ``B = inf`` every candidate is sent (nothing to learn there).
 
 Training steps the env with that selection (:class:`KnapsackActions`, an
-:class:`~policies.learned.vec_env.ActionAdapter`); PPO's log-probabilities are those of the
+:class:`~iknap_policies.learned.vec_env.ActionAdapter`); PPO's log-probabilities are those of the
 Gaussian scores, and the knapsack is part of the environment from PPO's point of view.
-Evaluation: :class:`PPOKnapsackSelector` (``policies.make("ppo_knapsack", path=...)``) computes
-every agent's deterministic scores (the Gaussian mean) from the observations given to
+Evaluation: :class:`PPOKnapsackSelector` (``iknap_policies.make("ppo_knapsack", path=...)``)
+computes every agent's deterministic scores (the Gaussian mean) from the observations given to
 ``observe`` and solves the same knapsack on the uplink.
 """
 
@@ -30,9 +30,9 @@ import gymnasium
 import numpy as np
 
 from iknap_env import Uplink, WarehouseEnv
-from policies import knapsack
-from policies.base import to_actions
-from policies.learned.ppo import LearnedSelectorBase, flat_observation_of
+from iknap_policies import knapsack
+from iknap_policies.base import to_actions
+from iknap_policies.learned.ppo import LearnedSelectorBase, flat_observation_of
 
 __all__ = [
     "UTILITY_GAIN",
@@ -98,7 +98,7 @@ class KnapsackActions:
 
 
 class PPOKnapsackSelector(LearnedSelectorBase):
-    """``policies.make("ppo_knapsack", path=...)``: learned scores + exact knapsack."""
+    """``iknap_policies.make("ppo_knapsack", path=...)``: learned scores + exact knapsack."""
 
     method = "ppo_knapsack"
 

@@ -2,8 +2,8 @@
 
 Usage::
 
-    python -m policies.learned.train --method ppo --timesteps 200000 --out runs/ppo
-    python -m policies.learned.train --method ppo_knapsack --timesteps 5000 \\
+    python -m iknap_policies.learned.train --method ppo --timesteps 200000 --out runs/ppo
+    python -m iknap_policies.learned.train --method ppo_knapsack --timesteps 5000 \\
         --set n_robots=3 --set n_humans=2 --set max_time_s=15 --seed 1 --out runs/tiny
 
 ``--set key=value`` takes the env's flat or dotted config names (``n_robots``,
@@ -12,7 +12,7 @@ Usage::
 
 Writes into ``--out``:
 
-* ``model.zip`` — the final SB3 checkpoint (load with ``policies.make(METHOD, path=OUT)``);
+* ``model.zip`` — the final SB3 checkpoint (load with ``iknap_policies.make(METHOD, path=OUT)``);
 * ``checkpoints/model_<timesteps>.zip`` — every ``--checkpoint-every`` timesteps;
 * ``progress.csv`` — one row per PPO rollout: ``timesteps, episodes, ep_rew_mean,
   makespan_mean, timeout_rate, collisions_mean, wall_s`` (means over the last
@@ -50,9 +50,9 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
 from iknap_env import EnvConfig
-from policies.learned.ppo import CHECKPOINT_FORMAT
-from policies.learned.ppo_knapsack import KnapsackActions
-from policies.learned.vec_env import AgentVecEnv, BinaryActions, flat_config
+from iknap_policies.learned.ppo import CHECKPOINT_FORMAT
+from iknap_policies.learned.ppo_knapsack import KnapsackActions
+from iknap_policies.learned.vec_env import AgentVecEnv, BinaryActions, flat_config
 
 __all__ = ["METHODS", "PPOHyper", "main", "parse_set", "train"]
 
@@ -254,7 +254,7 @@ def train(
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m policies.learned.train",
+    p = argparse.ArgumentParser(prog="python -m iknap_policies.learned.train",
                                 description="Train a learned communication policy (SB3 PPO).")
     p.add_argument("--method", required=True, choices=METHODS)
     p.add_argument("--timesteps", required=True, type=int,

@@ -19,7 +19,7 @@ entry per episode and the metrics can be logged.
 
 What turns the policy's batched actions into the env's actions dict is an
 :class:`ActionAdapter` (per method): :class:`BinaryActions` for ``ppo``; the knapsack adapter
-of :mod:`policies.learned.ppo_knapsack` for ``ppo_knapsack``.
+of :mod:`iknap_policies.learned.ppo_knapsack` for ``ppo_knapsack``.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import re
 
-from benchmarks import bench_speed
+from iknap_bench import bench_speed
 
 
 def test_bench_speed_prints_rates_memory_profile_and_env_rate(capsys) -> None:

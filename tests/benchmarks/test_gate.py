@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from benchmarks import gate
+from iknap_bench import gate
 
 TINY = ["--set", "max_time_s=8", "n_robots=2", "n_humans=3"]
 

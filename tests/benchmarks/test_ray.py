@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.run import main
+from iknap_bench.run import main
 from tests.benchmarks.test_run import THIS_MODULE, _preset
 
 ray = pytest.importorskip("ray")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks import report
+from iknap_bench import report
 
 COLUMNS = ["study", "param", "point", "value", "x", "policy", "seed", "error", "timeout",
            "makespan", "mean_travel_time", "collisions", "hard_stops", "slowdown_time",
@@ -109,7 +109,7 @@ def test_runtime_figure_has_no_makespan_caption(tmp_path: Path, monkeypatch) -> 
 
 
 def test_sweep_endpoints_pair_the_last_and_first_points_by_seed() -> None:
-    from benchmarks.report import sweep_endpoints
+    from iknap_bench.report import sweep_endpoints
 
     rows = []
     for seed, (lo, hi) in enumerate([(10.0, 13.0), (20.0, 22.0), (30.0, 34.0)]):

@@ -22,11 +22,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-import policies
-from benchmarks import EVAL_SEED_BASE, parse_policy, run_episode
-from benchmarks.episode import make_config, run_selector
-from benchmarks.report import describe, t_quantile
-from benchmarks.run import main
+import iknap_policies
+from iknap_bench import EVAL_SEED_BASE, parse_policy, run_episode
+from iknap_bench.episode import make_config, run_selector
+from iknap_bench.report import describe, t_quantile
+from iknap_bench.run import main
 from iknap_env.simulation import Simulation
 
 REPO = Path(__file__).resolve().parents[2]
@@ -54,12 +54,12 @@ class RaisingSelector:
         return np.zeros((uplink.n, uplink.n, uplink.m), dtype=bool)
 
 
-def _agent_random(p: float = 0.5) -> policies.AgentPolicySelector:
-    return policies.AgentPolicySelector(policies.MaskedRandomAgentPolicy(p=p))
+def _agent_random(p: float = 0.5) -> iknap_policies.AgentPolicySelector:
+    return iknap_policies.AgentPolicySelector(iknap_policies.MaskedRandomAgentPolicy(p=p))
 
 
-policies.register("test_raises", RaisingSelector, overwrite=True)
-policies.register("test_agent_random", _agent_random, overwrite=True)
+iknap_policies.register("test_raises", RaisingSelector, overwrite=True)
+iknap_policies.register("test_agent_random", _agent_random, overwrite=True)
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -98,8 +98,8 @@ def test_random_policy_with_kwargs_is_seeded() -> None:
 
 def test_env_path_equals_simulation_path() -> None:
     cfg = make_config(TINY)
-    via_sim, _ = run_selector(cfg, policies.make("iknap"), EVAL_SEED_BASE, use_env=False)
-    via_env, _ = run_selector(cfg, policies.make("iknap"), EVAL_SEED_BASE, use_env=True)
+    via_sim, _ = run_selector(cfg, iknap_policies.make("iknap"), EVAL_SEED_BASE, use_env=False)
+    via_env, _ = run_selector(cfg, iknap_policies.make("iknap"), EVAL_SEED_BASE, use_env=True)
     assert via_sim.keys() == via_env.keys()
     assert all(_same(float(via_sim[k]), float(via_env[k])) for k in via_sim), (via_sim,
                                                                                via_env)
@@ -252,7 +252,7 @@ def test_interrupted_run_resumes_without_duplicates(tmp_path: Path) -> None:
 def test_killed_subprocess_loses_no_row(tmp_path: Path) -> None:
     preset = str(_preset(tmp_path))
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "benchmarks.run", "--study", "capability", "--preset", preset,
+    cmd = [sys.executable, "-m", "iknap_bench.run", "--study", "capability", "--preset", preset,
            "--workers", "1", "--out", str(out), "--no-progress"]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     log = out / "episodes.csv"
@@ -322,11 +322,11 @@ def test_help_describes_studies_and_outputs(capsys: pytest.CaptureFixture[str]) 
         assert word in text, word
 
 
-@pytest.mark.parametrize("name", __import__("benchmarks.studies").studies.available_presets())
+@pytest.mark.parametrize("name", __import__("iknap_bench.studies").studies.available_presets())
 def test_every_shipped_preset_plans_valid_episodes(name: str) -> None:
     """Each preset in benchmarks/presets loads and every one of its episodes has a valid
     config (plan_tasks validates them), with seeds x points x policies episodes per study."""
-    from benchmarks.studies import load_preset, plan_tasks
+    from iknap_bench.studies import load_preset, plan_tasks
 
     preset = load_preset(name)
     tasks = plan_tasks(preset, sorted(preset.studies))
@@ -346,7 +346,7 @@ def _row(policy: str, seed: int, makespan: float, collisions: float = 0.0,
 
 
 def test_paired_differences_are_per_seed_against_iknap() -> None:
-    from benchmarks.report import paired_differences
+    from iknap_bench.report import paired_differences
 
     rows = [_row("iknap", 1, 30.0, 1), _row("iknap", 2, 40.0, 2), _row("iknap", 3, 50.0, 0),
             _row("iknap", 4, 35.0, 0),
@@ -368,7 +368,7 @@ def test_paired_differences_are_per_seed_against_iknap() -> None:
 
 
 def test_paired_differences_equal_numpy_on_random_episodes() -> None:
-    from benchmarks.report import paired_differences
+    from iknap_bench.report import paired_differences
 
     rng = np.random.default_rng(5)
     ref, other = rng.uniform(20, 60, 25), rng.uniform(20, 60, 25)

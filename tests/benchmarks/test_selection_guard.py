@@ -1,10 +1,10 @@
 """A guard in CI: information, and *which* information is sent, must keep mattering at the
-default config (the fast cousin of ``python -m benchmarks.gate``).
+default config (the fast cousin of ``python -m iknap_bench.gate``).
 
 24 paired training seeds (never evaluation seeds), mean travel time (less fragile than the
 makespan of the slowest of 12 robots), loose thresholds (on these seeds, at the commit that
 added the guard: none − unlimited +5.2 s, random pairwise − unlimited +3.8 s, random pairwise −
-aoi +1.2 s, aoi at B/4 − at 2B +3.3 s; re-measure with ``python -m benchmarks.probe --seeds
+aoi +1.2 s, aoi at B/4 − at 2B +3.3 s; re-measure with ``python -m iknap_bench.probe --seeds
 500:524 none=none unlimited=unlimited@bandwidth=inf ...``; the gate's evaluation seeds are in
 README "The gate on world v1"),
 so this fails only if a change flattens the world — e.g. sharing stops paying, the budget
@@ -19,7 +19,7 @@ import math
 import numpy as np
 import pytest
 
-from benchmarks import run_episode
+from iknap_bench import run_episode
 from iknap_env.config import EnvConfig
 
 SEEDS = range(500, 524)

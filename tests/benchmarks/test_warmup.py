@@ -1,9 +1,9 @@
-"""The numba warm-up (benchmarks.warmup) runs its groups in worker processes or here, and a
+"""The numba warm-up (iknap_bench.warmup) runs its groups in worker processes or here, and a
 failing group does not stop it (best effort: those kernels then compile where first used)."""
 
 from __future__ import annotations
 
-from benchmarks import warmup
+from iknap_bench import warmup
 
 
 def test_warm_up_in_process(capsys) -> None:

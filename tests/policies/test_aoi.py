@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import policies
-from benchmarks import run_episode
-from policies.aoi import AoI, aoi_values
+import iknap_policies
+from iknap_bench import run_episode
+from iknap_policies.aoi import AoI, aoi_values
 from tests.policies.test_selectors import synthetic_uplink
 
 
@@ -98,7 +98,7 @@ def test_unlimited_budget_sends_each_valuable_pair_once_from_the_cheapest_sender
 
 
 def test_registered_and_deterministic_in_real_episodes() -> None:
-    assert "aoi" in policies.available()
+    assert "aoi" in iknap_policies.available()
     cfg = {"n_robots": 4, "n_humans": 6, "bandwidth": 5.0, "max_time_s": 20.0}
     a = run_episode(cfg, "aoi", 1_000_001)
     b = run_episode(cfg, "aoi", 1_000_001)

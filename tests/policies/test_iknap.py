@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from policies import IKnap
-from policies.iknap import prune_dominated
-from policies.knapsack import solve
+from iknap_policies import IKnap
+from iknap_policies.iknap import prune_dominated
+from iknap_policies.knapsack import solve
 from tests.policies.test_knapsack import brute_force
 from tests.policies.test_selectors import synthetic_uplink
 

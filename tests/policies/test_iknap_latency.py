@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-import policies
-from benchmarks.episode import make_selector
+import iknap_policies
+from iknap_bench.episode import make_selector
 from iknap_env.comm.uplink import Uplink
-from policies import IKnap, IKnapMC
+from iknap_policies import IKnap, IKnapMC
 from tests.policies.test_selectors import synthetic_uplink
 
 
@@ -121,9 +121,9 @@ def test_unseen_only_zeroes_theta_where_the_receiver_sees_the_worker(
 
 
 def test_options_through_make_and_policy_strings() -> None:
-    sel = policies.make("iknap", latency_aware=True)
+    sel = iknap_policies.make("iknap", latency_aware=True)
     assert isinstance(sel, IKnap) and sel.latency_aware and not sel.unseen_only
-    sel = policies.make("iknap_mc", latency_aware=True, unseen_only=True)
+    sel = iknap_policies.make("iknap_mc", latency_aware=True, unseen_only=True)
     assert isinstance(sel, IKnapMC) and sel.latency_aware and sel.unseen_only
     sel = make_selector("iknap:latency_aware=True")
     assert sel.latency_aware is True

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import policies
+import iknap_policies
 from iknap_env.config import EnvConfig
 from iknap_env.simulation import Simulation
-from policies import GreedyRatio, IKnap, IKnapMC
+from iknap_policies import GreedyRatio, IKnap, IKnapMC
 from tests.policies.test_knapsack import brute_force, exact_cost_le
 from tests.policies.test_selectors import synthetic_uplink
 
@@ -19,11 +19,11 @@ def _value(sel: np.ndarray, u: dict[str, np.ndarray]) -> tuple[float, np.ndarray
 
 
 def test_registered() -> None:
-    assert isinstance(policies.make("iknap_mc"), IKnapMC)
-    assert isinstance(policies.make("greedy_ratio"), GreedyRatio)
-    assert policies.make("iknap_mc", p1=0.5).p1 == 0.5
+    assert isinstance(iknap_policies.make("iknap_mc"), IKnapMC)
+    assert isinstance(iknap_policies.make("greedy_ratio"), GreedyRatio)
+    assert iknap_policies.make("iknap_mc", p1=0.5).p1 == 0.5
     with pytest.raises(ValueError, match="p1"):
-        policies.make("iknap_mc", p1=-1.0)
+        iknap_policies.make("iknap_mc", p1=-1.0)
 
 
 @pytest.mark.parametrize("seed", range(16))

@@ -1,4 +1,5 @@
-"""Tests for policies.knapsack.solve / greedy: exact optimum for real costs, feasibility, ties."""
+"""Tests for iknap_policies.knapsack.solve / greedy: exact optimum for real costs, feasibility,
+ties."""
 
 from __future__ import annotations
 
@@ -12,8 +13,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from ortools.algorithms.python import knapsack_solver as ks
 
-from policies import knapsack
-from policies.knapsack import fractional_upper_bound, greedy, round_costs, solve
+from iknap_policies import knapsack
+from iknap_policies.knapsack import fractional_upper_bound, greedy, round_costs, solve
 
 # ---------------------------------------------------------------------------
 # oracles

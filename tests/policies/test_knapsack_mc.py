@@ -1,4 +1,4 @@
-"""Tests for policies.knapsack.solve_mc: exact multiple-choice knapsack for real costs."""
+"""Tests for iknap_policies.knapsack.solve_mc: exact multiple-choice knapsack for real costs."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from policies import knapsack
-from policies.knapsack import solve, solve_mc
+from iknap_policies import knapsack
+from iknap_policies.knapsack import solve, solve_mc
 from tests.policies.test_knapsack import brute_force, exact_cost_le, instances
 
 

@@ -1,4 +1,5 @@
-"""Learned policies: tiny training runs, loading through policies.make, evaluation, determinism."""
+"""Learned policies: tiny training runs, loading through iknap_policies.make, evaluation,
+determinism."""
 
 from __future__ import annotations
 
@@ -15,10 +16,10 @@ pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
 import iknap_env  # noqa: E402
-import policies  # noqa: E402
-from policies.learned.ppo_knapsack import select_by_scores  # noqa: E402
-from policies.learned.train import PPOHyper, main, train  # noqa: E402
-from policies.learned.vec_env import EVAL_SEED_BASE, AgentVecEnv  # noqa: E402
+import iknap_policies  # noqa: E402
+from iknap_policies.learned.ppo_knapsack import select_by_scores  # noqa: E402
+from iknap_policies.learned.train import PPOHyper, main, train  # noqa: E402
+from iknap_policies.learned.vec_env import EVAL_SEED_BASE, AgentVecEnv  # noqa: E402
 
 #: Tiny world; a small budget so that the knapsack actually has to choose.
 TINY: dict[str, Any] = {"n_robots": 3, "n_humans": 2, "max_time_s": 15, "bandwidth": 4.0}
@@ -64,7 +65,7 @@ def _run_episode(selector: Any, config: dict[str, Any], seed: int) -> dict[str, 
     while env.agents:
         selection = selector.select(env.unwrapped.uplink())
         assert selection.shape == (n, n, m) and selection.dtype == bool
-        obs, _, _, _, infos = env.step(policies.to_actions(selection, env))
+        obs, _, _, _, infos = env.step(iknap_policies.to_actions(selection, env))
         selector.observe(obs)
         for info in infos.values():
             comm = info["comm"]
@@ -77,13 +78,13 @@ def _run_episode(selector: Any, config: dict[str, Any], seed: int) -> dict[str, 
 
 @pytest.mark.parametrize("method", ["ppo", "ppo_knapsack"])
 def test_load_and_evaluate(trained: dict[str, Path], method: str) -> None:
-    selector = policies.make(method, path=str(trained[method]))
+    selector = iknap_policies.make(method, path=str(trained[method]))
     assert getattr(selector, "needs_observations", False)
     metrics = _run_episode(selector, TINY, EVAL_SEED_BASE)
     assert metrics["budget_violations"] == 0
     assert math.isfinite(metrics["belief_rmse"])
     # the checkpoint file itself loads too, and deterministic evaluation repeats exactly
-    again = _run_episode(policies.make(method, path=str(trained[method] / "model.zip")),
+    again = _run_episode(iknap_policies.make(method, path=str(trained[method] / "model.zip")),
                          TINY, EVAL_SEED_BASE)
     assert again.keys() == metrics.keys()
     for key, value in metrics.items():
@@ -92,7 +93,7 @@ def test_load_and_evaluate(trained: dict[str, Path], method: str) -> None:
 
 def test_knapsack_selector_fills_a_binding_budget(trained: dict[str, Path]) -> None:
     """With a tight budget the learned utility + knapsack sends messages and never overshoots."""
-    metrics = _run_episode(policies.make("ppo_knapsack", path=str(trained["ppo_knapsack"])),
+    metrics = _run_episode(iknap_policies.make("ppo_knapsack", path=str(trained["ppo_knapsack"])),
                            TINY, EVAL_SEED_BASE + 1)
     assert metrics["messages_delivered"] > 0
     assert metrics["messages_dropped"] == 0  # the knapsack respects B itself
@@ -111,7 +112,7 @@ def test_select_by_scores_respects_budget_and_masks() -> None:
         assert not (sel & ~up.fresh[:, None, :]).any()
         assert float((sel * up.costs[:, :, None]).sum()) <= up.budget + 1e-9
         seen += int(sel.sum())
-        env.step(policies.to_actions(sel, env))
+        env.step(iknap_policies.to_actions(sel, env))
     assert seen > 0
     up = env.unwrapped.uplink()
     unlimited = select_by_scores(np.zeros((n, (n - 1) * m)),
@@ -163,16 +164,16 @@ def test_vec_env_seeds_and_auto_reset() -> None:
 def test_bad_checkpoints_raise_value_error(trained: dict[str, Path], tmp_path: Path) -> None:
     missing = tmp_path / "nope" / "model.zip"
     with pytest.raises(ValueError, match="nope"):
-        policies.make("ppo", path=str(missing))
+        iknap_policies.make("ppo", path=str(missing))
     junk = tmp_path / "junk.zip"
     junk.write_bytes(b"not a zip file")
     with pytest.raises(ValueError, match="junk.zip"):
-        policies.make("ppo_knapsack", path=str(junk))
+        iknap_policies.make("ppo_knapsack", path=str(junk))
     with pytest.raises(ValueError, match="method 'ppo'"):
-        policies.make("ppo_knapsack", path=str(trained["ppo"]))
+        iknap_policies.make("ppo_knapsack", path=str(trained["ppo"]))
     # a checkpoint for (3, 2) on a (2, 2) env: named path, trained and actual sizes
-    selector = policies.make("ppo", path=str(trained["ppo"]))
+    selector = iknap_policies.make("ppo", path=str(trained["ppo"]))
     with pytest.raises(ValueError, match="n_robots=3"):
         _run_episode(selector, {**TINY, "n_robots": 2}, EVAL_SEED_BASE)
     with pytest.raises(ValueError, match="unknown argument"):
-        policies.make("ppo", checkpoint=str(trained["ppo"]))
+        iknap_policies.make("ppo", checkpoint=str(trained["ppo"]))

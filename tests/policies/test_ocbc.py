@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from policies import OCBC
+from iknap_policies import OCBC
 from tests.policies.test_selectors import synthetic_uplink
 
 

@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import policies
+import iknap_policies
 from iknap_env.comm.uplink import Uplink
-from policies import (
+from iknap_policies import (
     OCBC,
     IKnap,
     MaskedRandomAgentPolicy,
@@ -24,7 +24,7 @@ from policies import (
     from_actions,
     to_actions,
 )
-from policies.base import AgentPolicySelector
+from iknap_policies.base import AgentPolicySelector
 
 PRIOR_POS_SIGMA = 50.0
 PRIOR_VEL_SIGMA = 2.0
@@ -115,33 +115,33 @@ def test_make_builds_every_name() -> None:
         "ocbc": OCBC, "iknap": IKnap, "unlimited": Unlimited,
     }
     for name, cls in expected.items():
-        sel = policies.make(name)
+        sel = iknap_policies.make(name)
         assert isinstance(sel, cls)
-        assert isinstance(sel, policies.Selector)
-    assert policies.make("random_pairwise", p=0.25).p == 0.25
-    assert "OCBC (reconstructed)" == policies.make("ocbc").name
+        assert isinstance(sel, iknap_policies.Selector)
+    assert iknap_policies.make("random_pairwise", p=0.25).p == 0.25
+    assert "OCBC (reconstructed)" == iknap_policies.make("ocbc").name
 
 
 def test_make_rejects_unknown_name_and_kwargs() -> None:
     with pytest.raises(ValueError, match="allowed:.*iknap"):
-        policies.make("nonsense")
+        iknap_policies.make("nonsense")
     with pytest.raises(ValueError, match="'q'.*allowed"):
-        policies.make("random_broadcast", q=0.3)
+        iknap_policies.make("random_broadcast", q=0.3)
     with pytest.raises(ValueError, match="p must be"):
-        policies.make("random_broadcast", p=1.5)
+        iknap_policies.make("random_broadcast", p=1.5)
 
 
 def test_register_hook() -> None:
-    policies.register("test_custom", lambda scale=1: NoComm())
+    iknap_policies.register("test_custom", lambda scale=1: NoComm())
     try:
-        assert isinstance(policies.make("test_custom", scale=2), NoComm)
-        assert "test_custom" in policies.available()
+        assert isinstance(iknap_policies.make("test_custom", scale=2), NoComm)
+        assert "test_custom" in iknap_policies.available()
         with pytest.raises(ValueError, match="already registered"):
-            policies.register("test_custom", NoComm)
+            iknap_policies.register("test_custom", NoComm)
         with pytest.raises(ValueError, match="unknown argument"):
-            policies.make("test_custom", other=1)
+            iknap_policies.make("test_custom", other=1)
     finally:
-        policies._REGISTRY.pop("test_custom", None)
+        iknap_policies._REGISTRY.pop("test_custom", None)
 
 
 # ---------------------------------------------------------------------------
@@ -297,7 +297,7 @@ def test_hidden_human_appears_nowhere_in_the_uplink() -> None:
 
 
 def test_policies_use_only_the_public_api() -> None:
-    root = Path(policies.__file__).parent
+    root = Path(iknap_policies.__file__).parent
     forbidden = re.compile(r"^\s*(from|import)\s+iknap_env\.(sim|simulation|nav)\b", re.M)
     fallback = re.compile(r"^\s*(from|import)\s+iknap_env\.(perception|comm)\b", re.M)
     files = sorted(root.rglob("*.py"))

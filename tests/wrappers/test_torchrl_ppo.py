@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("torchrl")
 
-from benchmarks.run import main as bench  # noqa: E402
+from iknap_bench.run import main as bench  # noqa: E402
 from iknap_env.wrappers.torchrl_ppo import TorchRLPPOSelector, main, train  # noqa: E402
 
 TINY = {"n_robots": 3, "n_humans": 2, "max_time_s": 3.0}
