@@ -51,7 +51,7 @@ from iknap_policies import knapsack
 from iknap_policies.base import Uplink
 from iknap_policies.utility import observations_now, planned_motion, time_grid
 
-__all__ = ["AoI", "aoi_values"]
+__all__ = ["AoI", "aoi_values", "group_representatives"]
 
 
 def _check_positive(name: str, value: float) -> float:
@@ -100,6 +100,16 @@ def aoi_values(uplink: Uplink, *, age_cap_s: float = 10.0, relevance_m: float = 
     return out
 
 
+def group_representatives(u: dict[str, np.ndarray], m: int) -> np.ndarray:
+    """Candidate indices of one representative per group (b, h) of :func:`aoi_values`'s output:
+    the cheapest sender, then the smaller σ, then the lower sender index (group order)."""
+    group = u["b"] * m + u["h"]
+    order = np.lexsort((u["a"], u["sigma"], u["cost"], group))  # lexsort: last key first
+    first = np.ones(order.size, dtype=bool)
+    first[1:] = group[order[1:]] != group[order[:-1]]
+    return order[first]
+
+
 class AoI:
     """Age-of-information selector (module docstring): Whittle-style AoI value × path relevance,
     one message per (receiver, worker), exact knapsack over the real costs.
@@ -140,13 +150,7 @@ class AoI:
         n_groups = 0
         chosen = np.zeros(0, dtype=np.int64)
         if value.size:
-            # one representative per group (b, h): the cheapest sender, then the smaller σ,
-            # then the lower sender index (lexsort: last key first)
-            group = u["b"] * m + u["h"]
-            order = np.lexsort((u["a"], u["sigma"], cost, group))
-            first = np.ones(order.size, dtype=bool)
-            first[1:] = group[order[1:]] != group[order[:-1]]
-            rep = order[first]
+            rep = group_representatives(u, m)
             n_groups = int(rep.size)
             budget = float(uplink.budget)
             if math.isinf(budget):

@@ -117,23 +117,33 @@ def test_help_lists_every_preset(capsys: pytest.CaptureFixture[str]) -> None:
         assert f"\n  {name} " in presets, name
 
 
-def test_a_policy_that_cannot_run_at_a_point_fails_before_any_episode(
+def test_a_learned_checkpoint_runs_at_every_point_and_a_broken_one_fails_first(
         tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
-    pytest.importorskip("stable_baselines3")
-    from iknap_bench.run import main
-    from iknap_policies.learned.train import PPOHyper, train
+    import json
 
-    ckpt = tmp_path / "ppo"
-    train("ppo", 64, ckpt, {"n_robots": 3, "n_humans": 2, "max_time_s": 5.0}, seed=0,
-          hyper=PPOHyper(n_steps=32, batch_size=32, n_epochs=1), progress=False)
+    import numpy as np
+
+    import iknap_policies
+    from iknap_bench.run import main, policy_problem
+    from iknap_env import EnvConfig
+    from iknap_policies.learned.checkpoint import Scorer, save_checkpoint
+    from iknap_policies.learned.features import N_FEATURES
+
+    rng = np.random.default_rng(0)
+    ckpt = save_checkpoint(tmp_path / "ppo", Scorer([rng.normal(size=(N_FEATURES, 1))],
+                                                    [np.zeros(1)]), "ppo")
+    selector = iknap_policies.make("ppo", path=str(ckpt))
+    for n, m in ((2, 1), (12, 18), (30, 45)):  # size-agnostic: no point is refused
+        assert policy_problem(selector, EnvConfig().replace(n_robots=n, n_humans=m)) is None
+    meta = json.loads((ckpt / "meta.json").read_text())
+    (ckpt / "meta.json").write_text(json.dumps({**meta, "hidden": [3]}))  # weights disagree
     out = tmp_path / "results"
     with pytest.raises(SystemExit) as e:
         main(["--study", "capability", "--preset", "quick", "--policies", f"ppo:{ckpt}",
               "iknap", "--seeds", "0:1", "--workers", "1", "--no-progress", "--out", str(out)])
     assert e.value.code == 2
     err = capsys.readouterr().err
-    assert "policy 'ppo:" in err and "cannot run at study 'capability' point" in err
-    assert "was trained for n_robots=3, n_humans=2; this point has n_robots=" in err
+    assert str(ckpt) in err and "layer 0" in err
     assert not (out / "episodes.csv").exists()  # rejected before the first episode
 
 

@@ -1,16 +1,19 @@
-"""Learned communication policies (need the ``train`` extras: torch, stable-baselines3).
+"""Learned communication policies: one network scores every candidate message.
 
 Importing this package registers two names with :func:`iknap_policies.register`
 (``iknap_policies.make`` imports it on first use of either):
 
-* ``ppo`` -> :class:`~iknap_policies.learned.ppo.PPOSelector` (``path=``, ``deterministic=True``):
-  one PPO policy shared by all robots, a MultiBinary action per robot;
-* ``ppo_knapsack`` -> :class:`~iknap_policies.learned.ppo_knapsack.PPOKnapsackSelector`: a learned
-  utility per candidate message, selected by iKnap's exact knapsack within the budget.
+* ``ppo`` -> :class:`~iknap_policies.learned.ppo.PPOSelector`: a send probability per candidate,
+  the channel enforcing the budget;
+* ``ppo_knapsack`` -> :class:`~iknap_policies.learned.ppo_knapsack.PPOKnapsackSelector`: a
+  learned utility per candidate, selected by the exact multiple-choice knapsack.
 
-Both load a checkpoint written by ``python -m iknap_policies.learned.train`` (``DIR/model.zip`` or
-``DIR``) and need the env's observations (``needs_observations = True``), which the benchmark's
-env path supplies. A missing, unreadable or mismatched checkpoint raises ValueError.
+Both score each candidate ``(a, b, h)`` from its own features
+(:mod:`~iknap_policies.learned.features`) with one shared MLP, so one checkpoint runs at every
+(n, m). Without ``path=`` they load the checkpoints shipped in the package
+(``policies/learned/checkpoints/``); checkpoints are ``weights.npz`` + ``meta.json``, loaded
+without unpickling (:mod:`~iknap_policies.learned.checkpoint`). Evaluating needs only numpy;
+training (:mod:`~iknap_policies.learned.train`) needs the ``train`` extra (torch, SB3).
 """
 
 from __future__ import annotations

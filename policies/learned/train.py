@@ -1,31 +1,42 @@
-"""Train a learned communication policy.
+"""Train a learned communication policy: behaviour cloning of AoI, then PPO (SB3).
 
 Usage::
 
-    python -m iknap_policies.learned.train --method ppo --timesteps 200000 --out runs/ppo
-    python -m iknap_policies.learned.train --method ppo_knapsack --timesteps 5000 \\
-        --set n_robots=3 --set n_humans=2 --set max_time_s=15 --seed 1 --out runs/tiny
+    python -m iknap_policies.learned.train --method ppo_knapsack --timesteps 600000 --seed 0 \\
+        --out runs/ppo_knapsack_s0
+    python -m iknap_policies.learned.train --method ppo --timesteps 3000 --bc-episodes 1 \\
+        --set n_robots=3 --set n_humans=2 --set max_time_s=15 --out runs/tiny
 
-``--set key=value`` takes the env's flat or dotted config names (``n_robots``,
-``comm.beta_dist``...; values are Python literals). Timesteps count agent transitions: one
-``env.step`` of n robots is n timesteps (each robot is one VecEnv slot, :mod:`.vec_env`).
+(``iknap-train`` is the same CLI.) ``--set key=value`` takes the env's flat or dotted config
+names. Timesteps count agent transitions: one env step of n robots is n timesteps.
 
-Writes into ``--out``:
+Three phases, all on training seeds (``< EVAL_SEED_BASE``):
 
-* ``model.zip`` — the final SB3 checkpoint (load with ``iknap_policies.make(METHOD, path=OUT)``);
-* ``checkpoints/model_<timesteps>.zip`` — every ``--checkpoint-every`` timesteps;
-* ``progress.csv`` — one row per PPO rollout: ``timesteps, episodes, ep_rew_mean,
-  makespan_mean, timeout_rate, collisions_mean, wall_s`` (means over the last
-  ``--window`` finished episodes; ``makespan_mean`` over those that did not time out, empty
-  if none), flushed row by row;
-* ``learning_curve.png`` — episode reward and makespan against timesteps (matplotlib Agg);
-* ``config.json`` — method, seed, timesteps, env config, PPO hyperparameters, versions.
+1. **Teacher data.** ``--bc-episodes`` episodes of :class:`iknap_policies.AoI` (the best
+   hand-made selector of world v1); every ``--bc-stride``-th cycle's candidates are kept with
+   their features, AoI's value and AoI's choice, and every cycle's state with its discounted
+   return.
+2. **Warm start.** The scorer is fitted to the teacher: ``ppo_knapsack`` regresses its score onto
+   ``log(AoI value + 1e-3)`` (then ``exp(score)`` under the exact knapsack selects what AoI
+   selects, up to ties); ``ppo`` is trained with cross-entropy to request what AoI sent. The
+   centralized critic is fitted to the teacher's returns, so PPO's first advantages are not
+   noise.
+3. **PPO** (SB3) with :class:`~iknap_policies.learned.sb3_policy.SlotActorCritic`: shared
+   candidate scorer, MAPPO-style critic on ``env.state()``, the team reward of the env.
 
-Progress: SB3's progress bar when ``tqdm`` and ``rich`` are installed, else one log line per
-rollout. Determinism: the same arguments give bit-identical parameters — ``PPO(seed=S)``
-seeds SB3 (which, being SB3, also seeds torch's global generator), the training episodes use
-seeds drawn from ``numpy.random.default_rng(S)`` in ``[0, 1_000_000)`` (evaluation seeds start
-at 1,000,000), and torch runs on ``--threads`` (default 1) CPU threads.
+Evaluation during training: at the start of PPO and every ``--eval-every`` timesteps the
+deterministic policy runs ``--eval-seeds`` episodes on *evaluation* seeds
+``CURVE_SEED_BASE + i`` (disjoint from the seeds of the final tables, which start at
+EVAL_SEED_BASE); nothing is selected on them -- the final parameters are shipped whatever the
+curve says.
+
+Writes into ``--out``: ``weights.npz`` + ``meta.json`` (the checkpoint; load with
+``iknap_policies.make(METHOD, path=OUT)``), ``progress.csv`` (one row per PPO rollout: timesteps,
+episodes, training reward/makespan/collisions over the last ``--window`` episodes, wall time,
+agent-steps per second), ``eval.csv`` (one row per evaluation: timesteps, and per metric the
+mean over the evaluation seeds), ``eval_episodes.csv`` (every evaluation episode), and
+``config.json`` (everything needed to rerun). The same arguments give the same parameters
+(one torch thread; SB3 seeded with ``--seed``).
 """
 
 from __future__ import annotations
@@ -33,7 +44,6 @@ from __future__ import annotations
 import argparse
 import ast
 import csv
-import importlib.util
 import json
 import math
 import sys
@@ -49,32 +59,57 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
+import iknap_policies
 from iknap_env import EnvConfig
-from iknap_policies.learned.ppo import CHECKPOINT_FORMAT
-from iknap_policies.learned.ppo_knapsack import KnapsackActions
-from iknap_policies.learned.vec_env import AgentVecEnv, BinaryActions, flat_config
+from iknap_env import parallel_env as make_parallel_env
+from iknap_env.config import EVAL_SEED_BASE
+from iknap_policies.base import to_actions
+from iknap_policies.learned.checkpoint import METHODS, save_checkpoint, scorer_from_torch
+from iknap_policies.learned.features import N_FEATURES, VALUE_FLOOR, candidate_features
+from iknap_policies.learned.ppo import PPOSelector
+from iknap_policies.learned.ppo_knapsack import PPOKnapsackSelector
+from iknap_policies.learned.sb3_policy import SlotActorCritic
+from iknap_policies.learned.vec_env import CandidateVecEnv, TrainingSeeds
 
-__all__ = ["METHODS", "PPOHyper", "main", "parse_set", "train"]
+__all__ = ["CURVE_SEED_BASE", "BCConfig", "PPOHyper", "collect_teacher", "main", "parse_set",
+           "train"]
 
-METHODS = ("ppo", "ppo_knapsack")
-CSV_FIELDS = ("timesteps", "episodes", "ep_rew_mean", "makespan_mean", "timeout_rate",
-              "collisions_mean", "wall_s")
+#: evaluation seeds of the learning curves: CURVE_SEED_BASE + i (final tables use
+#: EVAL_SEED_BASE + i, i < 100 000)
+CURVE_SEED_BASE = EVAL_SEED_BASE + 900_000
+EVAL_METRICS = ("makespan", "mean_travel_time", "collisions", "timeout")
+PROGRESS_FIELDS = ("timesteps", "episodes", "ep_rew_mean", "makespan_mean", "collisions_mean",
+                   "wall_s", "agent_steps_per_s")
 
 
 @dataclass(frozen=True)
 class PPOHyper:
-    """PPO settings (SB3 names). ``n_steps`` is per VecEnv slot (robot): a rollout holds
-    ``n_steps * n_parallel * n_robots`` timesteps."""
+    """PPO settings (SB3 names; ``n_steps`` per robot slot) and the network sizes."""
 
-    n_steps: int = 256
-    batch_size: int = 256
-    n_epochs: int = 10
-    learning_rate: float = 3e-4
+    n_steps: int = 64
+    batch_size: int = 512
+    n_epochs: int = 4
+    learning_rate: float = 1e-4
     gamma: float = 0.99
     gae_lambda: float = 0.95
-    clip_range: float = 0.2
+    clip_range: float = 0.1
     ent_coef: float = 0.0
-    net_arch: tuple[int, ...] = field(default=(64, 64))
+    target_kl: float | None = 0.03
+    hidden: tuple[int, ...] = field(default=(64, 64))
+    critic_hidden: tuple[int, ...] = field(default=(128, 128))
+    activation: str = "tanh"
+    log_std_init: float = -1.0
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Teacher data and warm start (module docstring, phases 1-2)."""
+
+    episodes: int = 12
+    stride: int = 2
+    epochs: int = 40
+    lr: float = 3e-3
+    batch_size: int = 4096
 
 
 def parse_set(items: Sequence[str]) -> dict[str, Any]:
@@ -91,32 +126,161 @@ def parse_set(items: Sequence[str]) -> dict[str, Any]:
     return out
 
 
-def _mean(values: list[float]) -> float:
-    finite = [v for v in values if v is not None and math.isfinite(v)]
-    return float(np.mean(finite)) if finite else math.nan
+# ------------------------------------------------------------------------------ teacher
+def collect_teacher(cfg: EnvConfig, episodes: int, stride: int, gamma: float,
+                    seeds: TrainingSeeds) -> dict[str, np.ndarray]:
+    """Run AoI on ``episodes`` training episodes (module docstring, phase 1).
+
+    Returns ``x`` [R, F] (candidate features), ``value`` [R] (AoI's value), ``chosen`` [R]
+    (AoI sent it), ``state`` [T, S] and ``ret`` [T] (discounted team return from that cycle).
+    """
+    teacher = iknap_policies.make("aoi")
+    env = make_parallel_env(cfg)
+    xs, values, chosen, states, rets = [], [], [], [], []
+    for _ in range(episodes):
+        env.reset(seed=seeds.next())
+        rewards: list[float] = []
+        cycle = 0
+        while env.agents:
+            up = env.unwrapped.uplink()
+            sel = teacher.select(up)
+            if cycle % stride == 0:
+                f = candidate_features(up)
+                if len(f):
+                    xs.append(f.x)
+                    values.append(f.value)
+                    chosen.append(sel[f.a, f.b, f.h])
+            states.append(env.unwrapped.state())
+            _, rew, _, _, _ = env.step(to_actions(sel, env))
+            rewards.append(float(next(iter(rew.values()))) if rew else 0.0)
+            cycle += 1
+        ret = np.zeros(len(rewards))
+        acc = 0.0
+        for t in range(len(rewards) - 1, -1, -1):
+            acc = rewards[t] + gamma * acc
+            ret[t] = acc
+        rets.append(ret)
+    env.close()
+
+    def cat(parts: list[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
+        return np.concatenate(parts) if parts else np.zeros(shape)
+
+    return {"x": cat(xs, (0, N_FEATURES)).astype(np.float32), "value": cat(values, (0,)),
+            "chosen": cat(chosen, (0,)).astype(bool),
+            "state": np.asarray(states, dtype=np.float32), "ret": cat(rets, (0,))}
+
+
+def warm_start(policy: SlotActorCritic, data: Mapping[str, np.ndarray], method: str,
+               bc: BCConfig, seed: int) -> dict[str, float]:
+    """Fit the scorer to the teacher and the critic to its returns (phase 2); final losses."""
+    gen = torch.Generator().manual_seed(seed)
+    x = torch.as_tensor(data["x"])
+    if method == "ppo_knapsack":
+        target = torch.as_tensor(np.log(data["value"] + VALUE_FLOOR), dtype=torch.float32)
+        loss_fn: Any = torch.nn.MSELoss()
+    else:
+        target = torch.as_tensor(data["chosen"], dtype=torch.float32)
+        loss_fn = torch.nn.BCEWithLogitsLoss()
+    state = torch.as_tensor(data["state"])
+    ret = torch.as_tensor(data["ret"], dtype=torch.float32)
+
+    def fit(module: Any, inputs: torch.Tensor, y: torch.Tensor, loss: Any) -> float:
+        opt = torch.optim.Adam(module.parameters(), lr=bc.lr)
+        last = math.nan
+        for _ in range(bc.epochs):
+            perm = torch.randperm(inputs.shape[0], generator=gen)
+            total, count = 0.0, 0
+            for start in range(0, inputs.shape[0], bc.batch_size):
+                idx = perm[start:start + bc.batch_size]
+                opt.zero_grad()
+                out = module(inputs[idx]).squeeze(-1)
+                value = loss(out, y[idx])
+                value.backward()
+                opt.step()
+                total += float(value.detach()) * idx.numel()
+                count += idx.numel()
+            last = total / max(count, 1)
+        return last
+
+    losses = {"scorer_loss": fit(policy.scorer, x, target, loss_fn) if len(x) else math.nan,
+              "critic_loss": fit(policy.critic, state, ret, torch.nn.MSELoss())
+              if len(state) else math.nan}
+    if method == "ppo" and len(x):
+        with torch.no_grad():
+            pred = policy.scorer(x).squeeze(-1) > 0
+        losses["agreement"] = float((pred == torch.as_tensor(data["chosen"])).float().mean())
+    return losses
+
+
+# ------------------------------------------------------------------------------ evaluation
+def _selector(policy: SlotActorCritic, method: str) -> Any:
+    scorer = scorer_from_torch(policy.scorer, policy.activation, float(policy.log_std.detach()))
+    cls = PPOSelector if method == "ppo" else PPOKnapsackSelector
+    return cls.from_scorer(scorer)
+
+
+def evaluate(policy: SlotActorCritic, method: str, cfg: EnvConfig,
+             seeds: Sequence[int]) -> list[dict[str, Any]]:
+    """The deterministic policy on ``seeds``: one metrics dict per episode."""
+    from iknap_bench.episode import run_selector  # the benchmark's episode loop
+
+    selector = _selector(policy, method)
+    rows = []
+    for s in seeds:
+        metrics, _ = run_selector(cfg, selector, int(s))
+        rows.append({"seed": int(s), **{k: metrics[k] for k in EVAL_METRICS}})
+    return rows
 
 
 class _Recorder(BaseCallback):
-    """Writes progress.csv, prints log lines and saves periodic checkpoints."""
+    """progress.csv per rollout, eval.csv / eval_episodes.csv every ``eval_every`` timesteps."""
 
-    def __init__(self, out: Path, window: int, checkpoint_every: int, log: bool) -> None:
+    def __init__(self, out: Path, method: str, cfg: EnvConfig, eval_every: int,
+                 eval_seeds: Sequence[int], window: int, log: bool, t0: float) -> None:
         super().__init__(verbose=0)
-        self.out = out
-        self.window = window
-        self.checkpoint_every = checkpoint_every
-        self.log = log
+        self.out, self.method, self.cfg = out, method, cfg
+        self.eval_every, self.eval_seeds = eval_every, list(eval_seeds)
+        self.window, self.log, self.t0 = window, log, t0
         self.episodes: list[dict[str, Any]] = []
-        self.rows: list[dict[str, Any]] = []
-        self._last_ckpt = 0
-        self._t0 = time.perf_counter()
-        self._file: Any = None
-        self._writer: csv.DictWriter | None = None
+        self.eval_rows: list[dict[str, Any]] = []
+        self._next_eval = 0
+        self._sim_wall = 0.0
+        self._files: dict[str, Any] = {}
+        self._writers: dict[str, csv.DictWriter] = {}
+
+    def _writer(self, name: str, fields: Sequence[str]) -> csv.DictWriter:
+        if name not in self._writers:
+            self._files[name] = open(self.out / name, "w", newline="")  # noqa: SIM115
+            self._writers[name] = csv.DictWriter(self._files[name], fieldnames=list(fields))
+            self._writers[name].writeheader()
+        return self._writers[name]
+
+    def run_eval(self) -> None:
+        if not self.eval_seeds:
+            return
+        t = time.perf_counter()
+        rows = evaluate(self.model.policy, self.method, self.cfg, self.eval_seeds)
+        self._sim_wall += time.perf_counter() - t
+        ts = int(self.model.num_timesteps)
+        ep = self._writer("eval_episodes.csv", ("timesteps", "seed", *EVAL_METRICS))
+        for r in rows:
+            ep.writerow({"timesteps": ts, **r})
+        summary: dict[str, Any] = {"timesteps": ts}
+        for k in EVAL_METRICS:
+            vals = [float(r[k]) for r in rows if math.isfinite(float(r[k]))]
+            summary[k] = round(float(np.mean(vals)), 4) if vals else ""
+        self._writer("eval.csv", summary.keys()).writerow(summary)
+        self.eval_rows.append(summary)
+        for f in self._files.values():
+            f.flush()
+        if self.log:
+            print(f"[train] eval t={ts:>9d} on {len(rows)} evaluation seeds: makespan="
+                  f"{summary['makespan']} travel={summary['mean_travel_time']} "
+                  f"collisions={summary['collisions']}", flush=True)
 
     def _on_training_start(self) -> None:
-        self._file = open(self.out / "progress.csv", "w", newline="")  # noqa: SIM115
-        self._writer = csv.DictWriter(self._file, fieldnames=CSV_FIELDS)
-        self._writer.writeheader()
-        self._t0 = time.perf_counter()
+        self.run_eval()
+        self._next_eval = int(self.model.num_timesteps) + self.eval_every
 
     def _on_step(self) -> bool:
         for info in self.locals.get("infos", ()):
@@ -127,149 +291,148 @@ class _Recorder(BaseCallback):
 
     def _on_rollout_end(self) -> None:
         last = self.episodes[-self.window:]
-        row = {
-            "timesteps": int(self.num_timesteps),
-            "episodes": len(self.episodes),
-            "ep_rew_mean": _mean([e["r"] for e in last]),
-            "makespan_mean": _mean([e.get("makespan", math.nan) for e in last]),
-            "timeout_rate": _mean([float(bool(e.get("timeout", False))) for e in last]),
-            "collisions_mean": _mean([e.get("collisions", math.nan) for e in last]),
-            "wall_s": round(time.perf_counter() - self._t0, 3),
-        }
-        self.rows.append(row)
-        assert self._writer is not None and self._file is not None
-        self._writer.writerow({k: ("" if isinstance(v, float) and math.isnan(v) else v)
-                               for k, v in row.items()})
-        self._file.flush()
+
+        def mean(key: str) -> float:
+            vals = [float(e[key]) for e in last if key in e and math.isfinite(float(e[key]))]
+            return round(float(np.mean(vals)), 4) if vals else math.nan
+
+        wall = time.perf_counter() - self.t0
+        train_wall = max(wall - self._sim_wall, 1e-9)
+        row = {"timesteps": int(self.model.num_timesteps), "episodes": len(self.episodes),
+               "ep_rew_mean": mean("r"), "makespan_mean": mean("makespan"),
+               "collisions_mean": mean("collisions"), "wall_s": round(wall, 2),
+               "agent_steps_per_s": round(self.model.num_timesteps / train_wall, 1)}
+        self._writer("progress.csv", PROGRESS_FIELDS).writerow(
+            {k: ("" if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()})
+        self._files["progress.csv"].flush()
         if self.log:
             print(f"[train] t={row['timesteps']:>9d} episodes={row['episodes']:>5d} "
-                  f"reward={row['ep_rew_mean']:9.3f} makespan={row['makespan_mean']:7.2f} "
-                  f"timeouts={row['timeout_rate']:.2f} collisions={row['collisions_mean']:.2f} "
-                  f"wall={row['wall_s']:.0f}s", flush=True)
-        if self.checkpoint_every > 0 and \
-                self.num_timesteps - self._last_ckpt >= self.checkpoint_every:
-            self._last_ckpt = self.num_timesteps
-            ckpt = self.out / "checkpoints"
-            ckpt.mkdir(exist_ok=True)
-            self.model.save(ckpt / f"model_{self.num_timesteps}.zip")
+                  f"reward={row['ep_rew_mean']:8.3f} makespan={row['makespan_mean']:6.2f} "
+                  f"collisions={row['collisions_mean']:.2f} wall={row['wall_s']:.0f}s "
+                  f"agent-steps/s={row['agent_steps_per_s']:.0f}", flush=True)
+        if self.eval_every > 0 and self.model.num_timesteps >= self._next_eval:
+            self.run_eval()
+            self._next_eval += self.eval_every
 
-    def _on_training_end(self) -> None:
-        if self._file is not None:
-            self._file.close()
-            self._file = None
+    def close(self) -> None:
+        for f in self._files.values():
+            f.close()
+        self._files.clear()
 
 
-def _plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    t = [r["timesteps"] for r in rows]
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    ax1.plot(t, [r["ep_rew_mean"] for r in rows], marker=".")
-    ax1.set_ylabel("episode reward (mean)")
-    ax1.set_title(title)
-    ax2.plot(t, [r["makespan_mean"] for r in rows], marker=".", color="tab:orange")
-    ax2.set_ylabel("makespan [s] (mean, no timeouts)")
-    ax2.set_xlabel("timesteps (agent transitions)")
-    for ax in (ax1, ax2):
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
-def _progress_bar_available() -> bool:
-    return all(importlib.util.find_spec(p) is not None for p in ("tqdm", "rich"))
-
-
-def train(
-    method: str,
-    timesteps: int,
-    out: str | Path,
-    config: EnvConfig | Mapping[str, Any] | None = None,
-    *,
-    seed: int = 0,
-    hyper: PPOHyper | None = None,
-    n_parallel: int = 1,
-    checkpoint_every: int = 0,
-    window: int = 10,
-    threads: int | None = 1,
-    progress: bool = True,
-) -> PPO:
-    """Train ``method`` for ``timesteps`` agent transitions; write the files of the module
-    docstring into ``out``; return the model. ``checkpoint_every = 0`` saves only model.zip.
-    ``threads`` sets torch's CPU threads (None: leave it). ValueError for bad arguments."""
+# ------------------------------------------------------------------------------ train
+def train(method: str, timesteps: int, out: str | Path,
+          config: EnvConfig | Mapping[str, Any] | None = None, *, seed: int = 0,
+          hyper: PPOHyper | None = None, bc: BCConfig | None = None, n_parallel: int = 2,
+          eval_every: int = 100_000, eval_seeds: int = 10, window: int = 20,
+          threads: int | None = 1, progress: bool = True) -> dict[str, Any]:
+    """Train ``method`` (module docstring); write the files into ``out``; return the record
+    saved as ``config.json``. ValueError for bad arguments."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
-    if isinstance(timesteps, bool) or not isinstance(timesteps, int) or timesteps < 1:
-        raise ValueError(f"timesteps must be an integer >= 1, got {timesteps!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    for key, val, lo in (("timesteps", timesteps, 0), ("seed", seed, 0),
+                         ("eval_every", eval_every, 0), ("eval_seeds", eval_seeds, 0),
+                         ("n_parallel", n_parallel, 1), ("window", window, 1)):
+        if isinstance(val, bool) or not isinstance(val, int) or val < lo:
+            raise ValueError(f"{key} must be an integer >= {lo}, got {val!r}")
     hyper = hyper or PPOHyper()
-    cfg = flat_config(config if isinstance(config, EnvConfig) else dict(config or {}))
+    bc = bc or BCConfig()
+    cfg = config if isinstance(config, EnvConfig) else EnvConfig.from_dict(dict(config or {}))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if threads is not None:
         torch.set_num_threads(threads)
-    adapter = BinaryActions if method == "ppo" else KnapsackActions
-    venv = AgentVecEnv(cfg, n_parallel=n_parallel, adapter=adapter, seed=seed)
+    t0 = time.perf_counter()
+    venv = CandidateVecEnv(cfg, method=method, n_parallel=n_parallel, seed=seed)
     rollout = hyper.n_steps * venv.num_envs
     if rollout % hyper.batch_size:
         raise ValueError(f"batch_size={hyper.batch_size} must divide the rollout size n_steps * "
                          f"n_parallel * n_robots = {rollout}")
-    use_bar = progress and _progress_bar_available()
-    recorder = _Recorder(out, window, checkpoint_every, log=progress and not use_bar)
-    t0 = time.perf_counter()
+    recorder = None
     try:
         model = PPO(
-            "MlpPolicy", venv, seed=seed, device="cpu", verbose=0,
+            SlotActorCritic, venv, seed=seed, device="cpu", verbose=0,
             n_steps=hyper.n_steps, batch_size=hyper.batch_size, n_epochs=hyper.n_epochs,
             learning_rate=hyper.learning_rate, gamma=hyper.gamma, gae_lambda=hyper.gae_lambda,
-            clip_range=hyper.clip_range, ent_coef=hyper.ent_coef,
-            policy_kwargs={"net_arch": list(hyper.net_arch)},
+            clip_range=hyper.clip_range, ent_coef=hyper.ent_coef, target_kl=hyper.target_kl,
+            policy_kwargs={"method": method, "n_slots": venv.K, "n_features": venv.F,
+                           "hidden": hyper.hidden, "activation": hyper.activation,
+                           "critic_hidden": hyper.critic_hidden,
+                           "log_std_init": hyper.log_std_init},
         )
-        model.iknap_meta = {  # saved with every checkpoint (SB3 saves instance attributes)
-            "format": CHECKPOINT_FORMAT, "method": method, "n_robots": cfg.n_robots,
-            "n_humans": cfg.n_humans, "config": cfg.to_dict(), "seed": seed,
-        }
-        model.learn(total_timesteps=timesteps, callback=recorder, progress_bar=use_bar)
-        model.save(out / "model.zip")
+        t_teacher = time.perf_counter()
+        data = collect_teacher(cfg, bc.episodes, bc.stride, hyper.gamma,
+                               TrainingSeeds(np.random.SeedSequence([seed, 1]).entropy))
+        t_fit = time.perf_counter()
+        losses = warm_start(model.policy, data, method, bc, seed) if bc.episodes else {}
+        t_ppo = time.perf_counter()
+        if progress:
+            print(f"[train] teacher: {bc.episodes} AoI episodes, {len(data['x'])} candidate "
+                  f"rows in {t_fit - t_teacher:.0f} s; warm start {t_ppo - t_fit:.0f} s "
+                  f"{ {k: round(v, 4) for k, v in losses.items()} }", flush=True)
+        recorder = _Recorder(out, method, cfg, eval_every,
+                             [CURVE_SEED_BASE + i for i in range(eval_seeds)], window,
+                             progress, t_ppo)
+        if timesteps > 0:
+            model.learn(total_timesteps=timesteps, callback=recorder)
+        else:
+            recorder.model = model
+            recorder.run_eval()
+        scorer = scorer_from_torch(model.policy.scorer, hyper.activation,
+                                   float(model.policy.log_std.detach()))
     finally:
         venv.close()
+        if recorder is not None:
+            recorder.close()
     wall = time.perf_counter() - t0
+    ppo_wall = time.perf_counter() - t_ppo - (recorder._sim_wall if recorder else 0.0)
     record = {
         "method": method, "seed": seed, "timesteps": timesteps,
         "timesteps_done": int(model.num_timesteps), "wall_s": round(wall, 2),
-        "episodes": len(recorder.episodes), "n_parallel": n_parallel,
-        "ppo": asdict(hyper), "env_config": cfg.to_dict(),
+        "ppo_agent_steps_per_s": round(model.num_timesteps / max(ppo_wall, 1e-9), 1),
+        "episodes": len(recorder.episodes) if recorder else 0, "n_parallel": n_parallel,
+        "teacher_s": round(t_fit - t_teacher, 2), "warm_start_s": round(t_ppo - t_fit, 2),
+        "warm_start": losses, "ppo": asdict(hyper), "bc": asdict(bc),
+        "eval": recorder.eval_rows if recorder else [], "env_config": cfg.to_dict(),
         "versions": {"stable_baselines3": stable_baselines3.__version__,
                      "torch": torch.__version__, "numpy": np.__version__},
+        "command": " ".join(sys.argv) if sys.argv else "",
     }
+    save_checkpoint(out, scorer, method, training={
+        k: record[k] for k in ("method", "seed", "timesteps_done", "wall_s",
+                               "ppo_agent_steps_per_s", "bc", "ppo", "versions", "command")})
     (out / "config.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
-    if recorder.rows:
-        _plot(recorder.rows, out / "learning_curve.png", f"{method} (seed {seed})")
-    return model
+    if progress:
+        print(f"[train] done in {wall:.0f} s ({record['ppo_agent_steps_per_s']:.0f} agent-steps/s "
+              f"in PPO); checkpoint {out}", flush=True)
+    return record
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m iknap_policies.learned.train",
-                                description="Train a learned communication policy (SB3 PPO).")
+                                description="Train a learned communication policy "
+                                            "(AoI warm start, then SB3 PPO).")
     p.add_argument("--method", required=True, choices=METHODS)
     p.add_argument("--timesteps", required=True, type=int,
-                   help="agent transitions (n per env step)")
+                   help="PPO agent transitions (n per env step); 0 = warm start only")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="env config override (repeatable), e.g. --set n_robots=3")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--n-parallel", type=int, default=1, help="envs stepped side by side")
+    p.add_argument("--out", required=True, help="output folder (the checkpoint)")
+    p.add_argument("--n-parallel", type=int, default=2, help="envs stepped side by side")
+    p.add_argument("--bc-episodes", type=int, default=BCConfig.episodes,
+                   help="AoI teacher episodes for the warm start (0 = none)")
+    p.add_argument("--bc-stride", type=int, default=BCConfig.stride)
+    p.add_argument("--bc-epochs", type=int, default=BCConfig.epochs)
     p.add_argument("--n-steps", type=int, default=PPOHyper.n_steps, help="per robot slot")
     p.add_argument("--batch-size", type=int, default=PPOHyper.batch_size)
     p.add_argument("--n-epochs", type=int, default=PPOHyper.n_epochs)
     p.add_argument("--lr", type=float, default=PPOHyper.learning_rate)
     p.add_argument("--ent-coef", type=float, default=PPOHyper.ent_coef)
-    p.add_argument("--checkpoint-every", type=int, default=50_000, help="timesteps; 0 = off")
+    p.add_argument("--log-std-init", type=float, default=PPOHyper.log_std_init)
+    p.add_argument("--eval-every", type=int, default=100_000, help="timesteps; 0 = only at 0")
+    p.add_argument("--eval-seeds", type=int, default=10,
+                   help="evaluation episodes per learning-curve point")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     return p
@@ -279,14 +442,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         hyper = PPOHyper(n_steps=args.n_steps, batch_size=args.batch_size,
-                         n_epochs=args.n_epochs, learning_rate=args.lr, ent_coef=args.ent_coef)
+                         n_epochs=args.n_epochs, learning_rate=args.lr,
+                         ent_coef=args.ent_coef, log_std_init=args.log_std_init)
+        bc = BCConfig(episodes=args.bc_episodes, stride=args.bc_stride, epochs=args.bc_epochs)
         train(args.method, args.timesteps, args.out, parse_set(args.set), seed=args.seed,
-              hyper=hyper, n_parallel=args.n_parallel, checkpoint_every=args.checkpoint_every,
-              threads=args.threads, progress=not args.quiet)
+              hyper=hyper, bc=bc, n_parallel=args.n_parallel, eval_every=args.eval_every,
+              eval_seeds=args.eval_seeds, threads=args.threads, progress=not args.quiet)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"[train] wrote {Path(args.out) / 'model.zip'}")
     return 0
 
 

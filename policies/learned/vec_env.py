@@ -1,32 +1,30 @@
-"""A small SB3 ``VecEnv`` over iknap ParallelEnvs: every robot of every env is one slot.
+"""An SB3 ``VecEnv`` over iknap ParallelEnvs for the candidate-scoring policies.
 
-Why our own adapter and not SuperSuit (``pettingzoo_env_to_vec_env_v1`` +
-``concat_vec_envs_v1``)? Three reasons, all found by trying (DESIGN.md, "Ecosystem traps"):
-SuperSuit's SB3 wrapper crashes on ``PPO(seed=...)`` unless subclassed, its multi-process
-variant hangs the interpreter at exit without ``close()``, and its auto-reset draws no seeds of
-ours, so the training scenarios would not come from the training seed range. The adapter below
-is ~150 lines, single-process (the machine has 2 cores; the simulation is the bottleneck, not
-Python overhead), and fully deterministic for a fixed seed.
+Every robot of every env is one VecEnv slot (``num_envs = n_parallel * n_robots``; slot
+``e * n + a`` is ``robot_a`` of env ``e``), so PPO shares one set of parameters over the robots.
+Robot a's observation is the feature matrix of its own action slots plus the global state:
 
-Layout: ``num_envs = n_parallel * n_robots``; slot ``e * n + a`` is ``robot_a`` of env ``e``.
-All agents are present for the whole episode (the env's contract), so slots never go idle.
-At an episode's end every slot of that env reports ``done``, its ``infos`` hold
-``terminal_observation`` and ``TimeLimit.truncated`` (so PPO bootstraps truncations), and the
-env is reset at once with the next seed of the training sequence (:class:`TrainingSeeds`).
-The first slot of each env also carries SB3's ``info["episode"] = {"r", "l", "t", ...}`` plus
-the env's episode metrics (``makespan``, ``collisions``, ...), so ``ep_info_buffer`` holds one
-entry per episode and the metrics can be logged.
+    [ x[K, F] (row r*m + h: candidate a -> b about h, zeros if not sendable) | valid[K] | state ]
 
-What turns the policy's batched actions into the env's actions dict is an
-:class:`ActionAdapter` (per method): :class:`BinaryActions` for ``ppo``; the knapsack adapter
-of :mod:`iknap_policies.learned.ppo_knapsack` for ``ppo_knapsack``.
+with ``K = (n-1)*m`` (the env's slot layout), ``x`` from
+:func:`~iknap_policies.learned.features.candidate_features` and ``state = env.state()`` (what the
+centralized critic reads; the actor reads only its candidates' rows). The action is one number
+per slot: a Bernoulli request (``ppo``: ``MultiBinary(K)``) or a score (``ppo_knapsack``:
+``Box(-30, 30, (K,))``, all robots' scores going to one exact knapsack).
+
+Why our own adapter and not SuperSuit: its SB3 wrapper crashes on ``PPO(seed=...)``, its
+multi-process variant hangs at exit without ``close()``, and its auto-reset draws no seeds of
+ours (DESIGN.md, "Ecosystem traps"); and the observation here is not the env's own. Episodes
+end for all slots at once; their ``infos`` carry ``terminal_observation``,
+``TimeLimit.truncated`` and, on the first slot, SB3's ``episode`` record plus the env's episode
+metrics. Each env is reset with the next seed of :class:`TrainingSeeds` (training seeds only).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from collections.abc import Sequence
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -34,25 +32,19 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, Vec
 
 from iknap_env import EnvConfig, WarehouseEnv
 from iknap_env import parallel_env as make_parallel_env
+from iknap_env.config import EVAL_SEED_BASE
+from iknap_env.observations import state_size
+from iknap_policies.learned.features import (
+    N_FEATURES,
+    CandidateFeatures,
+    candidate_features,
+    slot_index,
+)
+from iknap_policies.learned.ppo_knapsack import SCORE_CLIP, knapsack_selection
 
-__all__ = [
-    "EVAL_SEED_BASE",
-    "ActionAdapter",
-    "AgentVecEnv",
-    "BinaryActions",
-    "TrainingSeeds",
-    "flat_config",
-]
+__all__ = ["CandidateVecEnv", "TrainingSeeds", "obs_layout"]
 
-#: Training seeds are 0 ... EVAL_SEED_BASE - 1; evaluation uses EVAL_SEED_BASE and above.
-EVAL_SEED_BASE = 1_000_000
-
-
-def flat_config(config: EnvConfig | dict[str, Any] | None) -> EnvConfig:
-    """The config with ``flat_observation=True`` (what SB3 needs), validated."""
-    if isinstance(config, EnvConfig):
-        return EnvConfig.from_dict({**config.to_dict(), "flat_observation": True})
-    return EnvConfig.from_dict({**dict(config or {}), "flat_observation": True})
+METHODS = ("ppo", "ppo_knapsack")
 
 
 class TrainingSeeds:
@@ -65,75 +57,87 @@ class TrainingSeeds:
         return int(self.rng.integers(0, EVAL_SEED_BASE))
 
 
-class ActionAdapter(Protocol):
-    """Turns one env's batched policy actions (``[n, action_dim]``) into its actions dict."""
-
-    action_space: gymnasium.Space
-
-    def __call__(self, actions: np.ndarray, env: WarehouseEnv) -> dict[str, np.ndarray]: ...
+def obs_layout(n: int, m: int) -> tuple[int, int, int]:
+    """``(K, F, S)``: slots per robot, features per slot, state size."""
+    return (n - 1) * m, N_FEATURES, state_size(n, m)
 
 
-class BinaryActions:
-    """``ppo``: the policy's MultiBinary action *is* the env action (slot layout unchanged)."""
+class CandidateVecEnv(VecEnv):
+    """``n_parallel`` envs of ``config`` as one VecEnv of ``n_parallel * n`` robot slots
+    (module docstring). ``method`` picks the action space; ``seed`` starts the training-seed
+    stream (``VecEnv.seed(s)``, called by ``PPO(seed=s)``, restarts it at the next reset)."""
 
-    def __init__(self, n: int, m: int) -> None:
-        self.action_space = gymnasium.spaces.MultiBinary((n - 1) * m)
-
-    def __call__(self, actions: np.ndarray, env: WarehouseEnv) -> dict[str, np.ndarray]:
-        binary = (np.asarray(actions) > 0.5).astype(np.int8)
-        return {agent: binary[a] for a, agent in enumerate(env.possible_agents)}
-
-
-class AgentVecEnv(VecEnv):
-    """``n_parallel`` ParallelEnvs of ``config`` as one SB3 VecEnv of ``n_parallel * n`` slots.
-
-    ``adapter`` maps ``config`` dimensions to an :class:`ActionAdapter` (default
-    :class:`BinaryActions`). ``seed`` starts the :class:`TrainingSeeds` stream; SB3's
-    ``VecEnv.seed(s)`` (called by ``PPO(seed=s)``) restarts it from ``s`` at the next
-    ``reset()``.
-    """
-
-    def __init__(
-        self,
-        config: EnvConfig | dict[str, Any] | None = None,
-        *,
-        n_parallel: int = 1,
-        adapter: Callable[[int, int], ActionAdapter] | None = None,
-        seed: int | None = 0,
-    ) -> None:
+    def __init__(self, config: EnvConfig | dict[str, Any] | None = None, *,
+                 method: str = "ppo_knapsack", n_parallel: int = 1,
+                 seed: int | None = 0) -> None:
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
         if not isinstance(n_parallel, int) or n_parallel < 1:
             raise ValueError(f"n_parallel must be an integer >= 1, got {n_parallel!r}")
-        self.config = flat_config(config)
-        self.n, self.m = self.config.n_robots, self.config.n_humans
+        cfg = config if isinstance(config, EnvConfig) else EnvConfig.from_dict(dict(config or {}))
+        self.config = cfg
+        self.n, self.m = cfg.n_robots, cfg.n_humans
         if self.n < 2 or self.m < 1:
             raise ValueError(f"learning needs n_robots >= 2 and n_humans >= 1 (some action "
                              f"slot), got n_robots={self.n}, n_humans={self.m}")
-        self.envs: list[WarehouseEnv] = [make_parallel_env(self.config)
-                                         for _ in range(n_parallel)]
-        self.adapter: ActionAdapter = (adapter or BinaryActions)(self.n, self.m)
+        self.method = method
+        self.K, self.F, self.S = obs_layout(self.n, self.m)
+        self.envs: list[WarehouseEnv] = [make_parallel_env(cfg) for _ in range(n_parallel)]
         self.seeds = TrainingSeeds(seed)
-        first = self.envs[0]
-        super().__init__(n_parallel * self.n, first.observation_space(first.possible_agents[0]),
-                         self.adapter.action_space)
+        dim = self.K * self.F + self.K + self.S
+        obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (dim,), dtype=np.float32)
+        if method == "ppo":
+            act_space: gymnasium.Space = gymnasium.spaces.MultiBinary(self.K)
+        else:
+            act_space = gymnasium.spaces.Box(-SCORE_CLIP, SCORE_CLIP, (self.K,), dtype=np.float32)
+        super().__init__(n_parallel * self.n, obs_space, act_space)
+        self._feats: list[CandidateFeatures | None] = [None] * n_parallel
+        self._slots: list[np.ndarray] = [np.zeros(0, np.int64)] * n_parallel
         self._actions: np.ndarray | None = None
         self._returns = np.zeros(n_parallel)
         self._lengths = np.zeros(n_parallel, dtype=np.int64)
         self._t0 = time.perf_counter()
-        self.episode_seeds: list[int] = []  # every seed used, in order (for the record)
+        self.episode_seeds: list[int] = []
+        self.env_steps = 0
 
-    # -- helpers
-    def _reset_env(self, e: int) -> np.ndarray:
+    # -- observations
+    def _observe(self, e: int) -> np.ndarray:
         env = self.envs[e]
+        f = candidate_features(env.unwrapped.uplink())
+        slots = slot_index(f.a, f.b, f.h, self.m)
+        self._feats[e], self._slots[e] = f, slots
+        n, K, F = self.n, self.K, self.F
+        obs = np.zeros((n, K * F + K + self.S), dtype=np.float32)
+        x = obs[:, :K * F].reshape(n, K, F)
+        x[f.a, slots] = f.x
+        obs[f.a, K * F + slots] = 1.0
+        obs[:, K * F + K:] = env.unwrapped.state()[None, :]
+        return obs
+
+    def _reset_env(self, e: int) -> np.ndarray:
         seed = self.seeds.next()
         self.episode_seeds.append(seed)
-        obs, _ = env.reset(seed=seed)
+        self.envs[e].reset(seed=seed)
         self._returns[e] = 0.0
         self._lengths[e] = 0
-        return np.stack([obs[a] for a in env.possible_agents])
+        return self._observe(e)
+
+    def selection_actions(self, e: int, actions: np.ndarray) -> dict[str, np.ndarray]:
+        """Env ``e``'s actions dict from its robots' slot actions ``[n, K]``."""
+        f, slots = self._feats[e], self._slots[e]
+        out = np.zeros((self.n, self.K), dtype=np.int8)
+        if f is not None and len(f):
+            values = np.asarray(actions, dtype=np.float64)[f.a, slots]
+            if self.method == "ppo":
+                chosen = values > 0.5
+            else:
+                chosen = knapsack_selection(values, f)
+            out[f.a[chosen], slots[chosen]] = 1
+        return {agent: out[a] for a, agent in enumerate(self.envs[e].possible_agents)}
 
     # -- VecEnv API
     def reset(self) -> VecEnvObs:
-        if self._seeds[0] is not None:  # VecEnv.seed(s) was called: restart the stream
+        if self._seeds[0] is not None:
             self.seeds = TrainingSeeds(self._seeds[0])
         self._reset_seeds()
         self._reset_options()
@@ -149,26 +153,27 @@ class AgentVecEnv(VecEnv):
         acts = self._actions.reshape(len(self.envs), n, -1)
         obs_out, rew_out, done_out, info_out = [], [], [], []
         for e, env in enumerate(self.envs):
-            obs, rew, term, trunc, infos = env.step(self.adapter(acts[e], env))
+            _, rew, term, trunc, infos = env.step(self.selection_actions(e, acts[e]))
+            self.env_steps += 1
             agents = env.possible_agents
-            stacked = np.stack([obs[a] for a in agents])
             reward = float(rew[agents[0]])  # team reward: the same for every agent
             self._returns[e] += reward
             self._lengths[e] += 1
             done = bool(term[agents[0]] or trunc[agents[0]])
-            slot_infos: list[dict[str, Any]] = [dict(infos[a]) for a in agents]
+            slot_infos: list[dict[str, Any]] = [{} for _ in agents]
             if done:
                 metrics = dict(infos[agents[0]].get("episode", {}))
                 truncated = bool(trunc[agents[0]]) and not bool(term[agents[0]])
+                final = self._observe(e)
                 for i, info in enumerate(slot_infos):
-                    info.pop("episode", None)
-                    info["iknap_episode"] = metrics
-                    info["terminal_observation"] = stacked[i]
+                    info["terminal_observation"] = final[i]
                     info["TimeLimit.truncated"] = truncated
                 slot_infos[0]["episode"] = {
                     "r": float(self._returns[e]), "l": int(self._lengths[e]),
                     "t": round(time.perf_counter() - self._t0, 6), **metrics}
                 stacked = self._reset_env(e)
+            else:
+                stacked = self._observe(e)
             obs_out.append(stacked)
             rew_out.append(np.full(n, reward, dtype=np.float32))
             done_out.append(np.full(n, done))
@@ -201,3 +206,4 @@ class AgentVecEnv(VecEnv):
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [None for _ in range(self.num_envs)]
+

@@ -1,11 +1,10 @@
-"""Learned policies: tiny training runs, loading through iknap_policies.make, evaluation,
-determinism."""
+"""Training the learned selectors (needs torch + SB3): tiny runs, outputs, warm start,
+determinism, the VecEnv's observation layout and seeds."""
 
 from __future__ import annotations
 
-import dataclasses
+import csv
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -15,16 +14,25 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
-import iknap_env  # noqa: E402
 import iknap_policies  # noqa: E402
-from iknap_policies.learned.ppo_knapsack import select_by_scores  # noqa: E402
-from iknap_policies.learned.train import PPOHyper, main, train  # noqa: E402
-from iknap_policies.learned.vec_env import EVAL_SEED_BASE, AgentVecEnv  # noqa: E402
+from iknap_env import EnvConfig  # noqa: E402
+from iknap_env.config import EVAL_SEED_BASE  # noqa: E402
+from iknap_policies.learned.features import FEATURES, candidate_features  # noqa: E402
+from iknap_policies.learned.train import (  # noqa: E402
+    CURVE_SEED_BASE,
+    BCConfig,
+    PPOHyper,
+    collect_teacher,
+    main,
+    train,
+)
+from iknap_policies.learned.vec_env import CandidateVecEnv, TrainingSeeds  # noqa: E402
 
 #: Tiny world; a small budget so that the knapsack actually has to choose.
-TINY: dict[str, Any] = {"n_robots": 3, "n_humans": 2, "max_time_s": 15, "bandwidth": 4.0}
-HYPER = PPOHyper(n_steps=32, batch_size=48, n_epochs=2)
-TIMESTEPS = 1_500
+TINY: dict[str, Any] = {"n_robots": 3, "n_humans": 3, "max_time_s": 12, "bandwidth": 3.0}
+HYPER = PPOHyper(n_steps=16, batch_size=48, n_epochs=2, hidden=(16,), critic_hidden=(16,))
+BC = BCConfig(episodes=2, stride=1, epochs=5)
+TIMESTEPS = 600
 
 
 @pytest.fixture(scope="module")
@@ -33,147 +41,109 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("learned")
     sets = [arg for k, v in TINY.items() for arg in ("--set", f"{k}={v}")]
     rc = main(["--method", "ppo", "--timesteps", str(TIMESTEPS), *sets, "--seed", "3",
-               "--n-steps", "32", "--batch-size", "48", "--n-epochs", "2",
-               "--checkpoint-every", "500", "--quiet", "--out", str(root / "ppo")])
+               "--n-steps", "16", "--batch-size", "48", "--n-epochs", "2", "--bc-episodes",
+               "2", "--bc-epochs", "5", "--eval-every", "300", "--eval-seeds", "2", "--quiet",
+               "--out", str(root / "ppo")])
     assert rc == 0
-    train("ppo_knapsack", TIMESTEPS, root / "ppo_knapsack", TINY, seed=3, hyper=HYPER,
-          progress=False)
+    train("ppo_knapsack", TIMESTEPS, root / "ppo_knapsack", TINY, seed=3, hyper=HYPER, bc=BC,
+          eval_every=300, eval_seeds=2, progress=False)
     return {"ppo": root / "ppo", "ppo_knapsack": root / "ppo_knapsack"}
 
 
-def test_training_writes_its_outputs(trained: dict[str, Path]) -> None:
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_training_writes_a_loadable_checkpoint_and_curves(trained: dict[str, Path]) -> None:
     for method, out in trained.items():
-        for name in ("model.zip", "progress.csv", "learning_curve.png", "config.json"):
+        for name in ("weights.npz", "meta.json", "progress.csv", "eval.csv",
+                     "eval_episodes.csv", "config.json"):
             assert (out / name).is_file(), f"{method}: {name} missing"
         record = json.loads((out / "config.json").read_text())
-        assert record["method"] == method
-        assert record["env_config"]["robots"]["n_robots"] == TINY["n_robots"]
-        assert record["timesteps_done"] >= TIMESTEPS
-        header = (out / "progress.csv").read_text().splitlines()[0].split(",")
-        assert header[:4] == ["timesteps", "episodes", "ep_rew_mean", "makespan_mean"]
-    assert list((trained["ppo"] / "checkpoints").glob("model_*.zip")), "no periodic checkpoint"
+        assert record["method"] == method and record["timesteps_done"] >= TIMESTEPS
+        assert record["ppo_agent_steps_per_s"] > 0
+        evals = _rows(out / "eval.csv")
+        # at the start of PPO and every 300 timesteps
+        assert [int(r["timesteps"]) for r in evals][0] == 0 and len(evals) >= 2
+        episodes = _rows(out / "eval_episodes.csv")
+        assert {int(r["seed"]) for r in episodes} == {CURVE_SEED_BASE, CURVE_SEED_BASE + 1}
+        assert all(int(r["seed"]) >= EVAL_SEED_BASE for r in episodes)
+        assert int(_rows(out / "progress.csv")[-1]["timesteps"]) >= TIMESTEPS
+        selector = iknap_policies.make(method, path=str(out))
+        assert selector.scorer.hidden == ((16,) if method == "ppo_knapsack" else (64, 64))
 
 
-def _run_episode(selector: Any, config: dict[str, Any], seed: int) -> dict[str, Any]:
-    """The benchmark's env path, with the checks of the issue on every cycle."""
-    env = iknap_env.parallel_env(config)
-    n, m = env.unwrapped.n, env.unwrapped.m
-    obs, _ = env.reset(seed=seed)
-    selector.reset(seed)
-    selector.observe(obs, episode_start=True)
-    metrics: dict[str, Any] | None = None
-    while env.agents:
-        selection = selector.select(env.unwrapped.uplink())
-        assert selection.shape == (n, n, m) and selection.dtype == bool
-        obs, _, _, _, infos = env.step(iknap_policies.to_actions(selection, env))
-        selector.observe(obs)
-        for info in infos.values():
-            comm = info["comm"]
-            assert comm["bandwidth_used"] <= comm["bandwidth_budget"] + 1e-9
-            metrics = info.get("episode", metrics)
-    env.close()
-    assert metrics is not None
-    return metrics
+def test_same_seed_gives_identical_parameters(tmp_path: Path,
+                                              trained: dict[str, Path]) -> None:
+    train("ppo_knapsack", TIMESTEPS, tmp_path / "again", TINY, seed=3, hyper=HYPER, bc=BC,
+          eval_every=0, eval_seeds=0, progress=False)
+    with np.load(trained["ppo_knapsack"] / "weights.npz") as a, \
+            np.load(tmp_path / "again" / "weights.npz") as b:
+        assert a.files == b.files
+        for k in a.files:
+            np.testing.assert_array_equal(a[k], b[k])
+    train("ppo_knapsack", TIMESTEPS, tmp_path / "other", TINY, seed=4, hyper=HYPER, bc=BC,
+          eval_every=0, eval_seeds=0, progress=False)
+    with np.load(tmp_path / "again" / "weights.npz") as a, \
+            np.load(tmp_path / "other" / "weights.npz") as b:
+        assert any(not np.array_equal(a[k], b[k]) for k in a.files)
 
 
-@pytest.mark.parametrize("method", ["ppo", "ppo_knapsack"])
-def test_load_and_evaluate(trained: dict[str, Path], method: str) -> None:
-    selector = iknap_policies.make(method, path=str(trained[method]))
-    assert getattr(selector, "needs_observations", False)
-    metrics = _run_episode(selector, TINY, EVAL_SEED_BASE)
-    assert metrics["budget_violations"] == 0
-    assert math.isfinite(metrics["belief_rmse"])
-    # the checkpoint file itself loads too, and deterministic evaluation repeats exactly
-    again = _run_episode(iknap_policies.make(method, path=str(trained[method] / "model.zip")),
-                         TINY, EVAL_SEED_BASE)
-    assert again.keys() == metrics.keys()
-    for key, value in metrics.items():
-        assert again[key] == value or (value != value and again[key] != again[key]), key
+def test_warm_start_imitates_the_teacher(tmp_path: Path) -> None:
+    """After the warm start alone (0 PPO steps) ppo requests what AoI sends on most
+    candidates, and ppo_knapsack's score tracks AoI's log value."""
+    cfg = {"n_robots": 4, "n_humans": 5, "max_time_s": 15, "bandwidth": 3.0}
+    bc = BCConfig(episodes=3, stride=1, epochs=30, batch_size=512)
+    rec = train("ppo", 0, tmp_path / "ppo", cfg, seed=0, bc=bc, eval_seeds=0, progress=False)
+    data = collect_teacher(EnvConfig.from_dict(cfg), 3, 1, 0.99, TrainingSeeds(99))
+    sent = float(data["chosen"].mean())  # "never send" agrees on 1 - sent of the candidates
+    assert 0.05 < sent < 0.5
+    assert rec["warm_start"]["agreement"] > 1.0 - 0.5 * sent
+    assert data["x"].shape[1] == len(FEATURES) and data["state"].shape[0] == data["ret"].shape[0]
+    train("ppo_knapsack", 0, tmp_path / "pk", cfg, seed=0, bc=bc, eval_seeds=0, progress=False)
+    scorer = iknap_policies.make("ppo_knapsack", path=str(tmp_path / "pk")).scorer
+    target = np.log(data["value"] + 1e-3)
+    err = scorer(data["x"]) - target
+    assert np.sqrt(np.mean(err ** 2)) < 0.25 * np.std(target)
 
 
-def test_knapsack_selector_fills_a_binding_budget(trained: dict[str, Path]) -> None:
-    """With a tight budget the learned utility + knapsack sends messages and never overshoots."""
-    metrics = _run_episode(iknap_policies.make("ppo_knapsack", path=str(trained["ppo_knapsack"])),
-                           TINY, EVAL_SEED_BASE + 1)
-    assert metrics["messages_delivered"] > 0
-    assert metrics["messages_dropped"] == 0  # the knapsack respects B itself
-
-
-def test_select_by_scores_respects_budget_and_masks() -> None:
-    env = iknap_env.parallel_env({**TINY, "bandwidth": 3.0})
-    env.reset(seed=3)  # a scenario with sightings in the first 30 cycles
-    rng = np.random.default_rng(0)
-    n, m = 3, 2
-    seen = 0
-    for _ in range(30):
-        up = env.unwrapped.uplink()
-        sel = select_by_scores(rng.uniform(-1, 1, (n, (n - 1) * m)), up)
-        assert not sel[np.arange(n), np.arange(n)].any()
-        assert not (sel & ~up.fresh[:, None, :]).any()
-        assert float((sel * up.costs[:, :, None]).sum()) <= up.budget + 1e-9
-        seen += int(sel.sum())
-        env.step(iknap_policies.to_actions(sel, env))
-    assert seen > 0
-    up = env.unwrapped.uplink()
-    unlimited = select_by_scores(np.zeros((n, (n - 1) * m)),
-                                 dataclasses.replace(up, budget=math.inf))
-    assert unlimited.sum() == up.fresh.sum() * (n - 1)
-
-
-def _state(model: Any) -> dict[str, Any]:
-    return {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
-
-
-@pytest.mark.parametrize("method", ["ppo", "ppo_knapsack"])
-def test_same_seed_identical_parameters(tmp_path: Path, method: str) -> None:
-    hyper = PPOHyper(n_steps=16, batch_size=48, n_epochs=2)
-    cfg = {**TINY, "n_robots": 3}
-    a = _state(train(method, 300, tmp_path / "a", cfg, seed=7, hyper=hyper, progress=False))
-    b = _state(train(method, 300, tmp_path / "b", cfg, seed=7, hyper=hyper, progress=False))
-    c = _state(train(method, 300, tmp_path / "c", cfg, seed=8, hyper=hyper, progress=False))
-    assert a.keys() == b.keys()
-    for k in a:
-        assert a[k].dtype == b[k].dtype and bool((a[k] == b[k]).all()), k
-    assert any(not bool((a[k] == c[k]).all()) for k in a), "a different seed changed nothing"
-
-
-def test_vec_env_seeds_and_auto_reset() -> None:
-    venv = AgentVecEnv({**TINY, "max_time_s": 1.0}, seed=11)
-    venv.seed(11)
+def test_vec_env_observation_layout_and_seeds() -> None:
+    venv = CandidateVecEnv({**TINY, "max_time_s": 2.0}, method="ppo_knapsack", seed=11)
     obs = venv.reset()
-    assert obs.shape == (3, venv.observation_space.shape[0])
+    n, K, F = venv.n, venv.K, venv.F
+    assert obs.shape == (n, K * F + K + venv.S)
+    f = candidate_features(venv.envs[0].unwrapped.uplink())
+    valid = obs[:, K * F:K * F + K]
+    assert valid.sum() == len(f)
+    x = obs[:, :K * F].reshape(n, K, F)
+    for i in range(len(f)):
+        r = f.b[i] if f.b[i] < f.a[i] else f.b[i] - 1
+        np.testing.assert_array_equal(x[f.a[i], r * venv.m + f.h[i]], f.x[i])
+    np.testing.assert_array_equal(obs[0, K * F + K:], venv.envs[0].unwrapped.state())
     done_seen = False
-    for _ in range(8):  # 1 s at 5 Hz: truncates after 5 cycles
-        venv.step_async(np.zeros((3, venv.action_space.shape[0]), dtype=np.int8))
-        obs, rew, dones, infos = venv.step_wait()
+    for _ in range(40):
+        obs, rew, done, infos = venv.step(np.zeros((n, K), np.float32))
         assert np.all(rew == rew[0])
-        if dones.any():
+        if done.any():
             done_seen = True
-            assert dones.all()
-            assert "episode" in infos[0] and "r" in infos[0]["episode"]
-            assert all("terminal_observation" in i and i["TimeLimit.truncated"] for i in infos)
+            assert done.all() and "episode" in infos[0] and "terminal_observation" in infos[1]
     venv.close()
-    assert done_seen
-    assert len(venv.episode_seeds) >= 2
+    assert done_seen and len(venv.episode_seeds) >= 2
     assert all(0 <= s < EVAL_SEED_BASE for s in venv.episode_seeds)
-    again = AgentVecEnv({**TINY, "max_time_s": 1.0}, seed=11)
+    again = CandidateVecEnv({**TINY, "max_time_s": 2.0}, method="ppo", seed=11)
     again.reset()
     assert again.episode_seeds[0] == venv.episode_seeds[0]
 
 
-def test_bad_checkpoints_raise_value_error(trained: dict[str, Path], tmp_path: Path) -> None:
-    missing = tmp_path / "nope" / "model.zip"
-    with pytest.raises(ValueError, match="nope"):
-        iknap_policies.make("ppo", path=str(missing))
-    junk = tmp_path / "junk.zip"
-    junk.write_bytes(b"not a zip file")
-    with pytest.raises(ValueError, match="junk.zip"):
-        iknap_policies.make("ppo_knapsack", path=str(junk))
-    with pytest.raises(ValueError, match="method 'ppo'"):
-        iknap_policies.make("ppo_knapsack", path=str(trained["ppo"]))
-    # a checkpoint for (3, 2) on a (2, 2) env: named path, trained and actual sizes
-    selector = iknap_policies.make("ppo", path=str(trained["ppo"]))
-    with pytest.raises(ValueError, match="n_robots=3"):
-        _run_episode(selector, {**TINY, "n_robots": 2}, EVAL_SEED_BASE)
-    with pytest.raises(ValueError, match="unknown argument"):
-        iknap_policies.make("ppo", checkpoint=str(trained["ppo"]))
+def test_bad_training_arguments(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="method"):
+        train("sac", 10, tmp_path, TINY)
+    with pytest.raises(ValueError, match="timesteps"):
+        train("ppo", -1, tmp_path, TINY)
+    with pytest.raises(ValueError, match="batch_size"):
+        train("ppo", 10, tmp_path, TINY, hyper=PPOHyper(n_steps=16, batch_size=50), bc=BC)
+    with pytest.raises(ValueError, match="n_robots >= 2"):
+        CandidateVecEnv({"n_robots": 1, "n_humans": 2})
+    assert main(["--method", "ppo", "--timesteps", "5", "--set", "n_robots=oops",
+                 "--out", str(tmp_path / "x"), "--quiet"]) == 2

@@ -1,0 +1,248 @@
+"""The learned selectors' report: shipped checkpoints against the hand-made ones, and the
+learning curves of the training runs.
+
+    python -m iknap_bench.learned --seeds 100 --workers 2 --out docs/learned
+
+1. **Evaluation table.** ``ppo_knapsack`` and ``ppo`` (the checkpoints shipped in the package,
+   or ``--policies`` to name others) against ``aoi``, ``iknap``, ``random_pairwise`` and
+   ``none`` at the default config on evaluation seeds ``EVAL_SEED_BASE + i``, ``i < --seeds``,
+   every policy on the same seeds; means with 95% t-intervals and paired differences (the
+   goals of the learned-policies issue: beat random pairwise with the interval apart, not be
+   worse than iKnap, beat iKnap, beat AoI). Episodes go to ``OUT/episodes.jsonl`` one line at a
+   time (fsync'd), so an interrupted run keeps every finished episode and a rerun skips them.
+2. **Learning curves.** Every training folder under ``--runs`` (default ``OUT/runs``; each a
+   copy of a training run's ``eval.csv`` + ``config.json``, see the README) gives one curve of
+   the deterministic policy's mean makespan / travel time over the 10 curve seeds against
+   timesteps; per method the curves of the training seeds are averaged (mean ± 95% t-interval
+   over training seeds) and plotted (``OUT/curves.png``); the table gives the first (warm start)
+   and the last point and their paired difference over training seeds.
+
+Writes ``OUT/report.md`` (the README's learned table is copied from it by
+``python -m iknap_bench.readme``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import shlex
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from iknap_bench.episode import run_episode
+from iknap_bench.report import describe
+from iknap_env.config import EVAL_SEED_BASE
+
+__all__ = ["DEFAULT_POLICIES", "GOALS", "main"]
+
+DEFAULT_POLICIES = ("ppo_knapsack", "ppo", "aoi", "iknap", "random_pairwise", "none")
+METRICS = ("makespan", "mean_travel_time", "collisions", "hard_stops", "messages_delivered",
+           "messages_dropped")
+LABELS = {"makespan": "makespan (s)", "mean_travel_time": "travel (s)",
+          "collisions": "collisions", "hard_stops": "hard stops",
+          "messages_delivered": "delivered", "messages_dropped": "dropped"}
+#: (learned, other): the paired differences ``other - learned`` that decide the goals
+GOALS = (("random_pairwise", "beats random pairwise"), ("iknap", "vs iKnap"),
+         ("aoi", "vs AoI (the best hand-made selector)"))
+
+
+def _job(args: tuple[str, int]) -> dict[str, Any]:
+    policy, seed = args
+    row = run_episode({}, policy, seed)
+    out = {k: float(row[k]) if k in row else math.nan for k in METRICS}
+    out.update(policy=policy, seed=seed, timeout=bool(row.get("timeout", False)),
+               error=row.get("error", ""))
+    return out
+
+
+def _run(policies: Sequence[str], seeds: Sequence[int], log_path: Path,
+         workers: int) -> dict[str, list[dict[str, Any]]]:
+    done: dict[str, dict[str, Any]] = {}
+    if log_path.exists():
+        for line in log_path.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a torn last line
+            done[f"{rec['policy']}|{rec['seed']}"] = rec
+    todo = [(p, s) for p in policies for s in seeds if f"{p}|{s}" not in done]
+    fd = os.open(log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    ex = ProcessPoolExecutor(workers) if workers > 1 and todo else None
+    try:
+        results = ex.map(_job, todo, chunksize=2) if ex is not None else map(_job, todo)
+        for row in results:
+            done[f"{row['policy']}|{row['seed']}"] = row
+            os.write(fd, (json.dumps(row) + "\n").encode())
+            os.fsync(fd)
+    finally:
+        os.close(fd)
+        if ex is not None:
+            ex.shutdown()
+    out: dict[str, list[dict[str, Any]]] = {}
+    for p in policies:
+        rows = [done[f"{p}|{s}"] for s in seeds]
+        bad = [r for r in rows if r.get("error")]
+        if bad:
+            raise RuntimeError(f"{p} seed {bad[0]['seed']} failed: {bad[0]['error']}")
+        out[p] = rows
+    return out
+
+
+def _fmt(mean: float, half: float, digits: int = 2) -> str:
+    if not math.isfinite(mean):
+        return "–"
+    return f"{mean:.{digits}f} ± {half:.{digits}f}" if math.isfinite(half) else f"{mean:.{digits}f}"
+
+
+def _paired(rows: Mapping[str, list[dict[str, Any]]], a: str, b: str,
+            key: str) -> tuple[float, float, int]:
+    x = np.array([r[key] for r in rows[a]], dtype=float)
+    y = np.array([r[key] for r in rows[b]], dtype=float)
+    s = describe((x - y).tolist())
+    return s.mean, s.ci95, s.n
+
+
+# ------------------------------------------------------------------------------ curves
+def read_curves(runs: Path) -> dict[str, list[dict[str, Any]]]:
+    """method -> one record per training run: seed, timesteps [T], and per metric [T]."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for folder in sorted(p for p in runs.glob("*") if (p / "eval.csv").is_file()):
+        record = json.loads((folder / "config.json").read_text())
+        with open(folder / "eval.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        curve: dict[str, Any] = {"seed": record["seed"], "folder": folder.name,
+                                 "wall_s": record.get("wall_s"),
+                                 "steps_per_s": record.get("ppo_agent_steps_per_s"),
+                                 "timesteps": np.array([int(r["timesteps"]) for r in rows])}
+        for k in ("makespan", "mean_travel_time", "collisions"):
+            curve[k] = np.array([float(r[k]) if r[k] != "" else math.nan for r in rows])
+        out.setdefault(record["method"], []).append(curve)
+    return out
+
+
+def _plot_curves(curves: Mapping[str, list[dict[str, Any]]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, key in zip(axes, ("makespan", "mean_travel_time"), strict=True):
+        for method, runs in curves.items():
+            T = min(len(r["timesteps"]) for r in runs)
+            t = runs[0]["timesteps"][:T] / 1e6
+            ys = np.array([r[key][:T] for r in runs])
+            mean = ys.mean(axis=0)
+            half = np.array([describe(ys[:, j].tolist()).ci95 for j in range(T)])
+            line, = ax.plot(t, mean, marker=".", label=f"{method} ({len(runs)} training seeds)")
+            if len(runs) > 1:
+                ax.fill_between(t, mean - half, mean + half, alpha=0.2, color=line.get_color())
+        ax.set_xlabel("PPO timesteps (millions of agent transitions)")
+        ax.set_ylabel(f"{LABELS[key]}, mean over the curve seeds")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Learning curves: deterministic policy on 10 evaluation seeds "
+                 "(band: 95% interval over training seeds)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _curve_lines(curves: Mapping[str, list[dict[str, Any]]]) -> list[str]:
+    lines = ["| method | training seeds | timesteps | wall (min) | agent-steps/s | makespan at "
+             "warm start | makespan at end | end − start | travel at warm start | travel at "
+             "end | end − start |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for method, runs in curves.items():
+        cells = [method, str(len(runs)), f"{int(runs[0]['timesteps'][-1]):,}",
+                 "/".join(f"{(r['wall_s'] or 0) / 60:.0f}" for r in runs),
+                 "/".join(f"{r['steps_per_s'] or 0:.0f}" for r in runs)]
+        for key in ("makespan", "mean_travel_time"):
+            first = [float(r[key][0]) for r in runs]
+            last = [float(r[key][-1]) for r in runs]
+            s0, s1 = describe(first), describe(last)
+            d = describe([b - a for a, b in zip(first, last, strict=True)])
+            cells += [_fmt(s0.mean, s0.ci95), _fmt(s1.mean, s1.ci95), _fmt(d.mean, d.ci95)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+# ------------------------------------------------------------------------------ main
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m iknap_bench.learned", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=100, help="evaluation seeds (default 100)")
+    ap.add_argument("--policies", nargs="+", default=list(DEFAULT_POLICIES))
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--out", type=Path, default=Path("docs/learned"))
+    ap.add_argument("--runs", type=Path, default=None,
+                    help="folder of training runs for the curves (default OUT/runs)")
+    args = ap.parse_args(argv)
+    if args.seeds < 2:
+        ap.error(f"--seeds must be >= 2, got {args.seeds}")
+    from iknap_bench.episode import make_selector
+
+    for p in args.policies:  # fail fast: a bad name or checkpoint before any episode
+        try:
+            make_selector(p)
+        except ValueError as exc:
+            ap.error(f"policy {p!r}: {exc}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    seeds = [EVAL_SEED_BASE + i for i in range(args.seeds)]
+    t0 = time.perf_counter()
+    rows = _run(args.policies, seeds, args.out / "episodes.jsonl", args.workers)
+    wall = time.perf_counter() - t0
+    cmd = "python -m iknap_bench.learned " + shlex.join(
+        list(argv) if argv is not None else sys.argv[1:])
+    md = ["# Learned selectors", "",
+          f"Default config (world v1), evaluation seeds {seeds[0]} … {seeds[-1]} "
+          f"({len(seeds)}), every policy on the same seeds; mean ± 95% t-interval. "
+          f"Command: `{cmd}` ({wall / 60:.1f} min for the episodes not already in "
+          f"`episodes.jsonl`).", "",
+          "## Evaluation", "",
+          "| policy | " + " | ".join(LABELS[k] for k in METRICS) + " | timeouts |",
+          "|---|" + "---|" * (len(METRICS) + 1)]
+    for p in args.policies:
+        cells = [_fmt(describe(r[k] for r in rows[p]).mean,
+                      describe(r[k] for r in rows[p]).ci95, 0 if k.startswith("messages")
+                      else 2) for k in METRICS]
+        md.append(f"| {p} | " + " | ".join(cells)
+                  + f" | {sum(bool(r['timeout']) for r in rows[p])} |")
+    learned = [p for p in args.policies if p.split(":")[0] in ("ppo", "ppo_knapsack")]
+    md += ["", "Paired by seed, *other − learned* (positive: the learned selector is faster / "
+           "collides less); “apart” when the 95% interval excludes 0.", "",
+           "| learned | other | makespan (s) | travel (s) | collisions |", "|---|---|---|---|---|"]
+    for lp in learned:
+        for other, _label in GOALS:
+            if other not in rows:
+                continue
+            cells = []
+            for k in ("makespan", "mean_travel_time", "collisions"):
+                m, h, _n = _paired(rows, other, lp, k)
+                cells.append(_fmt(m, h) + (" (apart)" if math.isfinite(h) and abs(m) > h else ""))
+            md.append(f"| {lp} | {other} | " + " | ".join(cells) + " |")
+    runs = args.runs or args.out / "runs"
+    curves = read_curves(runs) if runs.is_dir() else {}
+    if curves:
+        _plot_curves(curves, args.out / "curves.png")
+        md += ["", "## Learning curves", "",
+               f"From the training runs in `{runs}` (each run's `eval.csv`: the deterministic "
+               "policy on 10 curve seeds ≥ 1,900,000, disjoint from the table's seeds, at the "
+               "start of PPO — right after the warm start — and every 150,000 timesteps). "
+               "Intervals over training seeds.", "", *_curve_lines(curves), "",
+               "![learning curves](curves.png)"]
+    (args.out / "report.md").write_text("\n".join(md) + "\n")
+    print("\n".join(md))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
