@@ -55,17 +55,26 @@ GOALS = (("random_pairwise", "beats random pairwise"), ("iknap", "vs iKnap"),
          ("aoi", "vs AoI (the best hand-made selector)"))
 
 
-def _job(args: tuple[str, int]) -> dict[str, Any]:
-    policy, seed = args
-    row = run_episode({}, policy, seed)
+def _job(args: tuple[str, int, str]) -> dict[str, Any]:
+    policy, seed, size = args
+    config = {}
+    if size:
+        n, m = (int(v) for v in size.split("x"))
+        config = {"n_robots": n, "n_humans": m}
+    row = run_episode(config, policy, seed)
     out = {k: float(row[k]) if k in row else math.nan for k in METRICS}
-    out.update(policy=policy, seed=seed, timeout=bool(row.get("timeout", False)),
+    out.update(policy=policy, seed=seed, size=size, timeout=bool(row.get("timeout", False)),
                error=row.get("error", ""))
     return out
 
 
-def _run(policies: Sequence[str], seeds: Sequence[int], log_path: Path,
-         workers: int) -> dict[str, list[dict[str, Any]]]:
+def _key(policy: str, seed: int, size: str) -> str:
+    return f"{policy}|{seed}|{size}"
+
+
+def _run(policies: Sequence[str], seeds: Sequence[int], log_path: Path, workers: int,
+         size: str = "") -> dict[str, list[dict[str, Any]]]:
+    """Every policy on every seed at ``size`` ("NxM"; "" = the default), resumable."""
     done: dict[str, dict[str, Any]] = {}
     if log_path.exists():
         for line in log_path.read_text().splitlines():
@@ -73,14 +82,14 @@ def _run(policies: Sequence[str], seeds: Sequence[int], log_path: Path,
                 rec = json.loads(line)
             except json.JSONDecodeError:
                 continue  # a torn last line
-            done[f"{rec['policy']}|{rec['seed']}"] = rec
-    todo = [(p, s) for p in policies for s in seeds if f"{p}|{s}" not in done]
+            done[_key(rec["policy"], rec["seed"], rec.get("size", ""))] = rec
+    todo = [(p, s, size) for p in policies for s in seeds if _key(p, s, size) not in done]
     fd = os.open(log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     ex = ProcessPoolExecutor(workers) if workers > 1 and todo else None
     try:
         results = ex.map(_job, todo, chunksize=2) if ex is not None else map(_job, todo)
         for row in results:
-            done[f"{row['policy']}|{row['seed']}"] = row
+            done[_key(row["policy"], row["seed"], size)] = row
             os.write(fd, (json.dumps(row) + "\n").encode())
             os.fsync(fd)
     finally:
@@ -89,7 +98,7 @@ def _run(policies: Sequence[str], seeds: Sequence[int], log_path: Path,
             ex.shutdown()
     out: dict[str, list[dict[str, Any]]] = {}
     for p in policies:
-        rows = [done[f"{p}|{s}"] for s in seeds]
+        rows = [done[_key(p, s, size)] for s in seeds]
         bad = [r for r in rows if r.get("error")]
         if bad:
             raise RuntimeError(f"{p} seed {bad[0]['seed']} failed: {bad[0]['error']}")
@@ -115,7 +124,9 @@ def _paired(rows: Mapping[str, list[dict[str, Any]]], a: str, b: str,
 def read_curves(runs: Path) -> dict[str, list[dict[str, Any]]]:
     """method -> one record per training run: seed, timesteps [T], and per metric [T]."""
     out: dict[str, list[dict[str, Any]]] = {}
-    for folder in sorted(p for p in runs.glob("*") if (p / "eval.csv").is_file()):
+    # a run is finished when its config.json is written (unfinished ones are left out)
+    for folder in sorted(p for p in runs.glob("*")
+                         if (p / "eval.csv").is_file() and (p / "config.json").is_file()):
         record = json.loads((folder / "config.json").read_text())
         with open(folder / "eval.csv", newline="") as fh:
             rows = list(csv.DictReader(fh))
@@ -185,9 +196,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("docs/learned"))
     ap.add_argument("--runs", type=Path, default=None,
                     help="folder of training runs for the curves (default OUT/runs)")
+    ap.add_argument("--sizes", nargs="*", default=[], metavar="NxM",
+                    help="other team sizes (robots x workers) for the size table")
+    ap.add_argument("--size-seeds", type=int, default=30)
+    ap.add_argument("--size-policies", nargs="+",
+                    default=["ppo_knapsack", "ppo", "aoi", "random_pairwise"])
     args = ap.parse_args(argv)
-    if args.seeds < 2:
-        ap.error(f"--seeds must be >= 2, got {args.seeds}")
+    if args.seeds < 2 or args.size_seeds < 2:
+        ap.error(f"--seeds and --size-seeds must be >= 2, got {args.seeds}, {args.size_seeds}")
+    for size in args.sizes:
+        n, x, m = size.partition("x")
+        if not (x and n.isdigit() and m.isdigit() and int(n) >= 2 and int(m) >= 1):
+            ap.error(f"--sizes takes NxM with N >= 2 robots and M >= 1 workers, got {size!r}")
     from iknap_bench.episode import make_selector
 
     for p in args.policies:  # fail fast: a bad name or checkpoint before any episode
@@ -199,14 +219,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     seeds = [EVAL_SEED_BASE + i for i in range(args.seeds)]
     t0 = time.perf_counter()
     rows = _run(args.policies, seeds, args.out / "episodes.jsonl", args.workers)
-    wall = time.perf_counter() - t0
     cmd = "python -m iknap_bench.learned " + shlex.join(
         list(argv) if argv is not None else sys.argv[1:])
     md = ["# Learned selectors", "",
           f"Default config (world v1), evaluation seeds {seeds[0]} … {seeds[-1]} "
           f"({len(seeds)}), every policy on the same seeds; mean ± 95% t-interval. "
-          f"Command: `{cmd}` ({wall / 60:.1f} min for the episodes not already in "
-          f"`episodes.jsonl`).", "",
+          f"Command: `{cmd}`.", "",
           "## Evaluation", "",
           "| policy | " + " | ".join(LABELS[k] for k in METRICS) + " | timeouts |",
           "|---|" + "---|" * (len(METRICS) + 1)]
@@ -229,6 +247,28 @@ def main(argv: Sequence[str] | None = None) -> int:
                 m, h, _n = _paired(rows, other, lp, k)
                 cells.append(_fmt(m, h) + (" (apart)" if math.isfinite(h) and abs(m) > h else ""))
             md.append(f"| {lp} | {other} | " + " | ".join(cells) + " |")
+    if args.sizes:
+        size_seeds = [EVAL_SEED_BASE + i for i in range(args.size_seeds)]
+        md += ["", "## Other team sizes (the same checkpoints)", "",
+               f"Evaluation seeds {size_seeds[0]} … {size_seeds[-1]} ({len(size_seeds)}); "
+               "the checkpoints were trained at 12 + 18 only.", "",
+               "| robots + workers | policy | makespan (s) | travel (s) | collisions | "
+               "random pairwise − policy, makespan | random pairwise − policy, travel |",
+               "|---|---|---|---|---|---|---|"]
+        for size in args.sizes:
+            srows = _run(args.size_policies, size_seeds, args.out / "episodes.jsonl",
+                         args.workers, size)
+            for p in args.size_policies:
+                cells = [_fmt(describe(r[k] for r in srows[p]).mean,
+                              describe(r[k] for r in srows[p]).ci95)
+                         for k in ("makespan", "mean_travel_time", "collisions")]
+                for k in ("makespan", "mean_travel_time"):
+                    if p == "random_pairwise" or "random_pairwise" not in srows:
+                        cells.append("")
+                        continue
+                    m_, h, _n = _paired(srows, "random_pairwise", p, k)
+                    cells.append(_fmt(m_, h) + (" (apart)" if abs(m_) > h else ""))
+                md.append(f"| {size.replace('x', ' + ')} | {p} | " + " | ".join(cells) + " |")
     runs = args.runs or args.out / "runs"
     curves = read_curves(runs) if runs.is_dir() else {}
     if curves:
@@ -239,6 +279,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                "start of PPO — right after the warm start — and every 150,000 timesteps). "
                "Intervals over training seeds.", "", *_curve_lines(curves), "",
                "![learning curves](curves.png)"]
+    wall = time.perf_counter() - t0
+    md += ["", f"Wall time of this run: {wall / 60:.1f} min for the episodes not already in "
+           "`episodes.jsonl` (the log makes reruns resumable)."]
     (args.out / "report.md").write_text("\n".join(md) + "\n")
     print("\n".join(md))
     return 0
