@@ -7,7 +7,16 @@ protocol and ``iknap_bench.report`` for the statistics).
 
 from __future__ import annotations
 
-from iknap_bench.episode import EVAL_SEED_BASE, SELECTOR_SEED_OFFSET, parse_policy, run_episode
+from iknap_bench.episode import (
+    EVAL_SEED_BASE,
+    SELECTOR_SEED_OFFSET,
+    Hooks,
+    Step,
+    parse_policy,
+    record_episode,
+    run_episode,
+    run_selector,
+)
 
 # The folder benchmarks/ is installed as iknap_bench (pyproject: package-dir). Imported by the
 # folder's name (from the repo root, where the folder shadows any installed name), it would run
@@ -16,4 +25,5 @@ if __name__ != "iknap_bench":
     raise ImportError(f"the repo folder benchmarks/ is the package iknap_bench: import it by that "
                       f"name (python -m iknap_bench.run), not as {__name__!r}")
 
-__all__ = ["run_episode", "parse_policy", "EVAL_SEED_BASE", "SELECTOR_SEED_OFFSET"]
+__all__ = ["run_episode", "run_selector", "record_episode", "Hooks", "Step", "parse_policy",
+           "EVAL_SEED_BASE", "SELECTOR_SEED_OFFSET"]

@@ -37,8 +37,8 @@ from ortools.algorithms.python import knapsack_solver as ks
 if __package__ in (None, ""):  # run as a plain script
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from iknap_bench.episode import Hooks, run_selector  # noqa: E402
 from iknap_env.config import EnvConfig  # noqa: E402
-from iknap_env.simulation import Simulation  # noqa: E402
 from iknap_policies import IKnap, IKnapMC  # noqa: E402
 from iknap_policies.knapsack import solve, solve_mc  # noqa: E402
 
@@ -87,19 +87,19 @@ def _config(n: int, beta_dist: float | None) -> EnvConfig:
 
 def record_episode(n: int, cycles: int, beta_dist: float | None = None, seed: int = 0,
                    ) -> tuple[list[Instance], list]:
-    """(θ, β, B) of every cycle of an iKnap episode, and the uplinks."""
-    sim = Simulation(_config(n, beta_dist))
-    sim.reset(np.random.default_rng(seed))
-    ik = IKnap()
+    """(θ, β, B) of every cycle of an iKnap episode (up to ``cycles``), and the uplinks; the
+    episode runs through the one episode loop (``run_selector``)."""
     inst, ups = [], []
-    for _ in range(cycles):
-        if sim.done:
-            break
-        up = sim.uplink
-        u = ik.utilities(up)
-        inst.append((u["theta"].copy(), u["cost"].copy(), float(up.budget)))
-        ups.append(up)
-        sim.cycle(ik.select(up))
+
+    class Recording(IKnap):
+        def select(self, up):
+            u = self.utilities(up)
+            inst.append((u["theta"].copy(), u["cost"].copy(), float(up.budget)))
+            ups.append(up)
+            return super().select(up)
+
+    run_selector(_config(n, beta_dist), Recording(), seed, use_env=False,
+                 hooks=Hooks(max_cycles=cycles))
     return inst, ups
 
 

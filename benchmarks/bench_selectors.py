@@ -1,6 +1,7 @@
 """Selector runtime: iKnap and OCBC ``select()`` and the knapsack alone vs OR-Tools.
 
-Realistic uplinks: a Simulation runs a few cycles with unlimited sharing (so beliefs exist),
+Realistic uplinks: a Simulation runs a few cycles with unlimited sharing through the one episode
+loop (``run_selector``; so beliefs exist),
 then the bandwidth of the snapshot is set to the benchmark budget (``6 * n`` by default: 60 at
 n = 10, where a pairwise message costs about 1.5-3) and each selector is timed on it (median
 of ``--repeats`` calls after a warm-up; utilities included). The knapsack rows time
@@ -23,6 +24,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from iknap_bench.episode import Hooks, run_selector
 from iknap_env.config import EnvConfig
 from iknap_env.simulation import Simulation
 from iknap_policies import OCBC, IKnap, Unlimited
@@ -37,12 +39,10 @@ def realistic_uplink(n: int, m: int, budget: float, cycles: int = 10, seed: int 
     if n > 20:  # room for 50 robots and 50 workers
         cfg = cfg.replace(**{"world.width": 60.0, "world.height": 40.0,
                              "humans.n_stations": 60})
-    sim = Simulation(cfg)
-    sim.reset(np.random.default_rng(seed))
-    unlimited = Unlimited()
-    for _ in range(cycles):
-        sim.cycle(unlimited.select(sim.uplink))
-    return dataclasses.replace(sim.uplink, budget=float(budget))
+    held: list[Simulation] = []
+    run_selector(cfg, Unlimited(), seed, use_env=False,
+                 hooks=Hooks(on_reset=lambda step: held.append(step.sim), max_cycles=cycles))
+    return dataclasses.replace(held[0].uplink, budget=float(budget))
 
 
 def _median_ms(fn: Callable[[], object], repeats: int) -> float:

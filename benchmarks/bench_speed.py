@@ -2,10 +2,10 @@
 
 Runs ``Simulation`` (the core under the env, no PettingZoo overhead) in one process with
 send-everything actions (every fresh observation requested to every teammate), bandwidth inf,
-``comm_hz`` 10, at n = m = 10 and n = m = 50. The per-phase profile times Simulation's private
-steps through wrappers installed on one instance (and on ``Channel.admit`` / ``control_tick``), so
-it adds a little overhead of its own; the throughput figure is measured on a separate,
-unwrapped run.
+``comm_hz`` 10, at n = m = 10 and n = m = 50, through the one episode loop
+(``iknap_bench.run_selector``). The per-phase profile uses the simulation's own timing hook
+(``Simulation.time_phases``, wrappers on that instance only), so it adds a little overhead of
+its own; the throughput figure is measured on a separate, untimed run.
 
     python -m iknap_bench.bench_speed                # both sizes, 60 simulated seconds each
     python -m iknap_bench.bench_speed --sizes 10 --sim-seconds 20
@@ -22,158 +22,138 @@ Goals (DESIGN.md): >= 200 sim-s/s at 10+10, >= 10 at 50+50 (one core); through t
 from __future__ import annotations
 
 import argparse
-import functools
 import resource
 import time
 import tracemalloc
-from collections import defaultdict
-from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-import iknap_env.simulation as simulation_module
-from iknap_env import to_other_robots
-from iknap_env.comm.channel import Channel
+import iknap_policies
+from iknap_bench.episode import Hooks, Step, run_selector
 from iknap_env.config import EnvConfig
 from iknap_env.simulation import Simulation
 
 LARGE_WORLD = {"world.width": 60.0, "world.height": 40.0}
 
 
-def make(n: int, seconds: float, seed: int) -> tuple[Simulation, str]:
-    """A reset Simulation of n robots and n humans; a larger world if the default cannot hold
-    the bodies. Returns it with a description of the world used."""
+def make(n: int, seconds: float, seed: int) -> tuple[EnvConfig, str]:
+    """The config of n robots and n humans; a larger world if the default cannot hold the
+    bodies (tried with a reset). Returns it with a description of the world used."""
     base = dict(n_robots=n, n_humans=n, comm_hz=10.0, bandwidth=float("inf"),
                 max_time_s=seconds)
     for extra, label in (({}, "default 30 x 20 m"), (LARGE_WORLD, "60 x 40 m")):
-        sim = Simulation(EnvConfig().replace(**base, **extra))
+        cfg = EnvConfig().replace(**base, **extra)
         try:
-            sim.reset(np.random.default_rng(seed))
+            Simulation(cfg).reset(np.random.default_rng(seed))
         except ValueError as err:
             print(f"  n = m = {n}: the {label} world cannot hold the bodies ({err})")
             continue
-        return sim, label
+        return cfg, label
     raise SystemExit(f"no world holds n = m = {n}")
 
 
-def send_everything(sim: Simulation) -> np.ndarray:
-    return to_other_robots(sim.uplink.fresh)
+def run_cycles(cfg: EnvConfig, seed: int, phase_totals: dict[str, float] | None = None,
+               on_reset: Any = None) -> tuple[Simulation, float]:
+    """Send everything (``unlimited``) until max_time_s, ignoring arrivals, through the one
+    episode loop; returns the simulation and the wall seconds of its cycles (the reset and
+    ``on_reset`` excluded)."""
+    clock: dict[str, Any] = {}
+
+    def started(step: Step) -> None:
+        if on_reset is not None:
+            on_reset(step)
+        clock["sim"], clock["t0"] = step.sim, time.perf_counter()
+
+    run_selector(cfg, iknap_policies.make("unlimited"), seed, use_env=False,
+                 hooks=Hooks(on_reset=started, until_done=False, phase_totals=phase_totals))
+    return clock["sim"], time.perf_counter() - clock["t0"]
 
 
-def run_cycles(sim: Simulation) -> float:
-    """Run the episode to max_time_s (ignoring arrivals); returns wall seconds."""
-    t0 = time.perf_counter()
-    for _ in range(sim.cfg.max_cycles):
-        sim.cycle(send_everything(sim))
-    return time.perf_counter() - t0
-
-
-def timed(fn: Callable, bucket: str, totals: dict[str, float]) -> Callable:
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        t0 = time.perf_counter()
-        try:
-            return fn(*args, **kwargs)
-        finally:
-            totals[bucket] += time.perf_counter() - t0
-
-    return wrapper
-
-
-PHASES = [
-    "physics (pymunk step + read)",
-    "control/nav total",
-    "  of which caps + drive kernel",
-    "  of which route replanning",
-    "crowd (FSM + ORCA)",
-    "perception (sensors + Kalman)",
-    "contacts",
-    "comm: admission",
-    "comm: delivery + fusion",
-    "comm: uplink snapshot + costs",
-]
+#: Printed label -> phase of ``iknap_env.simulation.PHASES`` (indented: part of the one above).
+PHASES = {
+    "physics (pymunk step + read)": "physics",
+    "control/nav total": "control",
+    "  of which caps + drive kernel": "control_tick",
+    "  of which route replanning": "replan",
+    "crowd (FSM + ORCA)": "crowd",
+    "perception (sensors + Kalman)": "perception",
+    "contacts": "contacts",
+    "comm: admission": "admission",
+    "comm: delivery + fusion": "delivery",
+    "comm: uplink snapshot + costs": "snapshot",
+}
 
 
 def profile(n: int, seconds: float, seed: int) -> tuple[dict[str, float], float]:
-    """Seconds spent per phase over one episode (wrappers on one instance)."""
-    sim, _ = make(n, seconds, seed)
-    totals: dict[str, float] = defaultdict(float)
-    sim.world.step = timed(sim.world.step, "physics (pymunk step + read)", totals)
-    sim._control = timed(sim._control, "control/nav total", totals)
-    sim._replan = timed(sim._replan, "  of which route replanning", totals)
-    sim._crowd = timed(sim._crowd, "crowd (FSM + ORCA)", totals)
-    sim._sense = timed(sim._sense, "perception (sensors + Kalman)", totals)
-    sim._contacts = timed(sim._contacts, "contacts", totals)
-    sim._deliver = timed(sim._deliver, "comm: delivery + fusion", totals)
-    sim._snapshot = timed(sim._snapshot, "comm: uplink snapshot + costs", totals)
-    orig_admit = Channel.__dict__["admit"]
-    orig_caps = simulation_module.control_tick
-    Channel.admit = staticmethod(timed(orig_admit.__func__, "comm: admission", totals))
-    simulation_module.control_tick = timed(orig_caps, "  of which caps + drive kernel", totals)
-    try:
-        wall = run_cycles(sim)
-    finally:
-        Channel.admit = orig_admit
-        simulation_module.control_tick = orig_caps
-    return dict(totals), wall
+    """Seconds spent per phase over one episode (``Simulation.time_phases``)."""
+    cfg, _ = make(n, seconds, seed)
+    totals: dict[str, float] = {}
+    _, wall = run_cycles(cfg, seed, phase_totals=totals)
+    return {label: totals.get(phase, 0.0) for label, phase in PHASES.items()}, wall
 
 
 def python_heap_peak(n: int, seconds: float, seed: int) -> float:
-    """tracemalloc peak [MiB] of a short run (Python allocations only, numpy included;
-    pymunk's C heap is not traced)."""
-    sim, _ = make(n, seconds, seed)
-    tracemalloc.start()
-    run_cycles(sim)
+    """tracemalloc peak [MiB] of a short run from its reset on (Python allocations only,
+    numpy included; pymunk's C heap is not traced)."""
+    cfg, _ = make(n, seconds, seed)
+    run_cycles(cfg, seed, on_reset=lambda step: tracemalloc.start())
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     return peak / 2**20
+
+
+class FixedRandomActions:
+    """A fixed random 0/1 action per agent for the whole episode, masks ignored (drawn at the
+    first ``select`` of an episode from ``reset``'s seed)."""
+
+    name = "fixed random actions"
+    last_ms = 0.0
+
+    def reset(self, seed: int | None = None) -> None:
+        self.rng, self.requests = np.random.default_rng(seed), None
+
+    def select(self, uplink: Any) -> np.ndarray:
+        if self.requests is None:
+            self.requests = self.rng.integers(0, 2, (uplink.n, uplink.n, uplink.m)) == 1
+        return self.requests
+
+
+def _env_episodes(cfg: EnvConfig, selector: Any, episodes: int,
+                  seed: int) -> tuple[float, float, int, float]:
+    """``episodes`` env episodes through the one loop: (wall s from each reset on, simulated
+    s, env steps, s spent in ``select``)."""
+    wall, sim_s, steps, select_s = 0.0, 0.0, 0, 0.0
+    clock: dict[str, Any] = {}
+    hooks = Hooks(on_reset=lambda step: clock.update(t0=time.perf_counter(), sim=step.sim))
+    for ep in range(episodes):
+        _, times = run_selector(cfg, selector, seed + ep, use_env=True, hooks=hooks)
+        wall += time.perf_counter() - clock["t0"]
+        sim_s += clock["sim"].t
+        steps += len(times)
+        select_s += sum(times) / 1e3
+    return wall, sim_s, steps, select_s
 
 
 def env_rate(episodes: int, seed: int) -> tuple[float, float, int]:
     """PettingZoo ``parallel_env()`` at the default config, a fixed random action per agent per
     episode: (env steps per wall s, simulated s per wall s, steps). Observations, action
     validation, rewards and infos included."""
-    import iknap_env
-
-    env = iknap_env.parallel_env()
-    rng = np.random.default_rng(seed)
-    steps = 0
-    t0 = time.perf_counter()
-    for ep in range(episodes):
-        env.reset(seed=seed + ep)
-        acts = {a: rng.integers(0, 2, env.action_space(a).shape, dtype=np.int8)
-                for a in env.possible_agents}
-        while env.agents:
-            env.step(acts)
-            steps += 1
-    wall = time.perf_counter() - t0
-    return steps / wall, steps / wall / env.config.comm.comm_hz, steps
+    cfg = EnvConfig()
+    wall, _, steps, _ = _env_episodes(cfg, FixedRandomActions(), episodes, seed)
+    return steps / wall, steps / wall / cfg.comm.comm_hz, steps
 
 
 def rl_loop_rate(selector: str, n: int, seconds: float, episodes: int,
                  seed: int) -> tuple[float, float, float]:
     """The RL loop through the public API at n robots + n humans, ``comm_hz`` 10:
     ``env.step(iknap_policies.to_actions(sel.select(env.unwrapped.uplink()), env))`` until the
-    episode ends. Returns (simulated s per wall s, env steps per wall s, share of the wall time
-    spent in ``select``) — the last isolates the selector from the env's own cost."""
-    import iknap_env
-    import iknap_policies
-
-    env = iknap_env.parallel_env(n_robots=n, n_humans=n, comm_hz=10.0, max_time_s=seconds)
-    sel = iknap_policies.make(selector)
-    steps, sim_s, select_s = 0, 0.0, 0.0
-    t0 = time.perf_counter()
-    for ep in range(episodes):
-        env.reset(seed=seed + ep)
-        sel.reset(seed=seed + ep)
-        while env.agents:
-            t1 = time.perf_counter()
-            selection = sel.select(env.unwrapped.uplink())
-            select_s += time.perf_counter() - t1
-            env.step(iknap_policies.to_actions(selection, env))
-            steps += 1
-        sim_s += env.unwrapped.sim.t
-    wall = time.perf_counter() - t0
+    episode ends (``run_selector``'s env path). Returns (simulated s per wall s, env steps per
+    wall s, share of the wall time spent in ``select``) — the last isolates the selector from
+    the env's own cost."""
+    cfg = EnvConfig().replace(n_robots=n, n_humans=n, comm_hz=10.0, max_time_s=seconds)
+    wall, sim_s, steps, select_s = _env_episodes(cfg, iknap_policies.make(selector), episodes,
+                                                 seed)
     return sim_s / wall, steps / wall, select_s / wall
 
 
@@ -187,13 +167,13 @@ def main(argv: list[str] | None = None) -> None:
                     help="episodes of the PettingZoo env at the default config (0: skip)")
     args = ap.parse_args(argv)
     # compile/warm numba kernels outside the measurements (every code path of a short episode)
-    sim, _ = make(10, 10.0, args.seed + 1)
-    run_cycles(sim)
+    run_cycles(make(10, 10.0, args.seed + 1)[0], args.seed + 1)
     for n in args.sizes:
         walls = []
+        cfg, world = make(n, args.sim_seconds, args.seed)
         for _ in range(2):  # best of two: the first run of a size may still compile kernels
-            sim, world = make(n, args.sim_seconds, args.seed)
-            walls.append(run_cycles(sim))
+            sim, wall = run_cycles(cfg, args.seed)
+            walls.append(wall)
         wall = min(walls)
         rate = sim.t / wall
         m = sim.metrics(truncated=True)
@@ -215,6 +195,7 @@ def main(argv: list[str] | None = None) -> None:
             sec = totals.get(name, 0.0)
             print(f"    {name:<34s} {sec:7.3f} s  {100 * sec / pwall:5.1f}%")
         accounted = sum(v for k, v in totals.items() if not k.startswith("  "))
+        # every phase runs inside the cycle loop, so the rest is the loop and the selector
         print(f"    {'cycle loop / other':<34s} {pwall - accounted:7.3f} s  "
               f"{100 * (pwall - accounted) / pwall:5.1f}%")
 

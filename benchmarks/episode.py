@@ -36,14 +36,15 @@ import math
 import statistics
 import time
 import traceback
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 import iknap_env
 import iknap_policies
-from iknap_env.config import EnvConfig
+from iknap_env.config import EVAL_SEED_BASE, EnvConfig
 from iknap_env.simulation import Simulation
 
 __all__ = [
@@ -54,11 +55,12 @@ __all__ = [
     "make_config",
     "run_episode",
     "run_selector",
+    "record_episode",
+    "Hooks",
+    "Step",
     "format_error",
 ]
 
-#: First evaluation seed; training uses 0 ... EVAL_SEED_BASE - 1.
-EVAL_SEED_BASE = 1_000_000
 #: The selector of episode ``seed`` is reset with ``seed + SELECTOR_SEED_OFFSET``.
 SELECTOR_SEED_OFFSET = 2**31
 #: Learned policies whose ``name:VALUE`` form means ``path=VALUE``.
@@ -129,40 +131,102 @@ def _select_ms(selector: Any, t0: float) -> float:
     return wall
 
 
-def _run_sim(cfg: EnvConfig, selector: Any, seed: int) -> tuple[dict[str, Any], list[float]]:
+@dataclass
+class Step:
+    """What an episode hook sees: the simulation, the env (None on the simulation path), the
+    cycles run so far, and what the last cycle returned: ``result`` (``Simulation.cycle``'s
+    stats; on the env path ``env.unwrapped.last_cycle``) and, on the env path, the
+    observations, rewards and infos of the last ``reset``/``step``."""
+
+    sim: Simulation
+    env: Any = None
+    cycles: int = 0
+    result: Mapping[str, Any] | None = None
+    observations: Mapping[str, Any] | None = None
+    rewards: Mapping[str, Any] | None = None
+    infos: Mapping[str, Any] | None = None
+
+
+@dataclass(frozen=True)
+class Hooks:
+    """How :func:`run_selector` runs an episode beyond the defaults, and what it calls.
+
+    ``on_reset(step)`` runs after the reset, ``on_cycle(step)`` after every cycle (the same
+    :class:`Step`, updated). ``max_cycles`` stops earlier than the config's cap (metrics are
+    then those of a truncated episode). ``until_done=False`` runs all the cycles even after
+    every robot arrived (throughput benchmarks; simulation path only). ``phase_totals``: a
+    dict that receives the wall seconds per phase of the simulation
+    (:meth:`iknap_env.simulation.Simulation.time_phases`), timed from the reset on.
+    """
+
+    on_reset: Callable[[Step], None] | None = None
+    on_cycle: Callable[[Step], None] | None = None
+    max_cycles: int | None = None
+    until_done: bool = True
+    phase_totals: dict[str, float] | None = None
+
+
+_NO_HOOKS = Hooks()
+
+
+def _run_sim(cfg: EnvConfig, selector: Any, seed: int,
+             hooks: Hooks) -> tuple[dict[str, Any], list[float]]:
     sim = Simulation(cfg)
     sim.reset(np.random.default_rng(seed))
+    if hooks.phase_totals is not None:
+        sim.time_phases(hooks.phase_totals)
+    step = Step(sim)
+    if hooks.on_reset is not None:
+        hooks.on_reset(step)
+    limit = cfg.max_cycles if hooks.max_cycles is None else hooks.max_cycles
     times: list[float] = []
-    cycles = 0
-    while not sim.done and cycles < cfg.max_cycles:
+    while (not sim.done or not hooks.until_done) and step.cycles < limit:
         t0 = time.perf_counter()
         selection = selector.select(sim.uplink)
         times.append(_select_ms(selector, t0))
-        sim.cycle(selection)
-        cycles += 1
+        step.result = sim.cycle(selection)
+        step.cycles += 1
+        if hooks.on_cycle is not None:
+            hooks.on_cycle(step)
     return sim.metrics(not sim.done), times
 
 
-def _run_env(cfg: EnvConfig, selector: Any, seed: int) -> tuple[dict[str, Any], list[float]]:
+def _run_env(cfg: EnvConfig, selector: Any, seed: int,
+             hooks: Hooks) -> tuple[dict[str, Any], list[float]]:
     env = iknap_env.parallel_env(cfg)
     try:
-        observations, _ = env.reset(seed=seed)
+        observations, infos = env.reset(seed=seed)
+        base = env.unwrapped
+        if hooks.phase_totals is not None:
+            base.sim.time_phases(hooks.phase_totals)
+        step = Step(base.sim, env, observations=observations, infos=infos)
+        if hooks.on_reset is not None:
+            hooks.on_reset(step)
         observe = getattr(selector, "observe", None)
         if callable(observe):
             observe(observations, episode_start=True)
+        limit = cfg.max_cycles if hooks.max_cycles is None else hooks.max_cycles
         times: list[float] = []
         metrics: dict[str, Any] | None = None
-        while env.agents:
+        while env.agents and step.cycles < limit:
             t0 = time.perf_counter()
-            selection = selector.select(env.unwrapped.uplink())
+            selection = selector.select(base.uplink())
             times.append(_select_ms(selector, t0))
-            observations, _, _, _, infos = env.step(iknap_policies.to_actions(selection, env))
+            observations, rewards, _, _, infos = env.step(iknap_policies.to_actions(selection,
+                                                                                    env))
+            step.cycles += 1
+            step.result, step.observations = base.last_cycle, observations
+            step.rewards, step.infos = rewards, infos
             if callable(observe):
                 observe(observations)
             for info in infos.values():
                 if "episode" in info:
                     metrics = dict(info["episode"])
                     break
+            if hooks.on_cycle is not None:
+                hooks.on_cycle(step)
+        if metrics is None and env.agents:  # stopped by hooks.max_cycles
+            metrics = base.sim.metrics(truncated=True)
         if metrics is None:
             raise RuntimeError("the env ended without infos[agent]['episode'] metrics")
         return metrics, times
@@ -170,16 +234,54 @@ def _run_env(cfg: EnvConfig, selector: Any, seed: int) -> tuple[dict[str, Any], 
         env.close()
 
 
-def run_selector(cfg: EnvConfig, selector: Any, seed: int,
-                 use_env: bool | None = None) -> tuple[dict[str, Any], list[float]]:
+def run_selector(cfg: EnvConfig, selector: Any, seed: int, use_env: bool | None = None,
+                 hooks: Hooks | None = None) -> tuple[dict[str, Any], list[float]]:
     """Run one episode of ``selector`` (already built) -> (metrics, select() times in ms).
 
+    The one episode loop: the benchmark, the gate, the speed benches and the soak run through
+    it (``hooks``: what they add -- per-cycle checks, timing, an earlier stop). The selector is
+    reset with ``seed + SELECTOR_SEED_OFFSET``; the scenario is ``default_rng(seed)``.
     ``use_env=None`` picks the env path only for selectors with ``needs_observations``.
     """
+    hooks = _NO_HOOKS if hooks is None else hooks
     selector.reset(seed + SELECTOR_SEED_OFFSET)
     if use_env is None:
         use_env = bool(getattr(selector, "needs_observations", False))
-    return (_run_env if use_env else _run_sim)(cfg, selector, seed)
+    if use_env and not hooks.until_done:
+        raise ValueError("hooks.until_done=False is allowed on the simulation path only "
+                         "(use_env=False): the env ends its episode when every robot arrived")
+    return (_run_env if use_env else _run_sim)(cfg, selector, seed, hooks)
+
+
+def record_episode(config: EnvConfig | Mapping[str, Any] | None, policy: Any = None,
+                   seed: int = EVAL_SEED_BASE, max_cycles: int | None = None,
+                   renderer: Any = None) -> list[np.ndarray]:
+    """Run one episode through :func:`run_selector` and return its frames (H x W x 3 uint8):
+    the reset, then one frame per cycle (messages delivered in that cycle drawn as arcs).
+
+    ``policy``: a policy string (as :func:`run_episode`), a selector, or None (no messages).
+    ``max_cycles`` stops earlier than the config. Frames are drawn by ``renderer`` (default: a
+    new ``iknap_env.render.Renderer`` of the config; needs pygame-ce).
+    ``iknap_env.render.save_episode_gif(frames, path, fps)`` writes them to a GIF.
+    """
+    from iknap_env.render import Renderer
+
+    cfg = make_config(config)
+    policy = "none" if policy is None else policy
+    selector = make_selector(policy) if isinstance(policy, str) else policy
+    rend = Renderer(cfg) if renderer is None else renderer
+    frames: list[np.ndarray] = []
+
+    def first(step: Step) -> None:
+        frames.append(rend.rgb_array(step.sim, delivered=False))
+
+    def each(step: Step) -> None:
+        delivered = bool(step.result and step.result["delivered"])
+        frames.append(rend.rgb_array(step.sim, delivered=delivered))
+
+    run_selector(cfg, selector, seed, hooks=Hooks(on_reset=first, on_cycle=each,
+                                                  max_cycles=max_cycles))
+    return frames
 
 
 def run_episode(config: EnvConfig | Mapping[str, Any] | None, policy: str,

@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import scipy.stats
+
 __all__ = [
     "SUMMARY_METRICS",
     "t_quantile",
@@ -86,42 +88,12 @@ METRIC_LABEL: dict[str, str] = {
 
 
 # ---------------------------------------------------------------------------- statistics
-def _t_two_sided(t: float, df: int) -> float:
-    """P(|T| <= t) for Student's t with integer ``df`` (Abramowitz & Stegun 26.7.3-4)."""
-    theta = math.atan(t / math.sqrt(df))
-    c2 = math.cos(theta) ** 2
-    if df == 1:
-        return 2.0 * theta / math.pi
-    if df % 2 == 1:
-        total, term = 1.0, 1.0
-        for k in range(1, (df - 3) // 2 + 1):
-            term *= c2 * (2 * k) / (2 * k + 1)
-            total += term
-        return 2.0 / math.pi * (theta + math.sin(theta) * math.cos(theta) * total)
-    total, term = 1.0, 1.0
-    for k in range(1, (df - 2) // 2 + 1):
-        term *= c2 * (2 * k - 1) / (2 * k)
-        total += term
-    return math.sin(theta) * total
-
-
 def t_quantile(df: int, confidence: float = 0.95) -> float:
-    """The two-sided ``confidence`` quantile of Student's t (``df`` >= 1), e.g. 12.706 at
-    df = 1, 2.093 at df = 19; bisection on the exact CDF (no SciPy needed)."""
+    """The two-sided ``confidence`` quantile of Student's t with ``df`` >= 1 degrees of freedom
+    (12.706 at df = 1, 2.093 at df = 19): ``scipy.stats.t.ppf``, the one CI routine."""
     if df < 1:
         raise ValueError(f"df must be >= 1, got {df}")
-    if df > 10_000:
-        df = 10_000  # within 1e-4 of the normal quantile
-    lo, hi = 0.0, 1.0
-    while _t_two_sided(hi, df) < confidence:
-        hi *= 2.0
-    for _ in range(100):
-        mid = 0.5 * (lo + hi)
-        if _t_two_sided(mid, df) < confidence:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
+    return float(scipy.stats.t.ppf(0.5 + confidence / 2.0, df))
 
 
 @dataclass(frozen=True)

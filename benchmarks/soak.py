@@ -6,10 +6,11 @@ Episode ``i`` draws its config, its policy and its env seed from
 ``numpy.random.default_rng([seed, i])`` (so any episode can be rerun alone, whatever
 ``--workers``): ``n_robots`` 1..6, ``n_humans`` 0..10, ``n_walls`` 0..8, ``noise_alpha`` in
 [0, 0.1], ``latency_s`` in {0, 0.1, 0.5}, ``comm_hz`` in {2, 5, 10}, ``bandwidth`` in
-{0, 5, 30, inf}, ``horizon_s`` in [1, 6], ``max_time_s`` 5..20. The env is built with
-``iknap_env.parallel_env(debug=True, **config)`` (invariants are checked every cycle and
-violations raise) and driven by a selector from ``iknap_policies.make(name)`` or by uniformly random
-0/1 actions (masked slots included).
+{0, 5, 30, inf}, ``horizon_s`` in [1, 6], ``max_time_s`` 5..20. The episode runs with
+``debug=True`` (invariants are checked every cycle and violations raise) through the one
+episode loop, ``run_selector``'s env path (observations every cycle), driven by a selector
+from ``iknap_policies.make(name)`` or by uniformly random 0/1 actions (masked slots
+included).
 
 Outcomes:
 
@@ -46,9 +47,10 @@ from typing import Any
 
 import numpy as np
 
-import iknap_env
 import iknap_policies
-from iknap_bench.episode import SELECTOR_SEED_OFFSET
+from iknap_bench.episode import Hooks, Step, make_config, run_selector
+from iknap_env import action_to_requests
+from iknap_env.env import agent_name
 
 SELECTORS = ("none", "random_pairwise", "random_broadcast", "iknap", "ocbc", "unlimited")
 RANDOM_ACTIONS = "random_actions"
@@ -175,49 +177,56 @@ def run_episode(spec: EpisodeSpec) -> Outcome:
         return Outcome(spec, "exception", traceback=traceback.format_exc())
 
 
+class RandomActions:
+    """Uniformly random 0/1 actions for every agent, masked slots included (the soak's one
+    policy that is not a selector), as a selector for the one episode loop."""
+
+    name = "random actions"
+    last_ms = 0.0
+
+    def reset(self, seed: int | None = None) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def select(self, uplink: Any) -> np.ndarray:
+        n, m = uplink.n, uplink.m
+        actions = {agent_name(a): self.rng.integers(0, 2, size=(n - 1) * m, dtype=np.int8)
+                   for a in range(n)}
+        return action_to_requests(actions, n, m)
+
+
 def _run_episode(spec: EpisodeSpec) -> Outcome:
     try:
-        env = iknap_env.parallel_env(debug=True, **spec.config)
-        observations, _ = env.reset(seed=spec.seed)
+        cfg = make_config({**spec.config, "debug": True})
     except ValueError as exc:
         if _is_rejection(exc):
             return Outcome(spec, "rejected")
         raise
+    selector = (RandomActions() if spec.policy == RANDOM_ACTIONS
+                else iknap_policies.make(spec.policy))
+    findings: list[str] = []
+    seen = {"reset": False, "belief": False}
+
+    def on_reset(step: Step) -> None:
+        seen["reset"] = True
+        seen["belief"] |= bool(step.sim.uplink.belief_has.any())
+        check_observations(step.observations or {}, "reset", findings)
+
+    def on_cycle(step: Step) -> None:
+        seen["belief"] |= bool(step.sim.uplink.belief_has.any())
+        where = f"cycle {step.cycles}"
+        check_observations(step.observations or {}, where, findings)
+        check_rewards(step.rewards or {}, where, findings)
+
     try:
-        findings: list[str] = []
-        check_observations(observations, "reset", findings)
-        actor_seed = spec.seed + SELECTOR_SEED_OFFSET
-        selector = None
-        if spec.policy != RANDOM_ACTIONS:
-            selector = iknap_policies.make(spec.policy)
-            selector.reset(actor_seed)
-        action_rng = np.random.default_rng(actor_seed)
-        base = env.unwrapped
-        saw_belief = False
-        metrics: Mapping[str, Any] | None = None
-        while env.agents:
-            uplink = base.uplink()
-            saw_belief |= bool(uplink.belief_has.any())
-            if selector is not None:
-                actions = iknap_policies.to_actions(selector.select(uplink), env)
-            else:
-                actions = {agent: action_rng.integers(0, 2, size=base.n_slots, dtype=np.int8)
-                           for agent in env.agents}
-            observations, rewards, _, _, infos = env.step(actions)
-            where = f"cycle {base.cycles}"
-            check_observations(observations, where, findings)
-            check_rewards(rewards, where, findings)
-            for info in infos.values():
-                if "episode" in info:
-                    metrics = info["episode"]
-        saw_belief |= bool(base.uplink().belief_has.any())
-        if metrics is None:
-            raise RuntimeError("the episode ended without infos[agent]['episode'] metrics")
-        check_metrics(metrics, saw_belief, findings)
-        return Outcome(spec, "ok", nan_findings=findings[:MAX_FINDINGS_PER_EPISODE],
-                       budget_violations=int(metrics.get("budget_violations", 0)))
-    finally:
-        env.close()
+        metrics, _ = run_selector(cfg, selector, spec.seed, use_env=True,
+                                  hooks=Hooks(on_reset=on_reset, on_cycle=on_cycle))
+    except ValueError as exc:  # the env refusing the layout at reset is not a failure
+        if not seen["reset"] and _is_rejection(exc):
+            return Outcome(spec, "rejected")
+        raise
+    check_metrics(metrics, seen["belief"], findings)
+    return Outcome(spec, "ok", nan_findings=findings[:MAX_FINDINGS_PER_EPISODE],
+                   budget_violations=int(metrics.get("budget_violations", 0)))
 
 
 # ---------------------------------------------------------------------------- a process's share

@@ -78,12 +78,13 @@ def _run_group(name: str, arg: str | None) -> tuple[str, float, str]:
 
 
 def _short_episode(selectors: Sequence[str]) -> None:
-    """Everything left (delivery, fusion, contacts, the cycle loop), with messages flowing."""
-    from iknap_env.comm.uplink import to_other_robots
+    """Everything left (delivery, fusion, contacts, the cycle loop), with messages flowing:
+    a short episode of ``unlimited`` through the one episode loop."""
+    from iknap_bench.episode import Hooks, make_selector, run_selector
+    from iknap_env.config import EnvConfig
 
-    sim = _reset_sim(**{"comm.latency_s": 0.0})
-    for _ in range(sim.cfg.max_cycles):
-        sim.cycle(to_other_robots(sim.uplink.fresh))
+    cfg = EnvConfig().replace(max_time_s=2.0, **{"comm.latency_s": 0.0})
+    run_selector(cfg, make_selector("unlimited"), 0, use_env=False, hooks=Hooks(until_done=False))
 
 
 def warm_up(selectors: Sequence[str] = DEFAULT_SELECTORS, processes: int | None = None,

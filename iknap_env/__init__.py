@@ -22,8 +22,8 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from iknap_env.comm.uplink import Uplink, to_other_robots
-from iknap_env.config import WORLDS, EnvConfig
-from iknap_env.env import WarehouseEnv, action_to_requests, requests_to_actions
+from iknap_env.config import EVAL_SEED_BASE, WORLDS, EnvConfig
+from iknap_env.env import WarehouseEnv, action_to_requests, agent_name, requests_to_actions
 from iknap_env.observations import observation_layout, state_layout
 from iknap_env.perception.belief import (
     cv_predict,
@@ -35,6 +35,7 @@ from iknap_env.perception.belief import (
 )
 
 __all__ = [
+    "EVAL_SEED_BASE",
     "obs_cov",
     "WORLDS",
     "__version__",
@@ -47,6 +48,7 @@ __all__ = [
     "to_other_robots",
     "action_to_requests",
     "requests_to_actions",
+    "agent_name",
     "observation_layout",
     "state_layout",
     "gaussian_fuse",

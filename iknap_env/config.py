@@ -25,7 +25,13 @@ __all__ = [
     "EnvConfig",
     "FLAT_KEYS",
     "WORLDS",
+    "EVAL_SEED_BASE",
 ]
+
+#: The seed space of scenarios (``env.reset(seed)``): training uses seeds 0 ...
+#: EVAL_SEED_BASE - 1, evaluation (every benchmark, gate and study) EVAL_SEED_BASE and above,
+#: so a learned policy is never evaluated on a scenario it was trained on. The one copy.
+EVAL_SEED_BASE = 1_000_000
 
 
 def _check(name: str, value: Any, ok: bool, allowed: str) -> None:

@@ -6,9 +6,8 @@ Physics, perception, navigation and the channel live in the RL-free simulation c
 
 from __future__ import annotations
 
-import functools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium
@@ -21,12 +20,15 @@ from iknap_env.comm.uplink import Uplink
 from iknap_env.config import EnvConfig
 from iknap_env.observations import (
     ObsScales,
+    action_to_requests,
+    agent_index,
+    agent_name,
     build_action_masks,
     build_observations,
     build_state,
     observation_bounds,
     observation_layout,
-    receivers_of,
+    requests_to_actions,
     state_bounds,
 )
 from iknap_env.rewards import REWARD_COMPONENTS, reward_components, total_reward
@@ -42,135 +44,12 @@ __all__ = [
     "COMM_INFO_KEYS",
 ]
 
-AGENT_PREFIX = "robot_"
 #: The system-wide keys of ``infos[agent]["comm"]`` (this cycle), before the per-agent ones.
 COMM_INFO_KEYS: tuple[str, ...] = ("requested", "masked", "admitted", "dropped", "delivered",
                                    "bandwidth_used", "bandwidth_budget")
 
 
 # ---------------------------------------------------------------------------- helpers
-def agent_name(i: int) -> str:
-    """The PettingZoo name of robot ``i`` (``robot_i``)."""
-    return f"{AGENT_PREFIX}{i}"
-
-
-def agent_index(agent: Any, n: int) -> int:
-    """Index of agent ``robot_i`` among ``n`` robots; ValueError naming it otherwise."""
-    if isinstance(agent, str) and agent.startswith(AGENT_PREFIX):
-        tail = agent[len(AGENT_PREFIX):]
-        if tail.isdigit() and str(int(tail)) == tail and int(tail) < n:
-            return int(tail)
-    raise ValueError(f"unknown agent {agent!r}; allowed: {agent_name(0)} ... {agent_name(n - 1)}")
-
-
-def _validate_action(agent: str, action: Any, slots: int) -> np.ndarray:
-    """One agent's action as bool [slots]; ValueError naming the agent, the value and what is
-    allowed (a 0/1 vector of shape (slots,): bool, int, or float equal to 0 or 1)."""
-    allowed = (f"allowed: a 0/1 vector of shape ({slots},) — bool or integer, or floats equal "
-               f"to 0.0 or 1.0 (slot r*m + h requests sending to the r-th other robot the "
-               f"observation of human h)")
-    if action is None:
-        return np.zeros(slots, dtype=bool)
-    try:
-        arr = np.asarray(action)
-    except Exception as e:  # ragged lists and the like
-        raise ValueError(f"action of agent {agent!r} = {action!r} is not an array; "
-                         f"{allowed}") from e
-    if arr.shape != (slots,):
-        raise ValueError(f"action of agent {agent!r} has shape {arr.shape} (value {action!r}); "
-                         f"{allowed}")
-    kind = arr.dtype.kind
-    if kind == "b":
-        return arr.copy()
-    if kind in "iuf":
-        binary = (arr == 0) | (arr == 1)
-        if not np.all(binary):
-            bad = arr[~binary]
-            raise ValueError(f"action of agent {agent!r} holds values {bad[:8].tolist()} "
-                             f"(dtype {arr.dtype}, value {action!r}); {allowed}")
-        return arr == 1
-    raise ValueError(f"action of agent {agent!r} has dtype {arr.dtype} (value {action!r}); "
-                     f"{allowed}")
-
-
-def action_to_requests(actions: Mapping[str, Any] | None, n: int, m: int) -> np.ndarray:
-    """The agents' actions as requests bool [n, n, m] (``[a, b, h]``: send a's fresh observation
-    of human h to robot b). Agent a's slot ``r*m + h`` addresses the r-th robot b != a in
-    increasing order. Missing agents (and ``None`` actions) request nothing; unknown agents and
-    malformed actions raise ValueError."""
-    requests = np.zeros((n, n, m), dtype=bool)
-    if actions is None:
-        return requests
-    if not isinstance(actions, Mapping):
-        raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}"
-                         f" {actions!r}")
-    recv = receivers_of(n)
-    stacked = _stacked_actions(actions, n, (n - 1) * m)
-    if stacked is not None:
-        rows, vec = stacked
-        requests[rows[:, None], recv[rows], :] = vec.reshape(len(rows), n - 1, m)
-        return requests
-    for agent, action in actions.items():
-        a = agent_index(agent, n)
-        vec = _validate_action(agent, action, (n - 1) * m)
-        requests[a, recv[a], :] = vec.reshape(n - 1, m)
-    return requests
-
-
-@functools.lru_cache(maxsize=64)
-def _agent_indices(n: int) -> dict[str, int]:
-    """``{robot_i: i}`` of n robots: exactly the names :func:`agent_index` accepts."""
-    return {agent_name(i): i for i in range(n)}
-
-
-def _stacked_actions(actions: Mapping[str, Any], n: int,
-                     slots: int) -> tuple[np.ndarray, np.ndarray] | None:
-    """The common case of an RL loop in one pass: every action a numpy array of shape
-    ``(slots,)`` and one dtype, every value 0/1, every name known. Returns (robot indices,
-    bool [k, slots]); None for anything else, which the per-agent path then handles (and
-    raises on, with its messages). Validating k agents at once instead of one by one is what
-    makes ``step()`` cheap at 10 robots; the result is the one the per-agent path gives."""
-    if not actions:
-        return np.zeros(0, dtype=np.int64), np.zeros((0, slots), dtype=bool)
-    index = _agent_indices(n)
-    rows = []
-    dtype = None
-    for agent, action in actions.items():
-        a = index.get(agent) if isinstance(agent, str) else None
-        if a is None or type(action) is not np.ndarray or action.shape != (slots,):
-            return None
-        if dtype is None:
-            dtype = action.dtype
-        elif action.dtype != dtype:
-            return None
-        rows.append(a)
-    assert dtype is not None
-    kind = dtype.kind
-    if kind not in "biuf":
-        return None
-    vec = np.stack(list(actions.values()))
-    if kind != "b":
-        if not np.all((vec == 0) | (vec == 1)):
-            return None
-        vec = vec == 1
-    return np.array(rows, dtype=np.int64), vec
-
-
-def requests_to_actions(requests: np.ndarray, agents: Sequence[str]) -> dict[str, np.ndarray]:
-    """Requests bool [n, n, m] as the actions dict ``{agent: int8[(n-1)m]}`` of ``agents``
-    (``agents[i]`` is robot i, e.g. ``env.possible_agents``). The diagonal (a robot messaging
-    itself) has no slot and is dropped."""
-    req = np.asarray(requests, dtype=bool)
-    n = len(agents)
-    if req.ndim != 3 or req.shape[0] != n or req.shape[1] != n:
-        raise ValueError(f"requests must have shape ({n}, {n}, m) for {n} agents, got "
-                         f"{req.shape}")
-    m = req.shape[2]
-    recv = receivers_of(n)
-    return {agent: req[a, recv[a], :].reshape((n - 1) * m).astype(np.int8)
-            for a, agent in enumerate(agents)}
-
-
 def coerce_config(config: EnvConfig | Mapping[str, Any] | None = None,
                   **overrides: Any) -> EnvConfig:
     """An EnvConfig from a config, a (nested or flat) dict or None, plus flat/dotted overrides."""

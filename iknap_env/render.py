@@ -13,15 +13,16 @@ mark (``legend=False`` leaves the frame the size of the map).
 ``SDL_VIDEODRIVER``) is needed for them; ``human`` mode opens a window. Both need pygame-ce
 (``pip install -e ".[render]"``): without it, an ImportError says so.
 
-Helpers: :func:`record_episode` runs one episode with a policy and returns its frames;
-:func:`save_episode_gif` writes frames (or a freshly recorded episode) to a GIF with imageio.
+:func:`save_episode_gif` writes frames to a GIF with imageio; ``iknap_bench.record_episode``
+records an episode's frames through the benchmark's one episode loop. This module imports no
+env (the env imports it, lazily, for ``render()``).
 """
 
 from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -31,7 +32,7 @@ from iknap_env.config import EnvConfig
 if TYPE_CHECKING:  # pragma: no cover
     from iknap_env.simulation import Simulation
 
-__all__ = ["Renderer", "record_episode", "save_episode_gif", "require_pygame", "RENDER_EXTRA"]
+__all__ = ["Renderer", "save_episode_gif", "require_pygame", "RENDER_EXTRA"]
 
 #: How to install what rendering needs.
 RENDER_EXTRA = 'pip install -e ".[render]"  (or: pip install pygame-ce)'
@@ -329,72 +330,21 @@ class Renderer:
             self._clock = None
 
 
-# ---------------------------------------------------------------------------- episode helpers
-Policy = Callable[[dict[str, Any], Any], dict[str, Any]]
-
-
-def _as_policy(policy: Any) -> Policy:
-    """A callable ``(observations, env) -> actions``; a Selector (``.select(uplink)``) is
-    adapted through ``requests_to_actions``; ``None`` sends nothing."""
-    from iknap_env.env import requests_to_actions
-
-    if policy is None:
-        return lambda obs, env: {}
-    if hasattr(policy, "select"):
-        return lambda obs, env: requests_to_actions(policy.select(env.unwrapped.uplink()),
-                                                    env.unwrapped.possible_agents)
-    if callable(policy):
-        return policy
-    raise ValueError(f"policy = {policy!r} is not allowed; allowed: None, a callable "
-                     f"(observations, env) -> actions, or a selector with .select(uplink)")
-
-
-def record_episode(env: Any, policy: Any = None, seed: int | None = None,
-                   max_steps: int | None = None, renderer: Renderer | None = None,
-                   ) -> list[np.ndarray]:
-    """Run one episode of the ParallelEnv ``env`` and return its frames (H x W x 3 uint8).
-
-    ``policy``: ``None`` (no messages), a callable ``(observations, env) -> actions dict`` or a
-    selector with ``reset(seed)`` / ``select(uplink) -> bool[n, n, m]``. Frames are drawn by
-    ``renderer`` (default: a new :class:`Renderer`), whatever the env's render mode.
-    ``max_steps`` caps the number of cycles.
-    """
-    base = env.unwrapped
-    act = _as_policy(policy)
-    if hasattr(policy, "reset") and hasattr(policy, "select"):
-        policy.reset(seed)
-    rend = renderer or Renderer(base.config)
-    obs, _ = env.reset(seed=seed)
-    frames = [rend.rgb_array(base.sim, delivered=False)]
-    steps = 0
-    while env.agents and (max_steps is None or steps < max_steps):
-        obs, *_ = env.step(act(obs, env))
-        steps += 1
-        last = base.last_cycle
-        frames.append(rend.rgb_array(base.sim, delivered=bool(last and last["delivered"])))
-    return frames
-
-
-def save_episode_gif(env_or_frames: Any, path: str | os.PathLike[str], fps: float | None = None,
-                     policy: Any = None, seed: int | None = None,
-                     max_steps: int | None = None) -> str:
-    """Write a GIF of an episode to ``path`` and return the path.
-
-    ``env_or_frames``: a sequence of H x W x 3 uint8 frames, or an env (an episode is recorded
-    with :func:`record_episode` and ``policy``, ``seed``, ``max_steps``). ``fps`` defaults to
-    the env's ``comm_hz`` (real time), else 5.
-    """
+# ---------------------------------------------------------------------------- GIFs
+def save_episode_gif(frames: Sequence[np.ndarray] | np.ndarray, path: str | os.PathLike[str],
+                     fps: float = 5.0) -> str:
+    """Write ``frames`` (H x W x 3 uint8, e.g. from ``iknap_bench.record_episode``) to a GIF at
+    ``path`` and return the path. ``fps``: frames per second (the config's ``comm_hz`` plays an
+    episode in real time)."""
     import imageio.v2 as imageio
 
-    if isinstance(env_or_frames, Sequence | np.ndarray):
-        frames = list(env_or_frames)
-        default_fps = 5.0
-    else:
-        frames = record_episode(env_or_frames, policy=policy, seed=seed, max_steps=max_steps)
-        default_fps = float(env_or_frames.unwrapped.config.comm.comm_hz)
+    if isinstance(frames, str | bytes) or not isinstance(frames, Sequence | np.ndarray):
+        raise ValueError(f"frames = {type(frames).__name__} is not allowed; allowed: a sequence "
+                         "of H x W x 3 uint8 frames (iknap_bench.record_episode records an "
+                         "episode's)")
+    frames = list(frames)
     if not frames:
         raise ValueError("no frames to write; allowed: a non-empty sequence of H x W x 3 frames")
-    fps = default_fps if fps is None else fps
     if not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
         raise ValueError(f"fps = {fps!r} is not allowed; allowed: a number > 0 [frames/s]")
     arr = [np.asarray(f, dtype=np.uint8) for f in frames]

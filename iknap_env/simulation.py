@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import functools
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,7 +43,35 @@ from iknap_env.sim.layout import COARSE, Layout, generate_layout
 from iknap_env.sim.robots import DriveParams, Paths
 from iknap_env.sim.world import World
 
-__all__ = ["Simulation", "EpisodeStats"]
+__all__ = ["Simulation", "EpisodeStats", "PHASES"]
+
+#: The phases :meth:`Simulation.time_phases` times: name -> (owner, method). ``control``
+#: includes ``replan`` and ``control_tick``; the others do not overlap.
+PHASES: dict[str, tuple[str, str]] = {
+    "physics": ("world", "step"),
+    "control": ("sim", "_control"),
+    "control_tick": ("sim", "_control_tick"),
+    "replan": ("sim", "_replan"),
+    "crowd": ("sim", "_crowd"),
+    "perception": ("sim", "_sense"),
+    "contacts": ("sim", "_contacts"),
+    "admission": ("sim", "_admit"),
+    "delivery": ("sim", "_deliver"),
+    "snapshot": ("sim", "_snapshot"),
+}
+
+
+def _timed(fn, phase: str, totals: dict[str, float]):
+    """``fn`` with its wall time added to ``totals[phase]``."""
+    def timed(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            totals[phase] = totals.get(phase, 0.0) + time.perf_counter() - t0
+
+    timed._phase = phase  # type: ignore[attr-defined]
+    return timed
 
 
 @dataclass
@@ -123,6 +152,23 @@ class Simulation:
             r.goal_tolerance, self.drive.accel_max, self.drive.omega_max, self.drive.lookahead,
             self.drive.heading_gain, self.drive.turn_in_place)
         self._counts = np.zeros(6, dtype=np.int64)
+        self._admit = Channel.admit
+        self._control_tick = control_tick
+        self._phase_totals: dict[str, float] | None = None
+
+    # ------------------------------------------------------------------ profiling hook
+    def time_phases(self, totals: dict[str, float]) -> None:
+        """Add the wall seconds of every phase of :data:`PHASES` to ``totals[phase]`` from now
+        on (this instance only, nothing global; survives ``reset``). A profiling hook
+        (``benchmarks.bench_speed``): each timed call costs two ``perf_counter`` reads."""
+        self._phase_totals = totals
+        for phase, (owner, name) in PHASES.items():
+            target = self if owner == "sim" else getattr(self, owner, None)
+            if target is None:  # the world is built by reset; timed then
+                continue
+            fn = getattr(target, name)
+            if getattr(fn, "_phase", None) != phase:
+                setattr(target, name, _timed(fn, phase, totals))
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator) -> None:
@@ -188,6 +234,8 @@ class Simulation:
         layout.coarse_free  # noqa: B018 - allocate the coarse grid
         self._sense()
         self._snapshot()
+        if self._phase_totals is not None:  # time the new world's physics too
+            self.time_phases(self._phase_totals)
 
     def _place(self, layout: Layout, rng: np.random.Generator):
         c = self.cfg
@@ -226,7 +274,7 @@ class Simulation:
         """Run one communication cycle; returns this cycle's comm stats and events."""
         c = self.cfg
         up = self._uplink
-        adm = Channel.admit(requests, up.fresh, up.costs, c.comm.bandwidth, self.rng_comm)
+        adm = self._admit(requests, up.fresh, up.costs, c.comm.bandwidth, self.rng_comm)
         if adm.bandwidth_used > c.comm.bandwidth + 1e-9:
             self.stats.budget_violations += 1
         self.channel.send(adm.admitted, up.obs_mean, up.obs_sigma, up.obs_time, self.t)
@@ -317,7 +365,7 @@ class Simulation:
         layout = self.layout
         assert layout is not None
         counts = self._counts
-        cap, cause, vel = control_tick(
+        cap, cause, vel = self._control_tick(
             self.avoid, self._tick_params, self.t, self._control_dt, self.pose, self.speed,
             self.at_goal, self.goal, self.world.robot_pos, self.world.vel[: self.n],
             self.world.human_pos, self.paths.points, self.paths.arc, self.paths.count,

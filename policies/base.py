@@ -16,16 +16,13 @@ slot ``r * m + h`` requests sending its observation of human h to receiver b, wh
 
 from __future__ import annotations
 
-import functools
-import re
 import time
 from collections.abc import Mapping
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from iknap_env import Uplink
-from iknap_env.observations import receivers_of
+from iknap_env import Uplink, action_to_requests, agent_name, requests_to_actions
 
 __all__ = [
     "AgentPolicy",
@@ -73,14 +70,6 @@ class AgentPolicy(Protocol):
 # action layout
 # ---------------------------------------------------------------------------
 
-_AGENT_RE = re.compile(r"^robot_(\d+)$")
-
-
-def agent_name(a: int) -> str:
-    """Name of robot ``a``'s agent (``robot_a``)."""
-    return f"robot_{a}"
-
-
 def _possible_agents(env: Any) -> list[str]:
     base = getattr(env, "unwrapped", env)
     agents = getattr(base, "possible_agents", None)
@@ -97,53 +86,24 @@ def to_actions(selection: np.ndarray, env: Any) -> dict[str, np.ndarray]:
     ``env`` is the ParallelEnv or any wrapper around it (``env.unwrapped.possible_agents``
     gives the order ``robot_0 ... robot_{n-1}``). The diagonal ``selection[a, a]`` is
     ignored. Each action is an ``int8`` vector of length ``(n - 1) * m`` in the slot layout of
-    the module docstring (rows of one ``[n, (n - 1) * m]`` array: one gather for all agents,
-    since an RL loop calls this every step).
+    the module docstring: ``iknap_env.requests_to_actions``, the one implementation.
     """
     agents = _possible_agents(env)
     sel = np.asarray(selection, dtype=bool)
     n = len(agents)
     if sel.ndim != 3 or sel.shape[0] != n or sel.shape[1] != n:
         raise ValueError(f"selection must have shape (n, n, m) with n = {n}, got {sel.shape}")
-    flat = sel[np.arange(n)[:, None], receivers_of(n)].reshape(n, -1).astype(np.int8)
-    return dict(zip(agents, flat, strict=True))
+    return requests_to_actions(sel, agents)
 
 
 def from_actions(actions: Mapping[str, Any], n: int, m: int) -> np.ndarray:
-    """Inverse of :func:`to_actions`: actions dict (keys ``robot_a``) -> ``bool[n, n, m]``.
+    """Inverse of :func:`to_actions`: actions dict (keys ``robot_a``) -> ``bool[n, n, m]``
+    (``iknap_env.action_to_requests``, the one implementation: the env reads actions so).
 
-    Missing agents send nothing. Raises ValueError for unknown agent names or wrong lengths.
+    Missing agents send nothing. Raises ValueError for unknown agent names, wrong lengths or
+    values other than 0/1.
     """
-    out = np.zeros((n, n, m), dtype=bool)
-    recv = receivers_of(n)
-    names = _names(n)
-    rows = [names.get(agent) for agent in actions]
-    vecs = list(actions.values())
-    if (None not in rows and all(type(v) is np.ndarray and v.size == (n - 1) * m for v in vecs)
-            and len({v.dtype for v in vecs}) <= 1):  # common case: one pass for all agents
-        if rows:
-            idx = np.array(rows, dtype=np.int64)
-            stacked = np.stack([v.reshape(-1) for v in vecs]).reshape(len(idx), n - 1, m)
-            out[idx[:, None], recv[idx], :] = stacked != 0
-        return out
-    for agent, act in actions.items():
-        match = _AGENT_RE.match(agent)
-        if match is None or int(match.group(1)) >= n:
-            raise ValueError(f"unknown agent {agent!r}; allowed: robot_0 ... robot_{n - 1}")
-        a = int(match.group(1))
-        vec = np.asarray(act).reshape(-1)
-        if vec.size != (n - 1) * m:
-            raise ValueError(
-                f"action of {agent} must have (n - 1) * m = {(n - 1) * m} entries, got {vec.size}"
-            )
-        out[a, recv[a], :] = vec.reshape(n - 1, m) != 0
-    return out
-
-
-@functools.lru_cache(maxsize=64)
-def _names(n: int) -> dict[str, int]:
-    """``{robot_a: a}`` of n robots (names the regular expression accepts, canonical form)."""
-    return {agent_name(a): a for a in range(n)}
+    return action_to_requests(actions, n, m)
 
 
 # ---------------------------------------------------------------------------

@@ -10,12 +10,8 @@ pytest.importorskip("pygame")
 from pettingzoo.test import render_test  # noqa: E402
 
 import iknap_env  # noqa: E402
-from iknap_env.render import (  # noqa: E402
-    LEGEND_HEIGHT,
-    Renderer,
-    record_episode,
-    save_episode_gif,
-)
+from iknap_bench import record_episode  # noqa: E402
+from iknap_env.render import LEGEND_HEIGHT, Renderer, save_episode_gif  # noqa: E402
 
 SMALL = dict(n_robots=3, n_humans=4, max_time_s=20.0)
 
@@ -61,11 +57,10 @@ def test_messages_and_beliefs_are_drawn() -> None:
     assert not np.array_equal(plain, ell.rgb_array(sim, delivered=False))
 
 
-def test_gif_from_frames_and_from_env(tmp_path) -> None:
+def test_recorded_episode_and_gif(tmp_path) -> None:
     import imageio.v2 as imageio
 
-    env = iknap_env.parallel_env(**SMALL)
-    frames = record_episode(env, policy=None, seed=0, max_steps=6)
+    frames = record_episode(SMALL, None, seed=0, max_cycles=6)
     assert len(frames) == 7 and frames[0].shape == (400 + LEGEND_HEIGHT, 600, 3)
     path = save_episode_gif(frames, tmp_path / "ep.gif", fps=5)
     back = imageio.mimread(path)
@@ -80,10 +75,27 @@ def test_gif_from_frames_and_from_env(tmp_path) -> None:
             return np.broadcast_to(uplink.fresh[:, None, :], (uplink.n, uplink.n, uplink.m))
 
     sel = AllFresh()
-    path2 = save_episode_gif(env, tmp_path / "sel.gif", policy=sel, seed=1, max_steps=4)
-    assert sel.calls == 4 and len(imageio.mimread(path2)) >= 2
+    sent = record_episode(SMALL, sel, seed=1, max_cycles=4)
+    assert sel.calls == 4 and len(sent) == 5
+    assert len(imageio.mimread(save_episode_gif(sent, tmp_path / "sel.gif"))) >= 2
     with pytest.raises(ValueError, match="fps"):
         save_episode_gif(frames, tmp_path / "bad.gif", fps=0)
+    with pytest.raises(ValueError, match="record_episode"):
+        save_episode_gif(iknap_env.parallel_env(**SMALL), tmp_path / "env.gif")
+
+
+def test_recorded_frames_are_the_envs_frames() -> None:
+    """The benchmark loop draws the same episode the env renders, cycle by cycle."""
+    env = iknap_env.parallel_env(**SMALL, render_mode="rgb_array")
+    env.reset(seed=3)
+    expected = [env.render()]
+    for _ in range(3):
+        env.step({})
+        expected.append(env.render())
+    frames = record_episode(SMALL, "none", seed=3, max_cycles=3)
+    assert len(frames) == 4
+    for got, want in zip(frames, expected, strict=True):
+        np.testing.assert_array_equal(got, want)
 
 
 def test_legend_strip_and_no_legend() -> None:

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import iknap_env
 import iknap_policies
 from iknap_env.comm.uplink import Uplink
 from iknap_policies import (
@@ -182,10 +183,27 @@ def test_actions_roundtrip(n: int, m: int, seed: int) -> None:
 def test_from_actions_errors() -> None:
     with pytest.raises(ValueError, match="unknown agent"):
         from_actions({"robot_9": np.zeros(4)}, 3, 2)
-    with pytest.raises(ValueError, match="entries"):
+    with pytest.raises(ValueError, match="has shape"):
         from_actions({"robot_0": np.zeros(5)}, 3, 2)
+    with pytest.raises(ValueError, match="holds values"):  # the env's own check: 0/1 only
+        from_actions({"robot_0": np.array([0, 2, 0, 1])}, 3, 2)
     with pytest.raises(ValueError, match="shape"):
         to_actions(np.zeros((2, 2, 1), dtype=bool), fake_env(3, 1))
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(1, 5), m=st.integers(0, 4), seed=st.integers(0, 2**32 - 1))
+def test_the_policy_helpers_are_the_env_action_layout(n: int, m: int, seed: int) -> None:
+    """One action layout: what a selector sends is what the env reads."""
+    rng = np.random.default_rng(seed)
+    sel = rng.random((n, n, m)) < 0.5
+    agents = [f"robot_{a}" for a in range(n)]
+    act = to_actions(sel, fake_env(n, m))
+    assert list(act) == agents
+    for agent, vec in iknap_env.requests_to_actions(sel, agents).items():
+        np.testing.assert_array_equal(act[agent], vec)
+    sel[np.arange(n), np.arange(n)] = False
+    np.testing.assert_array_equal(iknap_env.action_to_requests(act, n, m), sel)
 
 
 # ---------------------------------------------------------------------------

@@ -1,0 +1,62 @@
+"""One copy of each fact (issue 13): a constant, a layout, a loop is defined in one place and
+imported everywhere else, so two copies can never disagree."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import iknap_bench
+import iknap_env
+from iknap_env.config import EVAL_SEED_BASE
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("iknap_env", "policies", "benchmarks")
+
+
+def _sources() -> dict[str, str]:
+    return {str(p.relative_to(ROOT)): p.read_text(encoding="utf-8")
+            for pkg in PACKAGES for p in sorted((ROOT / pkg).rglob("*.py"))}
+
+
+def _defining(pattern: str) -> list[str]:
+    rx = re.compile(pattern, re.MULTILINE)
+    return [path for path, text in _sources().items() if rx.search(text)]
+
+
+def test_the_evaluation_seed_base_is_defined_once() -> None:
+    assert _defining(r"^EVAL_SEED_BASE\s*[:=]") == ["iknap_env/config.py"]
+    assert iknap_env.EVAL_SEED_BASE is EVAL_SEED_BASE is iknap_bench.EVAL_SEED_BASE
+    assert EVAL_SEED_BASE == 1_000_000  # changing it moves every evaluation scenario
+
+
+def test_one_action_layout() -> None:
+    for fn in ("receivers_of", "action_to_requests", "requests_to_actions", "agent_name"):
+        assert _defining(rf"^def {fn}\(") == ["iknap_env/observations.py"], fn
+
+
+def test_one_confidence_interval_routine() -> None:
+    import scipy.stats
+
+    from iknap_bench.report import describe, t_quantile
+
+    assert _defining(r"^def t_quantile\(") == ["benchmarks/report.py"]
+    assert not _defining(r"^def _t_two_sided\(")  # the hand-made CDF is gone
+    for df in (1, 2, 19, 24, 10_000_000):
+        assert t_quantile(df) == scipy.stats.t.ppf(0.975, df)
+    s = describe([1.0, 2.0, 4.0])
+    assert s.ci95 == scipy.stats.t.ppf(0.975, 2) * s.std / 3 ** 0.5
+
+
+def test_one_episode_loop() -> None:
+    """Only the episode loop (and the env adapter it drives) steps a simulation; nothing
+    patches a class to time it."""
+    cycling = _defining(r"\bsim\.cycle\(|\bself\.sim\.cycle\(")
+    assert sorted(cycling) == ["benchmarks/episode.py", "iknap_env/env.py"], cycling
+    assert not _defining(r"^\s*Channel\.admit\s*=")
+    assert not _defining(r"simulation_module\.\w+\s*=")
+
+
+def test_render_imports_no_env() -> None:
+    text = (ROOT / "iknap_env" / "render.py").read_text(encoding="utf-8")
+    assert "iknap_env.env" not in text and "parallel_env" not in text
