@@ -84,7 +84,9 @@ def test_packages_list_names_every_package_folder() -> None:
                 f"{init.parent.relative_to(ROOT)} is a package folder missing from "
                 "[tool.setuptools] packages in pyproject.toml")
     for p in listed:
-        assert (_folder_of(p) / "__init__.py").is_file(), f"{p}: no {_folder_of(p)}/__init__.py"
+        folder = _folder_of(p)
+        assert (folder / "__init__.py").is_file() or not any(folder.glob("*.py")), (
+            f"{p}: {folder} is neither a package nor a data-only folder")
     assert not {"benchmarks", "policies"} & {p.split(".")[0] for p in listed}
 
 
