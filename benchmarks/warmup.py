@@ -2,9 +2,10 @@
 
 Every kernel is ``numba.njit(cache=True)``: once compiled, a process loads it from the on-disk
 cache (``__pycache__`` beside the source, or ``NUMBA_CACHE_DIR``) in milliseconds. On a fresh
-clone that cache is empty and the first episode compiles everything: ~25 CPU-seconds, almost
-all of it two kernels (the crowd's ORCA step and the robots' control tick, ~13 s each), the
-rest layout search, perception, fusion and the selectors. ``iknap_bench.run`` used to let every
+clone that cache is empty and the first episode compiles everything: 25-40 CPU-seconds (more on
+a loaded machine) over about a hundred kernels -- the env's ~26 s (crowd and ORCA, avoidance
+and control, perception, fusion, layout search), iKnap's knapsack ~9 s, and numba's own numpy
+overloads ~7 s, which every compiling process compiles again. ``iknap_bench.run`` used to let every
 worker compile all of it at once — W workers, W times the work, the first episode of each
 waiting for all of it.
 
@@ -12,8 +13,11 @@ waiting for all of it.
 in separate processes at the same time, each writing the shared cache (after compiling what
 they all share, the reset's layout search and sensing, once here), then runs one short
 episode here that loads those and compiles the few kernels left (message fusion, contacts).
-Wall time is then about the largest group instead of the sum. It is best effort: a group that
-fails only means its kernels compile later, where they are first used.
+Wall time is then about the largest group instead of the sum -- on idle cores. Where the cores
+are busy, processes only contend (each also compiles numba's own numpy overloads again): on this
+2-core machine at load 7, 2 processes took 50 s and 1 process 41 s for the same kernels. So the
+default is one process per *idle* core (CPU count minus the 1-minute load average, at least 1).
+It is best effort: a group that fails only means its kernels compile later, where first used.
 
     python -m iknap_bench.warmup                  # the env and the paper's selectors
     python -m iknap_bench.warmup iknap ocbc       # the env and these selectors
@@ -23,13 +27,14 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing
+import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-__all__ = ["warm_up", "DEFAULT_SELECTORS"]
+__all__ = ["warm_up", "idle_cpus", "DEFAULT_SELECTORS"]
 
 #: [s] a reset faster than this loaded its kernels from the cache (a cold one compiles ~5-10 s).
 WARM_RESET_S = 2.0
@@ -87,19 +92,24 @@ def _short_episode(selectors: Sequence[str]) -> None:
     run_selector(cfg, make_selector("unlimited"), 0, use_env=False, hooks=Hooks(until_done=False))
 
 
+def idle_cpus() -> int:
+    """CPUs this process may use minus the 1-minute load average, rounded, at least 1."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
+    return max(1, min(cpus or 1, round((cpus or 1) - load)))
+
+
 def warm_up(selectors: Sequence[str] = DEFAULT_SELECTORS, processes: int | None = None,
             verbose: bool = False) -> float:
     """Fill the numba cache for the env and ``selectors`` (policy strings as in
     ``iknap_bench.run``); returns the wall seconds taken. ``processes`` defaults to one per
-    group, at most the CPU count; 1 compiles everything in this process."""
-    import os
-
+    group, at most :func:`idle_cpus`; 1 compiles everything in this process."""
     t0 = time.perf_counter()
     _reset_sim()  # the kernels every group needs (layout search, sensing), compiled once here
     t_reset = time.perf_counter()
     jobs: list[tuple[str, str | None]] = [("crowd", None), ("control", None)]
     jobs += [("selector", s) for s in dict.fromkeys(selectors)]
-    procs = min(len(jobs), processes or os.cpu_count() or 1)
+    procs = min(len(jobs), processes or idle_cpus())
     if t_reset - t0 < WARM_RESET_S:  # the reset's kernels came from the cache: so will the
         procs = 1                     # rest, and starting processes would only cost time
     if procs > 1:
@@ -115,7 +125,8 @@ def warm_up(selectors: Sequence[str] = DEFAULT_SELECTORS, processes: int | None 
     if verbose:
         for name, sec, err in results:
             print(f"  {name:<20s} {sec:6.1f} s" + (f"  (failed: {err})" if err else ""))
-        print(f"  reset {t_reset - t0:.1f} s, parallel groups {t1 - t_reset:.1f} s, "
+        print(f"  reset {t_reset - t0:.1f} s, groups {t1 - t_reset:.1f} s ({procs} process"
+              f"{'es' if procs > 1 else ''}), "
               f"short episode + rest "
               f"{time.perf_counter() - t1:.1f} s")
     return time.perf_counter() - t0
@@ -126,7 +137,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("selectors", nargs="*", default=list(DEFAULT_SELECTORS),
                     help="policy strings whose kernels to compile too (default: iknap ocbc)")
     ap.add_argument("--processes", type=int, default=None,
-                    help="worker processes (default: one per group, at most the CPU count)")
+                    help="worker processes (default: one per group, at most the idle cores)")
     args = ap.parse_args(argv)
     wall = warm_up(args.selectors, args.processes, verbose=True)
     print(f"numba kernels compiled or loaded in {wall:.1f} s")

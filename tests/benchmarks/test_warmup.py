@@ -31,3 +31,15 @@ def test_main_prints_the_total(capsys) -> None:
     warmup.main(["--processes", "1", "iknap"])
     assert "numba kernels compiled or loaded in" in capsys.readouterr().out
 
+
+
+def test_default_processes_are_the_idle_cpus(monkeypatch) -> None:
+    """One process per idle core: on busy cores, parallel compiling only contends."""
+    import os
+
+    cpus = len(os.sched_getaffinity(0))
+    assert 1 <= warmup.idle_cpus() <= cpus
+    monkeypatch.setattr(os, "getloadavg", lambda: (cpus + 3.0, 0.0, 0.0))
+    assert warmup.idle_cpus() == 1
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    assert warmup.idle_cpus() == cpus
