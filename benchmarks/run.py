@@ -254,12 +254,13 @@ def run_local(tasks: Sequence[Task], workers: int,
         for task in tasks:
             yield task, execute(task, imports)
         return
-    # compile the numba kernels once (in parallel groups) before the workers start, instead of
-    # every worker compiling all of them at once on a fresh clone (iknap_bench.warmup)
-    from iknap_bench.warmup import DEFAULT_SELECTORS, warm_up
+    # compile the numba kernels of the env and of every policy of the run once, before the
+    # workers start, instead of every worker compiling them at once (iknap_bench.warmup; one
+    # process per idle core). Every policy: a selector left out (aoi's knapsack, say) would
+    # compile in all workers at the same time, ~20 s each on a fresh clone.
+    from iknap_bench.warmup import warm_up
 
-    warm_up([p for p in dict.fromkeys(t.policy for t in tasks) if p in DEFAULT_SELECTORS],
-            processes=workers)
+    warm_up(list(dict.fromkeys(t.policy for t in tasks)))
     ctx = multiprocessing.get_context("spawn")  # no fork of a process holding threads
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                initializer=_import_all, initargs=(tuple(imports),))

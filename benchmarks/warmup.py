@@ -19,7 +19,7 @@ are busy, processes only contend (each also compiles numba's own numpy overloads
 default is one process per *idle* core (CPU count minus the 1-minute load average, at least 1).
 It is best effort: a group that fails only means its kernels compile later, where first used.
 
-    python -m iknap_bench.warmup                  # the env and the paper's selectors
+    python -m iknap_bench.warmup                  # the env and the quick preset's selectors
     python -m iknap_bench.warmup iknap ocbc       # the env and these selectors
 """
 
@@ -39,8 +39,9 @@ __all__ = ["warm_up", "idle_cpus", "DEFAULT_SELECTORS"]
 #: [s] a reset faster than this loaded its kernels from the cache (a cold one compiles ~5-10 s).
 WARM_RESET_S = 2.0
 
-#: Selectors warmed when none are named (those with numba kernels of their own).
-DEFAULT_SELECTORS: tuple[str, ...] = ("iknap", "ocbc")
+#: Selectors warmed when none are named (``scripts/setup.sh``): the numba kernels of the quick
+#: preset's selectors (iKnap's 0/1 knapsack, OCBC's simulation, AoI's multiple-choice knapsack).
+DEFAULT_SELECTORS: tuple[str, ...] = ("iknap", "ocbc", "aoi")
 
 
 def _reset_sim(**overrides: float):
@@ -135,7 +136,8 @@ def warm_up(selectors: Sequence[str] = DEFAULT_SELECTORS, processes: int | None 
 def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("selectors", nargs="*", default=list(DEFAULT_SELECTORS),
-                    help="policy strings whose kernels to compile too (default: iknap ocbc)")
+                    help="policy strings whose kernels to compile too (default: "
+                         f"{' '.join(DEFAULT_SELECTORS)})")
     ap.add_argument("--processes", type=int, default=None,
                     help="worker processes (default: one per group, at most the idle cores)")
     args = ap.parse_args(argv)
