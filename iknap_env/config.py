@@ -90,22 +90,33 @@ class RobotConfig:
     accel_max: float = 1.0  # [m/s^2]
     decel_max: float = 1.0  # [m/s^2] braking used by avoidance
     goal_tolerance: float = 0.4  # [m]
-    recovery_s: float = 5.0  # [s] stop after an at-fault collision (v0: 3)
+    recovery_s: float = 5.0  # [s] stop after a collision (v0: 3)
     emergency_decel: float = 2.0  # [m/s^2] braking of a protective (hard) stop
     protective_stop_s: float = 2.0  # [s] a hard stop holds the robot this long (safety reset)
     min_goal_distance: float = 15.0  # [m] straight-line start-goal distance at least
     control_hz: float = 10.0  # [Hz] navigation/control rate
+    lookahead: float = 0.8  # [m] pure-pursuit lookahead distance along the path
+    heading_gain: float = 3.0  # [1/s] turn rate per radian of heading error
+    turn_in_place: float = 1.0  # [rad] heading error above which the robot turns on the spot
+    stop_speed: float = 0.05  # [m/s] slower counts as stopped (corner stop; a yield cap below)
+    collision_speed: float = 0.1  # [m/s] a contact while faster than this is a collision
+    goal_approach_speed: float = 0.1  # [m/s] speed floor of the final braking to the goal
+    protective_field: float = 0.2  # [m] protective field ahead at standstill (+ v²/(2·a_emerg.))
+    protective_field_width: float = 0.1  # [m] its half-width beyond the two radii
+    protective_min_speed: float = 0.3  # [m/s] only a robot faster than this makes a hard stop
 
     def validate(self) -> None:
         _check("n_robots", self.n_robots, isinstance(self.n_robots, int) and self.n_robots >= 1,
                "an integer >= 1")
         for name in ("radius", "v_max", "omega_max", "accel_max", "decel_max", "goal_tolerance",
-                     "control_hz"):
+                     "control_hz", "lookahead", "heading_gain", "turn_in_place"):
             v = getattr(self, name)
             _check(f"robots.{name}", v, _finite(v) and v > 0, "a finite number > 0")
         _check("robots.emergency_decel", self.emergency_decel, _finite(self.emergency_decel)
                and self.emergency_decel >= self.decel_max, "a finite number >= decel_max")
-        for name in ("recovery_s", "min_goal_distance", "protective_stop_s"):
+        for name in ("recovery_s", "min_goal_distance", "protective_stop_s", "stop_speed",
+                     "collision_speed", "goal_approach_speed", "protective_field",
+                     "protective_field_width", "protective_min_speed"):
             v = getattr(self, name)
             _check(f"robots.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")
 
@@ -128,14 +139,26 @@ class HumanConfig:
     # (Sec. V-F) runs ORCA among all agents, i.e. its humans do react; see README for the choice.
     avoid_robots: str = "none"
     crowd_hz: float = 10.0  # [Hz] crowd (FSM + ORCA) update rate
+    goal_radius: float = 0.5  # [m] a worker this close to its station starts dwelling
+    waypoint_radius: float = 0.6  # [m] ... to its next roadmap waypoint advances to the next
+    walk_timeout_s: float = 90.0  # [s] FSM time transition: walking this long picks a new goal
+    stall_timeout_s: float = 4.0  # [s] no progress while walking this long -> re-route
+    pref_noise: float = 0.02  # [m/s] noise on the preferred velocity (breaks symmetric jams)
+    orca_time_horizon: float = 2.0  # [s] ORCA horizon against other agents
+    orca_obstacle_time_horizon: float = 0.5  # [s] ORCA horizon against shelves and walls
+    orca_neighbor_dist: float = 5.0  # [m] ORCA considers agents within this distance
 
     def validate(self) -> None:
         _check("n_humans", self.n_humans, isinstance(self.n_humans, int) and self.n_humans >= 0,
                "an integer >= 0")
         for name in ("radius", "pref_speed", "max_speed", "max_accel", "max_omega_deg", "crowd_hz",
-                     "picking_radius"):
+                     "picking_radius", "goal_radius", "waypoint_radius", "walk_timeout_s",
+                     "stall_timeout_s", "orca_time_horizon", "orca_obstacle_time_horizon",
+                     "orca_neighbor_dist"):
             v = getattr(self, name)
             _check(f"humans.{name}", v, _finite(v) and v > 0, "a finite number > 0")
+        _check("humans.pref_noise", self.pref_noise, _finite(self.pref_noise)
+               and self.pref_noise >= 0, "a finite number >= 0")
         _check("humans.dwell_min_s", self.dwell_min_s, _finite(self.dwell_min_s)
                and 0 <= self.dwell_min_s <= self.dwell_max_s, "0 <= dwell_min_s <= dwell_max_s")
         _check("humans.avoid_robots", self.avoid_robots,
@@ -154,6 +177,7 @@ class SensorConfig:
     max_range: float = 5.0  # [m] reliable people-detection range (inf allowed) (v0: 6)
     sensor_hz: float = 10.0  # [Hz] perception rate
     confirm_s: float = 0.3  # [s] a new track is acted on after this long (tracker confirmation)
+    paper_d_min: float = 0.5  # [m] the 'paper' model's distance clamp (α/d² for d >= d_min)
 
     def validate(self) -> None:
         _check("sensors.sigma0", self.sigma0, _finite(self.sigma0) and self.sigma0 > 0,
@@ -164,7 +188,7 @@ class SensorConfig:
                "'quadratic' or 'paper'")
         _check("sensors.confirm_s", self.confirm_s, _finite(self.confirm_s)
                and self.confirm_s >= 0, "a finite number >= 0")
-        for name in ("vel_sigma_ratio", "perceived_factor", "sensor_hz"):
+        for name in ("vel_sigma_ratio", "perceived_factor", "sensor_hz", "paper_d_min"):
             v = getattr(self, name)
             _check(f"sensors.{name}", v, _finite(v) and v > 0, "a finite number > 0")
         _check("sensors.max_range", self.max_range, isinstance(self.max_range, int | float)
@@ -205,6 +229,21 @@ class NavConfig:
     # uncertainty there (capped at anticipation_sigma_cap); 0 = off (world v0)
     anticipation: float = 0.0
     anticipation_sigma_cap: float = 3.0  # [m]
+    prediction_dt: float = 0.25  # [s] time step of the constant-velocity conflict check
+    speed_levels: int = 10  # speed tuning tries v_max·k/speed_levels, k = speed_levels ... 0
+    behind_tolerance: float = 0.2  # [m] a conflict this far behind the robot now is ignored
+    corner_step: float = 0.25  # [m] spacing of the path samples probed for blind spots
+    reach_margin: float = 0.5  # [m] added to the reach radius of a worker out of view
+    robot_gap: float = 0.1  # [m] a yielding robot stops this short of the predicted conflict
+    watchdog_pass_s: float = 3.0  # [s] a released robot passes through robots this long
+    picking_speed: float = 0.3  # [m/s] a believed worker slower than this is picking (blocks)
+    blocker_sigma: float = 0.75  # [m] ... if believed this precisely (route choice)
+    replan_clearance: float = 0.1  # [m] extra clearance of a detour around believed pickers
+    # measurement definitions (metrics; they do not change what the robots do):
+    slowdown_fraction: float = 0.9  # slowdown time: the avoidance cap below this · v_max
+    surprise_radius: float = 2.5  # [m] a surprise: a worker first seen this close ...
+    surprise_speed: float = 0.3  # [m/s] ... by a robot driving faster than this ...
+    surprise_memory_s: float = 1.0  # [s] ... that knew nothing of it for this long
     oracle: bool = False  # analysis only: every robot believes the true human states (bound)
 
     def validate(self) -> None:
@@ -213,9 +252,20 @@ class NavConfig:
         for name in ("k_sigma", "safety_margin", "conflict_sigma_cap", "track_timeout_s",
                      "corner_speed", "corner_lookahead", "corner_probe", "reach_speed",
                      "corner_risk", "corner_stop_s", "watchdog_s", "replan_s", "blocker_memory_s",
-                     "wait_estimate_s", "anticipation_sigma_cap"):
+                     "wait_estimate_s", "anticipation_sigma_cap", "behind_tolerance",
+                     "reach_margin", "robot_gap", "watchdog_pass_s", "picking_speed",
+                     "blocker_sigma", "replan_clearance", "surprise_radius", "surprise_speed",
+                     "surprise_memory_s"):
             v = getattr(self, name)
             _check(f"nav.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")
+        for name in ("prediction_dt", "corner_step"):
+            v = getattr(self, name)
+            _check(f"nav.{name}", v, _finite(v) and v > 0, "a finite number > 0")
+        _check("nav.speed_levels", self.speed_levels, isinstance(self.speed_levels, int)
+               and not isinstance(self.speed_levels, bool) and self.speed_levels >= 1,
+               "an integer >= 1")
+        _check("nav.slowdown_fraction", self.slowdown_fraction, _finite(self.slowdown_fraction)
+               and 0 < self.slowdown_fraction <= 1, "a number in (0, 1]")
         _check("nav.anticipation", self.anticipation, _finite(self.anticipation)
                and 0 <= self.anticipation < 1, "a number in [0, 1)")
 
@@ -245,10 +295,17 @@ class CommConfig:
 
 @dataclass(frozen=True)
 class RewardConfig:
-    time: float = -1.0  # per second, per robot not at its goal
-    collision: float = -10.0  # per at-fault collision
+    time: float = -1.0  # [1/s] per second, per robot not at its goal
+    collision: float = -10.0  # per collision (a contact while the robot moves)
     goal: float = 5.0  # once per robot reaching its goal
-    comm: float = 0.0  # per bandwidth unit delivered (0: the budget is the constraint)
+    # per bandwidth unit *admitted* by the channel this cycle (the cost of the messages sent,
+    # whether or not they are delivered yet; 0: the budget is the constraint)
+    comm: float = 0.0
+
+    def validate(self) -> None:
+        for name in ("time", "collision", "goal", "comm"):
+            v = getattr(self, name)
+            _check(f"reward.{name}", v, _finite(v), "a finite number")
 
 
 @dataclass(frozen=True)
@@ -292,7 +349,7 @@ class EnvConfig:
     # ------------------------------------------------------------------ (de)serialization
     def validate(self) -> EnvConfig:
         for section in (self.world, self.robots, self.humans, self.sensors, self.belief,
-                        self.nav, self.comm):
+                        self.nav, self.comm, self.reward):
             section.validate()
         _check("max_time_s", self.max_time_s, _finite(self.max_time_s) and self.max_time_s > 0,
                "a finite number > 0")

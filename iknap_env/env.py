@@ -130,9 +130,9 @@ class WarehouseEnv(ParallelEnv):
     ## Rewards
     A team reward, the same for every agent: the sum of the weighted components in
     ``infos[agent]["reward_components"]`` (:mod:`iknap_env.rewards`): ``time`` (reward.time ·
-    cycle_s · share of robots still driving), ``collision`` (reward.collision per at-fault
-    collision), ``goal`` (reward.goal · share of robots that arrived this cycle), ``comm``
-    (reward.comm per bandwidth unit used).
+    cycle_s · share of robots still driving), ``collision`` (reward.collision per collision:
+    a contact while the robot moves), ``goal`` (reward.goal · share of robots that arrived this
+    cycle), ``comm`` (reward.comm per bandwidth unit admitted by the channel this cycle).
 
     ## Starting State
     A random layout (shelf rows, cross-aisles, ``n_walls`` interior walls), robots with reachable
@@ -242,9 +242,7 @@ class WarehouseEnv(ParallelEnv):
         self._cycles = 0
         self._last_cycle = None
         self.agents = self.possible_agents[:]
-        observations = self._observe()
-        if self.config.debug:
-            self._check_finite("observation", observations)
+        observations = self._observe()  # debug: raises on a non-finite raw value
         if self.render_mode == "human":
             self.render()
         return observations, self._reset_infos()
@@ -289,7 +287,7 @@ class WarehouseEnv(ParallelEnv):
                 "reward_components": dict(components),
             }
         if cfg.debug:
-            self._check_invariants(cycle, observations, reward)
+            self._check_invariants(cycle, reward)
         if terminated or truncated:
             metrics = {k: _plain(v) for k, v in self.sim.metrics(truncated).items()}
             for agent in agents:
@@ -306,7 +304,7 @@ class WarehouseEnv(ParallelEnv):
     def _observe(self) -> dict[str, Any]:
         assert self._scales is not None
         up = self.sim.uplink
-        obs = build_observations(up, self._scales)
+        obs = build_observations(up, self._scales, strict=self.config.debug)
         mask = build_action_masks(up)
         if self.config.flat_observation:
             flat = np.concatenate([obs, mask.astype(np.float32)], axis=1)
@@ -336,17 +334,7 @@ class WarehouseEnv(ParallelEnv):
         return self._last_cycle
 
     # -- debug invariants
-    def _check_finite(self, what: str, observations: Mapping[str, Any]) -> None:
-        for agent, o in observations.items():
-            parts = o.values() if isinstance(o, dict) else (o,)
-            for p in parts:
-                if not np.all(np.isfinite(p)):
-                    raise RuntimeError(f"debug: {what} of {agent} holds NaN/inf at indices "
-                                       f"{np.nonzero(~np.isfinite(p))[0][:10].tolist()} "
-                                       f"(t = {self.sim.t:.2f} s); see observation_layout()")
-
-    def _check_invariants(self, cycle: Mapping[str, Any], observations: Mapping[str, Any],
-                          reward: float) -> None:
+    def _check_invariants(self, cycle: Mapping[str, Any], reward: float) -> None:
         used, budget = float(cycle["bandwidth_used"]), float(cycle["bandwidth_budget"])
         if not budget_ok(used, budget):
             raise RuntimeError(f"debug: bandwidth used {used} exceeds the budget {budget} in "
@@ -361,7 +349,6 @@ class WarehouseEnv(ParallelEnv):
             arr = getattr(up, name)
             if not np.all(np.isfinite(arr)):
                 raise RuntimeError(f"debug: uplink.{name} holds NaN/inf in cycle {self._cycles}")
-        self._check_finite("observation", observations)
 
     # -- rendering
     def render(self) -> np.ndarray | None:

@@ -375,8 +375,12 @@ def _obs_offsets(n: int, m: int) -> tuple[int, int, int, int]:
             observation_size(n, m))
 
 
-def build_observations(up: Uplink, scales: ObsScales) -> np.ndarray:
+def build_observations(up: Uplink, scales: ObsScales, strict: bool = False) -> np.ndarray:
     """float32 [n, D]: the observation vector of every agent (layout: module docstring).
+
+    A non-finite value (which would be a bug upstream) becomes 0; with ``strict`` (the env's
+    ``debug`` mode) it raises ValueError naming the agent and the field instead -- checking
+    the returned vector cannot find one, since it is already sanitized.
 
     The env calls this every step, so it fills one preallocated ``[n, D]`` float64 buffer block
     by block (a few dozen numpy calls, not one array per field and a concatenate). Every value
@@ -431,6 +435,12 @@ def build_observations(up: Uplink, scales: ObsScales) -> np.ndarray:
     # NaN/inf -> 0 (as np.nan_to_num), then the documented bounds (as np.clip)
     bad = ~np.isfinite(out)
     if bad.any():
+        if strict:
+            a, k = (int(v[0]) for v in np.nonzero(bad))
+            name = next(f for f, lo, hi in observation_layout(n, m) if lo <= k < hi)
+            raise ValueError(f"observation of agent {a} holds {out[a, k]} at index {k} (field "
+                             f"{name!r}) before sanitizing, at t = {up.time:.2f} s; "
+                             f"{int(bad.sum())} non-finite values in all")
         out[bad] = 0.0
     low, high = observation_bounds(n, m)
     np.clip(out, low, high, out=out)

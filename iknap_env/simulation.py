@@ -11,8 +11,10 @@
    * **crowd** (``humans.crowd_hz``): FSM + roadmap + ORCA give the humans' velocities;
    * **perception** (``sensors.sensor_hz``): line of sight, noisy observations, Kalman predict
      and update of every (robot, human) belief;
-3. robot-human contacts from pymunk are turned into collisions (at fault if the moving robot
-   was closing on the human; the robot then stops for ``recovery_s``).
+3. robot-human contacts from pymunk are counted (``contacts``); a contact while the robot
+   moves faster than ``robots.collision_speed`` (and is neither at its goal nor recovering) is a
+   **collision** -- whoever walked into whom: a robot must be standing still when a person
+   touches it -- and the robot then stops for ``recovery_s``.
 
 At the end of a cycle, the snapshot robots upload (``uplink()``) is rebuilt. Everything random
 draws from the one ``numpy.random.Generator`` passed to ``reset``.
@@ -30,14 +32,12 @@ import numpy as np
 from iknap_env.comm.channel import Channel, pair_costs
 from iknap_env.comm.uplink import Uplink
 from iknap_env.config import EnvConfig
-from iknap_env.nav.avoidance import (
-    AvoidanceParams,
-)
-from iknap_env.nav.control import belief_view, control_tick
+from iknap_env.nav.avoidance import AvoidanceParams
+from iknap_env.nav.control import ControlParams, belief_view, control_tick
 from iknap_env.nav.planner import believed_blockers, blockers_on_path, plan_around
 from iknap_env.perception.belief import Beliefs
 from iknap_env.perception.sensors import SensorParams, mutual_occlusion, observe
-from iknap_env.perception.tick import sense_tick
+from iknap_env.perception.tick import SenseParams, sense_tick
 from iknap_env.sim.crowd import Crowd, CrowdParams
 from iknap_env.sim.layout import COARSE, Layout, generate_layout
 from iknap_env.sim.robots import DriveParams, Paths
@@ -114,30 +114,14 @@ class Simulation:
         self.cfg = config
         c = config
         self.n, self.m = c.n_robots, c.n_humans
-        self.drive = DriveParams(v_max=c.robots.v_max, omega_max=c.robots.omega_max,
-                                 accel_max=c.robots.accel_max, decel_max=c.robots.decel_max,
-                                 emergency_decel=c.robots.emergency_decel)
-        self.avoid = AvoidanceParams(
-            v_max=c.robots.v_max, decel=c.robots.decel_max,
-            emergency_decel=c.robots.emergency_decel, robot_radius=c.robots.radius,
-            human_radius=c.humans.radius,
-            picking_extra=max(c.humans.picking_radius - c.humans.radius, 0.0),
-            horizon_s=c.nav.horizon_s, k_sigma=c.nav.k_sigma,
-            safety_margin=c.nav.safety_margin, conflict_sigma_cap=c.nav.conflict_sigma_cap,
-            track_timeout_s=c.nav.track_timeout_s, corner_speed=c.nav.corner_speed,
-            corner_lookahead=c.nav.corner_lookahead, corner_probe=c.nav.corner_probe,
-            reach_speed=c.nav.reach_speed, corner_risk=c.nav.corner_risk,
-            anticipation=c.nav.anticipation,
-            anticipation_sigma_cap=c.nav.anticipation_sigma_cap).as_tuple()
-        self.sensor = SensorParams(sigma0=c.sensors.sigma0, alpha=c.sensors.noise_alpha,
-                                   model=c.sensors.noise_model,
-                                   vel_sigma_ratio=c.sensors.vel_sigma_ratio,
-                                   perceived_factor=c.sensors.perceived_factor,
-                                   max_range=c.sensors.max_range)
-        self.crowd_params = CrowdParams(
-            radius=c.humans.radius, pref_speed=c.humans.pref_speed, max_speed=c.humans.max_speed,
-            max_accel=c.humans.max_accel, max_omega=math.radians(c.humans.max_omega_deg),
-            dwell_min_s=c.humans.dwell_min_s, dwell_max_s=c.humans.dwell_max_s)
+        # one from_config per subsystem: the only mapping from the config to each layer's
+        # parameters (the tests build theirs the same way)
+        self.drive = DriveParams.from_config(c)
+        self.avoid = AvoidanceParams.from_config(c)
+        self.sensor = SensorParams.from_config(c)
+        self.crowd_params = CrowdParams.from_config(c)
+        self.control_params = ControlParams.from_config(c)
+        self.sense_params = SenseParams.from_config(c)
         dt = c.world.dt
         self.every_control = max(1, round(1.0 / (c.robots.control_hz * dt)))
         self.every_crowd = max(1, round(1.0 / (c.humans.crowd_hz * dt)))
@@ -145,12 +129,6 @@ class Simulation:
         self.every_replan = max(1, round(c.nav.replan_s / dt))
         self.layout: Layout | None = None
         self._control_dt = dt * self.every_control
-        r = c.robots
-        self._tick_params = (
-            r.v_max, r.decel_max, r.emergency_decel, r.radius, c.humans.radius,
-            c.nav.corner_stop_s, c.nav.corner_speed, c.nav.watchdog_s, r.protective_stop_s,
-            r.goal_tolerance, self.drive.accel_max, self.drive.omega_max, self.drive.lookahead,
-            self.drive.heading_gain, self.drive.turn_in_place)
         self._counts = np.zeros(6, dtype=np.int64)
         self._admit = Channel.admit
         self._control_tick = control_tick
@@ -203,7 +181,6 @@ class Simulation:
         self.paths = Paths(paths)
         self.pose = np.column_stack([starts, headings])
         self.speed = np.zeros(self.n)
-        self.omega = np.zeros(self.n)
         self.at_goal = np.zeros(self.n, dtype=bool)
         self.recover_until = np.zeros(self.n)
         self.protect_until = np.zeros(self.n)
@@ -240,25 +217,25 @@ class Simulation:
     def _place(self, layout: Layout, rng: np.random.Generator):
         c = self.cfg
         rr = c.robots.radius + 0.1
-        if True:  # sample_free raises ValueError when the layout cannot hold the bodies
-            starts = layout.sample_free(self.n, rng, rr, min_sep=1.5)
-            goals = np.zeros_like(starts)
-            paths = []
-            for i in range(self.n):
-                for _ in range(200):
-                    g = layout.sample_free(1, rng, rr, min_sep=1.5,
-                                           avoid=goals[:i] if i else None)[0]
-                    if np.hypot(*(g - starts[i])) < c.robots.min_goal_distance:
-                        continue
-                    p = layout.plan(starts[i], g, rr)
-                    if p is not None:
-                        goals[i] = g
-                        paths.append(p)
-                        break
-                else:
-                    return None
-            humans = layout.sample_free(self.m, rng, c.humans.radius + 0.1, min_sep=1.0,
-                                        avoid=starts) if self.m else np.zeros((0, 2))
+        # sample_free raises ValueError when the layout cannot hold the bodies
+        starts = layout.sample_free(self.n, rng, rr, min_sep=1.5)
+        goals = np.zeros_like(starts)
+        paths = []
+        for i in range(self.n):
+            for _ in range(200):
+                g = layout.sample_free(1, rng, rr, min_sep=1.5,
+                                       avoid=goals[:i] if i else None)[0]
+                if np.hypot(*(g - starts[i])) < c.robots.min_goal_distance:
+                    continue
+                p = layout.plan(starts[i], g, rr)
+                if p is not None:
+                    goals[i] = g
+                    paths.append(p)
+                    break
+            else:
+                return None
+        humans = layout.sample_free(self.m, rng, c.humans.radius + 0.1, min_sep=1.0,
+                                    avoid=starts) if self.m else np.zeros((0, 2))
         # every station and human start reachable from the first station
         st = layout.stations
         if len(st) < 2:
@@ -366,7 +343,7 @@ class Simulation:
         assert layout is not None
         counts = self._counts
         cap, cause, vel = self._control_tick(
-            self.avoid, self._tick_params, self.t, self._control_dt, self.pose, self.speed,
+            self.avoid, self.control_params, self.t, self._control_dt, self.pose, self.speed,
             self.at_goal, self.goal, self.world.robot_pos, self.world.vel[: self.n],
             self.world.human_pos, self.paths.points, self.paths.arc, self.paths.count,
             self.paths.progress, mean, sig_p, sig_v, has, age, self.visible, layout.boxes,
@@ -392,7 +369,8 @@ class Simulation:
         """Route choice from beliefs: replan around believed picking workers on the route when
         the detour costs less than the expected wait (``nav.wait_estimate_s``)."""
         c = self.cfg
-        blockers = believed_blockers(mean, sig_p, self.beliefs.has, age, 0.3, 0.75,
+        blockers = believed_blockers(mean, sig_p, self.beliefs.has, age, c.nav.picking_speed,
+                                     c.nav.blocker_sigma,
                                      c.nav.blocker_memory_s)
         reach = c.humans.picking_radius + c.robots.radius
         for i in range(self.n):
@@ -410,7 +388,8 @@ class Simulation:
             self._route_key[i] = key
             assert self.layout is not None
             new = plan_around(self.layout, self.world.robot_pos[i].copy(), self.goal[i],
-                              c.robots.radius + 0.1, xy, reach + 0.1)
+                              c.robots.radius + c.nav.replan_clearance, xy,
+                              reach + c.nav.replan_clearance)
             if new is None:
                 continue
             new_len = float(np.hypot(*np.diff(new, axis=0).T).sum())
@@ -444,7 +423,7 @@ class Simulation:
             # a collision is a contact while the robot is moving (a safety incident: a robot
             # must be standing still when a person touches it); a worker walking into a robot
             # that stands still is a contact only
-            if self.speed[r] > 0.1:
+            if self.speed[r] > self.cfg.robots.collision_speed:
                 self.stats.collisions[r] += 1
                 self.recover_until[r] = self.t + self.cfg.robots.recovery_s
                 self.speed[r] = 0.0
@@ -462,7 +441,7 @@ class Simulation:
         surprises = sense_tick(
             w.robot_pos, w.human_pos, self.speed, vis, self.visible, b.mean, b.cov, b.has,
             b.t_update, self.track_since, obs.mean, obs.sigma, self.last_obs_mean,
-            self.last_obs_sigma, self.last_obs_time, self.t, self.cfg.nav.track_timeout_s)
+            self.last_obs_sigma, self.last_obs_time, self.t, self.sense_params)
         if surprises < 0:
             raise ValueError("observation sigma must be > 0 for every visible worker; allowed: "
                              "sensors.sigma0 > 0 or sensors.noise_alpha > 0")

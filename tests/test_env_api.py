@@ -204,3 +204,27 @@ def test_config_forms_and_version() -> None:
     assert iknap_env.__version__ == "0.2.0"
     for name in ("gaussian_fuse", "gaussian_kl", "fusion_kl_batch", "cv_predict", "Uplink"):
         assert name in iknap_env.__all__ and hasattr(iknap_env, name)
+
+
+def test_debug_finds_a_non_finite_observation_before_it_is_sanitized() -> None:
+    """The debug check reads the raw values: a NaN belief shows up as an error naming the
+    field, where the sanitized vector (what agents get without debug) holds a 0."""
+    import dataclasses
+
+    from iknap_env.observations import ObsScales, build_observations
+
+    env = iknap_env.parallel_env(**SMALL)
+    env.reset(seed=0)
+    up = env.unwrapped.uplink()
+    mean = up.belief_mean.copy()
+    mean[1, 2, 0] = np.nan  # robot 1's belief of worker 2
+    has = up.belief_has.copy()
+    has[1, 2] = True
+    bad = dataclasses.replace(up, belief_mean=mean, belief_has=has)
+    layout = env.unwrapped.sim.layout
+    scales = ObsScales.from_config(env.unwrapped.config, layout.width, layout.height)
+    obs = build_observations(bad, scales)
+    start = dict((name, lo) for name, lo, _ in observation_layout(up.n, up.m))["humans.dx"]
+    assert np.all(np.isfinite(obs)) and obs[1, start + 2] == 0.0
+    with pytest.raises(ValueError, match=r"agent 1 .*field 'humans.dx'"):
+        build_observations(bad, scales, strict=True)

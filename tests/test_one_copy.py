@@ -60,3 +60,45 @@ def test_one_episode_loop() -> None:
 def test_render_imports_no_env() -> None:
     text = (ROOT / "iknap_env" / "render.py").read_text(encoding="utf-8")
     assert "iknap_env.env" not in text and "parallel_env" not in text
+
+
+def test_every_config_field_is_read_outside_the_config() -> None:
+    """A tunable constant lives in the config and is read from it (no field that reaches
+    nothing, and so no constant left behind in code under a config field's name)."""
+    from iknap_env.config import EnvConfig
+
+    src = "\n".join(text for path, text in _sources().items()
+                    if path.startswith("iknap_env/") and path != "iknap_env/config.py")
+    unread = [key for key in EnvConfig().flat_dict()
+              if not re.search(rf"\.{key.rpartition('.')[2]}\b", src)]
+    assert unread == []
+
+
+def test_subsystem_parameters_come_from_the_config() -> None:
+    """One from_config per subsystem; the parameter objects have no defaults of their own
+    (two copies of the defaults disagreed before issue 13)."""
+    import dataclasses
+
+    from iknap_env.config import EnvConfig
+    from iknap_env.nav.avoidance import AvoidanceParams
+    from iknap_env.nav.control import ControlParams
+    from iknap_env.perception.sensors import SensorParams
+    from iknap_env.perception.tick import SenseParams
+    from iknap_env.sim.crowd import CrowdParams
+    from iknap_env.sim.robots import DriveParams
+    from iknap_env.simulation import Simulation
+
+    cfg = EnvConfig().replace(**{"sensors.noise_alpha": 0.07, "robots.emergency_decel": 2.5,
+                                 "humans.orca_neighbor_dist": 4.0, "nav.speed_levels": 7})
+    sim = Simulation(cfg)
+    built = {DriveParams: sim.drive, AvoidanceParams: sim.avoid, SensorParams: sim.sensor,
+             CrowdParams: sim.crowd_params, ControlParams: sim.control_params,
+             SenseParams: sim.sense_params}
+    for cls, value in built.items():
+        assert value == cls.from_config(cfg), cls.__name__
+        if dataclasses.is_dataclass(cls):
+            assert all(f.default is dataclasses.MISSING for f in dataclasses.fields(cls)), cls
+        else:  # a NamedTuple (what numba kernels take)
+            assert cls._field_defaults == {}, cls.__name__
+    assert sim.sensor.alpha == 0.07 and sim.drive.emergency_decel == 2.5
+    assert sim.crowd_params.neighbor_dist == 4.0 and sim.avoid.speed_levels == 7

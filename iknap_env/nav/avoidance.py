@@ -22,8 +22,9 @@ decelerates linearly in distance towards the point it must be slow at):
    The prediction is map-aware: it ends where the straight line first enters a shelf or wall
    (a worker does not walk through shelves, so a CV line through one is a false alarm).
 2. **Blind spots (occlusion-aware caution, bounded by the belief).** Along the next
-   ``corner_lookahead`` metres of path (samples every 0.25 m), probe points ``corner_probe``
-   metres to either side of each path sample that are free, directly connected to the sample,
+   ``corner_lookahead`` metres of path (samples every ``corner_step``, 0.25 m), probe points
+   ``corner_probe`` metres to either side of each path sample that are free, directly
+   connected to the sample,
    and *hidden* from the robot (an aisle mouth, a door) are places a worker could step out
    from: a blind intersection. Like a driver at a stop sign, the robot must stop before such a
    sample (then creep on at ``corner_speed`` after ``corner_stop_s``, until it sees the
@@ -41,17 +42,19 @@ decelerates linearly in distance towards the point it must be slow at):
 3. **Other robots (states are known to all, Sec. II).** A static priority (lower index first):
    a robot yields to the CV-predicted motion of higher-priority robots that are still driving.
    Priorities are a total order, so waiting never forms a cycle; a watchdog lets a robot that
-   has yielded for ``watchdog_s`` pass through (robots do not collide physically) for 3 s.
+   has yielded for ``watchdog_s`` pass through (robots do not collide physically) for
+   ``watchdog_pass_s`` (3 s).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
+from iknap_env.config import EnvConfig
 from iknap_env.perception.sensors import segment_blocked
 from iknap_env.sim.layout import _dijkstra_row
 from iknap_env.sim.robots import point_at
@@ -62,8 +65,10 @@ __all__ = ["AvoidanceParams", "speed_caps", "CAUSE_NONE", "CAUSE_HUMAN", "CAUSE_
 CAUSE_NONE, CAUSE_HUMAN, CAUSE_CORNER, CAUSE_ROBOT = 0, 1, 2, 3
 
 
-@dataclass(frozen=True)
-class AvoidanceParams:
+class AvoidanceParams(NamedTuple):
+    """The speed-cap rules' parameters, one NamedTuple for the kernels (meanings, units and
+    defaults: ``RobotConfig``, ``HumanConfig``, ``NavConfig``); built by :meth:`from_config`."""
+
     v_max: float
     decel: float
     emergency_decel: float
@@ -75,23 +80,37 @@ class AvoidanceParams:
     safety_margin: float
     conflict_sigma_cap: float
     track_timeout_s: float
-    corner_speed: float
     corner_lookahead: float
     corner_probe: float
     reach_speed: float
     corner_risk: float
-    anticipation: float = 0.0  # caution c in [0, 1) for conflicts beyond stopping distance
-    anticipation_sigma_cap: float = 3.0  # [m] cap of the prediction σ(t) for anticipation
-    dt_pred: float = 0.25  # [s] time step of the CV conflict check
-    corner_step: float = 0.25  # [m] spacing of path samples for blind-spot probes
+    anticipation: float  # caution c in [0, 1) for conflicts beyond stopping distance
+    anticipation_sigma_cap: float  # [m] cap of the prediction σ(t) for anticipation
+    dt_pred: float  # [s] time step of the CV conflict check
+    corner_step: float  # [m] spacing of path samples for blind-spot probes
+    protective_field: float  # [m] protective field at standstill
+    picking_speed: float  # [m/s] a believed worker slower than this is picking
+    speed_levels: int  # speed tuning tries v_max·k/speed_levels
+    behind_tolerance: float  # [m]
+    reach_margin: float  # [m]
+    robot_gap: float  # [m]
 
-    def as_tuple(self) -> tuple[float, ...]:
-        return (self.v_max, self.decel, self.emergency_decel, self.robot_radius,
-                self.human_radius, self.picking_extra, self.horizon_s,
-                self.k_sigma, self.safety_margin, self.conflict_sigma_cap, self.track_timeout_s,
-                self.corner_speed, self.corner_lookahead, self.corner_probe, self.reach_speed,
-                self.corner_risk, self.anticipation, self.anticipation_sigma_cap, self.dt_pred,
-                self.corner_step)
+    @classmethod
+    def from_config(cls, cfg: EnvConfig) -> AvoidanceParams:
+        r, h, nav = cfg.robots, cfg.humans, cfg.nav
+        return cls(
+            v_max=r.v_max, decel=r.decel_max, emergency_decel=r.emergency_decel,
+            robot_radius=r.radius, human_radius=h.radius,
+            picking_extra=max(h.picking_radius - h.radius, 0.0), horizon_s=nav.horizon_s,
+            k_sigma=nav.k_sigma, safety_margin=nav.safety_margin,
+            conflict_sigma_cap=nav.conflict_sigma_cap, track_timeout_s=nav.track_timeout_s,
+            corner_lookahead=nav.corner_lookahead, corner_probe=nav.corner_probe,
+            reach_speed=nav.reach_speed, corner_risk=nav.corner_risk,
+            anticipation=nav.anticipation, anticipation_sigma_cap=nav.anticipation_sigma_cap,
+            dt_pred=nav.prediction_dt, corner_step=nav.corner_step,
+            protective_field=r.protective_field, picking_speed=nav.picking_speed,
+            speed_levels=nav.speed_levels, behind_tolerance=nav.behind_tolerance,
+            reach_margin=nav.reach_margin, robot_gap=nav.robot_gap)
 
 
 @numba.njit(cache=True)
@@ -137,10 +156,11 @@ def _brake_cap(floor: float, decel: float, dist: float) -> float:
 
 
 @numba.njit(cache=True)
-def _field_cap(decel: float, emergency: float, dist: float) -> float:
-    """Largest speed v with v²/(2·decel) + 0.2 + v²/(2·emergency) <= dist: braking normally
-    to the conflict point keeps a worker out of the protective field (0.2 m + v²/(2·emergency))."""
-    return math.sqrt(max(dist - 0.2, 0.0) / (0.5 / decel + 0.5 / emergency))
+def _field_cap(decel: float, emergency: float, field: float, dist: float) -> float:
+    """Largest speed v with v²/(2·decel) + field + v²/(2·emergency) <= dist: braking normally
+    to the conflict point keeps a worker out of the protective field (``field`` m at standstill
+    + v²/(2·emergency))."""
+    return math.sqrt(max(dist - field, 0.0) / (0.5 / decel + 0.5 / emergency))
 
 
 @numba.njit(cache=True)
@@ -160,13 +180,14 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
                     x_now: float, y_now: float, v0: float, v_c: float, accel: float,
                     mean: np.ndarray, sig_p: np.ndarray, sig_v: np.ndarray, usable: np.ndarray,
                     t_block: np.ndarray, n_t: int, dt_pred: float, R0: float,
-                    extra: np.ndarray, k_sig: float, behind: float,
+                    extra: np.ndarray, k_sig: float, behind: float, behind_now: float,
                     sig_max: float = 1.0) -> tuple[float, float]:
     """Path distance [m] to the first predicted conflict of the robot driving its path with the
     speed profile v0 -> v_c against the CV predictions of the usable beliefs (``mean`` [m, 4]),
     and the prediction σ [m] of that conflict; (-1.0, 0.0) when there is none within the
-    horizon. The prediction σ(t) = sqrt(σ_p² + (σ_v t)²) is capped at ``sig_max``.
-    Interpolated between time steps."""
+    horizon. The prediction σ(t) = sqrt(σ_p² + (σ_v t)²) is capped at ``sig_max``. A conflict
+    more than ``behind_now`` behind the robot now ends the check of that worker, one more than
+    ``behind`` behind at a later step is skipped. Interpolated between time steps."""
     m = mean.shape[0]
     # the robot's trajectory does not depend on the worker: sample it once
     ds = np.empty(n_t)
@@ -200,7 +221,7 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
             gap = math.sqrt(dx * dx + dy * dy) - (R0 + extra[j] + k_sig * sig)
             if gap < 0.0:
                 along = dx * tx[k] + dy * ty[k]
-                if k == 0 and along < -0.2:
+                if k == 0 and along < -behind_now:
                     break  # beside/behind the robot now: it is not closing on the worker
                 if along < -behind:
                     prev_gap, prev_d = gap, d
@@ -235,7 +256,8 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
     kept while there is room).
     """
     (v_max, decel, emergency, r_r, r_h, pick_extra, horizon, k_sig, margin, sig_cap, track_to,
-     v_corner, look, probe, reach, risk_max, anticip, anticip_sig, dt_pred, c_step) = p
+     look, probe, reach, risk_max, anticip, anticip_sig, dt_pred, c_step, field, pick_speed,
+     n_levels, behind_now, reach_margin, robot_gap) = p
     n = pose.shape[0]
     m = b_mean.shape[1]
     ny, nx = coarse_free.shape
@@ -248,7 +270,6 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
     tx_ = np.empty(n_t)
     ty_ = np.empty(n_t)
     R0 = r_r + r_h + margin
-    n_levels = 10  # candidate speeds v_max·k/10 for speed tuning
     row = np.empty(geo_rows.shape[1])
     row32 = np.empty(geo_rows.shape[1], dtype=np.float32)  # a row that found no room
     n_free = 0
@@ -276,7 +297,7 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
         for j in range(m):
             if b_has[i, j] and b_age[i, j] <= track_to and b_sig_p[i, j] <= sig_cap:
                 usable[j] = True
-                if math.hypot(b_mean[i, j, 2], b_mean[i, j, 3]) < 0.3:
+                if math.hypot(b_mean[i, j, 2], b_mean[i, j, 3]) < pick_speed:
                     extra[j] = pick_extra  # a worker standing still is picking, with a cart
                 # map-aware CV: a worker cannot walk through shelves; beyond the first
                 # obstacle on its straight line it will have turned (unknown): not predicted
@@ -287,8 +308,8 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
         d_max, _ = _first_conflict(points[i], arc[i], count[i], s0, path_len, pose[i, 0],
                                    pose[i, 1], v0, v_max, decel, b_mean[i], b_sig_p[i],
                                    b_sig_v[i], usable, t_block, n_t, dt_pred, R0, extra, k_sig,
-                                   r_r + r_h)
-        floor_c = _field_cap(decel, emergency, d_max) if d_max >= 0.0 else v_max
+                                   r_r + r_h, behind_now)
+        floor_c = _field_cap(decel, emergency, field, d_max) if d_max >= 0.0 else v_max
         if d_max >= 0.0 and floor_c < cap[i]:  # tuning cannot matter beyond stopping distance
             chosen = -1.0
             for lev in range(n_levels - 1, -1, -1):
@@ -296,7 +317,7 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                 d_c, _ = _first_conflict(points[i], arc[i], count[i], s0, path_len,
                                          pose[i, 0], pose[i, 1], v0, v_c, decel, b_mean[i],
                                          b_sig_p[i], b_sig_v[i], usable, t_block, n_t, dt_pred,
-                                         R0, extra, k_sig, r_r + r_h)
+                                         R0, extra, k_sig, r_r + r_h, behind_now)
                 if d_c < 0.0:
                     chosen = v_c
                     break
@@ -321,7 +342,7 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                 d_c, _ = _first_conflict(points[i], arc[i], count[i], s0, path_len,
                                          pose[i, 0], pose[i, 1], v0, v_c, decel, b_mean[i],
                                          b_sig_p[i], b_sig_v[i], usable, t_block, n_t, dt_pred,
-                                         R0, extra, k_sig, r_r + r_h, anticip_sig)
+                                         R0, extra, k_sig, r_r + r_h, behind_now, anticip_sig)
                 if d_c < 0.0:
                     chosen = v_c
                     break
@@ -340,13 +361,11 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                 break  # farther samples cap less
             sx, sy, tx, ty = point_at(points[i], arc[i], count[i], s)
             threat = False
-            for q in range(2):
+            for q in range(2):  # left, then right of the path
                 if q == 0:
                     qx, qy = sx - ty * probe, sy + tx * probe
-                elif q == 1:
-                    qx, qy = sx + ty * probe, sy - tx * probe
                 else:
-                    qx, qy = sx + tx * probe, sy + ty * probe
+                    qx, qy = sx + ty * probe, sy - tx * probe
                 if qx <= 0.0 or qy <= 0.0 or qx >= nx * cell or qy >= ny * cell:
                     continue
                 qc = _coarse(qx, qy, nx, ny, cell)
@@ -380,7 +399,7 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                         d = row32[hc] if q_tmp else geo_rows[q_row, hc]
                         if not math.isfinite(d):  # believed inside a shelf (noise): Euclidean
                             d = math.hypot(b_mean[i, j, 0] - qx, b_mean[i, j, 1] - qy)
-                        rho = reach * (b_age[i, j] + t_arr) + k_sig * b_sig_p[i, j] + 0.5
+                        rho = reach * (b_age[i, j] + t_arr) + k_sig * b_sig_p[i, j] + reach_margin
                         if d <= rho:
                             # spread over the free area the worker could have walked into
                             risk += zone / min(max(free_frac * math.pi * rho * rho, zone),
@@ -410,7 +429,7 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                     if dx * tx_[k] + dy * ty_[k] < 0.0:
                         continue
                     d = min(s0 + v_max * t, path_len) - s0
-                    c = _brake_cap(0.0, decel, d - 0.1)
+                    c = _brake_cap(0.0, decel, d - robot_gap)
                     robot_cap[i] = min(robot_cap[i], c)
                     if c < cap[i]:
                         cap[i] = c

@@ -4,8 +4,8 @@
 their Python overhead cost more than the arithmetic (DESIGN.md speed goal: 200 simulated s per
 wall s). The kernels do exactly the same floating-point operations in the same order as that
 numpy code did (elementwise IEEE arithmetic, two-term sums, libm ``cos``/``sin``/``hypot``), so
-episodes are bit-identical to the numpy version; ``tests/test_control_kernel.py`` keeps a
-plain-numpy reference of the tick and checks equality on random states.
+episodes were bit-identical to the numpy version; ``tests/nav/test_control_kernel.py`` now
+guards the kernels with golden whole-episode digests (a rule is written once, here).
 
 The rules themselves are documented where they live: belief-based speed caps in
 ``nav.avoidance``, path following and the drive limits in ``sim.robots``, the protective stop
@@ -15,15 +15,61 @@ and the stop-and-creep floor in ``Simulation._control``.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
+from iknap_env.config import EnvConfig
 from iknap_env.nav.avoidance import CAUSE_CORNER, CAUSE_HUMAN, CAUSE_ROBOT, speed_caps
 from iknap_env.perception.belief import _pos_sigma_all
 from iknap_env.sim.robots import drive_step, pure_pursuit
 
-__all__ = ["belief_view", "control_tick"]
+__all__ = ["ControlParams", "belief_view", "control_tick"]
+
+
+class ControlParams(NamedTuple):
+    """The control tick's own parameters (meanings, units and defaults: ``RobotConfig`` and
+    ``NavConfig``); built by :meth:`from_config`."""
+
+    v_max: float
+    decel_max: float
+    emergency_decel: float
+    robot_radius: float
+    human_radius: float
+    corner_stop_s: float
+    corner_speed: float
+    watchdog_s: float
+    protective_stop_s: float
+    goal_tolerance: float
+    accel_max: float
+    omega_max: float
+    lookahead: float
+    heading_gain: float
+    turn_in_place: float
+    stop_speed: float
+    watchdog_pass_s: float
+    goal_approach_speed: float
+    protective_field: float
+    protective_field_width: float
+    protective_min_speed: float
+    slowdown_fraction: float
+
+    @classmethod
+    def from_config(cls, cfg: EnvConfig) -> ControlParams:
+        r, nav = cfg.robots, cfg.nav
+        return cls(
+            v_max=r.v_max, decel_max=r.decel_max, emergency_decel=r.emergency_decel,
+            robot_radius=r.radius, human_radius=cfg.humans.radius,
+            corner_stop_s=nav.corner_stop_s, corner_speed=nav.corner_speed,
+            watchdog_s=nav.watchdog_s, protective_stop_s=r.protective_stop_s,
+            goal_tolerance=r.goal_tolerance, accel_max=r.accel_max, omega_max=r.omega_max,
+            lookahead=r.lookahead, heading_gain=r.heading_gain, turn_in_place=r.turn_in_place,
+            stop_speed=r.stop_speed, watchdog_pass_s=nav.watchdog_pass_s,
+            goal_approach_speed=r.goal_approach_speed, protective_field=r.protective_field,
+            protective_field_width=r.protective_field_width,
+            protective_min_speed=r.protective_min_speed,
+            slowdown_fraction=nav.slowdown_fraction)
 
 
 @numba.njit(cache=True)
@@ -73,12 +119,11 @@ def control_tick(avoid: tuple, p: tuple, t: float, dt: float,
     new corner stops, watchdog releases, protective stops, then the robots slowed by a
     human, a corner and a robot this tick; the last three are overwritten, the first three
     incremented). ``cause`` is the previous tick's binding cause (read only).
-    ``p`` = (v_max, decel_max, emergency_decel, robot radius, human radius, corner_stop_s,
-    corner_speed, watchdog_s, protective_stop_s, goal_tolerance, accel_max, omega_max,
-    lookahead, heading_gain, turn_in_place).
+    ``p`` is a :class:`ControlParams`.
     """
     (v_max, decel_max, emergency, r_r, r_h, corner_stop_s, corner_speed, watchdog_s,
-     protect_s, goal_tol, accel_max, omega_max, lookahead, heading_gain, turn_in_place) = p
+     protect_s, goal_tol, accel_max, omega_max, lookahead, heading_gain, turn_in_place,
+     stop_speed, pass_s, goal_floor, field_base, field_side, protect_min, slow_frac) = p
     n = pose.shape[0]
     m = human_pos.shape[0]
     active = np.empty(n, dtype=np.bool_)
@@ -91,7 +136,7 @@ def control_tick(avoid: tuple, p: tuple, t: float, dt: float,
         ignore[i] = ghost_until[i] > t
         # stop-and-creep at blind intersections: stopped for corner_stop_s -> may creep on
         if cause[i] == CAUSE_CORNER:
-            if speed[i] < 0.05 and math.isnan(corner_stop_since[i]):
+            if speed[i] < stop_speed and math.isnan(corner_stop_since[i]):
                 counts[0] += 1
                 corner_stop_since[i] = t
         else:
@@ -101,27 +146,27 @@ def control_tick(avoid: tuple, p: tuple, t: float, dt: float,
         avoid, pose, speed, active, points, arc, count, progress, mean, sig_p, sig_v, has, age,
         visible, robot_vel, ignore, boxes, coarse_free, cell, geo_rows, geo_slot, geo_used,
         floor)
-    # watchdog: yielding to robots for too long -> pass through them for 3 s
+    # watchdog: yielding to robots for too long -> pass through them for watchdog_pass_s
     for i in range(n):
-        yielding = active[i] and robot_cap[i] < 0.05
+        yielding = active[i] and robot_cap[i] < stop_speed
         if not yielding:
             yield_since[i] = np.nan
             continue
         if math.isnan(yield_since[i]):
             yield_since[i] = t
         if t - yield_since[i] > watchdog_s:
-            ghost_until[i] = t + 3.0
+            ghost_until[i] = t + pass_s
             yield_since[i] = np.nan
             counts[1] += 1
     omega, factor = pure_pursuit(points, arc, count, progress, pose, lookahead, heading_gain,
                                  omega_max, turn_in_place)
     v_target = np.empty(n)
     decel = np.empty(n)
-    field_w = r_r + r_h + 0.1
+    field_w = r_r + r_h + field_side
     for i in range(n):
         # slow down on the final approach to the goal
         remaining = arc[i, count[i] - 1] - progress[i]
-        goal_cap = math.sqrt(2 * decel_max * max(remaining, 0.0)) + 0.1
+        goal_cap = math.sqrt(2 * decel_max * max(remaining, 0.0)) + goal_floor
         v = min(min(cap[i], goal_cap), v_max * factor[i])
         if not active[i]:
             v = 0.0
@@ -131,7 +176,7 @@ def control_tick(avoid: tuple, p: tuple, t: float, dt: float,
         # protective field: a visible worker ahead closer than the emergency braking distance
         if m > 0:
             hx, hy = math.cos(pose[i, 2]), math.sin(pose[i, 2])
-            field = 0.2 + speed[i] ** 2 / (2 * emergency)
+            field = field_base + speed[i] ** 2 / (2 * emergency)
             intrude = False
             for j in range(m):
                 if not visible[i, j]:
@@ -143,7 +188,7 @@ def control_tick(avoid: tuple, p: tuple, t: float, dt: float,
                 if lon > -r_r and lon < field and lat < field_w:
                     intrude = True
                     break
-            if intrude and active[i] and speed[i] > 0.3 and protect_until[i] <= t:
+            if intrude and active[i] and speed[i] > protect_min and protect_until[i] <= t:
                 protect_until[i] = t + speed[i] / emergency + protect_s
                 counts[2] += 1
         protecting = protect_until[i] > t
@@ -154,12 +199,13 @@ def control_tick(avoid: tuple, p: tuple, t: float, dt: float,
         firm = protecting or (new_cause[i] == CAUSE_HUMAN and cap[i] <= v + 1e-9)
         decel[i] = emergency if firm else decel_max
     vel = drive_step(pose, speed, omega, v_target, decel, dt, accel_max, omega_max)
-    # bookkeeping: slowdown time (avoidance cap binding below 90% cruise)
+    # bookkeeping: slowdown time (avoidance cap binding below slowdown_fraction of cruise)
     counts[3] = 0
     counts[4] = 0
     counts[5] = 0
     for i in range(n):
-        if active[i] and cap[i] < 0.9 * v_max and recover_until[i] <= t and protect_until[i] <= t:
+        if (active[i] and cap[i] < slow_frac * v_max and recover_until[i] <= t
+                and protect_until[i] <= t):
             slowdown[i] += dt
             if new_cause[i] == CAUSE_HUMAN:
                 counts[3] += 1

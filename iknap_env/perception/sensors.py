@@ -31,6 +31,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from iknap_env.config import EnvConfig
+
 __all__ = [
     "NOISE_MODELS",
     "Observation",
@@ -253,15 +255,24 @@ class SensorParams:
         Sensing range [m]; targets farther away are not visible.
     d_min:
         Distance clamp [m] of the ``"paper"`` model.
+
+    No defaults: :meth:`from_config` is the one mapping from ``SensorConfig`` (its defaults).
     """
 
-    sigma0: float = 0.02
-    alpha: float = 0.01
-    model: str = "quadratic"
-    vel_sigma_ratio: float = 1.0
-    perceived_factor: float = 1.0
-    max_range: float = np.inf
-    d_min: float = 0.5
+    sigma0: float
+    alpha: float
+    model: str
+    vel_sigma_ratio: float
+    perceived_factor: float
+    max_range: float
+    d_min: float
+
+    @classmethod
+    def from_config(cls, cfg: EnvConfig) -> SensorParams:
+        s = cfg.sensors
+        return cls(sigma0=s.sigma0, alpha=s.noise_alpha, model=s.noise_model,
+                   vel_sigma_ratio=s.vel_sigma_ratio, perceived_factor=s.perceived_factor,
+                   max_range=s.max_range, d_min=s.paper_d_min)
 
     def __post_init__(self) -> None:
         if self.model not in NOISE_MODELS:

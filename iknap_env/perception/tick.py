@@ -8,13 +8,31 @@ episodes are bit-identical to the numpy version.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
+from iknap_env.config import EnvConfig
 from iknap_env.perception.belief import _update_all
 
-__all__ = ["sense_tick"]
+__all__ = ["SenseParams", "sense_tick"]
+
+
+class SenseParams(NamedTuple):
+    """The perception tick's bookkeeping parameters (meanings, units and defaults:
+    ``NavConfig``): when a track is new, and what counts as a surprise (a metric)."""
+
+    track_timeout_s: float
+    surprise_radius: float
+    surprise_speed: float
+    surprise_memory_s: float
+
+    @classmethod
+    def from_config(cls, cfg: EnvConfig) -> SenseParams:
+        nav = cfg.nav
+        return cls(track_timeout_s=nav.track_timeout_s, surprise_radius=nav.surprise_radius,
+                   surprise_speed=nav.surprise_speed, surprise_memory_s=nav.surprise_memory_s)
 
 
 @numba.njit(cache=True)
@@ -23,12 +41,14 @@ def sense_tick(robot_pos: np.ndarray, human_pos: np.ndarray, speed: np.ndarray,
                b_cov: np.ndarray, b_has: np.ndarray, b_t_update: np.ndarray,
                track_since: np.ndarray, obs_mean: np.ndarray, obs_sigma: np.ndarray,
                last_obs_mean: np.ndarray, last_obs_sigma: np.ndarray, last_obs_time: np.ndarray,
-               t: float, track_timeout: float) -> int:
+               t: float, p: SenseParams) -> int:
     """Count surprises, Kalman-update the beliefs with the visible observations, start new
     tracks and keep the latest observation of every visible pair. Returns the number of
-    surprises (a worker first seen within 2.5 m of a robot driving faster than 0.3 m/s that
-    knew nothing from the last second), or -1 if a visible observation has σ <= 0 (nothing is
-    changed then)."""
+    surprises (a worker first seen within ``surprise_radius`` (2.5 m) of a robot driving
+    faster than ``surprise_speed`` (0.3 m/s) that knew nothing of it for
+    ``surprise_memory_s`` (1 s)), or -1 if a visible observation has σ <= 0 (nothing is
+    changed then). ``p`` is a :class:`SenseParams`."""
+    track_timeout, s_radius, s_speed, s_memory = p
     n, m = visible.shape
     surprises = 0
     stale = np.empty((n, m), dtype=np.bool_)
@@ -38,10 +58,10 @@ def sense_tick(robot_pos: np.ndarray, human_pos: np.ndarray, speed: np.ndarray,
                 continue
             if obs_sigma[i, j, 0] <= 0.0 or obs_sigma[i, j, 1] <= 0.0:
                 return -1
-            old = not b_has[i, j] or t - b_t_update[i, j] > 1.0
-            if (not prev_visible[i, j] and old and speed[i] > 0.3
+            old = not b_has[i, j] or t - b_t_update[i, j] > s_memory
+            if (not prev_visible[i, j] and old and speed[i] > s_speed
                     and math.hypot(robot_pos[i, 0] - human_pos[j, 0],
-                                   robot_pos[i, 1] - human_pos[j, 1]) < 2.5):
+                                   robot_pos[i, 1] - human_pos[j, 1]) < s_radius):
                 surprises += 1
             # a belief updated after being absent or stale starts a new track (confirmation)
             stale[i, j] = not b_has[i, j] or t - b_t_update[i, j] > track_timeout

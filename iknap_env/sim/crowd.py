@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from iknap_env.config import EnvConfig
 from iknap_env.sim.orca import agent_lines_nb, boxes_to_obstacles, orca_scratch, solve_lp_nb
 
 WALK: int = 0
@@ -30,23 +31,35 @@ DWELL: int = 1
 
 @dataclass(frozen=True)
 class CrowdParams:
-    """Parameters of the crowd model (SI units)."""
+    """Parameters of the crowd model (SI units; meanings and defaults: ``HumanConfig``)."""
 
-    radius: float = 0.25  # [m]
-    pref_speed: float = 1.5  # [m/s]
-    max_speed: float = 2.0  # [m/s]
-    max_accel: float = 5.0  # [m/s^2]
-    max_omega: float = 2 * math.pi  # [rad/s] max turn rate of the velocity direction
-    dwell_min_s: float = 2.0  # [s]
-    dwell_max_s: float = 8.0  # [s]
-    goal_radius: float = 0.5  # [m] station reached -> dwell
-    waypoint_radius: float = 0.6  # [m] advance to next waypoint
-    time_horizon: float = 2.0  # [s] ORCA agent horizon
-    obstacle_time_horizon: float = 0.5  # [s]
-    neighbor_dist: float = 5.0  # [m]
-    walk_timeout_s: float = 90.0  # [s] FSM time transition: pick a new goal
-    stall_timeout_s: float = 4.0  # [s] no progress while walking this long -> re-route/new goal
-    pref_noise: float = 0.02  # [m/s] noise on preferred velocity to break symmetric deadlocks
+    radius: float  # [m]
+    pref_speed: float  # [m/s]
+    max_speed: float  # [m/s]
+    max_accel: float  # [m/s^2]
+    max_omega: float  # [rad/s] max turn rate of the velocity direction
+    dwell_min_s: float  # [s]
+    dwell_max_s: float  # [s]
+    goal_radius: float  # [m] station reached -> dwell
+    waypoint_radius: float  # [m] advance to next waypoint
+    time_horizon: float  # [s] ORCA agent horizon
+    obstacle_time_horizon: float  # [s]
+    neighbor_dist: float  # [m]
+    walk_timeout_s: float  # [s] FSM time transition: pick a new goal
+    stall_timeout_s: float  # [s] no progress while walking this long -> re-route/new goal
+    pref_noise: float  # [m/s] noise on preferred velocity to break symmetric deadlocks
+
+    @classmethod
+    def from_config(cls, cfg: EnvConfig) -> CrowdParams:
+        h = cfg.humans
+        return cls(radius=h.radius, pref_speed=h.pref_speed, max_speed=h.max_speed,
+                   max_accel=h.max_accel, max_omega=math.radians(h.max_omega_deg),
+                   dwell_min_s=h.dwell_min_s, dwell_max_s=h.dwell_max_s,
+                   goal_radius=h.goal_radius, waypoint_radius=h.waypoint_radius,
+                   time_horizon=h.orca_time_horizon,
+                   obstacle_time_horizon=h.orca_obstacle_time_horizon,
+                   neighbor_dist=h.orca_neighbor_dist, walk_timeout_s=h.walk_timeout_s,
+                   stall_timeout_s=h.stall_timeout_s, pref_noise=h.pref_noise)
 
 
 @numba.njit(cache=True)

@@ -15,19 +15,31 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from iknap_env.config import EnvConfig
+
 __all__ = ["DriveParams", "Paths", "pure_pursuit", "drive_step"]
 
 
 @dataclass(frozen=True)
 class DriveParams:
-    v_max: float = 1.5  # [m/s]
-    omega_max: float = 2.5  # [rad/s]
-    accel_max: float = 1.0  # [m/s^2]
-    decel_max: float = 1.0  # [m/s^2] normal braking
-    emergency_decel: float = 3.0  # [m/s^2] hard stop
-    lookahead: float = 0.8  # [m] pure-pursuit lookahead distance
-    heading_gain: float = 3.0  # [1/s]
-    turn_in_place: float = 1.0  # [rad] heading error above which the robot turns in place
+    """The drive and path-following limits (units and defaults: ``RobotConfig``)."""
+
+    v_max: float  # [m/s]
+    omega_max: float  # [rad/s]
+    accel_max: float  # [m/s^2]
+    decel_max: float  # [m/s^2] normal braking
+    emergency_decel: float  # [m/s^2] hard stop
+    lookahead: float  # [m] pure-pursuit lookahead distance
+    heading_gain: float  # [1/s]
+    turn_in_place: float  # [rad] heading error above which the robot turns in place
+
+    @classmethod
+    def from_config(cls, cfg: EnvConfig) -> DriveParams:
+        r = cfg.robots
+        return cls(v_max=r.v_max, omega_max=r.omega_max, accel_max=r.accel_max,
+                   decel_max=r.decel_max, emergency_decel=r.emergency_decel,
+                   lookahead=r.lookahead, heading_gain=r.heading_gain,
+                   turn_in_place=r.turn_in_place)
 
 
 class Paths:

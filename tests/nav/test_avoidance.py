@@ -49,16 +49,7 @@ xxxxxxxx..xxxxxxxxxxxxxx
 def params(**nav: float) -> tuple:
     c = CFG.replace(**{(k if k == "horizon_s" else f"nav.{k}"): v for k, v in nav.items()}) \
         if nav else CFG
-    return AvoidanceParams(
-        v_max=c.robots.v_max, decel=c.robots.decel_max, emergency_decel=c.robots.emergency_decel,
-        robot_radius=c.robots.radius, human_radius=c.humans.radius,
-        picking_extra=max(c.humans.picking_radius - c.humans.radius, 0.0),
-        horizon_s=c.nav.horizon_s, k_sigma=c.nav.k_sigma, safety_margin=c.nav.safety_margin,
-        conflict_sigma_cap=c.nav.conflict_sigma_cap, track_timeout_s=c.nav.track_timeout_s,
-        corner_speed=c.nav.corner_speed, corner_lookahead=c.nav.corner_lookahead,
-        corner_probe=c.nav.corner_probe, reach_speed=c.nav.reach_speed,
-        corner_risk=c.nav.corner_risk, anticipation=c.nav.anticipation,
-        anticipation_sigma_cap=c.nav.anticipation_sigma_cap).as_tuple()
+    return AvoidanceParams.from_config(c)
 
 
 @dataclass

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pymunk
 import pytest
 
+from iknap_env.config import EnvConfig
 from iknap_env.perception.sensors import (
     Observation,
     SensorParams,
@@ -16,6 +19,13 @@ from iknap_env.perception.sensors import (
     visibility,
     visible_points,
 )
+
+
+def sensor_params(**changes: object) -> SensorParams:
+    """The config's sensor parameters (``SensorParams.from_config``, the one mapping), with an
+    unlimited range unless given, and ``changes``."""
+    return dataclasses.replace(SensorParams.from_config(EnvConfig()),
+                               **{"max_range": np.inf, **changes})
 
 BOX = np.array([[4.0, -1.0, 6.0, 1.0]])  # shelf between x=4 and x=6, y in [-1, 1]
 
@@ -162,7 +172,7 @@ def test_noise_sigma_unknown_model() -> None:
     with pytest.raises(ValueError, match=r"'cubic'.*quadratic.*paper"):
         noise_sigma(np.ones(3), 0.02, 0.01, "cubic")
     with pytest.raises(ValueError, match="cubic"):
-        SensorParams(model="cubic")
+        sensor_params(model="cubic")
 
 
 # ---------------------------------------------------------------------------
@@ -179,7 +189,7 @@ def _scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def test_observe_shapes_and_masking() -> None:
     robots, humans, vel = _scene()
-    params = SensorParams(sigma0=0.05, alpha=0.01, vel_sigma_ratio=2.0)
+    params = sensor_params(sigma0=0.05, alpha=0.01, vel_sigma_ratio=2.0)
     obs = observe(robots, humans, vel, BOX, params, np.random.default_rng(0))
     assert isinstance(obs, Observation)
     assert obs.visible.shape == (2, 3)
@@ -199,7 +209,7 @@ def test_observe_empirical_std_matches_true_sigma() -> None:
     robots = np.array([[0.0, 0.0]])
     humans = np.array([[3.0, 0.0], [0.0, 8.0]])
     vel = np.array([[1.0, -1.0], [0.5, 0.2]])
-    params = SensorParams(sigma0=0.02, alpha=0.01, vel_sigma_ratio=1.5)
+    params = sensor_params(sigma0=0.02, alpha=0.01, vel_sigma_ratio=1.5)
     rng = np.random.default_rng(7)
     draws = np.stack(
         [observe(robots, humans, vel, np.zeros((0, 4)), params, rng).mean for _ in range(20000)]
@@ -216,9 +226,9 @@ def test_observe_empirical_std_matches_true_sigma() -> None:
 
 def test_perceived_factor_scales_sigma_only() -> None:
     robots, humans, vel = _scene()
-    a = observe(robots, humans, vel, BOX, SensorParams(), np.random.default_rng(5))
+    a = observe(robots, humans, vel, BOX, sensor_params(), np.random.default_rng(5))
     b = observe(
-        robots, humans, vel, BOX, SensorParams(perceived_factor=0.25), np.random.default_rng(5)
+        robots, humans, vel, BOX, sensor_params(perceived_factor=0.25), np.random.default_rng(5)
     )
     np.testing.assert_array_equal(a.mean, b.mean)
     np.testing.assert_array_equal(a.true_sigma, b.true_sigma)
@@ -230,7 +240,7 @@ def test_perceived_factor_scales_sigma_only() -> None:
 
 def test_observe_deterministic_with_seed() -> None:
     robots, humans, vel = _scene()
-    p = SensorParams()
+    p = sensor_params()
     a = observe(robots, humans, vel, BOX, p, np.random.default_rng(42))
     b = observe(robots, humans, vel, BOX, p, np.random.default_rng(42))
     c = observe(robots, humans, vel, BOX, p, np.random.default_rng(43))
@@ -240,7 +250,7 @@ def test_observe_deterministic_with_seed() -> None:
 
 def test_rng_draw_count_independent_of_visibility() -> None:
     robots, humans, vel = _scene()
-    p = SensorParams()
+    p = sensor_params()
     rng_a = np.random.default_rng(9)
     rng_b = np.random.default_rng(9)
     none_blocked = observe(robots, humans, vel, np.zeros((0, 4)), p, rng_a)

@@ -9,10 +9,11 @@ import time
 import numpy as np
 import pytest
 
+from iknap_env.config import EnvConfig
 from iknap_env.sim.crowd import DWELL, WALK, Crowd, CrowdParams, limit_velocities
 
 DT = 0.05
-PARAMS = CrowdParams()
+PARAMS = CrowdParams.from_config(EnvConfig())
 R = PARAMS.radius
 
 # 16 m x 12 m room: thin perimeter walls + 5 shelves; stations in free aisles.
