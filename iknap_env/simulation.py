@@ -138,7 +138,7 @@ class Simulation:
     def time_phases(self, totals: dict[str, float]) -> None:
         """Add the wall seconds of every phase of :data:`PHASES` to ``totals[phase]`` from now
         on (this instance only, nothing global; survives ``reset``). A profiling hook
-        (``benchmarks.bench_speed``): each timed call costs two ``perf_counter`` reads."""
+        (``iknap_bench.bench_speed``): each timed call costs two ``perf_counter`` reads."""
         self._phase_totals = totals
         for phase, (owner, name) in PHASES.items():
             target = self if owner == "sim" else getattr(self, owner, None)

@@ -1,7 +1,7 @@
 """The shared candidate scorer and its checkpoint format (weights + JSON, never unpickled).
 
 A learned selector is one small MLP ``score = f(features)`` applied to every candidate's feature
-vector (:mod:`policies.learned.features`), so its parameters do not depend on n or m.
+vector (:mod:`iknap_policies.learned.features`), so its parameters do not depend on n or m.
 
 Checkpoint = a folder with two files:
 
@@ -9,7 +9,7 @@ Checkpoint = a folder with two files:
   with ``numpy.load(allow_pickle=False)``: a crafted file cannot run code, it can only fail to
   load (SB3's ``PPO.load`` and plain ``torch.load`` unpickle objects and so could);
 * ``meta.json`` -- ``format``, ``method``, ``features`` (the column names, checked against
-  :data:`~policies.learned.features.FEATURES`), ``hidden``, ``activation``, ``log_std``
+  :data:`~iknap_policies.learned.features.FEATURES`), ``hidden``, ``activation``, ``log_std``
   (exploration of ``ppo_knapsack``'s scores) and a free ``training`` record (command, seed,
   timesteps, wall time, versions).
 
@@ -17,8 +17,8 @@ Inference is numpy (no torch needed to evaluate a checkpoint); training builds t
 in torch (:func:`torch_mlp`) and exports it with :func:`save_checkpoint`.
 
 The checkpoints trained for the release live in ``policies/learned/checkpoints/<method>/``;
-:func:`shipped_checkpoint` returns that folder, and ``policies.make("ppo_knapsack")`` /
-``policies.make("ppo")`` load it when no ``path`` is given.
+:func:`shipped_checkpoint` returns that folder, and ``iknap_policies.make("ppo_knapsack")`` /
+``iknap_policies.make("ppo")`` load it when no ``path`` is given.
 """
 
 from __future__ import annotations
@@ -142,10 +142,10 @@ def load_checkpoint(path: str | os.PathLike[str], method: str) -> Scorer:
     if p.is_file() and p.suffix == ".zip":
         raise _bad(p, "is an SB3 zip (checkpoint format 1, unpickled on load); this release "
                       "loads only weights.npz + meta.json folders written by "
-                      "python -m policies.learned.train")
+                      "python -m iknap_policies.learned.train")
     if not (p / "meta.json").is_file() or not (p / "weights.npz").is_file():
         raise _bad(p, "not found (expected a folder with weights.npz and meta.json written by "
-                      "python -m policies.learned.train)")
+                      "python -m iknap_policies.learned.train)")
     try:
         meta = json.loads((p / "meta.json").read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -157,7 +157,7 @@ def load_checkpoint(path: str | os.PathLike[str], method: str) -> Scorer:
                       f"{CHECKPOINT_FORMAT}")
     if meta.get("method") != method:
         raise _bad(p, f"was trained as {meta.get('method')!r}, not {method!r}; load it with "
-                      f"policies.make({meta.get('method')!r}, path=...)")
+                      f"iknap_policies.make({meta.get('method')!r}, path=...)")
     if meta.get("features") != list(FEATURES):
         raise _bad(p, f"was trained on features {meta.get('features')!r}; this release "
                       f"computes {list(FEATURES)}")

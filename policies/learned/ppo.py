@@ -1,20 +1,20 @@
 """``ppo``: a learned send/skip probability per candidate message, the channel enforcing B.
 
-One network shared by every candidate (:mod:`policies.learned.checkpoint`) maps the candidate's
-features (:mod:`policies.learned.features`) to a logit ``s``; the message is requested with
-probability ``sigmoid(s)`` (deterministic evaluation: iff ``s > 0``). Requests are the env's own
-per-robot ``MultiBinary`` action, so -- unlike ``ppo_knapsack`` -- the budget is *not* planned:
-when the requests cost more than B the channel admits them in a random order and drops the rest
-(the env's semantics, as for ``random_pairwise``). What the policy must learn is how much to ask
-for as well as what.
+One network shared by every candidate (:mod:`iknap_policies.learned.checkpoint`) maps the
+candidate's features (:mod:`iknap_policies.learned.features`) to a logit ``s``; the message is
+requested with probability ``sigmoid(s)`` (deterministic evaluation: iff ``s > 0``). Requests are
+the env's own per-robot ``MultiBinary`` action, so -- unlike ``ppo_knapsack`` -- the budget is *not*
+planned: when the requests cost more than B the channel admits them in a random order and drops the
+rest (the env's semantics, as for ``random_pairwise``). What the policy must learn is how much to
+ask for as well as what.
 
 Because the network sees one candidate at a time, one checkpoint runs at every (n, m).
-``policies.make("ppo")`` loads the checkpoint shipped in the package
-(:func:`~policies.learned.checkpoint.shipped_checkpoint`); ``path=`` loads another one
-(a folder written by ``python -m policies.learned.train --method ppo``).
+``iknap_policies.make("ppo")`` loads the checkpoint shipped in the package
+(:func:`~iknap_policies.learned.checkpoint.shipped_checkpoint`); ``path=`` loads another one
+(a folder written by ``python -m iknap_policies.learned.train --method ppo``).
 
-Training: :mod:`policies.learned.train` (behaviour cloning of :class:`policies.AoI`'s selection,
-then PPO with a centralized critic).
+Training: :mod:`iknap_policies.learned.train` (behaviour cloning of
+:class:`iknap_policies.AoI`'s selection, then PPO with a centralized critic).
 """
 
 from __future__ import annotations
@@ -92,7 +92,7 @@ class LearnedSelector:
 
 
 class PPOSelector(LearnedSelector):
-    """``policies.make("ppo", path=None, deterministic=True)``: per-candidate Bernoulli."""
+    """``iknap_policies.make("ppo", path=None, deterministic=True)``: per-candidate Bernoulli."""
 
     method = "ppo"
     name = "PPO"

@@ -1,21 +1,21 @@
 """``ppo_knapsack``: a learned utility per candidate, selected by the exact knapsack.
 
 The paper leaves learning the utility θ to future work; this is that. The shared candidate
-network (:mod:`policies.learned.checkpoint`) maps each candidate's features
-(:mod:`policies.learned.features`) to a score ``s``; the utility is ``θ = exp(s)`` (``s``
+network (:mod:`iknap_policies.learned.checkpoint`) maps each candidate's features
+(:mod:`iknap_policies.learned.features`) to a score ``s``; the utility is ``θ = exp(s)`` (``s``
 clipped to ±30) and the selection is the exact multiple-choice knapsack over the groups
 (receiver, worker) with the real costs β_ab and the budget B
-(:func:`policies.knapsack.solve_mc`): at most one message per receiver and worker per cycle,
-never over budget, every θ > 0 so the budget is filled as far as the costs allow. With B = ∞
+(:func:`iknap_policies.knapsack.solve_mc`): at most one message per receiver and worker per
+cycle, never over budget, every θ > 0 so the budget is filled as far as the costs allow. With B = ∞
 the best-scored sender of every group is sent.
 
-Training (:mod:`policies.learned.train`) starts from the AoI selector -- the score is regressed
-onto AoI's log value, with which this knapsack selects what :class:`policies.AoI` selects up to
-ties -- and PPO then perturbs the scores with Gaussian noise (``log_std`` in the checkpoint;
-``deterministic=False`` samples it at evaluation too) and learns from the team reward.
+Training (:mod:`iknap_policies.learned.train`) starts from the AoI selector -- the score is
+regressed onto AoI's log value, with which this knapsack selects what :class:`iknap_policies.AoI`
+selects up to ties -- and PPO then perturbs the scores with Gaussian noise (``log_std`` in the
+checkpoint; ``deterministic=False`` samples it at evaluation too) and learns from the team reward.
 
-One checkpoint runs at every (n, m). ``policies.make("ppo_knapsack")`` loads the one shipped in
-the package; ``path=`` another folder written by the training CLI.
+One checkpoint runs at every (n, m). ``iknap_policies.make("ppo_knapsack")`` loads the one
+shipped in the package; ``path=`` another folder written by the training CLI.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ def knapsack_selection(scores: np.ndarray, f: CandidateFeatures) -> np.ndarray:
 
 
 class PPOKnapsackSelector(LearnedSelector):
-    """``policies.make("ppo_knapsack", path=None, deterministic=True)``: learned θ + MCKP."""
+    """``iknap_policies.make("ppo_knapsack", path=None, deterministic=True)``: learned θ + MCKP."""
 
     method = "ppo_knapsack"
     name = "PPO-knapsack"
