@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -148,3 +149,30 @@ def test_wheel_install_imports_from_any_directory(tmp_path: Path) -> None:
     out = _probe(work, [_stray_folders(tmp_path), site], episode=False)
     for name, file in [*out["files"].items(), ("iknap_policies.learned", out["learned"])]:
         assert Path(file).resolve().is_relative_to(site), (name, file)
+
+
+#: An import, ``-m`` module or dotted reference by a folder's name rather than its installed
+#: name (``tests.benchmarks`` and paths like ``benchmarks/run.py`` are fine).
+OLD_NAME = re.compile(r"(?<![\w/.\-])(?:benchmarks|policies)\.(?=[A-Za-z_])"
+                      r"|(?<![\w.])(?:from|import) (?:benchmarks|policies)\b(?![.\w/])"
+                      r"|-m (?:benchmarks|policies)\b")
+
+
+def test_no_example_uses_the_folder_names() -> None:
+    """Code, docs, scripts and messages name the installed packages (``iknap_policies``,
+    ``iknap_bench``): the folder names raise the import guard's ImportError."""
+    files = subprocess.run(["git", "ls-files", "*.py", "*.md", "*.sh", "*.toml", ".ci/run"],
+                           cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    if not files:
+        pytest.skip("not a git checkout")
+    hits = []
+    for name in files:
+        path = ROOT / name
+        if name == "tests/test_install.py" or not path.is_file():
+            continue
+        text = path.read_text(encoding="utf-8")
+        if name == "README.md":  # the paragraph that quotes the old, failing import
+            start = text.index("**Import names.**")
+            text = text[:start] + text[text.index("\n\n", start):]
+        hits += [f"{name}: {line.strip()}" for line in text.splitlines() if OLD_NAME.search(line)]
+    assert not hits, "old import names (see README, Import names):\n" + "\n".join(hits)
