@@ -122,16 +122,28 @@ def _paired(rows: Mapping[str, list[dict[str, Any]]], a: str, b: str,
 
 # ------------------------------------------------------------------------------ curves
 def read_curves(runs: Path) -> dict[str, list[dict[str, Any]]]:
-    """method -> one record per training run: seed, timesteps [T], and per metric [T]."""
+    """method -> one record per training run: seed, timesteps [T], and per metric [T].
+
+    A run is a folder with ``eval.csv``; a finished one also has ``config.json`` (method, seed,
+    wall time, speed). A run stopped before the end (no ``config.json``) is read from its
+    folder name ``METHOD_sSEED`` and marked ``finished = False``.
+    """
     out: dict[str, list[dict[str, Any]]] = {}
-    # a run is finished when its config.json is written (unfinished ones are left out)
-    for folder in sorted(p for p in runs.glob("*")
-                         if (p / "eval.csv").is_file() and (p / "config.json").is_file()):
-        record = json.loads((folder / "config.json").read_text())
+    for folder in sorted(p for p in runs.glob("*") if (p / "eval.csv").is_file()):
+        if (folder / "config.json").is_file():
+            record = json.loads((folder / "config.json").read_text())
+            finished = True
+        else:
+            method, sep, seed = folder.name.rpartition("_s")
+            if not sep or not seed.isdigit():
+                continue
+            record, finished = {"method": method, "seed": int(seed)}, False
         with open(folder / "eval.csv", newline="") as fh:
             rows = list(csv.DictReader(fh))
+        if not rows:
+            continue
         curve: dict[str, Any] = {"seed": record["seed"], "folder": folder.name,
-                                 "wall_s": record.get("wall_s"),
+                                 "finished": finished, "wall_s": record.get("wall_s"),
                                  "steps_per_s": record.get("ppo_agent_steps_per_s"),
                                  "timesteps": np.array([int(r["timesteps"]) for r in rows])}
         for k in ("makespan", "mean_travel_time", "collisions"):
@@ -154,9 +166,13 @@ def _plot_curves(curves: Mapping[str, list[dict[str, Any]]], path: Path) -> None
             ys = np.array([r[key][:T] for r in runs])
             mean = ys.mean(axis=0)
             half = np.array([describe(ys[:, j].tolist()).ci95 for j in range(T)])
-            line, = ax.plot(t, mean, marker=".", label=f"{method} ({len(runs)} training seeds)")
+            line, = ax.plot(t, mean, marker=".", lw=2,
+                            label=f"{method} (mean of {len(runs)} training seeds)")
             if len(runs) > 1:
                 ax.fill_between(t, mean - half, mean + half, alpha=0.2, color=line.get_color())
+            for r in runs:  # every run, as far as it got
+                ax.plot(r["timesteps"] / 1e6, r[key], lw=0.6, alpha=0.5,
+                        color=line.get_color())
         ax.set_xlabel("PPO timesteps (millions of agent transitions)")
         ax.set_ylabel(f"{LABELS[key]}, mean over the curve seeds")
         ax.grid(alpha=0.3)
@@ -169,16 +185,21 @@ def _plot_curves(curves: Mapping[str, list[dict[str, Any]]], path: Path) -> None
 
 
 def _curve_lines(curves: Mapping[str, list[dict[str, Any]]]) -> list[str]:
-    lines = ["| method | training seeds | timesteps | wall (min) | agent-steps/s | makespan at "
-             "warm start | makespan at end | end − start | travel at warm start | travel at "
-             "end | end − start |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    """Per method: warm start (first point) and end, over the training seeds, at the last
+    timestep that every run reached; wall time and speed of the finished runs."""
+    lines = ["| method | training seeds | up to timesteps | wall (min) | agent-steps/s | "
+             "makespan at warm start | makespan at end | end − start | travel at warm start | "
+             "travel at end | end − start |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for method, runs in curves.items():
-        cells = [method, str(len(runs)), f"{int(runs[0]['timesteps'][-1]):,}",
-                 "/".join(f"{(r['wall_s'] or 0) / 60:.0f}" for r in runs),
-                 "/".join(f"{r['steps_per_s'] or 0:.0f}" for r in runs)]
+        T = min(len(r["timesteps"]) for r in runs)
+        cells = [method, ", ".join(str(r["seed"]) + ("" if r["finished"] else " (stopped)")
+                                   for r in runs),
+                 f"{int(runs[0]['timesteps'][T - 1]):,}",
+                 "/".join(f"{r['wall_s'] / 60:.0f}" for r in runs if r["finished"]) or "–",
+                 "/".join(f"{r['steps_per_s']:.0f}" for r in runs if r["finished"]) or "–"]
         for key in ("makespan", "mean_travel_time"):
             first = [float(r[key][0]) for r in runs]
-            last = [float(r[key][-1]) for r in runs]
+            last = [float(r[key][T - 1]) for r in runs]
             s0, s1 = describe(first), describe(last)
             d = describe([b - a for a, b in zip(first, last, strict=True)])
             cells += [_fmt(s0.mean, s0.ci95), _fmt(s1.mean, s1.ci95), _fmt(d.mean, d.ci95)]

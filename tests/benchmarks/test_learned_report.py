@@ -31,6 +31,10 @@ def test_report_tables_resume_and_curves(tmp_path: Path) -> None:
         w.writerow(["timesteps", "makespan", "mean_travel_time", "collisions", "timeout"])
         w.writerow([0, 50.0, 30.0, 3.0, 0.0])
         w.writerow([1000, 48.0, 29.0, 2.0, 0.0])
+    stopped = tmp_path / "runs" / "ppo_s1"  # a run stopped before the end: no config.json
+    stopped.mkdir()
+    (stopped / "eval.csv").write_text("timesteps,makespan,mean_travel_time,collisions,timeout\n"
+                                      "0,51.0,31.0,3.0,0.0\n")
     out = tmp_path / "out"
     args = ["--seeds", "2", "--workers", "1", "--out", str(out), "--policies",
             f"ppo_knapsack:{ck}", "random_pairwise", "--sizes", "3x2", "--size-seeds", "2",
@@ -40,7 +44,8 @@ def test_report_tables_resume_and_curves(tmp_path: Path) -> None:
     report = (out / "report.md").read_text()
     assert f"| ppo_knapsack:{ck} | random_pairwise |" in report  # the paired line
     assert "| 3 + 2 |" in report and "## Learning curves" in report
-    assert "| ppo_knapsack | 1 | 1,000 |" in report and "-2.00" in report  # end − start
+    assert "| ppo_knapsack | 0 | 1,000 |" in report and "-2.00" in report  # end − start
+    assert "| ppo | 1 (stopped) | 0 |" in report
     assert (out / "curves.png").stat().st_size > 0
     lines = (out / "episodes.jsonl").read_text().splitlines()
     assert len(lines) == 8  # 2 policies x 2 seeds, twice (default size and 3 + 2)
