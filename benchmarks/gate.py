@@ -52,14 +52,14 @@ import numpy as np
 
 from iknap_bench.episode import EVAL_SEED_BASE, run_episode
 from iknap_bench.report import describe
+from iknap_env import metrics as metric_table
 from iknap_env.config import WORLDS, EnvConfig
 
 __all__ = ["main", "plan_arms", "checks"]
 
-METRICS = ["makespan", "mean_travel_time", "collisions", "contacts", "slowdown_time",
-           "corner_stops", "hard_stops", "surprises", "belief_rmse", "messages_delivered"]
-TABLE_METRICS = ["makespan", "mean_travel_time", "collisions", "corner_stops", "hard_stops",
-                 "slowdown_time"]
+#: What the gate records per episode, and the columns of its per-arm table (iknap_env.metrics).
+METRICS = list(metric_table.names("gate"))
+TABLE_METRICS = list(metric_table.names("gate_table"))
 
 
 def plan_arms(budget: float, best: str, iknap_curve: bool,

@@ -32,6 +32,8 @@ from typing import Any
 
 import scipy.stats
 
+from iknap_env import metrics as metric_table
+
 __all__ = [
     "SUMMARY_METRICS",
     "t_quantile",
@@ -47,14 +49,10 @@ __all__ = [
     "main",
 ]
 
-#: Metrics summarized per study point and policy (in summary.csv and the detail tables).
-SUMMARY_METRICS: tuple[str, ...] = ("makespan", "mean_travel_time", "collisions",
-                                    "slowdown_time", "bandwidth_used", "messages_dropped",
-                                    "optimizer_ms")
-
-#: Metrics compared paired by seed (paired.csv and the report's paired tables).
-PAIRED_METRICS: tuple[str, ...] = ("makespan", "mean_travel_time", "collisions", "hard_stops",
-                                   "slowdown_time")
+#: Metrics summarized per study point and policy (in summary.csv and the detail tables) and
+#: compared paired by seed (paired.csv and the report's paired tables): iknap_env.metrics.
+SUMMARY_METRICS: tuple[str, ...] = metric_table.names("summary")
+PAIRED_METRICS: tuple[str, ...] = metric_table.names("paired")
 
 #: Display name and colour per policy (the paper's figure colours); others get defaults.
 POLICY_STYLE: dict[str, tuple[str, str, str]] = {
@@ -80,11 +78,8 @@ PARAM_LABEL: dict[str, str] = {
     "bandwidth": "bandwidth limit  B",
     "horizon_s": "prediction horizon  t_H (s)",
 }
-METRIC_LABEL: dict[str, str] = {
-    "makespan": "makespan (s)",
-    "mean_travel_time": "mean travel time (s)",
-    "optimizer_ms": "optimizer runtime (ms)",
-}
+METRIC_LABEL: dict[str, str] = {m.name: metric_table.label(m.name)
+                                for m in metric_table.METRICS if m.title}
 
 
 # ---------------------------------------------------------------------------- statistics

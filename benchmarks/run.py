@@ -56,6 +56,7 @@ from iknap_bench.studies import (
     plan_tasks,
 )
 from iknap_env.config import EnvConfig
+from iknap_env.metrics import SIMULATION_METRICS
 
 __all__ = ["main", "execute", "EpisodeLog", "metric_names", "git_commit", "parse_set",
            "check_policies", "policy_problem"]
@@ -80,15 +81,8 @@ def git_commit() -> str:
 
 
 def metric_names() -> list[str]:
-    """The names of ``Simulation.metrics`` (probed on a reset default simulation)."""
-    import numpy as np
-
-    from iknap_env.config import EnvConfig
-    from iknap_env.simulation import Simulation
-
-    sim = Simulation(EnvConfig())
-    sim.reset(np.random.default_rng(EVAL_SEED_BASE))
-    return list(sim.metrics(False))
+    """The names of ``Simulation.metrics``, in its order (declared in ``iknap_env.metrics``)."""
+    return list(SIMULATION_METRICS)
 
 
 def parse_value(text: str) -> Any:

@@ -50,6 +50,7 @@ import numpy as np
 import iknap_policies
 from iknap_bench.episode import Hooks, Step, make_config, run_selector
 from iknap_env import action_to_requests
+from iknap_env import metrics as metric_table
 from iknap_env.env import agent_name
 
 SELECTORS = ("none", "random_pairwise", "random_broadcast", "iknap", "ocbc", "unlimited")
@@ -143,11 +144,14 @@ def check_rewards(rewards: Mapping[str, Any], where: str, out: list[str]) -> Non
 
 
 def nan_allowed(name: str, metrics: Mapping[str, Any], saw_belief: bool) -> bool:
-    if name == "makespan":
+    """Whether ``name`` may be NaN in this episode (the rule: ``iknap_env.metrics``)."""
+    when = metric_table.metric(name).nan_when if name in metric_table.SIMULATION_METRICS \
+        else None
+    if when == "timeout":
         return bool(metrics.get("timeout"))
-    if name == "mean_travel_time":
+    if when == "none_arrived":
         return metrics.get("robots_arrived") == 0
-    if name == "belief_rmse":
+    if when == "no_belief":
         return not saw_belief
     return False
 

@@ -32,6 +32,7 @@ import numpy as np
 from iknap_env.comm.channel import Channel, pair_costs
 from iknap_env.comm.uplink import Uplink
 from iknap_env.config import EnvConfig
+from iknap_env.metrics import SIMULATION_METRICS
 from iknap_env.nav.avoidance import AvoidanceParams
 from iknap_env.nav.control import ControlParams, belief_view, control_tick
 from iknap_env.nav.planner import believed_blockers, blockers_on_path, plan_around
@@ -496,11 +497,13 @@ class Simulation:
 
     # ------------------------------------------------------------------ metrics
     def metrics(self, truncated: bool) -> dict:
+        """The episode's metrics, declared (name, unit, meaning, NaN rule) in
+        :mod:`iknap_env.metrics`, in its order."""
         s = self.stats
         arrival = s.arrival
         timeout = bool(truncated and not self.done)
         finished = arrival[~np.isnan(arrival)]
-        return {
+        values = {
             "makespan": float(np.nanmax(arrival)) if self.done else float("nan"),
             "timeout": timeout,
             "robots_arrived": int(finished.size),
@@ -526,6 +529,10 @@ class Simulation:
             "budget_violations": s.budget_violations,
             "belief_rmse": math.sqrt(s.rmse_sq / s.rmse_count) if s.rmse_count else float("nan"),
         }
+        if len(values) != len(SIMULATION_METRICS):
+            raise RuntimeError(f"measured {sorted(values)} but iknap_env.metrics declares "
+                               f"{sorted(SIMULATION_METRICS)}: declare each metric there")
+        return {name: values[name] for name in SIMULATION_METRICS}
 
 
 def _route_on(layout: Layout, a: np.ndarray, b: np.ndarray, inflate: float) -> np.ndarray:
