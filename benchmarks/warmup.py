@@ -61,14 +61,23 @@ def _group_control() -> None:
     _reset_sim()._control()
 
 
-def _group_selector(spec: str) -> None:
-    from iknap_bench.episode import make_selector
+#: The selector groups' episode: short, and busy enough that a selector's kernels all run. One
+#: ``select`` at a reset was not: OCBC has no candidate then (nor in the first 30 s at the v1
+#: default; at 6 + 9 from t = 0.2 s), so its bandit kernels compiled later in every worker at
+#: once (17 s for each worker's first OCBC episode in the quick preset on a fresh clone).
+SELECTOR_WARM_UP: dict[str, float] = {"n_robots": 6, "n_humans": 9, "max_time_s": 2.0}
 
-    sim = _reset_sim()
+
+def _group_selector(spec: str) -> None:
+    from iknap_bench.episode import Hooks, make_selector, run_selector
+    from iknap_env.config import EnvConfig
+
     sel = make_selector(spec)
-    sel.reset(seed=0)
-    if not getattr(sel, "needs_observations", False):
-        sel.select(sim.uplink)
+    if getattr(sel, "needs_observations", False):  # per-agent policies: no kernels of their own
+        _reset_sim()
+        return
+    run_selector(EnvConfig().replace(**SELECTOR_WARM_UP), sel, 0, use_env=False,
+                 hooks=Hooks(until_done=False))
 
 
 def _run_group(name: str, arg: str | None) -> tuple[str, float, str]:
