@@ -136,6 +136,11 @@ def test_wheel_install_imports_from_any_directory(tmp_path: Path) -> None:
     tops = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert tops == {"iknap_env", "iknap_policies", "iknap_bench"}, tops
     assert "iknap_bench/presets/quick.json" in names
+    for package, patterns in SETUPTOOLS.get("package-data", {}).items():  # under the new names
+        for pattern in patterns:
+            for file in _folder_of(package).glob(pattern):
+                rel = file.relative_to(_folder_of(package)).as_posix()
+                assert f"{package.replace('.', '/')}/{rel}" in names, (package, rel)
     entry_points = next(zipfile.ZipFile(wheel).read(n).decode() for n in names
                         if n.endswith(".dist-info/entry_points.txt"))
     for script, target in PYPROJECT["project"]["scripts"].items():
