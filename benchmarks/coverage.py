@@ -4,7 +4,7 @@
 
 Over every cycle of ``--seeds`` evaluation episodes (``EVAL_SEED_BASE + k``, no messages:
 sensing does not depend on what is shared), the mean over robots of the share of workers in
-each robot's line of sight and range (``Simulation.visible``), and the share of workers that at
+each robot's line of sight and range (``Simulation.tracks.visible``), and the share of workers that at
 least one robot sees. A low first and high second figure is what makes sharing worth something
 (README "Making information matter", item 1). Runs through the one episode loop
 (``run_selector``, an ``on_cycle`` hook).
@@ -30,7 +30,7 @@ def coverage(config: dict[str, Any], seeds: int) -> tuple[float, float]:
     team: list[float] = []
 
     def each(step: Step) -> None:
-        vis = step.sim.visible
+        vis = step.sim.tracks.visible
         if vis.shape[1]:
             own.append(float(vis.mean()))
             team.append(float(vis.any(axis=0).mean()))

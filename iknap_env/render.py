@@ -158,7 +158,7 @@ class Renderer:
             pygame.draw.line(surf, _robot_color(i), (gx - r, gy + r), (gx + r, gy - r), 2)
         # lines of sight
         if self.sight_lines and m:
-            for i, j in zip(*np.nonzero(sim.visible), strict=True):
+            for i, j in zip(*np.nonzero(sim.tracks.visible), strict=True):
                 pygame.draw.line(surf, _light(_robot_color(int(i)), 0.75),
                                  self._px(sim, rpos[i]), self._px(sim, hpos[j]), 1)
         # belief ellipses (2 sigma)

@@ -34,11 +34,22 @@ from iknap_env.comm.uplink import Uplink
 from iknap_env.config import EnvConfig
 from iknap_env.metrics import SIMULATION_METRICS
 from iknap_env.nav.avoidance import AvoidanceParams
-from iknap_env.nav.control import ControlParams, belief_view, control_tick
+from iknap_env.nav.control import (
+    BeliefView,
+    Bodies,
+    ControlParams,
+    MapView,
+    NavState,
+    PathView,
+    Robots,
+    TickStats,
+    belief_view,
+    control_tick,
+)
 from iknap_env.nav.planner import believed_blockers, blockers_on_path, plan_around
 from iknap_env.perception.belief import Beliefs
 from iknap_env.perception.sensors import SensorParams, mutual_occlusion, observe
-from iknap_env.perception.tick import SenseParams, sense_tick
+from iknap_env.perception.tick import BeliefArrays, SenseParams, Tracks, sense_tick
 from iknap_env.sim.crowd import Crowd, CrowdParams
 from iknap_env.sim.layout import COARSE, Layout, generate_layout
 from iknap_env.sim.robots import DriveParams, Paths
@@ -130,7 +141,6 @@ class Simulation:
         self.every_replan = max(1, round(c.nav.replan_s / dt))
         self.layout: Layout | None = None
         self._control_dt = dt * self.every_control
-        self._counts = np.zeros(6, dtype=np.int64)
         self._admit = Channel.admit
         self._control_tick = control_tick
         self._phase_totals: dict[str, float] | None = None
@@ -183,29 +193,20 @@ class Simulation:
         self.pose = np.column_stack([starts, headings])
         self.speed = np.zeros(self.n)
         self.at_goal = np.zeros(self.n, dtype=bool)
-        self.recover_until = np.zeros(self.n)
-        self.protect_until = np.zeros(self.n)
-        self.yield_since = np.full(self.n, np.nan)
-        self.corner_stop_since = np.full(self.n, np.nan)
+        self.nav = NavState.new(self.n, c.robots.v_max)  # timers, holds, watchdog, cap
         self._route_key: list[frozenset[int]] = [frozenset() for _ in range(self.n)]
-        self.ghost_until = np.zeros(self.n)
-        self.cap = np.full(self.n, c.robots.v_max)
-        self.cause = np.zeros(self.n, dtype=np.int64)
         self.human_cmd = np.zeros((self.m, 2))
         self.beliefs = Beliefs(self.n, self.m, q=c.belief.process_noise,
                                prior_pos_sigma=c.belief.prior_pos_sigma,
                                prior_vel_sigma=c.belief.prior_vel_sigma)
         self.belief_time = 0.0
-        self.track_since = np.full((self.n, self.m), np.inf)
-        self.visible = np.zeros((self.n, self.m), dtype=bool)
-        self.last_obs_mean = np.zeros((self.n, self.m, 4))
-        self.last_obs_sigma = np.zeros((self.n, self.m, 2))
-        self.last_obs_time = np.full((self.n, self.m), -np.inf)
+        self.tracks = Tracks.new(self.n, self.m)  # sight, tracks, latest own observations
         self.channel = Channel(c.comm.latency_s)
         self.t = 0.0
         self.k = 0  # physics step counter
         self.cycle_start = 0.0
         self.stats = EpisodeStats(self.n)
+        self._tick_stats = TickStats.new(self.stats.slowdown, self.stats.arrival)
         self.last_delivered: tuple[np.ndarray, np.ndarray, np.ndarray] = (
             np.zeros(0, int), np.zeros(0, int), np.zeros(0, int))
         # geodesic rows shared with navigation (filled lazily)
@@ -301,7 +302,7 @@ class Simulation:
 
     def _mark_tracks(self, updated: np.ndarray, stale_before: np.ndarray) -> None:
         """A belief updated after being absent or stale starts a new track (confirmation)."""
-        self.track_since[updated & stale_before] = self.t
+        self.tracks.track_since[updated & stale_before] = self.t
 
     def _stale(self) -> np.ndarray:
         b = self.beliefs
@@ -336,31 +337,29 @@ class Simulation:
         c = self.cfg
         b = self.beliefs
         mean, sig_p, sig_v, age, has = belief_view(
-            b.mean, b.cov, b.has, b.t_update, self.track_since, self.t,
+            b.mean, b.cov, b.has, b.t_update, self.tracks.track_since, self.t,
             self.t - self.belief_time, c.sensors.confirm_s)
         if self.k % self.every_replan == 0:
             self._replan(mean, sig_p, age)
         layout = self.layout
         assert layout is not None
-        counts = self._counts
-        cap, cause, vel = self._control_tick(
-            self.avoid, self.control_params, self.t, self._control_dt, self.pose, self.speed,
-            self.at_goal, self.goal, self.world.robot_pos, self.world.vel[: self.n],
-            self.world.human_pos, self.paths.points, self.paths.arc, self.paths.count,
-            self.paths.progress, mean, sig_p, sig_v, has, age, self.visible, layout.boxes,
-            layout.coarse_free, COARSE, *layout.geo_args(), self.cause,
-            self.corner_stop_since, self.ghost_until, self.yield_since, self.recover_until,
-            self.protect_until, self.stats.slowdown, self.stats.arrival, counts)
+        w, paths, tick = self.world, self.paths, self._tick_stats
+        vel = self._control_tick(
+            self.avoid, self.control_params, self.t, self._control_dt,
+            Robots(self.pose, self.speed, self.at_goal, self.goal),
+            Bodies(w.robot_pos, w.vel[: self.n], w.human_pos),
+            PathView(paths.points, paths.arc, paths.count, paths.progress),
+            BeliefView(mean, sig_p, sig_v, has, age, self.tracks.visible),
+            MapView(layout.boxes, layout.coarse_free, COARSE, *layout.geo_args()),
+            self.nav, tick)
         s = self.stats
-        s.corner_stops += int(counts[0])
-        s.watchdog += int(counts[1])
-        s.hard_stops += int(counts[2])
+        s.corner_stops += int(tick.corner_stops[0])
+        s.watchdog += int(tick.watchdog_releases[0])
+        s.hard_stops += int(tick.hard_stops[0])
         dt = self._control_dt
-        s.slow_human += dt * int(counts[3])
-        s.slow_corner += dt * int(counts[4])
-        s.slow_robot += dt * int(counts[5])
-        counts[:3] = 0
-        self.cap, self.cause = cap, cause
+        s.slow_human += dt * int(tick.slowed_human[0])
+        s.slow_corner += dt * int(tick.slowed_corner[0])
+        s.slow_robot += dt * int(tick.slowed_robot[0])
         # the crowd tick that follows at the same step sets every body's velocity anyway
         # (the robots' from the same speed and heading), so only set them here otherwise
         if self.k % self.every_crowd != 0:
@@ -405,7 +404,7 @@ class Simulation:
         w = self.world
         mode = c.humans.avoid_robots
         others = (w.robot_pos, w.vel[: self.n]) if mode != "none" else (None, None)
-        seen = self.visible.T if mode == "seen" else None  # line of sight is symmetric
+        seen = self.tracks.visible.T if mode == "seen" else None  # line of sight is symmetric
         self.human_cmd = self.crowd.step(w.human_pos.copy(), w.human_vel.copy(), self.t, dt,
                                          self.rng_crowd, others[0], others[1], c.robots.radius,
                                          seen)
@@ -419,14 +418,14 @@ class Simulation:
             return
         for r, _h in events:
             self.stats.contacts += 1
-            if self.at_goal[r] or self.recover_until[r] > self.t:
+            if self.at_goal[r] or self.nav.recover_until[r] > self.t:
                 continue
             # a collision is a contact while the robot is moving (a safety incident: a robot
             # must be standing still when a person touches it); a worker walking into a robot
             # that stands still is a contact only
             if self.speed[r] > self.cfg.robots.collision_speed:
                 self.stats.collisions[r] += 1
-                self.recover_until[r] = self.t + self.cfg.robots.recovery_s
+                self.nav.recover_until[r] = self.t + self.cfg.robots.recovery_s
                 self.speed[r] = 0.0
 
     def _sense(self) -> None:
@@ -440,9 +439,9 @@ class Simulation:
         vis = obs.visible
         b = self.beliefs
         surprises = sense_tick(
-            w.robot_pos, w.human_pos, self.speed, vis, self.visible, b.mean, b.cov, b.has,
-            b.t_update, self.track_since, obs.mean, obs.sigma, self.last_obs_mean,
-            self.last_obs_sigma, self.last_obs_time, self.t, self.sense_params)
+            w.robot_pos, w.human_pos, self.speed, vis, obs.mean, obs.sigma,
+            BeliefArrays(b.mean, b.cov, b.has, b.t_update), self.tracks, self.t,
+            self.sense_params)
         if surprises < 0:
             raise ValueError("observation sigma must be > 0 for every visible worker; allowed: "
                              "sensors.sigma0 > 0 or sensors.noise_alpha > 0")
@@ -453,8 +452,7 @@ class Simulation:
             self.beliefs.cov[...] = np.diag([1e-4, 1e-4, 1e-4, 1e-4])
             self.beliefs.has[...] = True
             self.beliefs.t_update[...] = self.t
-            self.track_since[...] = -np.inf
-        self.visible = vis
+            self.tracks.track_since[...] = -np.inf
         has = self.beliefs.has
         if has.any():
             err = self.beliefs.mean[..., 0:2] - w.human_pos[None, :, :]
@@ -467,7 +465,8 @@ class Simulation:
         w = self.world
         layout = self.layout
         assert layout is not None
-        fresh = self.last_obs_time > self.cycle_start - 1e-9 if self.t > 0 else self.visible.copy()
+        tr = self.tracks
+        fresh = tr.last_obs_time > self.cycle_start - 1e-9 if self.t > 0 else tr.visible.copy()
         occl = mutual_occlusion(w.robot_pos, layout.boxes)
         costs = pair_costs(w.robot_pos, occl, c.comm.beta_base, c.comm.beta_dist, c.comm.beta_occl)
         b = self.beliefs
@@ -478,9 +477,9 @@ class Simulation:
             robot_vel=ro(w.vel[: self.n]), goal=ro(self.goal), at_goal=ro(self.at_goal),
             path_points=ro(self.paths.points), path_arc=ro(self.paths.arc),
             path_count=ro(self.paths.count), path_progress=ro(self.paths.progress),
-            fresh=new(fresh), obs_mean=new(np.where(fresh[..., None], self.last_obs_mean, 0.0)),
-            obs_sigma=new(np.where(fresh[..., None], self.last_obs_sigma, 0.0)),
-            obs_time=ro(self.last_obs_time), belief_mean=ro(b.mean), belief_cov=ro(b.cov),
+            fresh=new(fresh), obs_mean=new(np.where(fresh[..., None], tr.last_obs_mean, 0.0)),
+            obs_sigma=new(np.where(fresh[..., None], tr.last_obs_sigma, 0.0)),
+            obs_time=ro(tr.last_obs_time), belief_mean=ro(b.mean), belief_cov=ro(b.cov),
             belief_has=ro(b.has), belief_age=new(np.where(b.has, self.t - b.t_update, np.inf)),
             belief_time=self.belief_time, costs=new(costs), occluded=new(occl),
             budget=float(c.comm.bandwidth), latency_s=c.comm.latency_s,

@@ -102,3 +102,32 @@ def test_subsystem_parameters_come_from_the_config() -> None:
             assert cls._field_defaults == {}, cls.__name__
     assert sim.sensor.alpha == 0.07 and sim.drive.emergency_decel == 2.5
     assert sim.crowd_params.neighbor_dist == 4.0 and sim.avoid.speed_levels == 7
+
+
+def test_state_is_typed_and_kernels_take_groups() -> None:
+    """Navigation and perception own their state as typed objects; the control tick takes
+    grouped parameters (a swapped pair of floats cannot pass silently between groups)."""
+    import inspect
+
+    import numpy as np
+
+    from iknap_env.config import EnvConfig
+    from iknap_env.nav.control import NavState, TickStats, control_tick
+    from iknap_env.perception.tick import Tracks, sense_tick
+    from iknap_env.simulation import Simulation
+
+    assert len(inspect.signature(control_tick.py_func).parameters) <= 12
+    assert len(inspect.signature(sense_tick.py_func).parameters) <= 12
+    sim = Simulation(EnvConfig().replace(n_robots=3, n_humans=8,
+                                         **{"sensors.max_range": float("inf")}))
+    sim.reset(np.random.default_rng(0))
+    assert isinstance(sim.nav, NavState) and isinstance(sim.tracks, Tracks)
+    assert isinstance(sim._tick_stats, TickStats)
+    nav, tracks = sim.nav, sim.tracks
+    assert nav.cap.shape == (3,) and tracks.visible.shape == (3, 8)
+    for _ in range(20):
+        sim.cycle(np.zeros((3, 3, 8), dtype=bool))
+    # the ticks write the state objects in place: the ones the simulation holds are live
+    assert sim.nav is nav and sim.tracks is tracks
+    assert tracks.visible.any() and np.isfinite(tracks.last_obs_time).any()
+    assert np.isfinite(tracks.track_since).any() and np.any(sim.speed > 0)

@@ -21,11 +21,18 @@ import numba
 import numpy as np
 
 from iknap_env.config import EnvConfig
-from iknap_env.nav.avoidance import CAUSE_CORNER, CAUSE_HUMAN, CAUSE_ROBOT, speed_caps
+from iknap_env.nav.avoidance import (
+    CAUSE_CORNER,
+    CAUSE_HUMAN,
+    CAUSE_ROBOT,
+    AvoidanceParams,
+    speed_caps,
+)
 from iknap_env.perception.belief import _pos_sigma_all
 from iknap_env.sim.robots import drive_step, pure_pursuit
 
-__all__ = ["ControlParams", "belief_view", "control_tick"]
+__all__ = ["ControlParams", "Robots", "Bodies", "PathView", "BeliefView", "MapView", "NavState",
+           "TickStats", "belief_view", "control_tick"]
 
 
 class ControlParams(NamedTuple):
@@ -98,32 +105,123 @@ def belief_view(mean: np.ndarray, cov: np.ndarray, has: np.ndarray, t_update: np
     return out, sig_p, sig_v, age, confirmed
 
 
-@numba.njit(cache=True)
-def control_tick(avoid: tuple, p: tuple, t: float, dt: float,
-                 pose: np.ndarray, speed: np.ndarray, at_goal: np.ndarray, goal: np.ndarray,
-                 robot_pos: np.ndarray, robot_vel: np.ndarray, human_pos: np.ndarray,
-                 points: np.ndarray, arc: np.ndarray, count: np.ndarray, progress: np.ndarray,
-                 mean: np.ndarray, sig_p: np.ndarray, sig_v: np.ndarray, has: np.ndarray,
-                 age: np.ndarray, visible: np.ndarray,
-                 boxes: np.ndarray, coarse_free: np.ndarray, cell: float,
-                 geo_rows: np.ndarray, geo_slot: np.ndarray, geo_used: np.ndarray,
-                 cause: np.ndarray, corner_stop_since: np.ndarray, ghost_until: np.ndarray,
-                 yield_since: np.ndarray, recover_until: np.ndarray, protect_until: np.ndarray,
-                 slowdown: np.ndarray, arrival: np.ndarray, counts: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One control tick of every robot; returns (cap [n], cause [n], body velocities [n, 2]).
+class Robots(NamedTuple):
+    """The robots' drive state [n] (the simulation's; written in place by the tick)."""
 
-    Updates in place: ``pose`` (x, y from ``robot_pos``; heading), ``speed``, ``progress``,
-    ``at_goal``, the timers ``corner_stop_since``, ``ghost_until``, ``yield_since``,
-    ``protect_until``, and the statistics ``slowdown``, ``arrival`` and ``counts`` (int64 [6]:
-    new corner stops, watchdog releases, protective stops, then the robots slowed by a
-    human, a corner and a robot this tick; the last three are overwritten, the first three
-    incremented). ``cause`` is the previous tick's binding cause (read only).
-    ``p`` is a :class:`ControlParams`.
+    pose: np.ndarray  # [n, 3] x, y [m], heading [rad]
+    speed: np.ndarray  # [n] forward speed [m/s]
+    at_goal: np.ndarray  # bool [n]
+    goal: np.ndarray  # [n, 2] [m]
+
+
+class Bodies(NamedTuple):
+    """What the physics says now (read only)."""
+
+    robot_pos: np.ndarray  # [n, 2] [m]
+    robot_vel: np.ndarray  # [n, 2] [m/s]
+    human_pos: np.ndarray  # [m, 2] [m] (only for the protective field of visible workers)
+
+
+class PathView(NamedTuple):
+    """The planned paths (``sim.robots.Paths``); ``progress`` is written in place."""
+
+    points: np.ndarray  # [n, w, 2]
+    arc: np.ndarray  # [n, w]
+    count: np.ndarray  # int [n]
+    progress: np.ndarray  # [n] arc length of the closest point
+
+
+class BeliefView(NamedTuple):
+    """What navigation reads from the beliefs now (:func:`belief_view`) and the own sight."""
+
+    mean: np.ndarray  # [n, m, 4] extrapolated to now
+    sig_p: np.ndarray  # [n, m] worst-direction position σ [m]
+    sig_v: np.ndarray  # [n, m] velocity σ [m/s]
+    has: np.ndarray  # bool [n, m] a confirmed belief
+    age: np.ndarray  # [n, m] [s] (inf without a belief)
+    visible: np.ndarray  # bool [n, m] in the robot's own sight at its latest sensor reading
+
+
+class MapView(NamedTuple):
+    """The static map for the kernels (``sim.layout.Layout``)."""
+
+    boxes: np.ndarray  # [k, 4] shelves and walls
+    coarse_free: np.ndarray  # bool [ny, nx] free cells of the geodesic grid
+    cell: float  # [m] its cell size
+    geo_rows: np.ndarray  # lazily filled geodesic rows (``GeoRows.kernel_args``)
+    geo_slot: np.ndarray
+    geo_used: np.ndarray
+
+
+class NavState(NamedTuple):
+    """Navigation's own state per robot (arrays [n], written in place by the tick and by the
+    simulation's collision handling): owned by ``nav``, one typed object."""
+
+    cap: np.ndarray  # [m/s] latest speed cap
+    cause: np.ndarray  # int64 binding cause of the latest cap (``CAUSE_*``)
+    corner_stop_since: np.ndarray  # [s] NaN unless stopped at a blind intersection
+    ghost_until: np.ndarray  # [s] the watchdog lets the robot pass through robots until then
+    yield_since: np.ndarray  # [s] NaN unless yielding to a robot
+    recover_until: np.ndarray  # [s] stopped after a collision until then
+    protect_until: np.ndarray  # [s] protective stop (hard stop and hold) until then
+
+    @classmethod
+    def new(cls, n: int, v_max: float) -> NavState:
+        return cls(cap=np.full(n, v_max), cause=np.zeros(n, dtype=np.int64),
+                   corner_stop_since=np.full(n, np.nan), ghost_until=np.zeros(n),
+                   yield_since=np.full(n, np.nan), recover_until=np.zeros(n),
+                   protect_until=np.zeros(n))
+
+
+class TickStats(NamedTuple):
+    """What one tick adds to the episode statistics: ``slowdown`` [robot·s] and ``arrival``
+    [s] per robot (episode arrays, updated in place) and this tick's counts (int64 [1] each,
+    overwritten every tick): new corner stops, watchdog releases, protective stops, and the
+    robots slowed by a worker, a blind corner and a robot."""
+
+    slowdown: np.ndarray
+    arrival: np.ndarray
+    corner_stops: np.ndarray
+    watchdog_releases: np.ndarray
+    hard_stops: np.ndarray
+    slowed_human: np.ndarray
+    slowed_corner: np.ndarray
+    slowed_robot: np.ndarray
+
+    @classmethod
+    def new(cls, slowdown: np.ndarray, arrival: np.ndarray) -> TickStats:
+        return cls(slowdown, arrival, *(np.zeros(1, dtype=np.int64) for _ in range(6)))
+
+
+@numba.njit(cache=True)
+def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
+                 robots: Robots, bodies: Bodies, paths: PathView, beliefs: BeliefView,
+                 grid: MapView, nav: NavState, stats: TickStats) -> np.ndarray:
+    """One control tick of every robot; returns the body velocities [n, 2].
+
+    Updates in place: ``robots`` (pose x, y from the bodies; heading, speed, at_goal),
+    ``paths.progress``, ``nav`` (the cap and cause of this tick, the timers) and ``stats``
+    (see :class:`TickStats`). ``nav.cause`` is read as the previous tick's binding cause
+    before it is overwritten. ``p`` is a :class:`ControlParams`.
     """
     (v_max, decel_max, emergency, r_r, r_h, corner_stop_s, corner_speed, watchdog_s,
      protect_s, goal_tol, accel_max, omega_max, lookahead, heading_gain, turn_in_place,
      stop_speed, pass_s, goal_floor, field_base, field_side, protect_min, slow_frac) = p
+    pose, speed, at_goal, goal = robots
+    robot_pos, robot_vel, human_pos = bodies
+    points, arc, count, progress = paths
+    mean, sig_p, sig_v, has, age, visible = beliefs
+    boxes, coarse_free, cell, geo_rows, geo_slot, geo_used = grid
+    cause, corner_stop_since, ghost_until, yield_since = (nav.cause, nav.corner_stop_since,
+                                                          nav.ghost_until, nav.yield_since)
+    recover_until, protect_until = nav.recover_until, nav.protect_until
+    slowdown, arrival = stats.slowdown, stats.arrival
+    stats.corner_stops[0] = 0
+    stats.watchdog_releases[0] = 0
+    stats.hard_stops[0] = 0
+    stats.slowed_human[0] = 0
+    stats.slowed_corner[0] = 0
+    stats.slowed_robot[0] = 0
     n = pose.shape[0]
     m = human_pos.shape[0]
     active = np.empty(n, dtype=np.bool_)
@@ -137,7 +235,7 @@ def control_tick(avoid: tuple, p: tuple, t: float, dt: float,
         # stop-and-creep at blind intersections: stopped for corner_stop_s -> may creep on
         if cause[i] == CAUSE_CORNER:
             if speed[i] < stop_speed and math.isnan(corner_stop_since[i]):
-                counts[0] += 1
+                stats.corner_stops[0] += 1
                 corner_stop_since[i] = t
         else:
             corner_stop_since[i] = np.nan
@@ -157,7 +255,7 @@ def control_tick(avoid: tuple, p: tuple, t: float, dt: float,
         if t - yield_since[i] > watchdog_s:
             ghost_until[i] = t + pass_s
             yield_since[i] = np.nan
-            counts[1] += 1
+            stats.watchdog_releases[0] += 1
     omega, factor = pure_pursuit(points, arc, count, progress, pose, lookahead, heading_gain,
                                  omega_max, turn_in_place)
     v_target = np.empty(n)
@@ -190,7 +288,7 @@ def control_tick(avoid: tuple, p: tuple, t: float, dt: float,
                     break
             if intrude and active[i] and speed[i] > protect_min and protect_until[i] <= t:
                 protect_until[i] = t + speed[i] / emergency + protect_s
-                counts[2] += 1
+                stats.hard_stops[0] += 1
         protecting = protect_until[i] > t
         if protecting:
             v = 0.0
@@ -200,19 +298,16 @@ def control_tick(avoid: tuple, p: tuple, t: float, dt: float,
         decel[i] = emergency if firm else decel_max
     vel = drive_step(pose, speed, omega, v_target, decel, dt, accel_max, omega_max)
     # bookkeeping: slowdown time (avoidance cap binding below slowdown_fraction of cruise)
-    counts[3] = 0
-    counts[4] = 0
-    counts[5] = 0
     for i in range(n):
         if (active[i] and cap[i] < slow_frac * v_max and recover_until[i] <= t
                 and protect_until[i] <= t):
             slowdown[i] += dt
             if new_cause[i] == CAUSE_HUMAN:
-                counts[3] += 1
+                stats.slowed_human[0] += 1
             elif new_cause[i] == CAUSE_CORNER:
-                counts[4] += 1
+                stats.slowed_corner[0] += 1
             elif new_cause[i] == CAUSE_ROBOT:
-                counts[5] += 1
+                stats.slowed_robot[0] += 1
     # arrivals
     for i in range(n):
         if active[i] and math.hypot(robot_pos[i, 0] - goal[i, 0],
@@ -220,4 +315,6 @@ def control_tick(avoid: tuple, p: tuple, t: float, dt: float,
             at_goal[i] = True
             arrival[i] = t
             speed[i] = 0.0
-    return cap, new_cause, vel
+    nav.cap[:] = cap
+    nav.cause[:] = new_cause
+    return vel

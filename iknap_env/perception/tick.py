@@ -16,7 +16,33 @@ import numpy as np
 from iknap_env.config import EnvConfig
 from iknap_env.perception.belief import _update_all
 
-__all__ = ["SenseParams", "sense_tick"]
+__all__ = ["SenseParams", "Tracks", "BeliefArrays", "sense_tick"]
+
+
+class Tracks(NamedTuple):
+    """Perception's own state per (robot, worker) pair, [n, m] arrays written in place by
+    :func:`sense_tick` (and by delivery, which starts tracks): one typed object."""
+
+    visible: np.ndarray  # bool: in sight (line of sight and range) at the latest reading
+    track_since: np.ndarray  # [s] start of the current track (inf: none)
+    last_obs_mean: np.ndarray  # [n, m, 4] the latest own observation (px, py, vx, vy)
+    last_obs_sigma: np.ndarray  # [n, m, 2] its perceived (σ_pos, σ_vel)
+    last_obs_time: np.ndarray  # [s] its time (-inf: never observed)
+
+    @classmethod
+    def new(cls, n: int, m: int) -> Tracks:
+        return cls(visible=np.zeros((n, m), dtype=bool), track_since=np.full((n, m), np.inf),
+                   last_obs_mean=np.zeros((n, m, 4)), last_obs_sigma=np.zeros((n, m, 2)),
+                   last_obs_time=np.full((n, m), -np.inf))
+
+
+class BeliefArrays(NamedTuple):
+    """The belief store's arrays (``perception.belief.Beliefs``), updated in place."""
+
+    mean: np.ndarray  # [n, m, 4]
+    cov: np.ndarray  # [n, m, 4, 4]
+    has: np.ndarray  # bool [n, m]
+    t_update: np.ndarray  # [n, m] [s]
 
 
 class SenseParams(NamedTuple):
@@ -37,18 +63,18 @@ class SenseParams(NamedTuple):
 
 @numba.njit(cache=True)
 def sense_tick(robot_pos: np.ndarray, human_pos: np.ndarray, speed: np.ndarray,
-               visible: np.ndarray, prev_visible: np.ndarray, b_mean: np.ndarray,
-               b_cov: np.ndarray, b_has: np.ndarray, b_t_update: np.ndarray,
-               track_since: np.ndarray, obs_mean: np.ndarray, obs_sigma: np.ndarray,
-               last_obs_mean: np.ndarray, last_obs_sigma: np.ndarray, last_obs_time: np.ndarray,
-               t: float, p: SenseParams) -> int:
-    """Count surprises, Kalman-update the beliefs with the visible observations, start new
-    tracks and keep the latest observation of every visible pair. Returns the number of
-    surprises (a worker first seen within ``surprise_radius`` (2.5 m) of a robot driving
+               visible: np.ndarray, obs_mean: np.ndarray, obs_sigma: np.ndarray,
+               beliefs: BeliefArrays, tracks: Tracks, t: float, p: SenseParams) -> int:
+    """Count surprises, Kalman-update the beliefs with the visible observations (``visible``,
+    ``obs_mean``, ``obs_sigma``: this reading), start new tracks, keep the latest observation
+    of every visible pair and make ``visible`` the tracks' current sight. Returns the number
+    of surprises (a worker first seen within ``surprise_radius`` (2.5 m) of a robot driving
     faster than ``surprise_speed`` (0.3 m/s) that knew nothing of it for
     ``surprise_memory_s`` (1 s)), or -1 if a visible observation has σ <= 0 (nothing is
     changed then). ``p`` is a :class:`SenseParams`."""
     track_timeout, s_radius, s_speed, s_memory = p
+    b_mean, b_cov, b_has, b_t_update = beliefs
+    prev_visible, track_since, last_obs_mean, last_obs_sigma, last_obs_time = tracks
     n, m = visible.shape
     surprises = 0
     stale = np.empty((n, m), dtype=np.bool_)
@@ -77,4 +103,7 @@ def sense_tick(robot_pos: np.ndarray, human_pos: np.ndarray, speed: np.ndarray,
             last_obs_sigma[i, j, 0] = obs_sigma[i, j, 0]
             last_obs_sigma[i, j, 1] = obs_sigma[i, j, 1]
             last_obs_time[i, j] = t
+    for i in range(n):
+        for j in range(m):
+            prev_visible[i, j] = visible[i, j]
     return surprises

@@ -48,9 +48,10 @@ def state_arrays(sim: Simulation) -> list[np.ndarray]:
     """Every array the control and perception ticks write, in a fixed order."""
     b, s = sim.beliefs, sim.stats
     return [
-        sim.pose, sim.speed, sim.at_goal, sim.cap, sim.cause, sim.corner_stop_since,
-        sim.ghost_until, sim.yield_since, sim.protect_until, sim.recover_until, sim.visible,
-        sim.track_since, sim.last_obs_mean, sim.last_obs_sigma, sim.last_obs_time,
+        sim.pose, sim.speed, sim.at_goal, sim.nav.cap, sim.nav.cause, sim.nav.corner_stop_since,
+        sim.nav.ghost_until, sim.nav.yield_since, sim.nav.protect_until, sim.nav.recover_until,
+        sim.tracks.visible, sim.tracks.track_since, sim.tracks.last_obs_mean,
+        sim.tracks.last_obs_sigma, sim.tracks.last_obs_time,
         b.mean, b.cov, b.has, b.t_update, sim.paths.progress, s.slowdown, s.arrival,
         np.array([s.corner_stops, s.watchdog, s.hard_stops, s.surprises, s.collisions.sum(),
                   s.contacts, s.replans, s.delivered]),
