@@ -46,6 +46,7 @@ import ast
 import csv
 import json
 import math
+import shlex
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -325,9 +326,11 @@ def train(method: str, timesteps: int, out: str | Path,
           config: EnvConfig | Mapping[str, Any] | None = None, *, seed: int = 0,
           hyper: PPOHyper | None = None, bc: BCConfig | None = None, n_parallel: int = 2,
           eval_every: int = 100_000, eval_seeds: int = 10, window: int = 20,
-          threads: int | None = 1, progress: bool = True) -> dict[str, Any]:
+          threads: int | None = 1, progress: bool = True,
+          command: str | None = None) -> dict[str, Any]:
     """Train ``method`` (module docstring); write the files into ``out``; return the record
-    saved as ``config.json``. ValueError for bad arguments."""
+    saved as ``config.json`` (``command``: the command line to record). ValueError for bad
+    arguments."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
     for key, val, lo in (("timesteps", timesteps, 0), ("seed", seed, 0),
@@ -396,7 +399,7 @@ def train(method: str, timesteps: int, out: str | Path,
         "eval": recorder.eval_rows if recorder else [], "env_config": cfg.to_dict(),
         "versions": {"stable_baselines3": stable_baselines3.__version__,
                      "torch": torch.__version__, "numpy": np.__version__},
-        "command": " ".join(sys.argv) if sys.argv else "",
+        "command": command or "",
     }
     save_checkpoint(out, scorer, method, training={
         k: record[k] for k in ("method", "seed", "timesteps_done", "wall_s",
@@ -447,7 +450,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         bc = BCConfig(episodes=args.bc_episodes, stride=args.bc_stride, epochs=args.bc_epochs)
         train(args.method, args.timesteps, args.out, parse_set(args.set), seed=args.seed,
               hyper=hyper, bc=bc, n_parallel=args.n_parallel, eval_every=args.eval_every,
-              eval_seeds=args.eval_seeds, threads=args.threads, progress=not args.quiet)
+              eval_seeds=args.eval_seeds, threads=args.threads, progress=not args.quiet,
+              command="python -m iknap_policies.learned.train " + shlex.join(
+                  list(argv) if argv is not None else sys.argv[1:]))
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

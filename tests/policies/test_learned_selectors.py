@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 import iknap_env
 import iknap_policies
-from iknap_bench.episode import run_selector
+from iknap_bench.episode import run_episode, run_selector
 from iknap_env import EnvConfig
 from iknap_env.config import EVAL_SEED_BASE
 from iknap_policies.aoi import AoI
@@ -26,6 +26,7 @@ from iknap_policies.learned.checkpoint import (
     Scorer,
     load_checkpoint,
     save_checkpoint,
+    shipped_checkpoint,
 )
 from iknap_policies.learned.features import (
     FEATURES,
@@ -280,3 +281,17 @@ def test_one_checkpoint_runs_at_every_size(tmp_path: Path, size: tuple[int, int]
         if cls is PPOKnapsackSelector:  # planned within the budget: the channel drops nothing
             assert metrics["messages_dropped"] == 0
         assert len(times) > 0
+def test_shipped_checkpoints_load_and_run() -> None:
+    for method in ("ppo", "ppo_knapsack"):
+        folder = shipped_checkpoint(method)
+        assert (folder / "weights.npz").is_file() and (folder / "meta.json").is_file(), \
+            f"no shipped checkpoint for {method} in {folder}"
+        sel = iknap_policies.make(method)
+        assert sel.path == str(folder)
+        meta = json.loads((folder / "meta.json").read_text())
+        assert meta["method"] == method and meta["training"]["timesteps_done"] > 0
+    row = run_episode({"n_robots": 3, "n_humans": 4, "max_time_s": 10}, "ppo_knapsack",
+                      EVAL_SEED_BASE)
+    assert row["error"] == "" and row["budget_violations"] == 0
+    row = run_episode({"n_robots": 5, "n_humans": 2, "max_time_s": 10}, "ppo", EVAL_SEED_BASE)
+    assert row["error"] == ""
