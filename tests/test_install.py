@@ -38,6 +38,7 @@ if sys.argv[1] == "episode":
     assert row["error"] == "", row["error"]
 iknap_policies.make("iknap")
 load_preset("quick")  # package data
+iknap_policies.make("ppo_knapsack")  # the shipped checkpoint: package data too
 print(json.dumps({
     "files": {m.__name__: m.__file__ for m in (iknap_env, iknap_policies, iknap_bench)},
     "learned": importlib.util.find_spec("iknap_policies.learned").origin,
