@@ -25,7 +25,7 @@ from iknap_env.comm.uplink import Uplink, to_other_robots
 from iknap_env.config import EVAL_SEED_BASE, WORLDS, EnvConfig
 from iknap_env.env import WarehouseEnv, action_to_requests, agent_name, requests_to_actions
 from iknap_env.observations import observation_layout, state_layout
-from iknap_env.perception.belief import (
+from iknap_env.perception.gaussian import (
     cv_predict,
     fusion_kl,
     fusion_kl_batch,

@@ -56,7 +56,7 @@ import numpy as np
 
 from iknap_env.comm.uplink import Uplink
 from iknap_env.config import EnvConfig
-from iknap_env.perception.belief import _pos_sigma_all
+from iknap_env.perception.gaussian import pos_sigma
 
 __all__ = [
     "ObsScales",
@@ -426,7 +426,7 @@ def build_observations(up: Uplink, scales: ObsScales, strict: bool = False) -> n
     mean = up.belief_mean
     hum[:, 2:4] = np.where(has3, (mean[..., 0:2] - pos[:, None, :]) / L, 0.0).transpose(0, 2, 1)
     hum[:, 4:6] = (np.where(has3, mean[..., 2:4], 0.0) / scales.human_speed).transpose(0, 2, 1)
-    hum[:, 6] = _log_scaled(_pos_sigma_all(cov))
+    hum[:, 6] = _log_scaled(pos_sigma(cov))
     hum[:, 7] = _log_scaled(sig_v)
     hum[:, 8] = np.where(has, np.minimum(up.belief_age, AGE_MAX_S), AGE_MAX_S) / AGE_MAX_S
     # cost of every candidate slot r·m + h

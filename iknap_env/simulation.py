@@ -46,13 +46,14 @@ from iknap_env.nav.control import (
     belief_view,
     control_tick,
 )
+from iknap_env.nav.paths import Paths
 from iknap_env.nav.planner import believed_blockers, blockers_on_path, plan_around
 from iknap_env.perception.belief import Beliefs
 from iknap_env.perception.sensors import SensorParams, mutual_occlusion, observe
 from iknap_env.perception.tick import BeliefArrays, SenseParams, Tracks, sense_tick
 from iknap_env.sim.crowd import Crowd, CrowdParams
 from iknap_env.sim.layout import COARSE, Layout, generate_layout
-from iknap_env.sim.robots import DriveParams, Paths
+from iknap_env.sim.robots import DriveParams
 from iknap_env.sim.world import World
 
 __all__ = ["Simulation", "EpisodeStats", "PHASES"]

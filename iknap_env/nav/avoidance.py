@@ -55,9 +55,9 @@ import numba
 import numpy as np
 
 from iknap_env.config import EnvConfig
+from iknap_env.nav.paths import point_at
 from iknap_env.perception.sensors import segment_blocked
-from iknap_env.sim.layout import _dijkstra_row
-from iknap_env.sim.robots import point_at
+from iknap_env.sim.layout import dijkstra_row
 
 __all__ = ["AvoidanceParams", "speed_caps", "CAUSE_NONE", "CAUSE_HUMAN", "CAUSE_CORNER",
            "CAUSE_ROBOT"]
@@ -387,7 +387,7 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                     else:
                         hc = _coarse(b_mean[i, j, 0], b_mean[i, j, 1], nx, ny, cell)
                         if q_row < 0 and not q_tmp:
-                            _dijkstra_row(coarse_free, qc, row)
+                            dijkstra_row(coarse_free, qc, row)
                             if geo_used[0] < geo_rows.shape[0]:
                                 q_row = geo_used[0]
                                 geo_rows[q_row, :] = row

@@ -8,8 +8,8 @@ episodes were bit-identical to the numpy version; ``tests/nav/test_control_kerne
 guards the kernels with golden whole-episode digests (a rule is written once, here).
 
 The rules themselves are documented where they live: belief-based speed caps in
-``nav.avoidance``, path following and the drive limits in ``sim.robots``, the protective stop
-and the stop-and-creep floor in ``Simulation._control``.
+``nav.avoidance``, path following in ``nav.paths``, the drive limits in ``sim.robots``, the
+protective stop and the stop-and-creep floor in ``Simulation._control``.
 """
 
 from __future__ import annotations
@@ -28,8 +28,9 @@ from iknap_env.nav.avoidance import (
     AvoidanceParams,
     speed_caps,
 )
-from iknap_env.perception.belief import _pos_sigma_all
-from iknap_env.sim.robots import drive_step, pure_pursuit
+from iknap_env.nav.paths import pure_pursuit
+from iknap_env.perception.gaussian import pos_sigma
+from iknap_env.sim.robots import drive_step
 
 __all__ = ["ControlParams", "Robots", "Bodies", "PathView", "BeliefView", "MapView", "NavState",
            "TickStats", "belief_view", "control_tick"]
@@ -93,7 +94,7 @@ def belief_view(mean: np.ndarray, cov: np.ndarray, has: np.ndarray, t_update: np
             for j in range(m):
                 out[i, j, 0] += out[i, j, 2] * lag
                 out[i, j, 1] += out[i, j, 3] * lag
-    sig_p = _pos_sigma_all(cov)
+    sig_p = pos_sigma(cov)
     sig_v = np.empty((n, m))
     age = np.empty((n, m))
     confirmed = np.empty((n, m), dtype=np.bool_)
@@ -123,7 +124,7 @@ class Bodies(NamedTuple):
 
 
 class PathView(NamedTuple):
-    """The planned paths (``sim.robots.Paths``); ``progress`` is written in place."""
+    """The planned paths (``nav.paths.Paths``); ``progress`` is written in place."""
 
     points: np.ndarray  # [n, w, 2]
     arc: np.ndarray  # [n, w]

@@ -25,7 +25,7 @@ import numpy as np
 
 from iknap_env.config import WorldConfig
 
-__all__ = ["Layout", "generate_layout", "layout_from_ascii", "grid_astar"]
+__all__ = ["Layout", "generate_layout", "layout_from_ascii", "grid_astar", "dijkstra_row"]
 
 _SQRT2 = math.sqrt(2.0)
 COARSE = 0.5  # [m] cell of the geodesic-distance grid
@@ -178,7 +178,7 @@ def _sift_down(key: np.ndarray, val: np.ndarray, where: np.ndarray, size: int) -
 
 
 @numba.njit(cache=True)
-def _dijkstra_row(free: np.ndarray, src: int, out: np.ndarray) -> None:
+def dijkstra_row(free: np.ndarray, src: int, out: np.ndarray) -> None:
     """Walking distance [m] from coarse cell ``src`` to every coarse cell (inf if unreachable).
 
     Dijkstra on an indexed binary heap with decrease-key (numba's ``heapq`` on tuples was
@@ -354,7 +354,7 @@ class Layout:
         row = np.empty(geo.n_cells, dtype=np.float64)
         for s in np.unique(sources):
             if geo.slot[s] < 0:
-                _dijkstra_row(self._coarse_free, int(s), row)
+                dijkstra_row(self._coarse_free, int(s), row)
                 k = int(geo.used[0])
                 geo.rows[k] = row
                 geo.slot[s] = k

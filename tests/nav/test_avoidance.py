@@ -22,8 +22,8 @@ from iknap_env.nav.avoidance import (
     AvoidanceParams,
     speed_caps,
 )
+from iknap_env.nav.paths import Paths
 from iknap_env.sim.layout import COARSE, Layout, layout_from_ascii
-from iknap_env.sim.robots import Paths
 
 CFG = EnvConfig()
 V_MAX = CFG.robots.v_max

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from iknap_env.config import WorldConfig
 from iknap_env.sim.layout import (
     COARSE,
-    _dijkstra_row,
+    dijkstra_row,
     generate_layout,
     grid_astar,
     layout_from_ascii,
@@ -269,7 +269,7 @@ def test_geodesic_unreachable_is_inf() -> None:
 
 
 def heapq_dijkstra_row(free: np.ndarray, src: int) -> np.ndarray:
-    """The same relaxation as ``_dijkstra_row`` with Python's heapq (lazy deletion)."""
+    """The same relaxation as ``dijkstra_row`` with Python's heapq (lazy deletion)."""
     import heapq
 
     ny, nx = free.shape
@@ -307,7 +307,7 @@ def test_dijkstra_row_equals_a_heapq_dijkstra_bit_for_bit(seed: int, density: fl
         return
     src = int(rng.choice(cells))
     row = np.empty(nx * ny)
-    _dijkstra_row(free, src, row)
+    dijkstra_row(free, src, row)
     np.testing.assert_array_equal(row, heapq_dijkstra_row(free, src))
     # and the lengths are those of the octile reference (0.5 m cells)
     ref = octile_dijkstra(free, divmod(src, nx)).ravel() * 0.5
@@ -323,5 +323,5 @@ def test_geo_rows_store_grows_and_keeps_rows() -> None:
     assert len(geo) == cells.size and geo.rows.shape[0] >= cells.size
     for c in (0, 7, cells[-1]):
         row = np.empty(geo.n_cells)
-        _dijkstra_row(layout.coarse_free, int(c), row)
+        dijkstra_row(layout.coarse_free, int(c), row)
         np.testing.assert_array_equal(rows[c], row.astype(np.float32))
