@@ -260,7 +260,8 @@ def main(argv: Sequence[str] | None = None) -> int:
            "collides less); “apart” when the 95% interval excludes 0.", "",
            "| learned | other | makespan (s) | travel (s) | collisions |", "|---|---|---|---|---|"]
     for lp in learned:
-        for other, _label in GOALS:
+        same_method = [q for q in learned if q != lp and q.split(":")[0] == lp.split(":")[0]]
+        for other in [g for g, _label in GOALS] + same_method:
             if other not in rows:
                 continue
             cells = []
@@ -299,7 +300,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                "policy on 10 curve seeds ≥ 1,900,000, disjoint from the table's seeds, at the "
                "start of PPO — right after the warm start — and every 150,000 timesteps). "
                "Intervals over training seeds.", "", *_curve_lines(curves), "",
-               "![learning curves](curves.png)"]
+               "## Plot", "", "![learning curves](curves.png)"]
     wall = time.perf_counter() - t0
     md += ["", f"Wall time of this run: {wall / 60:.1f} min for the episodes not already in "
            "`episodes.jsonl` (the log makes reruns resumable)."]

@@ -31,12 +31,13 @@ EVAL_SEED_BASE); nothing is selected on them -- the final parameters are shipped
 curve says.
 
 Writes into ``--out``: ``weights.npz`` + ``meta.json`` (the checkpoint; load with
-``iknap_policies.make(METHOD, path=OUT)``), ``progress.csv`` (one row per PPO rollout: timesteps,
-episodes, training reward/makespan/collisions over the last ``--window`` episodes, wall time,
-agent-steps per second), ``eval.csv`` (one row per evaluation: timesteps, and per metric the
-mean over the evaluation seeds), ``eval_episodes.csv`` (every evaluation episode), and
-``config.json`` (everything needed to rerun). The same arguments give the same parameters
-(one torch thread; SB3 seeded with ``--seed``).
+``iknap_policies.make(METHOD, path=OUT)``); ``warm_start/`` (the checkpoint after phase 2,
+before PPO: what reinforcement learning added is the difference); ``progress.csv`` (one row
+per PPO rollout: timesteps, episodes, training reward / makespan / collisions over the last
+``--window`` episodes, wall time, agent-steps per second); ``eval.csv`` (one row per
+evaluation: timesteps and, per metric, the mean over the evaluation seeds);
+``eval_episodes.csv`` (every evaluation episode); ``config.json`` (everything needed to rerun).
+The same arguments give the same parameters (one torch thread; SB3 seeded with ``--seed``).
 """
 
 from __future__ import annotations
@@ -368,6 +369,10 @@ def train(method: str, timesteps: int, out: str | Path,
                                TrainingSeeds(np.random.SeedSequence([seed, 1]).entropy))
         t_fit = time.perf_counter()
         losses = warm_start(model.policy, data, method, bc, seed) if bc.episodes else {}
+        save_checkpoint(out / "warm_start", scorer_from_torch(
+            model.policy.scorer, hyper.activation, float(model.policy.log_std.detach())),
+            method, training={"method": method, "seed": seed, "timesteps_done": 0,
+                              "bc": asdict(bc), "warm_start": losses})
         t_ppo = time.perf_counter()
         if progress:
             print(f"[train] teacher: {bc.episodes} AoI episodes, {len(data['x'])} candidate "

@@ -70,6 +70,10 @@ def test_training_writes_a_loadable_checkpoint_and_curves(trained: dict[str, Pat
         assert {int(r["seed"]) for r in episodes} == {CURVE_SEED_BASE, CURVE_SEED_BASE + 1}
         assert all(int(r["seed"]) >= EVAL_SEED_BASE for r in episodes)
         assert int(_rows(out / "progress.csv")[-1]["timesteps"]) >= TIMESTEPS
+        assert (out / "warm_start" / "weights.npz").is_file()
+        iknap_policies.make(method, path=str(out / "warm_start"))  # loads
+        assert json.loads((out / "warm_start" / "meta.json").read_text())["training"][
+            "timesteps_done"] == 0
         selector = iknap_policies.make(method, path=str(out))
         assert selector.scorer.hidden == ((16,) if method == "ppo_knapsack" else (64, 64))
 
