@@ -239,7 +239,181 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
 
 
 @numba.njit(cache=True)
-def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray,
+def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: float,
+                  points: np.ndarray, arc: np.ndarray, count: int, s0: float, path_len: float,
+                  b_mean: np.ndarray, b_sig_p: np.ndarray, b_sig_v: np.ndarray,
+                  b_has: np.ndarray, b_age: np.ndarray, boxes: np.ndarray, n_t: int) -> float:
+    """Rule 1 (and 1b, anticipation) for one robot at (x, y) driving at v0 with the beliefs
+    ``b_*`` [m] about the workers: the cap, ``cap_i`` where the rule does not bind."""
+    (v_max, decel, emergency, r_r, r_h, pick_extra, horizon, k_sig, margin, sig_cap, track_to,
+     look, probe, reach, risk_max, anticip, anticip_sig, dt_pred, c_step, field, pick_speed,
+     n_levels, behind_now, reach_margin, robot_gap) = p
+    m = b_mean.shape[0]
+    R0 = r_r + r_h + margin
+    usable = np.zeros(m, dtype=np.bool_)
+    t_block = np.zeros(m)
+    extra = np.zeros(m)
+    for j in range(m):
+        if b_has[j] and b_age[j] <= track_to and b_sig_p[j] <= sig_cap:
+            usable[j] = True
+            if math.hypot(b_mean[j, 2], b_mean[j, 3]) < pick_speed:
+                extra[j] = pick_extra  # a worker standing still is picking, with a cart
+            # map-aware CV: a worker cannot walk through shelves; beyond the first
+            # obstacle on its straight line it will have turned (unknown): not predicted
+            t_block[j] = horizon * ray_hit_fraction(
+                b_mean[j, 0], b_mean[j, 1], b_mean[j, 2] * horizon,
+                b_mean[j, 3] * horizon, boxes)
+    d_max, _ = _first_conflict(points, arc, count, s0, path_len, x, y, v0, v_max, decel,
+                               b_mean, b_sig_p, b_sig_v, usable, t_block, n_t, dt_pred, R0,
+                               extra, k_sig, r_r + r_h, behind_now)
+    floor_c = _field_cap(decel, emergency, field, d_max) if d_max >= 0.0 else v_max
+    if d_max >= 0.0 and floor_c < cap_i:  # tuning cannot matter beyond stopping distance
+        chosen = -1.0
+        for lev in range(n_levels - 1, -1, -1):
+            v_c = v_max * lev / n_levels
+            d_c, _ = _first_conflict(points, arc, count, s0, path_len, x, y, v0, v_c, decel,
+                                     b_mean, b_sig_p, b_sig_v, usable, t_block, n_t, dt_pred,
+                                     R0, extra, k_sig, r_r + r_h, behind_now)
+            if d_c < 0.0:
+                chosen = v_c
+                break
+        # never slower than needed to stop short of the conflict: tuning only smooths a
+        # crossing (it must not creep towards a worker standing on the path)
+        chosen = max(chosen, floor_c)
+        if chosen < cap_i:
+            cap_i = chosen
+    if anticip > 0.0 and cap_i > (1.0 - anticip) * v_max:
+        # 1b. anticipation: against conflicts predicted anywhere within the horizon (also
+        # beyond stopping distance), keep the fastest speed level v_max·k/10 whose profile
+        # conflicts with no prediction, the prediction radius growing with σ(t) (capped at
+        # anticipation_sigma_cap instead of 1 m): a longer horizon sees conflicts sooner,
+        # and predicts them worse. Bounded: never below (1 - c)·v_max (no freeze).
+        v_lo = (1.0 - anticip) * v_max
+        chosen = v_lo
+        for lev in range(n_levels, -1, -1):
+            v_c = v_max * lev / n_levels
+            if v_c < v_lo:
+                break
+            d_c, _ = _first_conflict(points, arc, count, s0, path_len, x, y, v0, v_c, decel,
+                                     b_mean, b_sig_p, b_sig_v, usable, t_block, n_t, dt_pred,
+                                     R0, extra, k_sig, r_r + r_h, behind_now, anticip_sig)
+            if d_c < 0.0:
+                chosen = v_c
+                break
+        if chosen < cap_i:
+            cap_i = chosen
+    return cap_i
+
+
+@numba.njit(cache=True)
+def _rule_blind_spots(p: AvoidanceParams, cap_i: float, floor_i: float, x: float, y: float,
+                      points: np.ndarray, arc: np.ndarray, count: int, s0: float,
+                      path_len: float, b_mean: np.ndarray, b_sig_p: np.ndarray,
+                      b_has: np.ndarray, b_age: np.ndarray, visible: np.ndarray,
+                      boxes: np.ndarray, coarse_free: np.ndarray, cell: float,
+                      geo_rows: np.ndarray, geo_slot: np.ndarray, geo_used: np.ndarray,
+                      row: np.ndarray, row32: np.ndarray, free_area: float,
+                      free_frac: float) -> float:
+    """Rule 2 for one robot at (x, y) with creep floor ``floor_i``: the braking cap before the
+    first blind intersection whose believed risk exceeds ``corner_risk``, ``cap_i`` where
+    there is none (or it would cap less)."""
+    (v_max, decel, emergency, r_r, r_h, pick_extra, horizon, k_sig, margin, sig_cap, track_to,
+     look, probe, reach, risk_max, anticip, anticip_sig, dt_pred, c_step, field, pick_speed,
+     n_levels, behind_now, reach_margin, robot_gap) = p
+    m = b_mean.shape[0]
+    ny, nx = coarse_free.shape
+    zone = probe * 2.0  # [m²] the hidden approach a probe stands for
+    n_s = int(look / c_step)
+    for k in range(1, n_s + 1):
+        s = s0 + k * c_step
+        if s > path_len:
+            break
+        c = _brake_cap(floor_i, decel, s - s0 - c_step)
+        if c >= cap_i:
+            break  # farther samples cap less
+        sx, sy, tx, ty = point_at(points, arc, count, s)
+        for q in range(2):  # left, then right of the path
+            if q == 0:
+                qx, qy = sx - ty * probe, sy + tx * probe
+            else:
+                qx, qy = sx + ty * probe, sy - tx * probe
+            if qx <= 0.0 or qy <= 0.0 or qx >= nx * cell or qy >= ny * cell:
+                continue
+            qc = _coarse(qx, qy, nx, ny, cell)
+            if not coarse_free[qc // nx, qc % nx]:
+                continue
+            if segment_blocked(sx, sy, qx, qy, boxes):
+                continue
+            if not segment_blocked(x, y, qx, qy, boxes):
+                continue  # the robot sees the approach: nothing hides there
+            t_arr = (s - s0) / v_max
+            risk = 0.0
+            q_row = geo_slot[qc]
+            q_tmp = False
+            for j in range(m):
+                if visible[j]:
+                    continue
+                if not b_has[j]:
+                    risk += zone / free_area  # never seen: anywhere in the free space
+                else:
+                    hc = _coarse(b_mean[j, 0], b_mean[j, 1], nx, ny, cell)
+                    if q_row < 0 and not q_tmp:
+                        dijkstra_row(coarse_free, qc, row)
+                        if geo_used[0] < geo_rows.shape[0]:
+                            q_row = geo_used[0]
+                            geo_rows[q_row, :] = row
+                            geo_slot[qc] = q_row
+                            geo_used[0] += 1
+                        else:
+                            row32[:] = row
+                            q_tmp = True
+                    d = row32[hc] if q_tmp else geo_rows[q_row, hc]
+                    if not math.isfinite(d):  # believed inside a shelf (noise): Euclidean
+                        d = math.hypot(b_mean[j, 0] - qx, b_mean[j, 1] - qy)
+                    rho = reach * (b_age[j] + t_arr) + k_sig * b_sig_p[j] + reach_margin
+                    if d <= rho:
+                        # spread over the free area the worker could have walked into
+                        risk += zone / min(max(free_frac * math.pi * rho * rho, zone),
+                                           free_area)
+                if risk > risk_max:
+                    return c
+    return cap_i
+
+
+@numba.njit(cache=True)
+def _rule_robots(p: AvoidanceParams, i: int, cap_i: float, active: np.ndarray,
+                 pose: np.ndarray, robot_vel: np.ndarray, rx: np.ndarray, ry: np.ndarray,
+                 tx_: np.ndarray, ty_: np.ndarray, s0: float, path_len: float,
+                 n_t: int) -> tuple[float, float]:
+    """Rule 3 for robot i, whose own cruise-speed samples are (rx, ry) with tangents (tx_,
+    ty_): (the cap the higher-priority robots impose, v_max if none; the new cap)."""
+    (v_max, decel, emergency, r_r, r_h, pick_extra, horizon, k_sig, margin, sig_cap, track_to,
+     look, probe, reach, risk_max, anticip, anticip_sig, dt_pred, c_step, field, pick_speed,
+     n_levels, behind_now, reach_margin, robot_gap) = p
+    robot_cap = v_max
+    for j in range(i):
+        if not active[j]:
+            continue
+        for k in range(n_t):
+            t = k * dt_pred
+            hx = pose[j, 0] + robot_vel[j, 0] * t
+            hy = pose[j, 1] + robot_vel[j, 1] * t
+            dx, dy = hx - rx[k], hy - ry[k]
+            R = 2 * r_r + margin
+            if dx * dx + dy * dy < R * R:
+                if dx * tx_[k] + dy * ty_[k] < 0.0:
+                    continue
+                d = min(s0 + v_max * t, path_len) - s0
+                c = _brake_cap(0.0, decel, d - robot_gap)
+                robot_cap = min(robot_cap, c)
+                if c < cap_i:
+                    cap_i = c
+                break
+    return robot_cap, cap_i
+
+
+@numba.njit(cache=True)
+def speed_caps(p: AvoidanceParams, pose: np.ndarray, speed: np.ndarray, active: np.ndarray,
                points: np.ndarray, arc: np.ndarray, count: np.ndarray, progress: np.ndarray,
                b_mean: np.ndarray, b_sig_p: np.ndarray, b_sig_v: np.ndarray, b_has: np.ndarray,
                b_age: np.ndarray, visible: np.ndarray, robot_vel: np.ndarray,
@@ -247,7 +421,8 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                cell: float, geo_rows: np.ndarray, geo_slot: np.ndarray, geo_used: np.ndarray,
                corner_floor: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Speed cap [n], binding cause [n] (CAUSE_*), and robot-caused cap [n] for the watchdog.
+    """Speed cap [n], binding cause [n] (CAUSE_*), and robot-caused cap [n] for the watchdog:
+    the three rules of the module docstring, one function each, the smallest cap wins.
 
     ``b_*`` are robot i's beliefs about human j ([n, m] or [n, m, 4]), already predicted to now;
     ``visible[i, j]`` whether i sees j at its latest sensor reading; ``active`` robots still
@@ -255,11 +430,8 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
     geodesic-distance rows (``sim.layout.GeoRows``; a row a probe needs is computed here and
     kept while there is room).
     """
-    (v_max, decel, emergency, r_r, r_h, pick_extra, horizon, k_sig, margin, sig_cap, track_to,
-     look, probe, reach, risk_max, anticip, anticip_sig, dt_pred, c_step, field, pick_speed,
-     n_levels, behind_now, reach_margin, robot_gap) = p
+    v_max, horizon, dt_pred = p.v_max, p.horizon_s, p.dt_pred
     n = pose.shape[0]
-    m = b_mean.shape[1]
     ny, nx = coarse_free.shape
     cap = np.full(n, v_max)
     cause = np.zeros(n, dtype=np.int64)
@@ -269,7 +441,6 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
     ry = np.empty(n_t)
     tx_ = np.empty(n_t)
     ty_ = np.empty(n_t)
-    R0 = r_r + r_h + margin
     row = np.empty(geo_rows.shape[1])
     row32 = np.empty(geo_rows.shape[1], dtype=np.float32)  # a row that found no room
     n_free = 0
@@ -278,7 +449,6 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
             n_free += coarse_free[jj, ii]
     free_area = max(n_free * cell * cell, 1.0)
     free_frac = n_free / (nx * ny)
-    zone = probe * 2.0  # [m²] the hidden approach a probe stands for
     for i in range(n):
         if not active[i]:
             continue
@@ -291,148 +461,26 @@ def speed_caps(p: tuple, pose: np.ndarray, speed: np.ndarray, active: np.ndarray
                 x, y = pose[i, 0], pose[i, 1]
             rx[k], ry[k], tx_[k], ty_[k] = x, y, tx, ty
         # 1. tracked workers: speed tuning against constant-velocity predictions
-        usable = np.zeros(m, dtype=np.bool_)
-        t_block = np.zeros(m)
-        extra = np.zeros(m)
-        for j in range(m):
-            if b_has[i, j] and b_age[i, j] <= track_to and b_sig_p[i, j] <= sig_cap:
-                usable[j] = True
-                if math.hypot(b_mean[i, j, 2], b_mean[i, j, 3]) < pick_speed:
-                    extra[j] = pick_extra  # a worker standing still is picking, with a cart
-                # map-aware CV: a worker cannot walk through shelves; beyond the first
-                # obstacle on its straight line it will have turned (unknown): not predicted
-                t_block[j] = horizon * ray_hit_fraction(
-                    b_mean[i, j, 0], b_mean[i, j, 1], b_mean[i, j, 2] * horizon,
-                    b_mean[i, j, 3] * horizon, boxes)
-        v0 = speed[i]
-        d_max, _ = _first_conflict(points[i], arc[i], count[i], s0, path_len, pose[i, 0],
-                                   pose[i, 1], v0, v_max, decel, b_mean[i], b_sig_p[i],
-                                   b_sig_v[i], usable, t_block, n_t, dt_pred, R0, extra, k_sig,
-                                   r_r + r_h, behind_now)
-        floor_c = _field_cap(decel, emergency, field, d_max) if d_max >= 0.0 else v_max
-        if d_max >= 0.0 and floor_c < cap[i]:  # tuning cannot matter beyond stopping distance
-            chosen = -1.0
-            for lev in range(n_levels - 1, -1, -1):
-                v_c = v_max * lev / n_levels
-                d_c, _ = _first_conflict(points[i], arc[i], count[i], s0, path_len,
-                                         pose[i, 0], pose[i, 1], v0, v_c, decel, b_mean[i],
-                                         b_sig_p[i], b_sig_v[i], usable, t_block, n_t, dt_pred,
-                                         R0, extra, k_sig, r_r + r_h, behind_now)
-                if d_c < 0.0:
-                    chosen = v_c
-                    break
-            # never slower than needed to stop short of the conflict: tuning only smooths a
-            # crossing (it must not creep towards a worker standing on the path)
-            chosen = max(chosen, floor_c)
-            if chosen < cap[i]:
-                cap[i] = chosen
-                cause[i] = CAUSE_HUMAN
-        if anticip > 0.0 and cap[i] > (1.0 - anticip) * v_max:
-            # 1b. anticipation: against conflicts predicted anywhere within the horizon (also
-            # beyond stopping distance), keep the fastest speed level v_max·k/10 whose profile
-            # conflicts with no prediction, the prediction radius growing with σ(t) (capped at
-            # anticipation_sigma_cap instead of 1 m): a longer horizon sees conflicts sooner,
-            # and predicts them worse. Bounded: never below (1 - c)·v_max (no freeze).
-            v_lo = (1.0 - anticip) * v_max
-            chosen = v_lo
-            for lev in range(n_levels, -1, -1):
-                v_c = v_max * lev / n_levels
-                if v_c < v_lo:
-                    break
-                d_c, _ = _first_conflict(points[i], arc[i], count[i], s0, path_len,
-                                         pose[i, 0], pose[i, 1], v0, v_c, decel, b_mean[i],
-                                         b_sig_p[i], b_sig_v[i], usable, t_block, n_t, dt_pred,
-                                         R0, extra, k_sig, r_r + r_h, behind_now, anticip_sig)
-                if d_c < 0.0:
-                    chosen = v_c
-                    break
-            if chosen < cap[i]:
-                cap[i] = chosen
-                cause[i] = CAUSE_HUMAN
+        c = _rule_tracked(p, cap[i], pose[i, 0], pose[i, 1], speed[i], points[i], arc[i],
+                          count[i], s0, path_len, b_mean[i], b_sig_p[i], b_sig_v[i], b_has[i],
+                          b_age[i], boxes, n_t)
+        if c < cap[i]:
+            cap[i] = c
+            cause[i] = CAUSE_HUMAN
         # 2. blind spots along the path ahead
-        n_s = int(look / c_step)
-        px0, py0 = pose[i, 0], pose[i, 1]
-        for k in range(1, n_s + 1):
-            s = s0 + k * c_step
-            if s > path_len:
-                break
-            c = _brake_cap(corner_floor[i], decel, s - s0 - c_step)
-            if c >= cap[i]:
-                break  # farther samples cap less
-            sx, sy, tx, ty = point_at(points[i], arc[i], count[i], s)
-            threat = False
-            for q in range(2):  # left, then right of the path
-                if q == 0:
-                    qx, qy = sx - ty * probe, sy + tx * probe
-                else:
-                    qx, qy = sx + ty * probe, sy - tx * probe
-                if qx <= 0.0 or qy <= 0.0 or qx >= nx * cell or qy >= ny * cell:
-                    continue
-                qc = _coarse(qx, qy, nx, ny, cell)
-                if not coarse_free[qc // nx, qc % nx]:
-                    continue
-                if segment_blocked(sx, sy, qx, qy, boxes):
-                    continue
-                if not segment_blocked(px0, py0, qx, qy, boxes):
-                    continue  # the robot sees the approach: nothing hides there
-                t_arr = (s - s0) / v_max
-                risk = 0.0
-                q_row = geo_slot[qc]
-                q_tmp = False
-                for j in range(m):
-                    if visible[i, j]:
-                        continue
-                    if not b_has[i, j]:
-                        risk += zone / free_area  # never seen: anywhere in the free space
-                    else:
-                        hc = _coarse(b_mean[i, j, 0], b_mean[i, j, 1], nx, ny, cell)
-                        if q_row < 0 and not q_tmp:
-                            dijkstra_row(coarse_free, qc, row)
-                            if geo_used[0] < geo_rows.shape[0]:
-                                q_row = geo_used[0]
-                                geo_rows[q_row, :] = row
-                                geo_slot[qc] = q_row
-                                geo_used[0] += 1
-                            else:
-                                row32[:] = row
-                                q_tmp = True
-                        d = row32[hc] if q_tmp else geo_rows[q_row, hc]
-                        if not math.isfinite(d):  # believed inside a shelf (noise): Euclidean
-                            d = math.hypot(b_mean[i, j, 0] - qx, b_mean[i, j, 1] - qy)
-                        rho = reach * (b_age[i, j] + t_arr) + k_sig * b_sig_p[i, j] + reach_margin
-                        if d <= rho:
-                            # spread over the free area the worker could have walked into
-                            risk += zone / min(max(free_frac * math.pi * rho * rho, zone),
-                                               free_area)
-                    if risk > risk_max:
-                        threat = True
-                        break
-                if threat:
-                    break
-            if threat:
-                cap[i] = c
-                cause[i] = CAUSE_CORNER
-                break
+        c = _rule_blind_spots(p, cap[i], corner_floor[i], pose[i, 0], pose[i, 1], points[i],
+                              arc[i], count[i], s0, path_len, b_mean[i], b_sig_p[i], b_has[i],
+                              b_age[i], visible[i], boxes, coarse_free, cell, geo_rows,
+                              geo_slot, geo_used, row, row32, free_area, free_frac)
+        if c < cap[i]:
+            cap[i] = c
+            cause[i] = CAUSE_CORNER
         # 3. higher-priority robots
         if ignore_robots[i]:
             continue
-        for j in range(i):
-            if not active[j]:
-                continue
-            for k in range(n_t):
-                t = k * dt_pred
-                hx = pose[j, 0] + robot_vel[j, 0] * t
-                hy = pose[j, 1] + robot_vel[j, 1] * t
-                dx, dy = hx - rx[k], hy - ry[k]
-                R = 2 * r_r + margin
-                if dx * dx + dy * dy < R * R:
-                    if dx * tx_[k] + dy * ty_[k] < 0.0:
-                        continue
-                    d = min(s0 + v_max * t, path_len) - s0
-                    c = _brake_cap(0.0, decel, d - robot_gap)
-                    robot_cap[i] = min(robot_cap[i], c)
-                    if c < cap[i]:
-                        cap[i] = c
-                        cause[i] = CAUSE_ROBOT
-                    break
+        robot_cap[i], c = _rule_robots(p, i, cap[i], active, pose, robot_vel, rx, ry, tx_, ty_,
+                                       s0, path_len, n_t)
+        if c < cap[i]:
+            cap[i] = c
+            cause[i] = CAUSE_ROBOT
     return cap, cause, robot_cap
