@@ -104,6 +104,8 @@ class RobotConfig:
     protective_field: float = 0.2  # [m] protective field ahead at standstill (+ v²/(2·a_emerg.))
     protective_field_width: float = 0.1  # [m] its half-width beyond the two radii
     protective_min_speed: float = 0.3  # [m/s] only a robot faster than this makes a hard stop
+    start_clearance: float = 0.1  # [m] beyond the radius: starts, goals and first paths
+    start_separation: float = 1.5  # [m] starts (and goals) at least this far apart
 
     def validate(self) -> None:
         _check("n_robots", self.n_robots, isinstance(self.n_robots, int) and self.n_robots >= 1,
@@ -116,7 +118,8 @@ class RobotConfig:
                and self.emergency_decel >= self.decel_max, "a finite number >= decel_max")
         for name in ("recovery_s", "min_goal_distance", "protective_stop_s", "stop_speed",
                      "collision_speed", "goal_approach_speed", "protective_field",
-                     "protective_field_width", "protective_min_speed"):
+                     "protective_field_width", "protective_min_speed", "start_clearance",
+                     "start_separation"):
             v = getattr(self, name)
             _check(f"robots.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")
 
@@ -147,6 +150,9 @@ class HumanConfig:
     orca_time_horizon: float = 2.0  # [s] ORCA horizon against other agents
     orca_obstacle_time_horizon: float = 0.5  # [s] ORCA horizon against shelves and walls
     orca_neighbor_dist: float = 5.0  # [m] ORCA considers agents within this distance
+    start_clearance: float = 0.1  # [m] beyond the radius: free space a worker starts in
+    start_separation: float = 1.0  # [m] workers start at least this far apart (and from robots)
+    route_clearance: float = 0.05  # [m] beyond the radius: stations must be reachable so
 
     def validate(self) -> None:
         _check("n_humans", self.n_humans, isinstance(self.n_humans, int) and self.n_humans >= 0,
@@ -157,8 +163,9 @@ class HumanConfig:
                      "orca_neighbor_dist"):
             v = getattr(self, name)
             _check(f"humans.{name}", v, _finite(v) and v > 0, "a finite number > 0")
-        _check("humans.pref_noise", self.pref_noise, _finite(self.pref_noise)
-               and self.pref_noise >= 0, "a finite number >= 0")
+        for name in ("pref_noise", "start_clearance", "start_separation", "route_clearance"):
+            v = getattr(self, name)
+            _check(f"humans.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")
         _check("humans.dwell_min_s", self.dwell_min_s, _finite(self.dwell_min_s)
                and 0 <= self.dwell_min_s <= self.dwell_max_s, "0 <= dwell_min_s <= dwell_max_s")
         _check("humans.avoid_robots", self.avoid_robots,

@@ -219,14 +219,15 @@ class Simulation:
 
     def _place(self, layout: Layout, rng: np.random.Generator):
         c = self.cfg
-        rr = c.robots.radius + 0.1
+        rr = c.robots.radius + c.robots.start_clearance
+        sep = c.robots.start_separation
         # sample_free raises ValueError when the layout cannot hold the bodies
-        starts = layout.sample_free(self.n, rng, rr, min_sep=1.5)
+        starts = layout.sample_free(self.n, rng, rr, min_sep=sep)
         goals = np.zeros_like(starts)
         paths = []
         for i in range(self.n):
             for _ in range(200):
-                g = layout.sample_free(1, rng, rr, min_sep=1.5,
+                g = layout.sample_free(1, rng, rr, min_sep=sep,
                                        avoid=goals[:i] if i else None)[0]
                 if np.hypot(*(g - starts[i])) < c.robots.min_goal_distance:
                     continue
@@ -237,14 +238,16 @@ class Simulation:
                     break
             else:
                 return None
-        humans = layout.sample_free(self.m, rng, c.humans.radius + 0.1, min_sep=1.0,
+        h = c.humans
+        humans = layout.sample_free(self.m, rng, h.radius + h.start_clearance,
+                                    min_sep=h.start_separation,
                                     avoid=starts) if self.m else np.zeros((0, 2))
         # every station and human start reachable from the first station
         st = layout.stations
         if len(st) < 2:
             return None
         for p in list(st[1:]) + list(humans):
-            if layout.plan(st[0], p, c.humans.radius + 0.05) is None:
+            if layout.plan(st[0], p, h.radius + h.route_clearance) is None:
                 return None
         headings = np.array([math.atan2(*(p[min(1, len(p) - 1)] - p[0])[::-1]) for p in paths])
         return starts, headings, goals, paths, humans
