@@ -326,7 +326,7 @@ class _Recorder(BaseCallback):
 def train(method: str, timesteps: int, out: str | Path,
           config: EnvConfig | Mapping[str, Any] | None = None, *, seed: int = 0,
           hyper: PPOHyper | None = None, bc: BCConfig | None = None, n_parallel: int = 2,
-          eval_every: int = 100_000, eval_seeds: int = 10, window: int = 20,
+          eval_every: int = 150_000, eval_seeds: int = 10, window: int = 20,
           threads: int | None = 1, progress: bool = True,
           command: str | None = None) -> dict[str, Any]:
     """Train ``method`` (module docstring); write the files into ``out``; return the record
@@ -438,7 +438,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, default=PPOHyper.learning_rate)
     p.add_argument("--ent-coef", type=float, default=PPOHyper.ent_coef)
     p.add_argument("--log-std-init", type=float, default=PPOHyper.log_std_init)
-    p.add_argument("--eval-every", type=int, default=100_000, help="timesteps; 0 = only at 0")
+    p.add_argument("--eval-every", type=int, default=150_000, help="timesteps; 0 = only at 0")
     p.add_argument("--eval-seeds", type=int, default=10,
                    help="evaluation episodes per learning-curve point")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
