@@ -94,6 +94,10 @@ def _parse_only(argv: list[str]) -> None:
         return
     if argv[0].startswith("iknap-"):
         assert argv[0] in CONSOLE_SCRIPTS, argv
+        # the console script's main() is called: anything but --help would run the job itself
+        assert argv[1:] in (["--help"], ["-h"]), (
+            f"README runs {argv[0]} with {argv[1:]}: write it as python -m MODULE ... (only "
+            f"parsed here) or as {argv[0]} --help")
         module, func = CONSOLE_SCRIPTS[argv[0]].split(":")
         with pytest.raises(SystemExit) as e:
             getattr(importlib.import_module(module), func)(argv[1:])
