@@ -4,9 +4,10 @@
 
 Over every cycle of ``--seeds`` evaluation episodes (``EVAL_SEED_BASE + k``, no messages:
 sensing does not depend on what is shared), the mean over robots of the share of workers in
-each robot's line of sight and range (``Simulation.tracks.visible``), and the share of workers that at
-least one robot sees. A low first and high second figure is what makes sharing worth something
-(README "Making information matter", item 1). Runs through the one episode loop
+each robot's line of sight and range (``Simulation.tracks.visible``), and the share of
+workers that at least one robot sees. A low first and high second figure is what makes
+sharing worth something (README "Making information matter", item 1). Runs through the one
+episode loop
 (``run_selector``, an ``on_cycle`` hook).
 """
 

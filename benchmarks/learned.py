@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from iknap_bench.episode import run_episode
+from iknap_bench.gate import _Log, _paired
 from iknap_bench.report import describe
 from iknap_env.config import EVAL_SEED_BASE
 
@@ -74,31 +75,22 @@ def _key(policy: str, seed: int, size: str) -> str:
 
 def _run(policies: Sequence[str], seeds: Sequence[int], log_path: Path, workers: int,
          size: str = "") -> dict[str, list[dict[str, Any]]]:
-    """Every policy on every seed at ``size`` ("NxM"; "" = the default), resumable."""
-    done: dict[str, dict[str, Any]] = {}
-    if log_path.exists():
-        for line in log_path.read_text().splitlines():
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                continue  # a torn last line
-            done[_key(rec["policy"], rec["seed"], rec.get("size", ""))] = rec
-    todo = [(p, s, size) for p in policies for s in seeds if _key(p, s, size) not in done]
-    fd = os.open(log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    """Every policy on every seed at ``size`` ("NxM"; "" = the default), resumable through the
+    gate's episode log (one fsync'd JSON line per finished episode)."""
+    log = _Log(log_path)
+    todo = [(p, s, size) for p in policies for s in seeds if _key(p, s, size) not in log.done]
     ex = ProcessPoolExecutor(workers) if workers > 1 and todo else None
     try:
         results = ex.map(_job, todo, chunksize=2) if ex is not None else map(_job, todo)
         for row in results:
-            done[_key(row["policy"], row["seed"], size)] = row
-            os.write(fd, (json.dumps(row) + "\n").encode())
-            os.fsync(fd)
+            log.append(_key(row["policy"], row["seed"], size), row)
     finally:
-        os.close(fd)
+        log.close()
         if ex is not None:
             ex.shutdown()
     out: dict[str, list[dict[str, Any]]] = {}
     for p in policies:
-        rows = [done[_key(p, s, size)] for s in seeds]
+        rows = [log.done[_key(p, s, size)] for s in seeds]
         bad = [r for r in rows if r.get("error")]
         if bad:
             raise RuntimeError(f"{p} seed {bad[0]['seed']} failed: {bad[0]['error']}")
@@ -110,14 +102,6 @@ def _fmt(mean: float, half: float, digits: int = 2) -> str:
     if not math.isfinite(mean):
         return "–"
     return f"{mean:.{digits}f} ± {half:.{digits}f}" if math.isfinite(half) else f"{mean:.{digits}f}"
-
-
-def _paired(rows: Mapping[str, list[dict[str, Any]]], a: str, b: str,
-            key: str) -> tuple[float, float, int]:
-    x = np.array([r[key] for r in rows[a]], dtype=float)
-    y = np.array([r[key] for r in rows[b]], dtype=float)
-    s = describe((x - y).tolist())
-    return s.mean, s.ci95, s.n
 
 
 # ------------------------------------------------------------------------------ curves

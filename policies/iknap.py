@@ -326,16 +326,8 @@ class IKnapMC(IKnap):
 
     def _unlimited(self, theta: np.ndarray, u: dict[str, np.ndarray], n: int,
                    m: int) -> np.ndarray:
-        g = self.groups(u, m)
-        chosen = np.zeros(theta.size, dtype=bool)
-        pos = np.flatnonzero(theta > 0)
-        if pos.size:
-            # per group the largest θ, ties to the lowest sender (candidate order)
-            order = pos[np.lexsort((pos, -theta[pos], g[pos]))]
-            first = np.ones(order.size, dtype=bool)
-            first[1:] = g[order[1:]] != g[order[:-1]]
-            chosen[order[first]] = True
-        return chosen
+        # per group the largest θ, ties to the lowest sender (candidate order)
+        return knapsack.best_per_group(theta, self.groups(u, m))
 
 
 class GreedyRatio(IKnap):

@@ -90,6 +90,7 @@ import numpy as np
 __all__ = [
     "solve",
     "solve_mc",
+    "best_per_group",
     "greedy",
     "fractional_upper_bound",
     "round_costs",
@@ -1187,3 +1188,18 @@ def round_costs(
         w = math.ceil(Fraction(ci) / fres)
         weights[i] = min(max(w, 1), units)
     return weights, res
+
+
+def best_per_group(values: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """bool mask: in every group the item of largest value among those with value > 0 (ties: the
+    lowest index) -- the multiple-choice optimum when the budget is unlimited."""
+    v = np.asarray(values, dtype=np.float64)
+    g = np.asarray(groups)
+    chosen = np.zeros(v.size, dtype=bool)
+    pos = np.flatnonzero(v > 0)
+    if pos.size:
+        order = pos[np.lexsort((pos, -v[pos], g[pos]))]
+        first = np.ones(order.size, dtype=bool)
+        first[1:] = g[order[1:]] != g[order[:-1]]
+        chosen[order[first]] = True
+    return chosen

@@ -37,15 +37,8 @@ SCORE_CLIP = 30.0
 def knapsack_selection(scores: np.ndarray, f: CandidateFeatures) -> np.ndarray:
     """bool [N]: the exact MCKP optimum of θ = exp(scores) over the groups (b, h) within B."""
     theta = np.exp(np.clip(np.asarray(scores, dtype=np.float64), -SCORE_CLIP, SCORE_CLIP))
-    if not math.isfinite(f.budget):
-        chosen = np.zeros(theta.size, dtype=bool)
-        # per group the largest θ, ties to the lowest candidate index
-        idx = np.arange(theta.size)
-        order = np.lexsort((idx, -theta, f.group))
-        first = np.ones(order.size, dtype=bool)
-        first[1:] = f.group[order[1:]] != f.group[order[:-1]]
-        chosen[order[first]] = True
-        return chosen
+    if not math.isfinite(f.budget):  # every θ > 0: the best-scored sender of every group
+        return knapsack.best_per_group(theta, f.group)
     return np.asarray(knapsack.solve_mc(theta, f.cost, f.group, f.budget), dtype=bool)
 
 
