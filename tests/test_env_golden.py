@@ -1,0 +1,106 @@
+"""Golden env episodes: everything the PettingZoo env and the uplink hand out, hashed step by step.
+
+``tests/nav/test_control_kernel.py`` guards the simulation's own state; this file guards the
+layer above it, which speed work (issue 11 item 10) rewrites: the observations (dict and flat
+mode), action masks, rewards, terminations, truncations, every info value (``comm`` counters,
+reward components, the final ``episode`` metrics), the centralized state and every field of the
+uplink selectors read. The actions come from reference selectors reading that uplink (iKnap,
+AoI, random pairwise) and from fixed random actions, so a change in the uplink also changes the
+episode.
+
+A change that alters one of these -- on purpose or not -- fails here. If it is on purpose, rerun
+``python tests/test_env_golden.py`` and paste the digests it prints, saying in the commit why.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import sys
+
+import numpy as np
+import pytest
+
+import iknap_env
+import iknap_policies
+from iknap_env.observations import requests_to_actions
+
+CASES: list[tuple[dict, str, int]] = [
+    ({}, "iknap", 11),
+    ({}, "fixed_random", 12),
+    ({"n_robots": 10, "n_humans": 10, "comm_hz": 10.0, "max_time_s": 30.0}, "aoi", 13),
+    ({"flat_observation": True, "n_robots": 5, "n_humans": 7, "latency_s": 0.3},
+     "random_pairwise", 14),
+]
+
+GOLDEN: dict[int, str] = {
+    0: "9a90f9a829f98572ade370fb72b61f67fb2597c36757e510a3a5f364405bab18",
+    1: "12acf885061d87ffbb2184cb5767dfc5cd1d2a7f64d26a416c31cedce887d1a4",
+    2: "75f7d3fe8c58205a6ba5b5c854248f307dc84440960184c3a7dc7909511ce57c",
+    3: "098bc84846d6ce2f65c773c44b4b4332f8c14874e339ff22de473746eb499910",
+}
+
+
+def _update(h, value) -> None:
+    if isinstance(value, np.ndarray):
+        a = np.ascontiguousarray(value)
+        h.update(str((a.dtype.str, a.shape)).encode())
+        h.update(a.tobytes())
+    elif isinstance(value, dict):
+        for k in sorted(value):
+            h.update(str(k).encode())
+            _update(h, value[k])
+    else:
+        h.update(repr(value).encode())
+
+
+def episode_digest(overrides: dict, policy: str, seed: int) -> tuple[str, int]:
+    """(sha256 over every step's outputs and uplink, the number of steps)."""
+    env = iknap_env.parallel_env(**overrides)
+    h = hashlib.sha256()
+    obs, infos = env.reset(seed=seed)
+    _update(h, obs)
+    _update(h, infos)
+    rng = np.random.default_rng(seed + 1)
+    fixed = None
+    sel = None if policy == "fixed_random" else iknap_policies.make(policy)
+    if sel is not None:
+        sel.reset(seed)
+    steps = 0
+    while env.agents:
+        up = env.unwrapped.uplink()
+        for f in dataclasses.fields(up):
+            _update(h, getattr(up, f.name))
+        _update(h, env.unwrapped.state())
+        if sel is None:
+            if fixed is None:
+                fixed = {a: rng.integers(0, 2, env.action_space(a).shape).astype(np.int8)
+                         for a in env.agents}
+            actions = fixed
+        else:
+            actions = requests_to_actions(sel.select(up), env.possible_agents)
+        obs, rewards, terms, truncs, infos = env.step(actions)
+        for out in (obs, rewards, terms, truncs):
+            _update(h, out)
+        h.update(json.dumps(infos, sort_keys=True).encode())
+        steps += 1
+    env.close()
+    return h.hexdigest(), steps
+
+
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_golden_env_episode(case: int) -> None:
+    overrides, policy, seed = CASES[case]
+    digest, steps = episode_digest(overrides, policy, seed)
+    assert steps > 5
+    assert digest == GOLDEN[case], (
+        f"env episode {overrides} {policy} seed {seed} changed: if on purpose, record the new "
+        f"digests (python tests/test_env_golden.py)")
+
+
+if __name__ == "__main__":  # print the digests to record
+    for i, (ov, pol, sd) in enumerate(CASES):
+        d, steps = episode_digest(ov, pol, sd)
+        print(f"    {i}: \"{d}\",  # {steps} steps")
+    sys.exit(0)
