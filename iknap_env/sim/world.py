@@ -27,6 +27,7 @@ import numba
 import numpy as np
 import pymunk
 import pymunk.batch
+from pymunk._chipmunk_cffi import lib as _cp
 
 from iknap_env.sim.layout import Layout
 
@@ -179,8 +180,31 @@ class World:
         self.vel[self._slot[self._ours]] = rows[:, 2:4]
 
     def step(self, substeps: int) -> None:
-        for _ in range(substeps):
-            self.space.step(self.dt)
+        """``substeps`` physics steps of ``dt``, then :meth:`read`.
+
+        ``pymunk.Space.step`` wraps Chipmunk's ``cpSpaceStep`` in Python bookkeeping for bodies
+        added, removed or scheduled from inside callbacks (~2 us per call, 20 calls per cycle
+        at the default rates). This world adds its bodies once, before the first step, and its
+        callbacks only flag contacts, so after that first step the loop calls ``cpSpaceStep``
+        itself, with the space locked as ``Space.step`` locks it: the same C calls in the same
+        order, so the same physics bit for bit (pymunk is pinned; ``tests/sim/test_world.py``
+        checks the two paths agree). Anything the wrapper would have to handle raises."""
+        space = self.space
+        if space._bodies_to_check or space._add_later or space._remove_later \
+                or space._post_step_callbacks or space._removed_shapes or space.threaded:
+            space.step(self.dt)  # the first step checks the new bodies
+            substeps -= 1
+        handle, dt, cp_step = space._space, self.dt, _cp.cpSpaceStep
+        space._locked = True
+        try:
+            for _ in range(substeps):
+                cp_step(handle, dt)
+        finally:
+            space._locked = False
+        if space._add_later or space._remove_later or space._post_step_callbacks \
+                or space._removed_shapes:
+            raise RuntimeError("a pymunk callback scheduled a change of the space; World.step "
+                               "steps Chipmunk directly and does not handle that")
         self.read()
 
     @property

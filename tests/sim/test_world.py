@@ -149,3 +149,29 @@ def test_robot_is_stopped_by_a_shelf(speed: float) -> None:
     world = make_world(SHELF_ROOM, [(3.5, 2.0)], [])  # left of the lower shelf x 5..7, y 1..3
     drive(world, [(speed, 0.0)], np.zeros((0, 2)), 400)
     assert 4.0 < world.robot_pos[0, 0] < 5.0 - R_ROBOT + SLOP + 0.1
+
+
+def test_direct_chipmunk_steps_equal_pymunk_space_step() -> None:
+    """World.step calls cpSpaceStep itself (skipping pymunk's per-call bookkeeping): a world
+    stepped that way and one stepped through ``pymunk.Space.step`` stay equal bit for bit,
+    through shelf contacts, human-human contacts and ghosted robot-human contacts."""
+    robots, humans = [(1.0, 2.5), (13.0, 2.4)], [(5.0, 2.5), (5.6, 2.6), (9.0, 2.5)]
+    fast, slow = make_world(OPEN_ROOM, robots, humans), make_world(OPEN_ROOM, robots, humans)
+
+    def slow_step(substeps: int) -> None:
+        for _ in range(substeps):
+            slow.space.step(slow.dt)
+        slow.read()
+
+    rng = np.random.default_rng(3)
+    events_fast, events_slow = [], []
+    for _ in range(60):
+        rv = np.array([[1.2, 0.0], [-1.2, 0.0]]) + rng.normal(0, 0.2, (2, 2))
+        hv = rng.normal(0, 0.6, (3, 2))
+        for w, step, ev in ((fast, fast.step, events_fast), (slow, slow_step, events_slow)):
+            w.set_velocities(rv, hv)
+            step(10)
+            ev += w.pop_contacts()
+    assert events_fast == events_slow and events_fast  # contacts happened, the same ones
+    assert fast.pos.tobytes() == slow.pos.tobytes()
+    assert fast.vel.tobytes() == slow.vel.tobytes()
