@@ -113,8 +113,10 @@ class World:
         self.contacts: list[tuple[int, int]] = []  # (robot, human) contact begins since last read
         # the space must not hold the World (a reference cycle keeps every finished episode's
         # space alive until the GC runs): the callback reaches it through a weak reference
-        self.space.on_collision(TYPE_ROBOT, TYPE_HUMAN, begin=_weak_begin(self),
-                                pre_solve=self._ghost)
+        # ``process_collision = False`` set in ``begin`` holds until the shapes separate
+        # (pymunk 7), so no pre_solve callback is needed to keep the pair a ghost; one cost a
+        # Python call per overlapping pair and physics step
+        self.space.on_collision(TYPE_ROBOT, TYPE_HUMAN, begin=_weak_begin(self))
         self._buf = pymunk.batch.Buffer()
         self._fields = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
         self._vel_field = pymunk.batch.BodyFields.VELOCITY
@@ -138,10 +140,6 @@ class World:
         ia, ib = self._index[a.body.id], self._index[b.body.id]
         r, h = (ia, ib) if ia < self.n else (ib, ia)
         self.contacts.append((r, h - self.n))
-        arbiter.process_collision = False
-
-    @staticmethod
-    def _ghost(arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
         arbiter.process_collision = False
 
     def pop_contacts(self) -> list[tuple[int, int]]:
