@@ -304,11 +304,11 @@ class WarehouseEnv(ParallelEnv):
     def _observe(self) -> dict[str, Any]:
         assert self._scales is not None
         up = self.sim.uplink
-        obs = build_observations(up, self._scales, strict=self.config.debug)
         mask = build_action_masks(up)
         if self.config.flat_observation:
-            flat = np.concatenate([obs, mask.astype(np.float32)], axis=1)
+            flat = build_observations(up, self._scales, strict=self.config.debug, mask=mask)
             return {agent: flat[a] for a, agent in enumerate(self.possible_agents)}
+        obs = build_observations(up, self._scales, strict=self.config.debug)
         return {agent: {"observation": obs[a], "action_mask": mask[a]}
                 for a, agent in enumerate(self.possible_agents)}
 

@@ -52,6 +52,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 
 from iknap_env.comm.uplink import Uplink
@@ -375,76 +376,126 @@ def _obs_offsets(n: int, m: int) -> tuple[int, int, int, int]:
             observation_size(n, m))
 
 
-def build_observations(up: Uplink, scales: ObsScales, strict: bool = False) -> np.ndarray:
+def build_observations(up: Uplink, scales: ObsScales, strict: bool = False,
+                       mask: np.ndarray | None = None) -> np.ndarray:
     """float32 [n, D]: the observation vector of every agent (layout: module docstring).
 
     A non-finite value (which would be a bug upstream) becomes 0; with ``strict`` (the env's
     ``debug`` mode) it raises ValueError naming the agent and the field instead -- checking
     the returned vector cannot find one, since it is already sanitized.
 
-    The env calls this every step, so it fills one preallocated ``[n, D]`` float64 buffer block
-    by block (a few dozen numpy calls, not one array per field and a concatenate). Every value
-    is the same IEEE operation on the same operands as the field-by-field formulas of the
-    layout table, and the transcendental functions (cos, sin, log) run on the same contiguous
-    arrays, so the result is bit-identical to computing each field on its own."""
+    With ``mask`` (int8 [n, (n-1)m], :func:`build_action_masks`) the result is the flat-mode
+    vector ``[n, D + (n-1)m]``: the observation followed by the mask as floats.
+
+    The env calls this every step, so one numba kernel (:func:`_fill_observations`) writes
+    every field, sanitizes and clips in one pass; only the transcendental functions (cos, sin,
+    log) run in numpy, on the same arrays as before, so that the values do not depend on
+    which libm numba links: every value is the same IEEE operation on the same operands as
+    the field-by-field formulas of the layout table (``tests/test_env_golden.py``)."""
     n, m = up.n, up.m
-    L, W, H = scales.length, scales.width, scales.height
     rs, hs, cs, size = _obs_offsets(n, m)
-    recv = receivers_of(n)  # [n, n-1]
-    out = np.empty((n, size))
-    pos, head, vel = up.robot_pos, up.robot_heading, up.robot_vel
-    cos, sin = np.cos(head), np.sin(head)
-    # self: x/W, y/H, cos, sin, speed, goal offset / L, progress, at_goal, time
-    np.divide(pos, (W, H), out=out[:, 0:2])
-    out[:, 2] = cos
-    out[:, 3] = sin
-    out[:, 4] = (vel[:, 0] * cos + vel[:, 1] * sin) / scales.v_max
-    np.divide(up.goal - pos, L, out=out[:, 5:7])
-    out[:, 7] = _path_fraction(up)
-    out[:, 8] = up.at_goal
-    out[:, 9] = up.time / scales.max_time_s
-    # other robots, field-major in receiver order: one gather of [n, n-1, 7]
-    per_robot = np.empty((n, 7))
-    per_robot[:, 0:2] = pos
-    per_robot[:, 2:4] = vel
-    per_robot[:, 4] = cos
-    per_robot[:, 5] = sin
-    per_robot[:, 6] = up.at_goal
-    other = per_robot[recv]  # [n, n-1, 7]
-    other[..., 0:2] -= pos[:, None, :]
-    other[..., 0:2] /= L
-    other[..., 2:4] /= scales.v_max
-    out[:, rs:hs].reshape(n, 7, n - 1)[...] = other.transpose(0, 2, 1)
-    # beliefs about humans: [n, 9, m] field-major
-    hum = out[:, hs:cs].reshape(n, 9, m)
-    has = up.belief_has
-    has3 = has[..., None]
+    head = up.robot_heading
     cov = up.belief_cov
     sig_v = np.sqrt(np.maximum(np.maximum(cov[..., 2, 2], cov[..., 3, 3]), 0.0))
-    hum[:, 0] = has
-    hum[:, 1] = up.fresh
-    mean = up.belief_mean
-    hum[:, 2:4] = np.where(has3, (mean[..., 0:2] - pos[:, None, :]) / L, 0.0).transpose(0, 2, 1)
-    hum[:, 4:6] = (np.where(has3, mean[..., 2:4], 0.0) / scales.human_speed).transpose(0, 2, 1)
-    hum[:, 6] = _log_scaled(pos_sigma(cov))
-    hum[:, 7] = _log_scaled(sig_v)
-    hum[:, 8] = np.where(has, np.minimum(up.belief_age, AGE_MAX_S), AGE_MAX_S) / AGE_MAX_S
-    # cost of every candidate slot r·m + h
-    cost = up.costs[np.arange(n)[:, None], recv] / scales.cost_max  # [n, n-1]
-    out[:, cs:].reshape(n, n - 1, m)[...] = cost[:, :, None]
-    # NaN/inf -> 0 (as np.nan_to_num), then the documented bounds (as np.clip)
-    bad = ~np.isfinite(out)
-    if bad.any():
-        if strict:
-            a, k = (int(v[0]) for v in np.nonzero(bad))
-            name = next(f for f, lo, hi in observation_layout(n, m) if lo <= k < hi)
-            raise ValueError(f"observation of agent {a} holds {out[a, k]} at index {k} (field "
-                             f"{name!r}) before sanitizing, at t = {up.time:.2f} s; "
-                             f"{int(bad.sum())} non-finite values in all")
-        out[bad] = 0.0
+    low, high = _bounds64(n, m)
+    extra = 0 if mask is None else (n - 1) * m
+    out = np.empty((n, size + extra), dtype=np.float32)
+    bad, first = _fill_observations(
+        out, up.robot_pos, up.robot_vel, np.cos(head), np.sin(head), up.goal, up.at_goal,
+        up.path_arc, up.path_count, up.path_progress, up.belief_has, up.fresh,
+        up.belief_mean, _log_scaled(pos_sigma(cov)), _log_scaled(sig_v), up.belief_age,
+        up.costs, receivers_of(n), low, high, mask if mask is not None else _NO_MASK,
+        up.time, scales.length, scales.width, scales.height, scales.v_max, scales.human_speed,
+        scales.cost_max, scales.max_time_s, AGE_MAX_S, rs, hs, cs, strict)
+    if bad and strict:
+        a, k = divmod(int(first), size)
+        name = next(f for f, lo, hi in observation_layout(n, m) if lo <= k < hi)
+        raise ValueError(f"observation of agent {a} holds {out[a, k]} at index {k} (field "
+                         f"{name!r}) before sanitizing, at t = {up.time:.2f} s; "
+                         f"{int(bad)} non-finite values in all")
+    return out
+
+
+_NO_MASK = np.zeros((0, 0), dtype=np.int8)
+
+
+@functools.lru_cache(maxsize=64)
+def _bounds64(n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
     low, high = observation_bounds(n, m)
-    np.clip(out, low, high, out=out)
-    return out.astype(np.float32)
+    return _frozen(low.astype(np.float64)), _frozen(high.astype(np.float64))
+
+
+@numba.njit(cache=True)
+def _fill_observations(out, pos, vel, cos, sin, goal, at_goal, arc, count, progress, has, fresh,
+                       mean, log_sp, log_sv, age, costs, recv, low, high, mask, t, L, W, H,
+                       v_max, human_speed, cost_max, max_time_s, age_max, rs, hs, cs,
+                       strict):  # pragma: no cover - numba
+    """Fill ``out`` float32 [n, D (+ (n-1)m)] (see :func:`build_observations`); returns (the
+    number of non-finite raw values, the flat index of the first). Non-finite values become 0
+    (unless ``strict``: then the raw value is kept for the message); every value is then
+    clipped to [low, high] as ``np.clip`` does and rounded to float32."""
+    n = pos.shape[0]
+    m = has.shape[1]
+    size = low.shape[0]
+    k1 = n - 1
+    row = np.empty(size)
+    bad = 0
+    first = -1
+    for a in range(n):
+        row[0] = pos[a, 0] / W
+        row[1] = pos[a, 1] / H
+        row[2] = cos[a]
+        row[3] = sin[a]
+        row[4] = (vel[a, 0] * cos[a] + vel[a, 1] * sin[a]) / v_max
+        row[5] = (goal[a, 0] - pos[a, 0]) / L
+        row[6] = (goal[a, 1] - pos[a, 1]) / L
+        length = arc[a, max(count[a], 1) - 1]
+        row[7] = progress[a] / max(length, 1e-9) if length > 1e-9 else 1.0
+        row[8] = 1.0 if at_goal[a] else 0.0
+        row[9] = t / max_time_s
+        for r in range(k1):
+            b = recv[a, r]
+            row[rs + r] = (pos[b, 0] - pos[a, 0]) / L
+            row[rs + k1 + r] = (pos[b, 1] - pos[a, 1]) / L
+            row[rs + 2 * k1 + r] = vel[b, 0] / v_max
+            row[rs + 3 * k1 + r] = vel[b, 1] / v_max
+            row[rs + 4 * k1 + r] = cos[b]
+            row[rs + 5 * k1 + r] = sin[b]
+            row[rs + 6 * k1 + r] = 1.0 if at_goal[b] else 0.0
+        for h in range(m):
+            known = has[a, h]
+            row[hs + h] = 1.0 if known else 0.0
+            row[hs + m + h] = 1.0 if fresh[a, h] else 0.0
+            row[hs + 2 * m + h] = (mean[a, h, 0] - pos[a, 0]) / L if known else 0.0
+            row[hs + 3 * m + h] = (mean[a, h, 1] - pos[a, 1]) / L if known else 0.0
+            row[hs + 4 * m + h] = (mean[a, h, 2] if known else 0.0) / human_speed
+            row[hs + 5 * m + h] = (mean[a, h, 3] if known else 0.0) / human_speed
+            row[hs + 6 * m + h] = log_sp[a, h]
+            row[hs + 7 * m + h] = log_sv[a, h]
+            g = age[a, h]
+            g = g if (g < age_max or g != g) else age_max  # np.minimum (NaN stays NaN)
+            row[hs + 8 * m + h] = (g if known else age_max) / age_max
+        for r in range(k1):
+            c = costs[a, recv[a, r]] / cost_max
+            for h in range(m):
+                row[cs + r * m + h] = c
+        for k in range(size):
+            v = row[k]
+            if not math.isfinite(v):
+                bad += 1
+                if first < 0:
+                    first = a * size + k
+                if strict:
+                    out[a, k] = v
+                    continue
+                v = 0.0
+            # np.clip: max(v, lo) then min(., hi), ties to the bound, as numpy's macros
+            v = v if v > low[k] else low[k]
+            v = v if v < high[k] else high[k]
+            out[a, k] = v
+        for k in range(mask.shape[1]):
+            out[a, size + k] = mask[a, k]
+    return bad, first
 
 
 def build_state(sim, scales: ObsScales) -> np.ndarray:
