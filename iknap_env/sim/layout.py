@@ -16,7 +16,6 @@ layout and give no path smoothing, and no maintained package offers grid A* on n
 
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass, field
 
@@ -54,27 +53,82 @@ def _rasterize(boxes: np.ndarray, nx: int, ny: int, res: float, inflate: float) 
 
 
 @numba.njit(cache=True)
+def _lex_sift_up(key: np.ndarray, val: np.ndarray, where: np.ndarray, i: int) -> None:
+    """``_sift_up`` with entries ordered by (key, val) lexicographically."""
+    k, v = key[i], val[i]
+    while i > 0:
+        parent = (i - 1) >> 1
+        pk = key[parent]
+        if pk < k or (pk == k and val[parent] < v):
+            break
+        key[i] = pk
+        val[i] = val[parent]
+        where[val[i]] = i
+        i = parent
+    key[i] = k
+    val[i] = v
+    where[v] = i
+
+
+@numba.njit(cache=True)
+def _lex_sift_down(key: np.ndarray, val: np.ndarray, where: np.ndarray, size: int) -> None:
+    """``_sift_down`` with entries ordered by (key, val) lexicographically."""
+    k, v = key[0], val[0]
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and (key[c + 1] < key[c] or (key[c + 1] == key[c]
+                                                     and val[c + 1] < val[c])):
+            c += 1
+        ck = key[c]
+        if ck > k or (ck == k and val[c] > v):
+            break
+        key[i] = ck
+        val[i] = val[c]
+        where[val[i]] = i
+        i = c
+    key[i] = k
+    val[i] = v
+    where[v] = i
+
+
+@numba.njit(cache=True)
 def _astar(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> np.ndarray:
-    """8-connected A* (octile heuristic, no corner cutting): cells [k, 2] (j, i), or empty."""
+    """8-connected A* (octile heuristic, no corner cutting): cells [k, 2] (j, i), or empty.
+
+    The open set is an indexed binary heap with decrease-key, ordered by (f, cell index)
+    lexicographically: numba's ``heapq`` on a list of ``(f, cell)`` tuples (lazy deletion) was
+    ~3x slower. Popping the least (f, cell) among open cells is exactly what the tuple heap did
+    once it skipped stale and closed entries, so the expansion order and the path are the same
+    to the last bit; as there, ``g``/``parent`` of a closed cell are still lowered when a
+    shorter way to it turns up (the tuple heap pushed such a cell and skipped it when popped)."""
     ny, nx = occ.shape
     n = ny * nx
     g = np.full(n, np.inf)
     parent = np.full(n, -1, dtype=np.int64)
-    closed = np.zeros(n, dtype=np.bool_)
+    where = np.full(n, -1, dtype=np.int64)  # heap slot of a cell; -1 never queued, -2 closed
+    key = np.empty(n)
+    val = np.empty(n, dtype=np.int64)
     start = sj * nx + si
     goal = gj * nx + gi
     g[start] = 0.0
-    heap = [(0.0, start)]
-    di = np.array([1, -1, 0, 0, 1, 1, -1, -1])
-    dj = np.array([0, 0, 1, -1, 1, -1, 1, -1])
-    while len(heap) > 0:
-        _, cur = heapq.heappop(heap)
-        if closed[cur]:
-            continue
-        closed[cur] = True
+    key[0], val[0], where[start] = 0.0, start, 0
+    size = 1
+    di = (1, -1, 0, 0, 1, 1, -1, -1)
+    dj = (0, 0, 1, -1, 1, -1, 1, -1)
+    while size > 0:
+        cur = val[0]
+        where[cur] = -2
+        size -= 1
+        if size > 0:
+            key[0], val[0] = key[size], val[size]
+            _lex_sift_down(key, val, where, size)
         if cur == goal:
             break
         cj, ci = cur // nx, cur % nx
+        gc = g[cur]
         for k in range(8):
             ni, nj = ci + di[k], cj + dj[k]
             if ni < 0 or nj < 0 or ni >= nx or nj >= ny or occ[nj, ni]:
@@ -83,14 +137,22 @@ def _astar(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> np.ndarray:
                 continue
             nxt = nj * nx + ni
             step = 1.0 if k < 4 else 1.4142135623730951
-            ng = g[cur] + step
+            ng = gc + step
             if ng < g[nxt]:
                 g[nxt] = ng
                 parent[nxt] = cur
+                slot = where[nxt]
+                if slot == -2:
+                    continue
+                if slot == -1:
+                    slot = size
+                    size += 1
                 ddx, ddy = abs(ni - gi), abs(nj - gj)
                 h = max(ddx, ddy) + 0.41421356237 * min(ddx, ddy)
-                heapq.heappush(heap, (ng + h, nxt))
-    if not closed[goal]:
+                key[slot] = ng + h
+                val[slot] = nxt
+                _lex_sift_up(key, val, where, slot)
+    if where[goal] != -2:
         return np.empty((0, 2), dtype=np.int64)
     count = 0
     c = goal

@@ -1,0 +1,120 @@
+"""The grid A* kernel (``iknap_env.sim.layout._astar``) returns exactly the path of the
+reference it replaced: the same A* on numba's ``heapq`` (a list of ``(f, cell)`` tuples, lazy
+deletion), kept here verbatim. Robot replanning, the crowd's routes and the world's placement
+all go through it, so any difference in tie-breaking would change episodes (the golden digests
+would catch that only for the few maps they run; this compares the kernels directly)."""
+
+from __future__ import annotations
+
+import heapq
+
+import numba
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from iknap_env.config import WorldConfig
+from iknap_env.nav.planner import block_grid
+from iknap_env.sim.layout import _astar, generate_layout, grid_astar
+
+ROBOT_INFLATE = 0.3 + 0.1
+
+
+@numba.njit
+def reference_astar(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> np.ndarray:
+    """The A* that ``_astar`` replaced (heapq on tuples), verbatim."""
+    ny, nx = occ.shape
+    n = ny * nx
+    g = np.full(n, np.inf)
+    parent = np.full(n, -1, dtype=np.int64)
+    closed = np.zeros(n, dtype=np.bool_)
+    start = sj * nx + si
+    goal = gj * nx + gi
+    g[start] = 0.0
+    heap = [(0.0, start)]
+    di = np.array([1, -1, 0, 0, 1, 1, -1, -1])
+    dj = np.array([0, 0, 1, -1, 1, -1, 1, -1])
+    while len(heap) > 0:
+        _, cur = heapq.heappop(heap)
+        if closed[cur]:
+            continue
+        closed[cur] = True
+        if cur == goal:
+            break
+        cj, ci = cur // nx, cur % nx
+        for k in range(8):
+            ni, nj = ci + di[k], cj + dj[k]
+            if ni < 0 or nj < 0 or ni >= nx or nj >= ny or occ[nj, ni]:
+                continue
+            if k >= 4 and (occ[cj, ni] or occ[nj, ci]):
+                continue
+            nxt = nj * nx + ni
+            step = 1.0 if k < 4 else 1.4142135623730951
+            ng = g[cur] + step
+            if ng < g[nxt]:
+                g[nxt] = ng
+                parent[nxt] = cur
+                ddx, ddy = abs(ni - gi), abs(nj - gj)
+                h = max(ddx, ddy) + 0.41421356237 * min(ddx, ddy)
+                heapq.heappush(heap, (ng + h, nxt))
+    if not closed[goal]:
+        return np.empty((0, 2), dtype=np.int64)
+    count = 0
+    c = goal
+    while c != -1:
+        count += 1
+        c = parent[c]
+    out = np.empty((count, 2), dtype=np.int64)
+    c = goal
+    for k in range(count - 1, -1, -1):
+        out[k, 0] = c // nx
+        out[k, 1] = c % nx
+        c = parent[c]
+    return out
+
+
+def assert_same(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> None:
+    got = _astar(occ, sj, si, gj, gi)
+    want = reference_astar(occ, sj, si, gj, gi)
+    assert got.dtype == want.dtype and got.shape == want.shape
+    assert np.array_equal(got, want), (sj, si, gj, gi)
+
+
+grids = st.integers(1, 24).flatmap(
+    lambda ny: st.integers(1, 24).flatmap(
+        lambda nx: st.tuples(st.floats(0.0, 0.6), st.integers(0, 2**32 - 1)).map(
+            lambda a: np.random.default_rng(a[1]).random((ny, nx)) < a[0])))
+
+
+@settings(max_examples=400, deadline=None)
+@given(occ=grids, data=st.data())
+def test_astar_equals_reference_on_random_grids(occ: np.ndarray, data: st.DataObject) -> None:
+    """Any start and goal, free or occupied (the kernel itself does not refuse occupied ends;
+    ``grid_astar`` does), on grids from empty (the most ties between equal f) to cluttered."""
+    ny, nx = occ.shape
+    sj, si = data.draw(st.integers(0, ny - 1)), data.draw(st.integers(0, nx - 1))
+    gj, gi = data.draw(st.integers(0, ny - 1)), data.draw(st.integers(0, nx - 1))
+    assert_same(occ, sj, si, gj, gi)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_astar_equals_reference_on_warehouse_maps(seed: int) -> None:
+    """Generated warehouses with discs of blockers as robot replanning adds them
+    (``plan_around``), many random free start/goal pairs, and the same through
+    ``grid_astar`` twice in a row (the kernel keeps no state between calls)."""
+    rng = np.random.default_rng(seed)
+    layout = generate_layout(WorldConfig(n_walls=4 * seed), rng)
+    base = layout.occupancy(ROBOT_INFLATE)
+    for trial in range(12):
+        xy = rng.uniform([0.0, 0.0], [layout.width, layout.height], size=(trial, 2))
+        occ = block_grid(base, layout.resolution, xy, 0.7) if trial else base
+        fj, fi = np.nonzero(~occ)
+        for a, b in rng.integers(0, fj.size, size=(25, 2)):
+            assert_same(occ, int(fj[a]), int(fi[a]), int(fj[b]), int(fi[b]))
+        a, b = rng.integers(0, fj.size, size=2)
+        start = np.array([(fi[a] + 0.5) * layout.resolution, (fj[a] + 0.5) * layout.resolution])
+        goal = np.array([(fi[b] + 0.5) * layout.resolution, (fj[b] + 0.5) * layout.resolution])
+        first = grid_astar(occ, layout.resolution, start, goal)
+        again = grid_astar(occ, layout.resolution, start, goal)
+        assert first is not None and again is not None and np.array_equal(first, again)
