@@ -35,13 +35,8 @@ from iknap_env.config import EnvConfig
 from iknap_env.metrics import SIMULATION_METRICS
 from iknap_env.nav.avoidance import AvoidanceParams
 from iknap_env.nav.control import (
-    BeliefView,
-    Bodies,
     ControlParams,
-    MapView,
     NavState,
-    PathView,
-    Robots,
     TickStats,
     belief_view,
     control_tick,
@@ -50,7 +45,7 @@ from iknap_env.nav.paths import Paths
 from iknap_env.nav.planner import believed_blockers, blockers_on_path, plan_around
 from iknap_env.perception.belief import Beliefs
 from iknap_env.perception.sensors import SensorParams, mutual_occlusion, observe
-from iknap_env.perception.tick import BeliefArrays, SenseParams, Tracks, sense_tick
+from iknap_env.perception.tick import SenseParams, Tracks, sense_tick
 from iknap_env.sim.crowd import Crowd, CrowdParams
 from iknap_env.sim.layout import COARSE, Layout, generate_layout
 from iknap_env.sim.robots import DriveParams
@@ -135,6 +130,9 @@ class Simulation:
         self.crowd_params = CrowdParams.from_config(c)
         self.control_params = ControlParams.from_config(c)
         self.sense_params = SenseParams.from_config(c)
+        self._avoid_fields = tuple(self.avoid)  # what the kernels take (see _control)
+        self._control_fields = tuple(self.control_params)
+        self._sense_fields = tuple(self.sense_params)
         dt = c.world.dt
         self.every_control = max(1, round(1.0 / (c.robots.control_hz * dt)))
         self.every_crowd = max(1, round(1.0 / (c.humans.crowd_hz * dt)))
@@ -208,6 +206,7 @@ class Simulation:
         self.cycle_start = 0.0
         self.stats = EpisodeStats(self.n)
         self._tick_stats = TickStats.new(self.stats.slowdown, self.stats.arrival)
+        self._tick_fields = tuple(self._tick_stats)
         self.last_delivered: tuple[np.ndarray, np.ndarray, np.ndarray] = (
             np.zeros(0, int), np.zeros(0, int), np.zeros(0, int))
         # geodesic rows shared with navigation (filled lazily)
@@ -348,14 +347,15 @@ class Simulation:
         layout = self.layout
         assert layout is not None
         w, paths, tick = self.world, self.paths, self._tick_stats
+        # plain tuples of the NamedTuples' fields: numba types them in C (control_tick)
         vel = self._control_tick(
-            self.avoid, self.control_params, self.t, self._control_dt,
-            Robots(self.pose, self.speed, self.at_goal, self.goal),
-            Bodies(w.robot_pos, w.vel[: self.n], w.human_pos),
-            PathView(paths.points, paths.arc, paths.count, paths.progress),
-            BeliefView(mean, sig_p, sig_v, has, age, self.tracks.visible),
-            MapView(layout.boxes, layout.coarse_free, COARSE, *layout.geo_args()),
-            self.nav, tick)
+            self._avoid_fields, self._control_fields, self.t, self._control_dt,
+            (self.pose, self.speed, self.at_goal, self.goal),  # Robots
+            (w.robot_pos, w.vel[: self.n], w.human_pos),  # Bodies
+            (paths.points, paths.arc, paths.count, paths.progress),  # PathView
+            (mean, sig_p, sig_v, has, age, self.tracks.visible),  # BeliefView
+            (layout.boxes, layout.coarse_free, COARSE, *layout.geo_args()),  # MapView
+            tuple(self.nav), self._tick_fields)
         s = self.stats
         s.corner_stops += int(tick.corner_stops[0])
         s.watchdog += int(tick.watchdog_releases[0])
@@ -444,8 +444,8 @@ class Simulation:
         b = self.beliefs
         surprises = sense_tick(
             w.robot_pos, w.human_pos, self.speed, vis, obs.mean, obs.sigma,
-            BeliefArrays(b.mean, b.cov, b.has, b.t_update), self.tracks, self.t,
-            self.sense_params)
+            (b.mean, b.cov, b.has, b.t_update), tuple(self.tracks), self.t,  # BeliefArrays
+            self._sense_fields)
         if surprises < 0:
             raise ValueError("observation sigma must be > 0 for every visible worker; allowed: "
                              "sensors.sigma0 > 0 or sensors.noise_alpha > 0")

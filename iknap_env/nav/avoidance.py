@@ -430,7 +430,9 @@ def speed_caps(p: AvoidanceParams, pose: np.ndarray, speed: np.ndarray, active: 
     geodesic-distance rows (``sim.layout.GeoRows``; a row a probe needs is computed here and
     kept while there is room).
     """
-    v_max, horizon, dt_pred = p.v_max, p.horizon_s, p.dt_pred
+    (v_max, decel, emergency, r_r, r_h, pick_extra, horizon, k_sig, margin, sig_cap, track_to,
+     look, probe, reach, risk_max, anticip, anticip_sig, dt_pred, c_step, field, pick_speed,
+     n_levels, behind_now, reach_margin, robot_gap) = p  # unpacked: p may be a plain tuple
     n = pose.shape[0]
     ny, nx = coarse_free.shape
     cap = np.full(n, v_max)

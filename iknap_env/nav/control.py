@@ -204,6 +204,11 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
     ``paths.progress``, ``nav`` (the cap and cause of this tick, the timers) and ``stats``
     (see :class:`TickStats`). ``nav.cause`` is read as the previous tick's binding cause
     before it is overwritten. ``p`` is a :class:`ControlParams`.
+
+    Every structured argument is only unpacked (never read by attribute), so it may be the
+    NamedTuple or a plain tuple of the same fields in the same order: the simulation passes
+    plain tuples, which numba's dispatcher types in C (a NamedTuple of ~50 fields is typed in
+    Python, ~10 us per call, as long as a 12-robot tick's whole arithmetic).
     """
     (v_max, decel_max, emergency, r_r, r_h, corner_stop_s, corner_speed, watchdog_s,
      protect_s, goal_tol, accel_max, omega_max, lookahead, heading_gain, turn_in_place,
@@ -213,16 +218,16 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
     points, arc, count, progress = paths
     mean, sig_p, sig_v, has, age, visible = beliefs
     boxes, coarse_free, cell, geo_rows, geo_slot, geo_used = grid
-    cause, corner_stop_since, ghost_until, yield_since = (nav.cause, nav.corner_stop_since,
-                                                          nav.ghost_until, nav.yield_since)
-    recover_until, protect_until = nav.recover_until, nav.protect_until
-    slowdown, arrival = stats.slowdown, stats.arrival
-    stats.corner_stops[0] = 0
-    stats.watchdog_releases[0] = 0
-    stats.hard_stops[0] = 0
-    stats.slowed_human[0] = 0
-    stats.slowed_corner[0] = 0
-    stats.slowed_robot[0] = 0
+    (cap_out, cause, corner_stop_since, ghost_until, yield_since, recover_until,
+     protect_until) = nav
+    (slowdown, arrival, n_corner_stops, n_watchdog, n_hard_stops, n_slowed_human,
+     n_slowed_corner, n_slowed_robot) = stats
+    n_corner_stops[0] = 0
+    n_watchdog[0] = 0
+    n_hard_stops[0] = 0
+    n_slowed_human[0] = 0
+    n_slowed_corner[0] = 0
+    n_slowed_robot[0] = 0
     n = pose.shape[0]
     m = human_pos.shape[0]
     active = np.empty(n, dtype=np.bool_)
@@ -236,7 +241,7 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
         # stop-and-creep at blind intersections: stopped for corner_stop_s -> may creep on
         if cause[i] == CAUSE_CORNER:
             if speed[i] < stop_speed and math.isnan(corner_stop_since[i]):
-                stats.corner_stops[0] += 1
+                n_corner_stops[0] += 1
                 corner_stop_since[i] = t
         else:
             corner_stop_since[i] = np.nan
@@ -256,7 +261,7 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
         if t - yield_since[i] > watchdog_s:
             ghost_until[i] = t + pass_s
             yield_since[i] = np.nan
-            stats.watchdog_releases[0] += 1
+            n_watchdog[0] += 1
     omega, factor = pure_pursuit(points, arc, count, progress, pose, lookahead, heading_gain,
                                  omega_max, turn_in_place)
     v_target = np.empty(n)
@@ -289,7 +294,7 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
                     break
             if intrude and active[i] and speed[i] > protect_min and protect_until[i] <= t:
                 protect_until[i] = t + speed[i] / emergency + protect_s
-                stats.hard_stops[0] += 1
+                n_hard_stops[0] += 1
         protecting = protect_until[i] > t
         if protecting:
             v = 0.0
@@ -304,11 +309,11 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
                 and protect_until[i] <= t):
             slowdown[i] += dt
             if new_cause[i] == CAUSE_HUMAN:
-                stats.slowed_human[0] += 1
+                n_slowed_human[0] += 1
             elif new_cause[i] == CAUSE_CORNER:
-                stats.slowed_corner[0] += 1
+                n_slowed_corner[0] += 1
             elif new_cause[i] == CAUSE_ROBOT:
-                stats.slowed_robot[0] += 1
+                n_slowed_robot[0] += 1
     # arrivals
     for i in range(n):
         if active[i] and math.hypot(robot_pos[i, 0] - goal[i, 0],
@@ -316,6 +321,6 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
             at_goal[i] = True
             arrival[i] = t
             speed[i] = 0.0
-    nav.cap[:] = cap
-    nav.cause[:] = new_cause
+    cap_out[:] = cap
+    cause[:] = new_cause
     return vel

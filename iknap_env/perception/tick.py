@@ -71,7 +71,9 @@ def sense_tick(robot_pos: np.ndarray, human_pos: np.ndarray, speed: np.ndarray,
     of surprises (a worker first seen within ``surprise_radius`` (2.5 m) of a robot driving
     faster than ``surprise_speed`` (0.3 m/s) that knew nothing of it for
     ``surprise_memory_s`` (1 s)), or -1 if a visible observation has σ <= 0 (nothing is
-    changed then). ``p`` is a :class:`SenseParams`."""
+    changed then). ``p`` is a :class:`SenseParams`; ``beliefs``, ``tracks`` and ``p`` are only
+    unpacked, so plain tuples of their fields work too (the simulation passes those: numba
+    types a plain tuple in C, a NamedTuple in Python)."""
     track_timeout, s_radius, s_speed, s_memory = p
     b_mean, b_cov, b_has, b_t_update = beliefs
     prev_visible, track_since, last_obs_mean, last_obs_sigma, last_obs_time = tracks
