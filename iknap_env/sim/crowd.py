@@ -15,6 +15,7 @@ All randomness comes from the ``rng`` arguments (``numpy.random.Generator``).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -243,25 +244,69 @@ def crowd_velocities_nb(
 
 
 @numba.njit(cache=True)
-def _fsm_events(pos: np.ndarray, state: np.ndarray, stations: np.ndarray, goal_idx: np.ndarray,
-                dwell_until: np.ndarray, walk_start: np.ndarray, target: np.ndarray,
-                is_final: np.ndarray, t: float, goal_radius: float, walk_timeout: float,
-                waypoint_radius: float) -> bool:
-    """Whether any FSM transition is due (``Crowd._fsm_transitions`` handles them)."""
+def _select_wp(i: int, k: int, px: float, py: float, t: float, wr2: float,
+               route_xy: np.ndarray, route_len: np.ndarray, wp_idx: np.ndarray,
+               target: np.ndarray, is_final: np.ndarray, best_dist: np.ndarray,
+               progress_t: np.ndarray) -> None:
+    """Human ``i`` (at ``(px, py)``) heads for waypoint ``k`` of its route, skipping non-final
+    waypoints within ``sqrt(wr2)``; resets its progress clock (``Crowd._set_wp``)."""
+    last = route_len[i] - 1
+    while k < last:
+        dx = route_xy[i, k, 0] - px
+        dy = route_xy[i, k, 1] - py
+        if not dx * dx + dy * dy < wr2:
+            break
+        k += 1
+    wp_idx[i] = k
+    target[i, 0] = route_xy[i, k, 0]
+    target[i, 1] = route_xy[i, k, 1]
+    is_final[i] = k == last
+    dx = route_xy[i, k, 0] - px
+    dy = route_xy[i, k, 1] - py
+    best_dist[i] = math.sqrt(dx * dx + dy * dy)
+    progress_t[i] = t
+
+
+@numba.njit(cache=True)
+def _advance_waypoints(pos: np.ndarray, state: np.ndarray, t: float, waypoint_radius: float,
+                       wr2: float, route_xy: np.ndarray, route_len: np.ndarray,
+                       wp_idx: np.ndarray, target: np.ndarray, is_final: np.ndarray,
+                       best_dist: np.ndarray, progress_t: np.ndarray) -> None:
+    """Walking humans within ``waypoint_radius`` of a non-final waypoint head for the next
+    one (each human's update reads and writes only its own entries)."""
     for i in range(pos.shape[0]):
-        if state[i] == WALK:
+        if state[i] != WALK or is_final[i]:
+            continue
+        dx = pos[i, 0] - target[i, 0]
+        dy = pos[i, 1] - target[i, 1]
+        if math.sqrt(dx * dx + dy * dy) < waypoint_radius:
+            _select_wp(i, wp_idx[i] + 1, pos[i, 0], pos[i, 1], t, wr2, route_xy, route_len,
+                       wp_idx, target, is_final, best_dist, progress_t)  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _due(pos: np.ndarray, state: np.ndarray, stations: np.ndarray, goal_idx: np.ndarray,
+         dwell_until: np.ndarray, walk_start: np.ndarray, t: float, goal_radius: float,
+         walk_timeout: float, kind: int) -> np.ndarray:
+    """Indices (ascending) of the humans due for a transition: ``kind`` 0 walking and within
+    ``goal_radius`` of the goal station, 1 dwelling and the dwell is over, 2 walking for
+    longer than ``walk_timeout``."""
+    m = pos.shape[0]
+    out = np.empty(m, dtype=np.int64)
+    n = 0
+    for i in range(m):
+        if kind == 0:
             dx = pos[i, 0] - stations[goal_idx[i], 0]
             dy = pos[i, 1] - stations[goal_idx[i], 1]
-            if math.sqrt(dx * dx + dy * dy) < goal_radius or t - walk_start[i] > walk_timeout:
-                return True
-            if not is_final[i]:
-                dx = pos[i, 0] - target[i, 0]
-                dy = pos[i, 1] - target[i, 1]
-                if math.sqrt(dx * dx + dy * dy) < waypoint_radius:
-                    return True
-        elif t >= dwell_until[i]:
-            return True
-    return False
+            hit = state[i] == WALK and math.sqrt(dx * dx + dy * dy) < goal_radius
+        elif kind == 1:
+            hit = state[i] == DWELL and t >= dwell_until[i]
+        else:
+            hit = state[i] == WALK and t - walk_start[i] > walk_timeout
+        if hit:
+            out[n] = i
+            n += 1
+    return out[:n]
 
 
 @numba.njit(cache=True)
@@ -290,6 +335,34 @@ def _fsm_progress(pos: np.ndarray, target: np.ndarray, state: np.ndarray,
 
 
 @numba.njit(cache=True)
+def _fsm_tick(pos: np.ndarray, t: float, state: np.ndarray, stations: np.ndarray,
+              goal_idx: np.ndarray, dwell_until: np.ndarray, walk_start: np.ndarray,
+              goal_radius: float, walk_timeout: float, waypoint_radius: float, wr2: float,
+              route_xy: np.ndarray, route_len: np.ndarray, wp_idx: np.ndarray,
+              target: np.ndarray, is_final: np.ndarray, best_dist: np.ndarray,
+              progress_t: np.ndarray, min_progress: float,
+              stall_timeout: float) -> tuple[np.ndarray, bool, bool]:
+    """The FSM of one tick when no human reaches its goal, ends its dwell or times out (the
+    transitions that draw random numbers or plan routes, ``Crowd._fsm_transitions``):
+    waypoint advances (:func:`_advance_waypoints`), then :func:`_fsm_progress`. Returns
+    ``(d_wp, stalled, False)``; if such a transition is due it changes nothing and returns
+    ``(empty, False, True)``. One call instead of several, as ticks with events are common."""
+    for i in range(pos.shape[0]):
+        if state[i] == WALK:
+            dx = pos[i, 0] - stations[goal_idx[i], 0]
+            dy = pos[i, 1] - stations[goal_idx[i], 1]
+            if math.sqrt(dx * dx + dy * dy) < goal_radius or t - walk_start[i] > walk_timeout:
+                return np.empty(0), False, True
+        elif t >= dwell_until[i]:
+            return np.empty(0), False, True
+    _advance_waypoints(pos, state, t, waypoint_radius, wr2, route_xy, route_len, wp_idx, target,
+                       is_final, best_dist, progress_t)  # fmt: skip
+    d_wp, stalled = _fsm_progress(pos, target, state, best_dist, progress_t, t, min_progress,
+                                  stall_timeout)  # fmt: skip
+    return d_wp, stalled, False
+
+
+@numba.njit(cache=True)
 def _pref_velocities(pos: np.ndarray, target: np.ndarray, d_wp: np.ndarray,
                      is_final: np.ndarray, state: np.ndarray, noise: np.ndarray,
                      pref_speed: float, slow_radius: float) -> np.ndarray:
@@ -305,6 +378,78 @@ def _pref_velocities(pos: np.ndarray, target: np.ndarray, d_wp: np.ndarray,
         pref[i, 0] = (target[i, 0] - pos[i, 0]) * k + noise[i, 0]
         pref[i, 1] = (target[i, 1] - pos[i, 1]) * k + noise[i, 1]
     return pref
+
+
+@numba.njit(cache=True)
+def _tick_velocities(
+    pos: np.ndarray,
+    vel: np.ndarray,
+    target: np.ndarray,
+    d_wp: np.ndarray,
+    is_final: np.ndarray,
+    state: np.ndarray,
+    noise: np.ndarray,
+    pref_speed: float,
+    slow_radius: float,
+    radius: np.ndarray,
+    others_pos: np.ndarray,
+    others_vel: np.ndarray,
+    others_radius: float,
+    max_speed: float,
+    o_point: np.ndarray,
+    o_dir: np.ndarray,
+    o_next: np.ndarray,
+    o_prev: np.ndarray,
+    o_convex: np.ndarray,
+    poly_start: np.ndarray,
+    poly_aabb: np.ndarray,
+    time_horizon: float,
+    obstacle_time_horizon: float,
+    neighbor_dist: float,
+    max_neighbors: int,
+    dt: float,
+    max_dv: float,
+    max_dtheta: float,
+    min_turn_speed: float,
+    others_seen: np.ndarray,
+) -> np.ndarray:
+    """:func:`_pref_velocities` then :func:`crowd_velocities_nb` for the humans (``radius``
+    [m]) and the passive others ``others_pos``/``others_vel`` [k, 2] (k may be 0), stacked
+    after the humans with preferred velocity 0 and radius ``others_radius``: one call where
+    numpy concatenations and two kernel calls cost more than the kernels themselves."""
+    m = pos.shape[0]
+    k = others_pos.shape[0]
+    pref = _pref_velocities(pos, target, d_wp, is_final, state, noise, pref_speed, slow_radius)
+    if k == 0:
+        return crowd_velocities_nb(
+            pos, vel, pref, radius, max_speed, m,
+            o_point, o_dir, o_next, o_prev, o_convex, poly_start, poly_aabb,
+            time_horizon, obstacle_time_horizon, neighbor_dist, max_neighbors, dt,
+            max_dv, max_dtheta, min_turn_speed, others_seen,
+        )  # fmt: skip
+    all_pos = np.empty((m + k, 2))
+    all_vel = np.empty((m + k, 2))
+    all_pref = np.zeros((m + k, 2))
+    all_radius = np.empty(m + k)
+    all_pos[:m] = pos
+    all_pos[m:] = others_pos
+    all_vel[:m] = vel
+    all_vel[m:] = others_vel
+    all_pref[:m] = pref
+    all_radius[:m] = radius
+    all_radius[m:] = others_radius
+    return crowd_velocities_nb(
+        all_pos, all_vel, all_pref, all_radius, max_speed, m,
+        o_point, o_dir, o_next, o_prev, o_convex, poly_start, poly_aabb,
+        time_horizon, obstacle_time_horizon, neighbor_dist, max_neighbors, dt,
+        max_dv, max_dtheta, min_turn_speed, others_seen,
+    )  # fmt: skip
+
+
+_NO_OTHERS = np.zeros((0, 2))
+_NO_OTHERS.flags.writeable = False
+_ALL_SEEN = np.zeros((0, 0), dtype=np.bool_)
+_ALL_SEEN.flags.writeable = False
 
 
 class Crowd:
@@ -358,7 +503,10 @@ class Crowd:
         self._m = m
         self._state = np.zeros(m, dtype=np.int8)
         self._goal_idx = np.zeros(m, dtype=np.int64)
-        self._routes: list[np.ndarray] = [np.zeros((1, 2)) for _ in range(m)]
+        # routes padded into one array (the kernels read them): human i's has _route_len[i]
+        # waypoints; the width grows with the longest route seen
+        self._route_xy = np.zeros((m, 1, 2))
+        self._route_len = np.ones(m, dtype=np.int64)
         self._wp_idx = np.zeros(m, dtype=np.int64)
         self._target = np.zeros((m, 2))
         self._is_final = np.ones(m, dtype=bool)
@@ -413,7 +561,13 @@ class Crowd:
                 new_goal: bool) -> None:  # fmt: skip
         self._goal_idx[i] = goal_i
         route = self._route(pos_i, goal_i, from_station)
-        self._routes[i] = route
+        w = route.shape[0]
+        if w > self._route_xy.shape[1]:
+            grown = np.zeros((self._m, max(w, 2 * self._route_xy.shape[1]), 2))
+            grown[:, : self._route_xy.shape[1]] = self._route_xy
+            self._route_xy = grown
+        self._route_xy[i, :w] = route
+        self._route_len[i] = w
         self._state[i] = WALK
         if new_goal:
             self._walk_start[i] = t
@@ -422,16 +576,9 @@ class Crowd:
 
     def _set_wp(self, i: int, k: int, pos_i: np.ndarray, t: float) -> None:
         """Select waypoint ``k`` (skipping non-final waypoints already within reach)."""
-        route = self._routes[i]
-        last = route.shape[0] - 1
-        wr2 = self.params.waypoint_radius**2
-        while k < last and float(np.sum((route[k] - pos_i) ** 2)) < wr2:
-            k += 1
-        self._wp_idx[i] = k
-        self._target[i] = route[k]
-        self._is_final[i] = k == last
-        self._best_dist[i] = float(np.sqrt(np.sum((route[k] - pos_i) ** 2)))
-        self._progress_t[i] = t
+        _select_wp(i, k, float(pos_i[0]), float(pos_i[1]), t, self.params.waypoint_radius**2,
+                   self._route_xy, self._route_len, self._wp_idx, self._target, self._is_final,
+                   self._best_dist, self._progress_t)  # fmt: skip
 
     def _pick_other(self, rng: np.random.Generator, exclude: np.ndarray) -> np.ndarray:
         """Uniform station indices != exclude (vectorised)."""
@@ -442,36 +589,31 @@ class Crowd:
     def _fsm_transitions(self, pos: np.ndarray, t: float, rng: np.random.Generator) -> None:
         """Goal reached -> DWELL; dwell over or walk timeout -> a new station; waypoints."""
         p = self.params
+        due = functools.partial(_due, pos, self._state, self.stations, self._goal_idx,
+                                self._dwell_until, self._walk_start, t, p.goal_radius,
+                                p.walk_timeout_s)  # fmt: skip
         # ---- goal reached -> DWELL
-        walking = self._state == WALK
-        gpos = self.stations[self._goal_idx]
-        d_goal = np.sqrt(np.sum((pos - gpos) ** 2, axis=1))
-        reached = walking & (d_goal < p.goal_radius)
-        if reached.any():
-            idx = np.flatnonzero(reached)
+        idx = due(0)
+        if idx.size:
             self._state[idx] = DWELL
             self._dwell_until[idx] = t + rng.uniform(p.dwell_min_s, p.dwell_max_s, size=idx.size)
             self.goals_reached[idx] += 1
         # ---- DWELL finished -> new station
-        done = (self._state == DWELL) & (t >= self._dwell_until)
-        if done.any():
-            idx = np.flatnonzero(done)
+        idx = due(1)
+        if idx.size:
             new = self._pick_other(rng, self._goal_idx[idx])
-            for i, g in zip(idx, new, strict=True):
-                self._assign(int(i), pos[i], int(g), t, int(self._goal_idx[i]), True)
+            for i, g in zip(idx.tolist(), new.tolist(), strict=True):
+                self._assign(i, pos[i], g, t, int(self._goal_idx[i]), True)
         # ---- WALK timeout -> new station
-        walking = self._state == WALK
-        timeout = walking & (t - self._walk_start > p.walk_timeout_s)
-        if timeout.any():
-            idx = np.flatnonzero(timeout)
+        idx = due(2)
+        if idx.size:
             new = self._pick_other(rng, self._goal_idx[idx])
-            for i, g in zip(idx, new, strict=True):
-                self._assign(int(i), pos[i], int(g), t, None, True)
-        # ---- waypoint advance (per-human loop only for the few that advance)
-        d_wp = np.sqrt(np.sum((pos - self._target) ** 2, axis=1))
-        adv = walking & ~self._is_final & (d_wp < p.waypoint_radius)
-        for i in np.flatnonzero(adv):
-            self._set_wp(int(i), int(self._wp_idx[i]) + 1, pos[i], t)
+            for i, g in zip(idx.tolist(), new.tolist(), strict=True):
+                self._assign(i, pos[i], g, t, None, True)
+        # ---- waypoint advance
+        _advance_waypoints(pos, self._state, t, p.waypoint_radius, p.waypoint_radius**2,
+                           self._route_xy, self._route_len, self._wp_idx, self._target,
+                           self._is_final, self._best_dist, self._progress_t)  # fmt: skip
 
     # ------------------------------------------------------------------ API
     def reset(self, positions: np.ndarray, rng: np.random.Generator) -> None:
@@ -521,17 +663,21 @@ class Crowd:
         if m == 0:
             return np.zeros((0, 2))
 
-        # ---- FSM events (goal reached, dwell over, walk timeout, waypoint reached) are rare:
-        # one kernel tells whether any happens this tick, the vectorised handling runs if so
-        if _fsm_events(pos, self._state, self.stations, self._goal_idx, self._dwell_until,
-                       self._walk_start, self._target, self._is_final, t, p.goal_radius,
-                       p.walk_timeout_s, p.waypoint_radius):
+        # ---- FSM: waypoint advances and progress in one kernel; transitions that draw random
+        # numbers or plan routes (goal reached, dwell over, walk timeout) go through Python
+        wr2 = p.waypoint_radius**2
+        d_wp, any_stalled, slow = _fsm_tick(
+            pos, t, self._state, self.stations, self._goal_idx, self._dwell_until,
+            self._walk_start, p.goal_radius, p.walk_timeout_s, p.waypoint_radius, wr2,
+            self._route_xy, self._route_len, self._wp_idx, self._target, self._is_final,
+            self._best_dist, self._progress_t, self.STALL_PROGRESS, p.stall_timeout_s,
+        )  # fmt: skip
+        if slow:
             self._fsm_transitions(pos, t, rng)
-
-        # ---- stall detection: progress towards the current waypoint
-        d_wp, any_stalled = _fsm_progress(pos, self._target, self._state, self._best_dist,
-                                          self._progress_t, t, self.STALL_PROGRESS,
-                                          p.stall_timeout_s)
+            # ---- stall detection: progress towards the current waypoint
+            d_wp, any_stalled = _fsm_progress(pos, self._target, self._state, self._best_dist,
+                                              self._progress_t, t, self.STALL_PROGRESS,
+                                              p.stall_timeout_s)  # fmt: skip
         if any_stalled:
             walking = self._state == WALK
             stalled = walking & (t - self._progress_t > p.stall_timeout_s)
@@ -546,12 +692,11 @@ class Crowd:
                 self._assign(int(i), pos[i], int(g), t, None, True)
             d_wp = np.sqrt(np.sum((pos - self._target) ** 2, axis=1))
 
-        # ---- preferred velocities (towards the waypoint, slowing near the goal, plus noise)
+        # ---- preferred velocities (towards the waypoint, slowing near the goal, plus noise),
+        # then ORCA (humans active, others passive) + kinematic limits: one numba call
         noise = rng.normal(0.0, p.pref_noise, size=(m, 2))
-        pref = _pref_velocities(pos, self._target, d_wp, self._is_final, self._state, noise,
-                                p.pref_speed, self.SLOW_RADIUS)
-
-        # ---- ORCA (humans active, others passive) + kinematic limits, one numba call
+        op = ov = _NO_OTHERS
+        seen = _ALL_SEEN
         if others_pos is not None and len(others_pos) > 0:
             op = np.asarray(others_pos, dtype=np.float64).reshape(-1, 2)
             ov = (
@@ -559,19 +704,12 @@ class Crowd:
                 if others_vel is None
                 else np.asarray(others_vel, dtype=np.float64).reshape(-1, 2)
             )
-            all_pos = np.concatenate([pos, op])
-            all_vel = np.concatenate([vel, ov])
-            all_pref = np.concatenate([pref, np.zeros_like(op)])
-            radius = np.concatenate([np.full(m, p.radius), np.full(op.shape[0], others_radius)])
-            seen = (np.zeros((0, 0), dtype=np.bool_) if others_seen is None
-                    else np.ascontiguousarray(others_seen, dtype=np.bool_).reshape(m, op.shape[0]))
-        else:
-            all_pos, all_vel, all_pref = pos, vel, pref
-            radius = self._radius
-            seen = np.zeros((0, 0), dtype=np.bool_)
+            if others_seen is not None:
+                seen = np.ascontiguousarray(others_seen, dtype=np.bool_).reshape(m, op.shape[0])
         ob = self._obst
-        return crowd_velocities_nb(
-            all_pos, all_vel, all_pref, radius, p.max_speed, m,
+        return _tick_velocities(
+            pos, vel, self._target, d_wp, self._is_final, self._state, noise, p.pref_speed,
+            self.SLOW_RADIUS, self._radius, op, ov, float(others_radius), p.max_speed,
             ob.point, ob.unit_dir, ob.next_idx, ob.prev_idx, ob.convex, ob.poly_start,
             ob.poly_aabb, p.time_horizon, p.obstacle_time_horizon, p.neighbor_dist,
             self.MAX_NEIGHBORS, float(dt), p.max_accel * dt, p.max_omega * dt,
