@@ -126,7 +126,14 @@ def ray_hit_fraction(x0: float, y0: float, dx: float, dy: float, boxes: np.ndarr
     (1.0 if it enters none; 0.0 if it starts inside one). Slab test; ``segment_blocked`` in
     ``perception.sensors`` answers only yes/no, prediction needs the entry point."""
     best = 1.0
+    # the segment's bounding box, grown by 1e-9 m: a box clear of it cannot be entered, and
+    # skipping it changes nothing (its slab test would fail: the margin is far above the
+    # rounding of x0 + dx), but skips the divisions for most of the map
+    x_lo, x_hi = min(x0, x0 + dx) - 1e-9, max(x0, x0 + dx) + 1e-9
+    y_lo, y_hi = min(y0, y0 + dy) - 1e-9, max(y0, y0 + dy) + 1e-9
     for k in range(boxes.shape[0]):
+        if boxes[k, 0] > x_hi or boxes[k, 2] < x_lo or boxes[k, 1] > y_hi or boxes[k, 3] < y_lo:
+            continue
         t0, t1 = 0.0, best
         ok = True
         for ax in range(2):
