@@ -259,7 +259,8 @@ class Simulation:
         adm = self._admit(requests, up.fresh, up.costs, c.comm.bandwidth, self.rng_comm)
         if adm.bandwidth_used > c.comm.bandwidth + 1e-9:
             self.stats.budget_violations += 1
-        self.channel.send(adm.admitted, up.obs_mean, up.obs_sigma, up.obs_time, self.t)
+        self.channel.send(adm.admitted, up.obs_mean, up.obs_sigma, up.obs_time, self.t,
+                          index=adm.index)
         s = self.stats
         s.requested += adm.requested
         s.masked += adm.masked

@@ -21,8 +21,6 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from iknap_env.comm.uplink import to_other_robots
-
 __all__ = ["pair_costs", "Admission", "Channel"]
 
 
@@ -47,6 +45,52 @@ def _pair_costs(pos: np.ndarray, occluded: np.ndarray, beta_base: float, beta_di
     return c
 
 
+@numba.njit(cache=True)
+def _valid_requests(requests: np.ndarray, fresh: np.ndarray, costs: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """The valid requests (a != b, a holds a fresh observation of h) as index arrays (a, b, h)
+    in C order (``np.nonzero``'s), their costs ``costs[a, b]``, and the number masked."""
+    n, _, m = requests.shape
+    k = 0
+    masked = 0
+    for i in range(n):
+        for j in range(n):
+            for q in range(m):
+                if requests[i, j, q]:
+                    if i != j and fresh[i, q]:
+                        k += 1
+                    else:
+                        masked += 1
+    a = np.empty(k, dtype=np.int64)
+    b = np.empty(k, dtype=np.int64)
+    h = np.empty(k, dtype=np.int64)
+    c = np.empty(k)
+    k = 0
+    for i in range(n):
+        for j in range(n):
+            if i == j:
+                continue
+            for q in range(m):
+                if requests[i, j, q] and fresh[i, q]:
+                    a[k], b[k], h[k], c[k] = i, j, q, costs[i, j]
+                    k += 1
+    return a, b, h, c, masked
+
+
+@numba.njit(cache=True)
+def _fit_in_order(order: np.ndarray, cost: np.ndarray, budget: float) -> np.ndarray:
+    """bool [k]: message ``order[i]`` is kept if its cost still fits what is left of
+    ``budget`` (the admission's seeded random order; a Python loop over every request cost
+    ~0.1 us per request)."""
+    keep = np.zeros(cost.size, dtype=np.bool_)
+    left = budget
+    for k in order:
+        if cost[k] <= left:
+            keep[k] = True
+            left -= cost[k]
+    return keep
+
+
 @dataclass
 class Admission:
     admitted: np.ndarray  # bool [n, n, m]
@@ -55,6 +99,8 @@ class Admission:
     dropped: int
     bandwidth_used: float
     bandwidth_requested: float
+    #: (senders, receivers, subjects) of the admitted messages, ``np.nonzero(admitted)``
+    index: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 @dataclass
@@ -79,34 +125,35 @@ class Channel:
     @staticmethod
     def admit(requests: np.ndarray, fresh: np.ndarray, costs: np.ndarray, budget: float,
               rng: np.random.Generator) -> Admission:
-        """Budget admission of one cycle's requests (bool [n, n, m], sender-receiver-subject)."""
-        allowed = to_other_robots(fresh)
-        valid = requests & allowed
-        masked = int(np.count_nonzero(requests & ~allowed))
-        a, b, h = np.nonzero(valid)
-        c = costs[a, b]
+        """Budget admission of one cycle's requests (bool [n, n, m], sender-receiver-subject).
+
+        The index work runs in two numba kernels (``_valid_requests``, ``_fit_in_order``); the
+        sums stay numpy's (pairwise), so the figures are the same to the last bit as the numpy
+        formulation (``tests/comm/test_channel.py`` compares the two)."""
+        requests = np.asarray(requests, dtype=np.bool_)
+        a, b, h, c, masked = _valid_requests(requests, np.asarray(fresh, dtype=np.bool_),
+                                             np.asarray(costs, dtype=np.float64))
         total = float(c.sum())
-        admitted = np.zeros_like(requests, dtype=bool)
+        admitted = np.zeros(requests.shape, dtype=bool)
         # the permutation is always drawn, so rng consumption does not depend on the load
         order = rng.permutation(a.size)
         if total <= budget:
-            admitted[a, b, h] = True
             used = total
         else:
-            keep = np.zeros(a.size, dtype=bool)
-            left = budget
-            for k in order:
-                if c[k] <= left:
-                    keep[k] = True
-                    left -= c[k]
-            admitted[a[keep], b[keep], h[keep]] = True
+            keep = _fit_in_order(order, c, float(budget))
+            a, b, h = a[keep], b[keep], h[keep]
             used = float(c[keep].sum())
-        return Admission(admitted, int(a.size) + masked, masked,
-                         int(a.size - np.count_nonzero(admitted)), used, total)
+        admitted[a, b, h] = True
+        return Admission(admitted, int(c.size) + masked, masked, int(c.size - a.size), used,
+                         total, (a, b, h))
 
     def send(self, admitted: np.ndarray, obs_mean: np.ndarray, obs_sigma: np.ndarray,
-             obs_time: np.ndarray, now: float) -> None:
-        a, b, h = np.nonzero(admitted)
+             obs_time: np.ndarray, now: float,
+             index: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
+        """Queue the admitted messages (bool [n, n, m]) with their observations, due at
+        ``now + latency_s``; ``index`` is ``np.nonzero(admitted)`` when the caller has it
+        (``Admission.index``)."""
+        a, b, h = np.nonzero(admitted) if index is None else index
         if a.size == 0:
             return
         self.queue.append(_Pending(now + self.latency_s, a, b, h, obs_mean[a, h].copy(),

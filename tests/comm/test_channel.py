@@ -79,6 +79,48 @@ def test_admission_properties(case) -> None:
         assert (costs[da, db] > budget - used - EPS).all()
 
 
+def admit_reference(requests, fresh, costs, budget, rng):
+    """The numpy formulation of the admission (before its kernels, issue 11): the kernels must
+    give the same admitted set and the same figures, bit for bit, from the same rng state."""
+    n = requests.shape[0]
+    allowed = fresh[:, None, :] & ~np.eye(n, dtype=bool)[:, :, None]
+    valid = requests & allowed
+    masked = int(np.count_nonzero(requests & ~allowed))
+    a, b, h = np.nonzero(valid)
+    c = costs[a, b]
+    total = float(c.sum())
+    admitted = np.zeros_like(requests, dtype=bool)
+    order = rng.permutation(a.size)
+    if total <= budget:
+        admitted[a, b, h] = True
+        used = total
+    else:
+        keep = np.zeros(a.size, dtype=bool)
+        left = budget
+        for k in order:
+            if c[k] <= left:
+                keep[k] = True
+                left -= c[k]
+        admitted[a[keep], b[keep], h[keep]] = True
+        used = float(c[keep].sum())
+    return (admitted, int(a.size) + masked, masked, int(a.size - np.count_nonzero(admitted)),
+            used, total)
+
+
+@settings(max_examples=300, deadline=None)
+@given(case=admission_cases())
+def test_admission_equals_the_numpy_formulation_bit_for_bit(case) -> None:
+    requests, fresh, costs, budget, seed = case
+    rng_a, rng_b = np.random.default_rng(seed), np.random.default_rng(seed)
+    adm = Channel.admit(requests, fresh, costs, budget, rng_a)
+    ref = admit_reference(requests, fresh, costs, budget, rng_b)
+    assert np.array_equal(adm.admitted, ref[0])
+    assert (adm.requested, adm.masked, adm.dropped) == ref[1:4]
+    assert repr((adm.bandwidth_used, adm.bandwidth_requested)) == repr(ref[4:6])
+    assert all(np.array_equal(x, y) for x, y in zip(adm.index, np.nonzero(ref[0]), strict=True))
+    assert rng_a.random() == rng_b.random()  # the same draws were consumed
+
+
 def test_zero_budget_admits_nothing_and_drops_all_valid() -> None:
     requests = np.ones((3, 3, 2), dtype=bool)
     fresh = np.ones((3, 2), dtype=bool)
