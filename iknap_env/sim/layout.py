@@ -72,16 +72,17 @@ def _lex_sift_up(key: np.ndarray, val: np.ndarray, where: np.ndarray, i: int) ->
 
 @numba.njit(cache=True)
 def _lex_sift_down(key: np.ndarray, val: np.ndarray, where: np.ndarray, size: int) -> None:
-    """``_sift_down`` with entries ordered by (key, val) lexicographically."""
+    """``_sift_down`` with entries ordered by (key, val) lexicographically; the lesser child
+    is picked without a branch (``c += less``: ~15% faster A*, the pick is unpredictable)."""
     k, v = key[0], val[0]
     i = 0
     while True:
         c = 2 * i + 1
         if c >= size:
             break
-        if c + 1 < size and (key[c + 1] < key[c] or (key[c + 1] == key[c]
-                                                     and val[c + 1] < val[c])):
-            c += 1
+        if c + 1 < size:
+            k0, k1 = key[c], key[c + 1]
+            c += (k1 < k0) | ((k1 == k0) & (val[c + 1] < val[c]))
         ck = key[c]
         if ck > k or (ck == k and val[c] > v):
             break
@@ -95,26 +96,20 @@ def _lex_sift_down(key: np.ndarray, val: np.ndarray, where: np.ndarray, size: in
 
 
 @numba.njit(cache=True)
-def _astar(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> np.ndarray:
-    """8-connected A* (octile heuristic, no corner cutting): cells [k, 2] (j, i), or empty.
-
-    The open set is an indexed binary heap with decrease-key, ordered by (f, cell index)
-    lexicographically: numba's ``heapq`` on a list of ``(f, cell)`` tuples (lazy deletion) was
-    ~3x slower. Popping the least (f, cell) among open cells is exactly what the tuple heap did
-    once it skipped stale and closed entries, so the expansion order and the path are the same
-    to the last bit; as there, ``g``/``parent`` of a closed cell are still lowered when a
-    shorter way to it turns up (the tuple heap pushed such a cell and skipped it when popped)."""
+def _astar_in(occ: np.ndarray, sj: int, si: int, gj: int, gi: int, g: np.ndarray,
+              parent: np.ndarray, where: np.ndarray, key: np.ndarray, val: np.ndarray,
+              touched: np.ndarray) -> np.ndarray:
+    """:func:`_astar` in caller-owned scratch arrays of at least ``occ.size`` entries: ``g``
+    all inf, ``parent`` and ``where`` all -1 on entry, and so again on return (only the cells
+    the search reached are reset, listed in ``touched``; ``key``, ``val``, ``touched`` need no
+    contents). Filling three grid-sized arrays per call cost ~5% of a typical search."""
     ny, nx = occ.shape
-    n = ny * nx
-    g = np.full(n, np.inf)
-    parent = np.full(n, -1, dtype=np.int64)
-    where = np.full(n, -1, dtype=np.int64)  # heap slot of a cell; -1 never queued, -2 closed
-    key = np.empty(n)
-    val = np.empty(n, dtype=np.int64)
     start = sj * nx + si
     goal = gj * nx + gi
     g[start] = 0.0
     key[0], val[0], where[start] = 0.0, start, 0
+    touched[0] = start
+    n_touched = 1
     size = 1
     di = (1, -1, 0, 0, 1, 1, -1, -1)
     dj = (0, 0, 1, -1, 1, -1, 1, -1)
@@ -147,25 +142,70 @@ def _astar(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> np.ndarray:
                 if slot == -1:
                     slot = size
                     size += 1
+                    touched[n_touched] = nxt
+                    n_touched += 1
                 ddx, ddy = abs(ni - gi), abs(nj - gj)
                 h = max(ddx, ddy) + 0.41421356237 * min(ddx, ddy)
                 key[slot] = ng + h
                 val[slot] = nxt
                 _lex_sift_up(key, val, where, slot)
     if where[goal] != -2:
-        return np.empty((0, 2), dtype=np.int64)
-    count = 0
-    c = goal
-    while c != -1:
-        count += 1
-        c = parent[c]
-    out = np.empty((count, 2), dtype=np.int64)
-    c = goal
-    for k in range(count - 1, -1, -1):
-        out[k, 0] = c // nx
-        out[k, 1] = c % nx
-        c = parent[c]
+        out = np.empty((0, 2), dtype=np.int64)
+    else:
+        count = 0
+        c = goal
+        while c != -1:
+            count += 1
+            c = parent[c]
+        out = np.empty((count, 2), dtype=np.int64)
+        c = goal
+        for k in range(count - 1, -1, -1):
+            out[k, 0] = c // nx
+            out[k, 1] = c % nx
+            c = parent[c]
+    for q in range(n_touched):
+        c = touched[q]
+        g[c] = np.inf
+        parent[c] = -1
+        where[c] = -1
     return out
+
+
+@numba.njit(cache=True)
+def _astar(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> np.ndarray:
+    """8-connected A* (octile heuristic, no corner cutting): cells [k, 2] (j, i), or empty.
+
+    The open set is an indexed binary heap with decrease-key, ordered by (f, cell index)
+    lexicographically: numba's ``heapq`` on a list of ``(f, cell)`` tuples (lazy deletion) was
+    ~2x slower. Popping the least (f, cell) among open cells is exactly what the tuple heap did
+    once it skipped stale and closed entries, so the expansion order and the path are the same
+    to the last bit; as there, ``g``/``parent`` of a closed cell are still lowered when a
+    shorter way to it turns up (the tuple heap pushed such a cell and skipped it when popped).
+    ``grid_astar`` runs the same search in reused scratch arrays (:func:`_astar_in`)."""
+    n = occ.size
+    return _astar_in(occ, sj, si, gj, gi, np.full(n, np.inf), np.full(n, -1, dtype=np.int64),
+                     np.full(n, -1, dtype=np.int64), np.empty(n), np.empty(n, dtype=np.int64),
+                     np.empty(n, dtype=np.int64))  # fmt: skip
+
+
+class _AStarScratch:
+    """The scratch arrays of :func:`_astar_in`, grown to the largest grid seen. Kernels hold
+    the GIL, so one set serves every caller in the process."""
+
+    def __init__(self) -> None:
+        self.n = -1
+        self.arrays: tuple[np.ndarray, ...] = ()
+
+    def get(self, n: int) -> tuple[np.ndarray, ...]:
+        if n > self.n:
+            self.n = n
+            self.arrays = (np.full(n, np.inf), np.full(n, -1, dtype=np.int64),
+                           np.full(n, -1, dtype=np.int64), np.empty(n),
+                           np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64))
+        return self.arrays
+
+
+_ASTAR_SCRATCH = _AStarScratch()
 
 
 @numba.njit(cache=True)
@@ -463,7 +503,7 @@ def grid_astar(occ: np.ndarray, res: float, start: np.ndarray,
     gj, gi = min(max(int(goal[1] / res), 0), ny - 1), min(max(int(goal[0] / res), 0), nx - 1)
     if occ[sj, si] or occ[gj, gi]:
         return None
-    cells = _astar(occ, sj, si, gj, gi)
+    cells = _astar_in(occ, sj, si, gj, gi, *_ASTAR_SCRATCH.get(occ.size))
     if cells.shape[0] == 0:
         return None
     keep = _shortcut(occ, cells)

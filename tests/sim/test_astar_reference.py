@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from iknap_env.config import WorldConfig
 from iknap_env.nav.planner import block_grid
-from iknap_env.sim.layout import _astar, generate_layout, grid_astar
+from iknap_env.sim.layout import _ASTAR_SCRATCH, _astar, _astar_in, generate_layout, grid_astar
 
 ROBOT_INFLATE = 0.3 + 0.1
 
@@ -75,10 +75,15 @@ def reference_astar(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> np.n
 
 
 def assert_same(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> None:
-    got = _astar(occ, sj, si, gj, gi)
+    """Both entry points (fresh arrays; the shared scratch ``grid_astar`` uses, which must be
+    back to its initial contents afterwards) equal the reference."""
     want = reference_astar(occ, sj, si, gj, gi)
-    assert got.dtype == want.dtype and got.shape == want.shape
-    assert np.array_equal(got, want), (sj, si, gj, gi)
+    scratch = _ASTAR_SCRATCH.get(occ.size)
+    for got in (_astar(occ, sj, si, gj, gi), _astar_in(occ, sj, si, gj, gi, *scratch)):
+        assert got.dtype == want.dtype and got.shape == want.shape
+        assert np.array_equal(got, want), (sj, si, gj, gi)
+    g, parent, where = scratch[:3]
+    assert np.all(g == np.inf) and np.all(parent == -1) and np.all(where == -1)
 
 
 grids = st.integers(1, 24).flatmap(
