@@ -188,27 +188,26 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
                     mean: np.ndarray, sig_p: np.ndarray, sig_v: np.ndarray, usable: np.ndarray,
                     t_block: np.ndarray, n_t: int, dt_pred: float, R0: float,
                     extra: np.ndarray, k_sig: float, behind: float, behind_now: float,
-                    sig_max: float = 1.0) -> tuple[float, float]:
+                    sig_max: float = 1.0, any_only: bool = False) -> tuple[float, float]:
     """Path distance [m] to the first predicted conflict of the robot driving its path with the
     speed profile v0 -> v_c against the CV predictions of the usable beliefs (``mean`` [m, 4]),
     and the prediction σ [m] of that conflict; (-1.0, 0.0) when there is none within the
     horizon. The prediction σ(t) = sqrt(σ_p² + (σ_v t)²) is capped at ``sig_max``. A conflict
     more than ``behind_now`` behind the robot now ends the check of that worker, one more than
-    ``behind`` behind at a later step is skipped. Interpolated between time steps."""
+    ``behind`` behind at a later step is skipped. Interpolated between time steps.
+
+    With ``any_only`` the check stops at the first worker found in conflict (its distance is
+    returned, not the nearest one's): what speed tuning needs, which only asks whether a
+    profile conflicts at all."""
     m = mean.shape[0]
-    # the robot's trajectory does not depend on the worker: sample it once
+    # the robot's trajectory does not depend on the worker: each time step is sampled once,
+    # when a worker's check first reaches it (early exits leave the rest unsampled)
     ds = np.empty(n_t)
     rx = np.empty(n_t)
     ry = np.empty(n_t)
     tx = np.empty(n_t)
     ty = np.empty(n_t)
-    for k in range(n_t):
-        d = min(_profile_s(v0, v_c, accel, k * dt_pred), path_len - s0)
-        ds[k] = d
-        px, py, ux, uy = point_at(points, arc, count, s0 + d)
-        if k == 0:
-            px, py = x_now, y_now
-        rx[k], ry[k], tx[k], ty[k] = px, py, ux, uy
+    n_done = 0
     best = -1.0
     best_sig = 0.0
     for j in range(m):
@@ -220,6 +219,14 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
             t = k * dt_pred
             if t > t_block[j]:
                 break
+            if k == n_done:
+                d = min(_profile_s(v0, v_c, accel, k * dt_pred), path_len - s0)
+                ds[k] = d
+                px, py, ux, uy = point_at(points, arc, count, s0 + d)
+                if k == 0:
+                    px, py = x_now, y_now
+                rx[k], ry[k], tx[k], ty[k] = px, py, ux, uy
+                n_done = k + 1
             d = ds[k]
             hx = mean[j, 0] + mean[j, 2] * t
             hy = mean[j, 1] + mean[j, 3] * t
@@ -240,6 +247,8 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
                 if best < 0.0 or dc < best:
                     best = dc
                     best_sig = sig
+                if any_only:
+                    return best, best_sig
                 break
             prev_gap, prev_d = gap, d
     return best, best_sig
@@ -280,7 +289,7 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: floa
             v_c = v_max * lev / n_levels
             d_c, _ = _first_conflict(points, arc, count, s0, path_len, x, y, v0, v_c, decel,
                                      b_mean, b_sig_p, b_sig_v, usable, t_block, n_t, dt_pred,
-                                     R0, extra, k_sig, r_r + r_h, behind_now)
+                                     R0, extra, k_sig, r_r + r_h, behind_now, 1.0, True)
             if d_c < 0.0:
                 chosen = v_c
                 break
@@ -303,7 +312,8 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: floa
                 break
             d_c, _ = _first_conflict(points, arc, count, s0, path_len, x, y, v0, v_c, decel,
                                      b_mean, b_sig_p, b_sig_v, usable, t_block, n_t, dt_pred,
-                                     R0, extra, k_sig, r_r + r_h, behind_now, anticip_sig)
+                                     R0, extra, k_sig, r_r + r_h, behind_now, anticip_sig,
+                                     True)
             if d_c < 0.0:
                 chosen = v_c
                 break
