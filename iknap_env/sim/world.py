@@ -64,6 +64,34 @@ def guard_velocities(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, boxes
                 vel[k, 1] += (v_in - allowed) * ny
 
 
+@numba.njit(cache=True)
+def _pack_velocities(robot_vel: np.ndarray, human_vel: np.ndarray, pos: np.ndarray,
+                     radius: np.ndarray, boxes: np.ndarray, horizon: float, ours: np.ndarray,
+                     slot: np.ndarray, records: np.ndarray) -> None:
+    """The bodies' velocities (robots, then humans), guarded, into ``records`` (Chipmunk's
+    native body order: row ``ours[r]`` is body ``slot[ours[r]]``)."""
+    n = robot_vel.shape[0]
+    vel = np.empty((n + human_vel.shape[0], 2))
+    vel[:n] = robot_vel
+    vel[n:] = human_vel
+    guard_velocities(pos, vel, radius, boxes, horizon)
+    for r in ours:
+        records[r, 0] = vel[slot[r], 0]
+        records[r, 1] = vel[slot[r], 1]
+
+
+@numba.njit(cache=True)
+def _unpack_records(data: np.ndarray, ours: np.ndarray, slot: np.ndarray, pos: np.ndarray,
+                    vel: np.ndarray) -> None:
+    """Position and velocity rows [k, 4] of Chipmunk's records into ``pos``/``vel`` [n+m, 2]."""
+    for r in ours:
+        k = slot[r]
+        pos[k, 0] = data[r, 0]
+        pos[k, 1] = data[r, 1]
+        vel[k, 0] = data[r, 2]
+        vel[k, 1] = data[r, 3]
+
+
 def _weak_begin(world: World) -> Callable[[pymunk.Arbiter, pymunk.Space, object], None]:
     ref = weakref.ref(world)
 
@@ -133,6 +161,12 @@ class World:
         if sorted(self._slot[self._ours].tolist()) != list(range(n_robots + n_humans)):
             raise RuntimeError("pymunk.batch body order does not cover every body exactly once")
         self._records = np.zeros((self._n_records, 2))
+        # the velocity records Chipmunk reads: a Buffer that exports ``_records`` for the
+        # world's lifetime (only ever written in place, never resized). A Buffer that was
+        # given external memory must not be cleared and refilled by get_space_bodies (pymunk
+        # 7.4 aborts with realloc()), so reads use their own ``_buf``.
+        self._vel_buf = pymunk.batch.Buffer()
+        self._vel_buf.set_float_buf(self._records.reshape(-1))
 
     # -- contacts
     def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
@@ -154,18 +188,16 @@ class World:
         self.read()
 
     def set_velocities(self, robot_vel: np.ndarray, human_vel: np.ndarray) -> None:
-        vel = np.ascontiguousarray(np.concatenate([robot_vel, human_vel]), dtype=np.float64)
-        guard_velocities(self.pos, vel, self._radius, self.layout.boxes, self.guard_horizon)
-        self._records[self._ours] = vel[self._slot[self._ours]]
-        v = np.ascontiguousarray(self._records.reshape(-1), dtype=np.float64)
-        # a fresh Buffer per call: a Buffer that was given external memory must not be
-        # cleared and refilled by get_space_bodies (pymunk 7.4 aborts with realloc()).
-        # The Buffer keeps only a pointer: ``data`` must stay alive until the call returns.
-        data = v.tobytes()
-        buf = pymunk.batch.Buffer()
-        buf.set_float_buf(data)
-        pymunk.batch.set_space_bodies(self.space, self._vel_field, buf)
-        del data
+        """Command every body's velocity (after ``guard_velocities``) in one batched call.
+
+        One kernel writes the guarded velocities into the record array that a persistent
+        ``pymunk.batch.Buffer`` exports to Chipmunk (set up once in ``__init__``), so a call
+        copies nothing on the Python side."""
+        _pack_velocities(np.ascontiguousarray(robot_vel, dtype=np.float64),
+                         np.ascontiguousarray(human_vel, dtype=np.float64), self.pos,
+                         self._radius, self.layout.boxes, self.guard_horizon, self._ours,
+                         self._slot, self._records)
+        pymunk.batch.set_space_bodies(self.space, self._vel_field, self._vel_buf)
 
     def read(self) -> None:
         """Refresh ``pos`` and ``vel`` [n+m, 2] from pymunk."""
@@ -173,9 +205,7 @@ class World:
         pymunk.batch.get_space_bodies(self.space, self._fields, self._buf)
         k = self._n_records
         data = np.frombuffer(self._buf.float_buf(), dtype=np.float64)[: 4 * k].reshape(k, 4)
-        rows = data[self._ours]
-        self.pos[self._slot[self._ours]] = rows[:, 0:2]
-        self.vel[self._slot[self._ours]] = rows[:, 2:4]
+        _unpack_records(data, self._ours, self._slot, self.pos, self.vel)
 
     def step(self, substeps: int) -> None:
         """``substeps`` physics steps of ``dt``, then :meth:`read`.
