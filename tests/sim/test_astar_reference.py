@@ -1,8 +1,10 @@
 """The grid A* kernel (``iknap_env.sim.layout._astar``) returns exactly the path of the
 reference it replaced: the same A* on numba's ``heapq`` (a list of ``(f, cell)`` tuples, lazy
-deletion), kept here verbatim. Robot replanning, the crowd's routes and the world's placement
-all go through it, so any difference in tie-breaking would change episodes (the golden digests
-would catch that only for the few maps they run; this compares the kernels directly)."""
+deletion), kept here verbatim; likewise the line-of-sight smoothing (``_shortcut``, whose
+``_line_free`` visits its samples in another order) against the sequential check. Robot
+replanning, the crowd's routes and the world's placement all go through them, so any
+difference in tie-breaking would change episodes (the golden digests would catch that only
+for the few maps they run; this compares the kernels directly)."""
 
 from __future__ import annotations
 
@@ -16,9 +18,23 @@ from hypothesis import strategies as st
 
 from iknap_env.config import WorldConfig
 from iknap_env.nav.planner import block_grid
-from iknap_env.sim.layout import _ASTAR_SCRATCH, _astar, _astar_in, generate_layout, grid_astar
+from iknap_env.sim.layout import (
+    _ASTAR_SCRATCH,
+    _astar,
+    _astar_in,
+    _line_free,
+    _shortcut,
+    generate_layout,
+    grid_astar,
+)
 
 ROBOT_INFLATE = 0.3 + 0.1
+
+
+grids = st.integers(1, 24).flatmap(
+    lambda ny: st.integers(1, 24).flatmap(
+        lambda nx: st.tuples(st.floats(0.0, 0.6), st.integers(0, 2**32 - 1)).map(
+            lambda a: np.random.default_rng(a[1]).random((ny, nx)) < a[0])))
 
 
 @numba.njit
@@ -74,6 +90,40 @@ def reference_astar(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> np.n
     return out
 
 
+@numba.njit
+def reference_line_free(occ: np.ndarray, j0: int, i0: int, j1: int, i1: int) -> bool:
+    """The sequential line-of-sight check ``_line_free`` replaced, verbatim."""
+    n = int(max(abs(i1 - i0), abs(j1 - j0)) * 3) + 1
+    for s in range(n + 1):
+        t = s / n
+        x = i0 + 0.5 + (i1 - i0) * t
+        y = j0 + 0.5 + (j1 - j0) * t
+        for ox in (-0.3, 0.3):
+            for oy in (-0.3, 0.3):
+                ii = int(x + ox)
+                jj = int(y + oy)
+                if occ[jj, ii]:
+                    return False
+    return True
+
+
+@numba.njit
+def reference_shortcut(occ: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """``_shortcut`` on the reference line check, verbatim."""
+    keep = [0]
+    k = 0
+    n = cells.shape[0]
+    while k < n - 1:
+        nxt = k + 1
+        for m in range(n - 1, k + 1, -1):
+            if reference_line_free(occ, cells[k, 0], cells[k, 1], cells[m, 0], cells[m, 1]):
+                nxt = m
+                break
+        keep.append(nxt)
+        k = nxt
+    return np.array(keep)
+
+
 def assert_same(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> None:
     """Both entry points (fresh arrays; the shared scratch ``grid_astar`` uses, which must be
     back to its initial contents afterwards) equal the reference."""
@@ -84,12 +134,18 @@ def assert_same(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> None:
         assert np.array_equal(got, want), (sj, si, gj, gi)
     g, parent, where = scratch[:3]
     assert np.all(g == np.inf) and np.all(parent == -1) and np.all(where == -1)
+    if want.shape[0]:
+        assert np.array_equal(_shortcut(occ, want), reference_shortcut(occ, want))
 
 
-grids = st.integers(1, 24).flatmap(
-    lambda ny: st.integers(1, 24).flatmap(
-        lambda nx: st.tuples(st.floats(0.0, 0.6), st.integers(0, 2**32 - 1)).map(
-            lambda a: np.random.default_rng(a[1]).random((ny, nx)) < a[0])))
+@settings(max_examples=300, deadline=None)
+@given(occ=grids, data=st.data())
+def test_line_free_equals_reference(occ: np.ndarray, data: st.DataObject) -> None:
+    """Any two cells (free or not) of a random grid: the same answer in any sample order."""
+    ny, nx = occ.shape
+    j0, i0 = data.draw(st.integers(0, ny - 1)), data.draw(st.integers(0, nx - 1))
+    j1, i1 = data.draw(st.integers(0, ny - 1)), data.draw(st.integers(0, nx - 1))
+    assert _line_free(occ, j0, i0, j1, i1) == reference_line_free(occ, j0, i0, j1, i1)
 
 
 @settings(max_examples=400, deadline=None)
