@@ -45,7 +45,7 @@ from iknap_env.nav.paths import Paths
 from iknap_env.nav.planner import believed_blockers, blockers_on_path, plan_around
 from iknap_env.perception.belief import Beliefs
 from iknap_env.perception.sensors import SensorParams, mutual_occlusion, observe
-from iknap_env.perception.tick import SenseParams, Tracks, sense_tick
+from iknap_env.perception.tick import SenseParams, Tracks, deliver_tick, sense_tick
 from iknap_env.sim.crowd import Crowd, CrowdParams
 from iknap_env.sim.layout import COARSE, Layout, generate_layout
 from iknap_env.sim.robots import DriveParams
@@ -304,26 +304,16 @@ class Simulation:
             "admitted_mask": adm.admitted,
         }
 
-    def _mark_tracks(self, updated: np.ndarray, stale_before: np.ndarray) -> None:
-        """A belief updated after being absent or stale starts a new track (confirmation)."""
-        self.tracks.track_since[updated & stale_before] = self.t
-
-    def _stale(self) -> np.ndarray:
-        b = self.beliefs
-        return ~b.has | (self.t - b.t_update > self.cfg.nav.track_timeout_s)
-
     def _deliver(self) -> int:
         msg = self.channel.pop_due(self.t)
         if msg is None:
             return 0
-        # propagate to the belief time (observations are never newer than it)
-        t_obs = np.minimum(msg.obs_time, self.belief_time)
-        stale = self._stale()
-        self.beliefs.fuse_delayed(msg.receivers, msg.subjects, msg.obs_mean, msg.obs_sigma,
-                                  t_obs, self.belief_time)
-        got = np.zeros((self.n, self.m), dtype=bool)
-        got[msg.receivers, msg.subjects] = True
-        self._mark_tracks(got, stale)
+        # fused at the belief time (observations are never newer than it); a pair whose
+        # belief was absent or stale starts a new track (confirmation)
+        b = self.beliefs
+        deliver_tick(msg.receivers, msg.subjects, msg.obs_mean, msg.obs_sigma, msg.obs_time,
+                     self.belief_time, (b.mean, b.cov, b.has, b.t_update),
+                     self.tracks.track_since, self.t, self.cfg.nav.track_timeout_s, b.q)
         self.stats.delivered += int(msg.senders.size)
         self.last_delivered = (msg.senders, msg.receivers, msg.subjects)
         return int(msg.senders.size)

@@ -14,9 +14,9 @@ import numba
 import numpy as np
 
 from iknap_env.config import EnvConfig
-from iknap_env.perception.belief import _update_all
+from iknap_env.perception.belief import _fuse_delayed_all, _update_all
 
-__all__ = ["SenseParams", "Tracks", "BeliefArrays", "sense_tick"]
+__all__ = ["SenseParams", "Tracks", "BeliefArrays", "sense_tick", "deliver_tick"]
 
 
 class Tracks(NamedTuple):
@@ -109,3 +109,30 @@ def sense_tick(robot_pos: np.ndarray, human_pos: np.ndarray, speed: np.ndarray,
         for j in range(m):
             prev_visible[i, j] = visible[i, j]
     return surprises
+
+
+@numba.njit(cache=True)
+def deliver_tick(receivers: np.ndarray, subjects: np.ndarray, obs_mean: np.ndarray,
+                 obs_sigma: np.ndarray, obs_time: np.ndarray, belief_time: float,
+                 beliefs: BeliefArrays, track_since: np.ndarray, t: float,
+                 track_timeout_s: float, q: float) -> None:
+    """Fuse delivered messages (``k`` observations of ``subjects[c]`` for ``receivers[c]``,
+    taken at ``obs_time[c]``) into the beliefs, which are predicted to ``belief_time``
+    (observations newer than that are taken at ``belief_time``), and start a new track
+    (``track_since = t``) on every pair whose belief was absent or stale (older than
+    ``track_timeout_s``) before the delivery. The arithmetic of
+    ``Beliefs.fuse_delayed``, without its argument checks: the channel's messages are
+    well-formed by construction (their σ were checked when they were observed)."""
+    b_mean, b_cov, b_has, b_t_update = beliefs
+    k = receivers.shape[0]
+    stale = np.empty(k, dtype=np.bool_)
+    t_obs = np.empty(k)
+    for c in range(k):
+        i, j = receivers[c], subjects[c]
+        stale[c] = not b_has[i, j] or t - b_t_update[i, j] > track_timeout_s
+        t_obs[c] = min(obs_time[c], belief_time)
+    _fuse_delayed_all(b_mean, b_cov, b_has, b_t_update, receivers, subjects, obs_mean,
+                      obs_sigma, t_obs, belief_time, q)
+    for c in range(k):
+        if stale[c]:
+            track_since[receivers[c], subjects[c]] = t
