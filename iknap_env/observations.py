@@ -282,17 +282,41 @@ def action_to_requests(actions: Mapping[str, Any] | None, n: int, m: int) -> np.
     if not isinstance(actions, Mapping):
         raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}"
                          f" {actions!r}")
-    recv = receivers_of(n)
     stacked = _stacked_actions(actions, n, (n - 1) * m)
     if stacked is not None:
         rows, vec = stacked
-        requests[rows[:, None], recv[rows], :] = vec.reshape(len(rows), n - 1, m)
-        return requests
+        requests, ok = _scatter_actions(vec, rows, receivers_of(n), m)
+        if ok:
+            return requests
+    # the per-agent path: any input it accepts, and the error messages
+    requests = np.zeros((n, n, m), dtype=bool)
+    recv = receivers_of(n)
     for agent, action in actions.items():
         a = agent_index(agent, n)
         vec = _validate_action(agent, action, (n - 1) * m)
         requests[a, recv[a], :] = vec.reshape(n - 1, m)
     return requests
+
+
+@numba.njit(cache=True)
+def _scatter_actions(vec: np.ndarray, rows: np.ndarray, recv: np.ndarray,
+                     m: int) -> tuple[np.ndarray, bool]:
+    """Requests bool [n, n, m] from the stacked actions ``vec`` [k, (n-1)m] of robots ``rows``,
+    and whether every value was 0 or 1 (False: the caller takes the per-agent path, which
+    names the bad value). Slot ``r*m + h`` of robot a is the request (a, recv[a, r], h)."""
+    n = recv.shape[0]
+    requests = np.zeros((n, n, m), dtype=np.bool_)
+    for q in range(rows.shape[0]):
+        a = rows[q]
+        for r in range(n - 1):
+            b = recv[a, r]
+            for h in range(m):
+                v = vec[q, r * m + h]
+                if v == 1:
+                    requests[a, b, h] = True
+                elif v != 0:
+                    return requests, False
+    return requests, True
 
 
 @functools.lru_cache(maxsize=64)
@@ -304,16 +328,17 @@ def _agent_indices(n: int) -> dict[str, int]:
 def _stacked_actions(actions: Mapping[str, Any], n: int,
                      slots: int) -> tuple[np.ndarray, np.ndarray] | None:
     """The common case of an RL loop in one pass: every action a numpy array of shape
-    ``(slots,)`` and one dtype, every value 0/1, every name known. Returns (robot indices,
-    bool [k, slots]); None for anything else, which the per-agent path then handles (and
+    ``(slots,)`` and one numeric dtype, every name known. Returns (robot indices, the actions
+    stacked [k, slots]); None for anything else, which the per-agent path then handles (and
     raises on, with its messages). Validating k agents at once instead of one by one is what
-    makes ``step()`` cheap at 10 robots; the result is the one the per-agent path gives."""
+    makes ``step()`` cheap at 10 robots (the values are checked by ``_scatter_actions``); the
+    result is the one the per-agent path gives."""
     if not actions:
         return np.zeros(0, dtype=np.int64), np.zeros((0, slots), dtype=bool)
     index = _agent_indices(n)
-    rows = []
+    rows = np.empty(len(actions), dtype=np.int64)
     dtype = None
-    for agent, action in actions.items():
+    for q, (agent, action) in enumerate(actions.items()):
         a = index.get(agent) if isinstance(agent, str) else None
         if a is None or type(action) is not np.ndarray or action.shape != (slots,):
             return None
@@ -321,17 +346,11 @@ def _stacked_actions(actions: Mapping[str, Any], n: int,
             dtype = action.dtype
         elif action.dtype != dtype:
             return None
-        rows.append(a)
+        rows[q] = a
     assert dtype is not None
-    kind = dtype.kind
-    if kind not in "biuf":
+    if dtype.kind not in "biuf":
         return None
-    vec = np.stack(list(actions.values()))
-    if kind != "b":
-        if not np.all((vec == 0) | (vec == 1)):
-            return None
-        vec = vec == 1
-    return np.array(rows, dtype=np.int64), vec
+    return rows, np.concatenate(list(actions.values())).reshape(len(rows), slots)
 
 
 def requests_to_actions(requests: np.ndarray, agents: Sequence[str]) -> dict[str, np.ndarray]:

@@ -7,6 +7,8 @@ import warnings
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pettingzoo.test import parallel_api_test
 
 import iknap_env
@@ -94,6 +96,31 @@ def test_slot_order_roundtrip() -> None:
     one[2 * m + 1] = 1  # r = 2 -> b = 3, h = 1
     r = action_to_requests({"robot_2": one}, n, m)
     assert r[2, 3, 1] and r.sum() == 1
+
+
+@settings(max_examples=150, deadline=None)
+@given(n=st.integers(1, 5), m=st.integers(0, 4), seed=st.integers(0, 2**31 - 1),
+       dtype=st.sampled_from(["bool", "int8", "uint8", "int64", "float32", "float64"]),
+       bad=st.sampled_from([None, 2, -1, 0.5, float("nan")]))
+def test_stacked_actions_equal_the_per_agent_path(n, m, seed, dtype, bad) -> None:
+    """The vectorised path for dicts of same-dtype arrays (an RL loop's actions) gives the
+    per-agent path's requests, or its error, for every dtype and any bad value."""
+    rng = np.random.default_rng(seed)
+    slots = (n - 1) * m
+    agents = [f"robot_{i}" for i in rng.permutation(n)[: rng.integers(0, n + 1)]]
+    actions = {a: (rng.random(slots) < 0.5).astype(dtype) for a in agents}
+    if bad is not None and agents and slots and dtype != "bool":
+        if not (dtype in ("int8", "int64", "uint8") and not float(bad).is_integer()) \
+                and not (dtype == "uint8" and bad == -1):
+            actions[agents[-1]][rng.integers(0, slots)] = bad
+    as_lists = {a: v.tolist() for a, v in actions.items()}  # not arrays: the per-agent path
+    try:
+        want = action_to_requests(as_lists, n, m)
+    except ValueError:
+        with pytest.raises(ValueError):
+            action_to_requests(actions, n, m)
+        return
+    assert np.array_equal(action_to_requests(actions, n, m), want)
 
 
 def test_random_actions_masked_requests_ignored_and_counted() -> None:
