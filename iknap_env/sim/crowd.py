@@ -553,7 +553,7 @@ class Crowd:
     def _call_router(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
         r = self.router(start.copy(), goal.copy())
         r = np.asarray(r, dtype=np.float64).reshape(-1, 2) if r is not None else np.zeros((0, 2))
-        if r.shape[0] == 0 or np.any(r[-1] != goal):
+        if r.shape[0] == 0 or r[-1, 0] != goal[0] or r[-1, 1] != goal[1]:
             r = np.vstack([r, goal[None, :]])
         return r
 

@@ -249,6 +249,27 @@ def _shortcut(occ: np.ndarray, cells: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
+def _plan_in(occ: np.ndarray, sj: int, si: int, gj: int, gi: int, res: float, sx: float,
+             sy: float, gx: float, gy: float, g: np.ndarray, parent: np.ndarray,
+             where: np.ndarray, key: np.ndarray, val: np.ndarray,
+             touched: np.ndarray) -> np.ndarray:
+    """``grid_astar`` past its checks, in one kernel call: :func:`_astar_in`, :func:`_shortcut`
+    and the kept cells' centres [m] with the ends replaced by ``(sx, sy)`` and ``(gx, gy)``;
+    empty [0, 2] if unreachable. (The numpy version of the last step cost ~5% of a search.)"""
+    cells = _astar_in(occ, sj, si, gj, gi, g, parent, where, key, val, touched)
+    if cells.shape[0] == 0:
+        return np.empty((0, 2))
+    keep = _shortcut(occ, cells)
+    pts = np.empty((keep.shape[0], 2))
+    for q in range(keep.shape[0]):
+        pts[q, 0] = (float(cells[keep[q], 1]) + 0.5) * res
+        pts[q, 1] = (float(cells[keep[q], 0]) + 0.5) * res
+    pts[0, 0], pts[0, 1] = sx, sy
+    pts[-1, 0], pts[-1, 1] = gx, gy
+    return pts
+
+
+@numba.njit(cache=True)
 def _sift_up(key: np.ndarray, val: np.ndarray, where: np.ndarray, i: int) -> None:
     k, v = key[i], val[i]
     while i > 0:
@@ -509,14 +530,9 @@ def grid_astar(occ: np.ndarray, res: float, start: np.ndarray,
     gj, gi = min(max(int(goal[1] / res), 0), ny - 1), min(max(int(goal[0] / res), 0), nx - 1)
     if occ[sj, si] or occ[gj, gi]:
         return None
-    cells = _astar_in(occ, sj, si, gj, gi, *_ASTAR_SCRATCH.get(occ.size))
-    if cells.shape[0] == 0:
-        return None
-    keep = _shortcut(occ, cells)
-    pts = (cells[keep][:, ::-1].astype(np.float64) + 0.5) * res
-    pts[0] = start
-    pts[-1] = goal
-    return pts
+    pts = _plan_in(occ, sj, si, gj, gi, float(res), float(start[0]), float(start[1]),
+                   float(goal[0]), float(goal[1]), *_ASTAR_SCRATCH.get(occ.size))  # fmt: skip
+    return pts if pts.shape[0] else None
 
 
 def _perimeter(width: float, height: float,

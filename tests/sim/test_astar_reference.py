@@ -124,6 +124,24 @@ def reference_shortcut(occ: np.ndarray, cells: np.ndarray) -> np.ndarray:
     return np.array(keep)
 
 
+def reference_grid_astar(occ: np.ndarray, res: float, start: np.ndarray,
+                         goal: np.ndarray) -> np.ndarray | None:
+    """``grid_astar`` before its post-processing moved into a kernel, on the references."""
+    ny, nx = occ.shape
+    sj, si = min(max(int(start[1] / res), 0), ny - 1), min(max(int(start[0] / res), 0), nx - 1)
+    gj, gi = min(max(int(goal[1] / res), 0), ny - 1), min(max(int(goal[0] / res), 0), nx - 1)
+    if occ[sj, si] or occ[gj, gi]:
+        return None
+    cells = reference_astar(occ, sj, si, gj, gi)
+    if cells.shape[0] == 0:
+        return None
+    keep = reference_shortcut(occ, cells)
+    pts = (cells[keep][:, ::-1].astype(np.float64) + 0.5) * res
+    pts[0] = start
+    pts[-1] = goal
+    return pts
+
+
 def assert_same(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> None:
     """Both entry points (fresh arrays; the shared scratch ``grid_astar`` uses, which must be
     back to its initial contents afterwards) equal the reference."""
@@ -162,8 +180,8 @@ def test_astar_equals_reference_on_random_grids(occ: np.ndarray, data: st.DataOb
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_astar_equals_reference_on_warehouse_maps(seed: int) -> None:
     """Generated warehouses with discs of blockers as robot replanning adds them
-    (``plan_around``), many random free start/goal pairs, and the same through
-    ``grid_astar`` twice in a row (the kernel keeps no state between calls)."""
+    (``plan_around``): many random free start/goal cells, and ``grid_astar`` (waypoints [m])
+    between random points against the reference pipeline, twice each."""
     rng = np.random.default_rng(seed)
     layout = generate_layout(WorldConfig(n_walls=4 * seed), rng)
     base = layout.occupancy(ROBOT_INFLATE)
@@ -173,9 +191,12 @@ def test_astar_equals_reference_on_warehouse_maps(seed: int) -> None:
         fj, fi = np.nonzero(~occ)
         for a, b in rng.integers(0, fj.size, size=(25, 2)):
             assert_same(occ, int(fj[a]), int(fi[a]), int(fj[b]), int(fi[b]))
-        a, b = rng.integers(0, fj.size, size=2)
-        start = np.array([(fi[a] + 0.5) * layout.resolution, (fj[a] + 0.5) * layout.resolution])
-        goal = np.array([(fi[b] + 0.5) * layout.resolution, (fj[b] + 0.5) * layout.resolution])
-        first = grid_astar(occ, layout.resolution, start, goal)
-        again = grid_astar(occ, layout.resolution, start, goal)
-        assert first is not None and again is not None and np.array_equal(first, again)
+        for _ in range(20):  # any points in the map, free or not
+            start, goal = rng.uniform([0.0, 0.0], [layout.width, layout.height], size=(2, 2))
+            want = reference_grid_astar(occ, layout.resolution, start, goal)
+            for _again in range(2):  # the kernel keeps no state between calls
+                got = grid_astar(occ, layout.resolution, start, goal)
+                assert (got is None) == (want is None)
+                if want is not None:
+                    assert got is not None and got.dtype == want.dtype
+                    assert np.array_equal(got, want)
