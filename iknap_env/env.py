@@ -23,11 +23,10 @@ from iknap_env.observations import (
     action_to_requests,
     agent_index,
     agent_name,
-    build_action_masks,
-    build_observations,
     build_state,
     observation_bounds,
     observation_layout,
+    observations_and_masks,
     requests_to_actions,
     state_bounds,
 )
@@ -304,11 +303,10 @@ class WarehouseEnv(ParallelEnv):
     def _observe(self) -> dict[str, Any]:
         assert self._scales is not None
         up = self.sim.uplink
-        mask = build_action_masks(up)
-        if self.config.flat_observation:
-            flat = build_observations(up, self._scales, strict=self.config.debug, mask=mask)
-            return {agent: flat[a] for a, agent in enumerate(self.possible_agents)}
-        obs = build_observations(up, self._scales, strict=self.config.debug)
+        flat = self.config.flat_observation
+        obs, mask = observations_and_masks(up, self._scales, strict=self.config.debug, flat=flat)
+        if flat:
+            return {agent: obs[a] for a, agent in enumerate(self.possible_agents)}
         return {agent: {"observation": obs[a], "action_mask": mask[a]}
                 for a, agent in enumerate(self.possible_agents)}
 

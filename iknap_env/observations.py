@@ -78,6 +78,7 @@ __all__ = [
     "action_to_requests",
     "requests_to_actions",
     "build_observations",
+    "observations_and_masks",
     "build_action_masks",
     "build_state",
 ]
@@ -375,10 +376,6 @@ def _path_fraction(up: Uplink) -> np.ndarray:
     return np.where(length > 1e-9, up.path_progress / np.maximum(length, 1e-9), 1.0)
 
 
-def _log_scaled(sigma: np.ndarray) -> np.ndarray:
-    return np.log(np.maximum(sigma, 1e-12)) / LOG_SCALE
-
-
 def build_action_masks(up: Uplink) -> np.ndarray:
     """int8 [n, (n-1)m]: mask[a, r·m + h] = 1 iff robot a holds a fresh observation of h."""
     n, m = up.n, up.m
@@ -388,54 +385,56 @@ def build_action_masks(up: Uplink) -> np.ndarray:
 
 @functools.lru_cache(maxsize=64)
 def _obs_offsets(n: int, m: int) -> tuple[int, int, int, int]:
-    """(start of robots.*, of humans.*, of slot_cost, D): the blocks :func:`build_observations`
-    fills in place."""
+    """(start of robots.*, of humans.*, of slot_cost, D) from the layout (the kernel's
+    offsets; ``tests/test_env_api.py`` checks they agree)."""
     spans = dict((name, (a, b)) for name, a, b in observation_layout(n, m))
     return (spans["robots.dx"][0], spans["humans.has"][0], spans["slot_cost"][0],
             observation_size(n, m))
 
 
-def build_observations(up: Uplink, scales: ObsScales, strict: bool = False,
-                       mask: np.ndarray | None = None) -> np.ndarray:
+def build_observations(up: Uplink, scales: ObsScales, strict: bool = False) -> np.ndarray:
     """float32 [n, D]: the observation vector of every agent (layout: module docstring).
 
     A non-finite value (which would be a bug upstream) becomes 0; with ``strict`` (the env's
     ``debug`` mode) it raises ValueError naming the agent and the field instead -- checking
-    the returned vector cannot find one, since it is already sanitized.
+    the returned vector cannot find one, since it is already sanitized."""
+    return observations_and_masks(up, scales, strict)[0]
 
-    With ``mask`` (int8 [n, (n-1)m], :func:`build_action_masks`) the result is the flat-mode
-    vector ``[n, D + (n-1)m]``: the observation followed by the mask as floats.
+
+def observations_and_masks(up: Uplink, scales: ObsScales, strict: bool = False,
+                           flat: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(observations float32 [n, D], action masks int8 [n, (n-1)m]) in one pass: what the env
+    hands out every step. With ``flat`` the observations are the flat mode's ``[n, D +
+    (n-1)m]`` (the mask appended as floats). See :func:`build_observations`.
 
     The env calls this every step, so one numba kernel (:func:`_fill_observations`) writes
-    every field, sanitizes and clips in one pass; only the transcendental functions (cos, sin,
-    log) run in numpy, on the same arrays as before, so that the values do not depend on
-    which libm numba links: every value is the same IEEE operation on the same operands as
-    the field-by-field formulas of the layout table (``tests/test_env_golden.py``)."""
+    every field and the mask, sanitizes and clips in one pass; only the transcendental
+    functions (cos, sin, log) run in numpy, on the same values as the field-by-field formulas
+    of the layout table, so that nothing depends on which libm numba links: every value is
+    the same IEEE operation on the same operands (``tests/test_env_golden.py``)."""
     n, m = up.n, up.m
-    rs, hs, cs, size = _obs_offsets(n, m)
+    size = _obs_offsets(n, m)[3]
     head = up.robot_heading
-    cov = up.belief_cov
-    sig_v = np.sqrt(np.maximum(np.maximum(cov[..., 2, 2], cov[..., 3, 3]), 0.0))
+    sigmas = _belief_sigmas(up.belief_cov)  # [2, n, m]: σ_pos (worst direction), σ_vel
+    log_sig = np.log(np.maximum(sigmas, 1e-12))
+    log_sig /= LOG_SCALE
     low, high = _bounds64(n, m)
-    extra = 0 if mask is None else (n - 1) * m
-    out = np.empty((n, size + extra), dtype=np.float32)
+    out = np.empty((n, size + ((n - 1) * m if flat else 0)), dtype=np.float32)
+    mask = np.empty((n, (n - 1) * m), dtype=np.int8)
+    scalars = np.array([up.time, scales.length, scales.width, scales.height, scales.v_max,
+                        scales.human_speed, scales.cost_max, scales.max_time_s, AGE_MAX_S])
     bad, first = _fill_observations(
-        out, up.robot_pos, up.robot_vel, np.cos(head), np.sin(head), up.goal, up.at_goal,
-        up.path_arc, up.path_count, up.path_progress, up.belief_has, up.fresh,
-        up.belief_mean, _log_scaled(pos_sigma(cov)), _log_scaled(sig_v), up.belief_age,
-        up.costs, receivers_of(n), low, high, mask if mask is not None else _NO_MASK,
-        up.time, scales.length, scales.width, scales.height, scales.v_max, scales.human_speed,
-        scales.cost_max, scales.max_time_s, AGE_MAX_S, rs, hs, cs, strict)
+        out, mask, up.robot_pos, up.robot_vel, np.cos(head), np.sin(head), up.goal,
+        up.at_goal, up.path_arc, up.path_count, up.path_progress, up.belief_has, up.fresh,
+        up.belief_mean, log_sig, up.belief_age, up.costs, receivers_of(n), low, high, scalars,
+        flat, strict)
     if bad and strict:
         a, k = divmod(int(first), size)
         name = next(f for f, lo, hi in observation_layout(n, m) if lo <= k < hi)
         raise ValueError(f"observation of agent {a} holds {out[a, k]} at index {k} (field "
                          f"{name!r}) before sanitizing, at t = {up.time:.2f} s; "
                          f"{int(bad)} non-finite values in all")
-    return out
-
-
-_NO_MASK = np.zeros((0, 0), dtype=np.int8)
+    return out, mask
 
 
 @functools.lru_cache(maxsize=64)
@@ -445,18 +444,35 @@ def _bounds64(n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @numba.njit(cache=True)
-def _fill_observations(out, pos, vel, cos, sin, goal, at_goal, arc, count, progress, has, fresh,
-                       mean, log_sp, log_sv, age, costs, recv, low, high, mask, t, L, W, H,
-                       v_max, human_speed, cost_max, max_time_s, age_max, rs, hs, cs,
+def _belief_sigmas(cov: np.ndarray) -> np.ndarray:
+    """[2, n, m]: ``pos_sigma(cov)`` and sqrt(max(cov_vx, cov_vy, 0)) (the velocity σ)."""
+    n, m = cov.shape[0], cov.shape[1]
+    out = np.empty((2, n, m))
+    out[0] = pos_sigma(cov)
+    for i in range(n):
+        for j in range(m):
+            out[1, i, j] = math.sqrt(max(max(cov[i, j, 2, 2], cov[i, j, 3, 3]), 0.0))
+    return out
+
+
+@numba.njit(cache=True)
+def _fill_observations(out, mask, pos, vel, cos, sin, goal, at_goal, arc, count, progress, has,
+                       fresh, mean, log_sig, age, costs, recv, low, high, scalars, flat,
                        strict):  # pragma: no cover - numba
-    """Fill ``out`` float32 [n, D (+ (n-1)m)] (see :func:`build_observations`); returns (the
-    number of non-finite raw values, the flat index of the first). Non-finite values become 0
-    (unless ``strict``: then the raw value is kept for the message); every value is then
-    clipped to [low, high] as ``np.clip`` does and rounded to float32."""
+    """Fill ``out`` float32 [n, D (+ (n-1)m if flat)] and ``mask`` int8 [n, (n-1)m] (see
+    :func:`observations_and_masks`); returns (the number of non-finite raw values, the flat
+    index of the first). Non-finite values become 0 (unless ``strict``: then the raw value is
+    kept for the message); every value is then clipped to [low, high] as ``np.clip`` does
+    and rounded to float32. ``scalars``: time, L, W, H, v_max, v_h, β_max, max_time_s,
+    AGE_MAX_S."""
+    t, L, W, H, v_max, human_speed, cost_max, max_time_s, age_max = scalars
     n = pos.shape[0]
     m = has.shape[1]
     size = low.shape[0]
     k1 = n - 1
+    rs = 10
+    hs = rs + 7 * k1
+    cs = hs + 9 * m
     row = np.empty(size)
     bad = 0
     first = -1
@@ -489,8 +505,8 @@ def _fill_observations(out, pos, vel, cos, sin, goal, at_goal, arc, count, progr
             row[hs + 3 * m + h] = (mean[a, h, 1] - pos[a, 1]) / L if known else 0.0
             row[hs + 4 * m + h] = (mean[a, h, 2] if known else 0.0) / human_speed
             row[hs + 5 * m + h] = (mean[a, h, 3] if known else 0.0) / human_speed
-            row[hs + 6 * m + h] = log_sp[a, h]
-            row[hs + 7 * m + h] = log_sv[a, h]
+            row[hs + 6 * m + h] = log_sig[0, a, h]
+            row[hs + 7 * m + h] = log_sig[1, a, h]
             g = age[a, h]
             g = g if (g < age_max or g != g) else age_max  # np.minimum (NaN stays NaN)
             row[hs + 8 * m + h] = (g if known else age_max) / age_max
@@ -512,8 +528,12 @@ def _fill_observations(out, pos, vel, cos, sin, goal, at_goal, arc, count, progr
             v = v if v > low[k] else low[k]
             v = v if v < high[k] else high[k]
             out[a, k] = v
-        for k in range(mask.shape[1]):
-            out[a, size + k] = mask[a, k]
+        for r in range(k1):
+            for h in range(m):
+                f = 1 if fresh[a, h] else 0
+                mask[a, r * m + h] = f
+                if flat:
+                    out[a, size + r * m + h] = f
     return bad, first
 
 

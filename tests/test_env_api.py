@@ -255,3 +255,12 @@ def test_debug_finds_a_non_finite_observation_before_it_is_sanitized() -> None:
     assert np.all(np.isfinite(obs)) and obs[1, start + 2] == 0.0
     with pytest.raises(ValueError, match=r"agent 1 .*field 'humans.dx'"):
         build_observations(bad, scales, strict=True)
+
+
+@pytest.mark.parametrize("n, m", [(1, 0), (1, 3), (2, 0), (4, 5), (12, 18)])
+def test_observation_kernel_offsets_follow_the_layout(n: int, m: int) -> None:
+    """The observation kernel computes its block offsets (10, 10 + 7(n-1), + 9m) itself."""
+    from iknap_env.observations import _obs_offsets
+
+    assert _obs_offsets(n, m) == (10, 10 + 7 * (n - 1), 10 + 7 * (n - 1) + 9 * m,
+                                  observation_size(n, m))
