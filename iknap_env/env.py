@@ -264,8 +264,8 @@ class WarehouseEnv(ParallelEnv):
         cfg = self.config
         requests = action_to_requests(actions, self.n, self.m)
         allowed = self.sim.uplink.fresh  # [n, m] what each sender may send this cycle
-        own_requested = requests.sum(axis=(1, 2))
-        own_masked = (requests & ~allowed[:, None, :]).sum(axis=(1, 2))
+        own_requested = requests.sum(axis=(1, 2)).tolist()
+        own_masked = (requests & ~allowed[:, None, :]).sum(axis=(1, 2)).tolist()
 
         cycle = self.sim.cycle(requests)
         self._cycles += 1
@@ -280,11 +280,10 @@ class WarehouseEnv(ParallelEnv):
         agents = self.agents
         infos: dict[str, dict[str, Any]] = {}
         for a, agent in enumerate(agents):
-            infos[agent] = {
-                "comm": {**comm, "own_requested": int(own_requested[a]),
-                         "own_masked": int(own_masked[a])},
-                "reward_components": dict(components),
-            }
+            own = comm.copy()
+            own["own_requested"] = own_requested[a]
+            own["own_masked"] = own_masked[a]
+            infos[agent] = {"comm": own, "reward_components": components.copy()}
         if cfg.debug:
             self._check_invariants(cycle, reward)
         if terminated or truncated:
