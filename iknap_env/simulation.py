@@ -45,7 +45,13 @@ from iknap_env.nav.paths import Paths
 from iknap_env.nav.planner import believed_blockers, blockers_on_path, plan_around
 from iknap_env.perception.belief import Beliefs
 from iknap_env.perception.sensors import SensorParams, mutual_occlusion, observe
-from iknap_env.perception.tick import SenseParams, Tracks, deliver_tick, sense_tick
+from iknap_env.perception.tick import (
+    SenseParams,
+    Tracks,
+    deliver_tick,
+    sense_tick,
+    squared_errors,
+)
 from iknap_env.sim.crowd import Crowd, CrowdParams
 from iknap_env.sim.layout import COARSE, Layout, generate_layout
 from iknap_env.sim.robots import DriveParams
@@ -429,14 +435,13 @@ class Simulation:
         assert layout is not None
         obs = observe(w.robot_pos, w.human_pos, w.human_vel, layout.boxes, self.sensor,
                       self.rng_sense)
-        self.beliefs.predict(self.t - self.belief_time)
-        self.belief_time = self.t
-        vis = obs.visible
         b = self.beliefs
+        dt = self.t - self.belief_time  # the beliefs are CV-predicted to now by the kernel
+        self.belief_time = self.t
         surprises = sense_tick(
-            w.robot_pos, w.human_pos, self.speed, vis, obs.mean, obs.sigma,
+            w.robot_pos, w.human_pos, self.speed, obs.visible, obs.mean, obs.sigma,
             (b.mean, b.cov, b.has, b.t_update), tuple(self.tracks), self.t,  # BeliefArrays
-            self._sense_fields)
+            self._sense_fields, (dt, b.q, b.max_pos_sigma))
         if surprises < 0:
             raise ValueError("observation sigma must be > 0 for every visible worker; allowed: "
                              "sensors.sigma0 > 0 or sensors.noise_alpha > 0")
@@ -448,11 +453,10 @@ class Simulation:
             self.beliefs.has[...] = True
             self.beliefs.t_update[...] = self.t
             self.tracks.track_since[...] = -np.inf
-        has = self.beliefs.has
-        if has.any():
-            err = self.beliefs.mean[..., 0:2] - w.human_pos[None, :, :]
-            self.stats.rmse_sq += float((err[has] ** 2).sum())
-            self.stats.rmse_count += int(np.count_nonzero(has))
+        sq = squared_errors(b.mean, b.has, w.human_pos)
+        if sq.size:
+            self.stats.rmse_sq += float(sq.sum())
+            self.stats.rmse_count += sq.size // 2
 
     # ------------------------------------------------------------------ snapshot
     def _snapshot(self) -> None:

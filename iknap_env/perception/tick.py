@@ -14,9 +14,10 @@ import numba
 import numpy as np
 
 from iknap_env.config import EnvConfig
-from iknap_env.perception.belief import _fuse_delayed_all, _update_all
+from iknap_env.perception.belief import _fuse_delayed_all, _predict_all, _update_all
 
-__all__ = ["SenseParams", "Tracks", "BeliefArrays", "sense_tick", "deliver_tick"]
+__all__ = ["SenseParams", "Tracks", "BeliefArrays", "sense_tick", "deliver_tick",
+           "squared_errors"]
 
 
 class Tracks(NamedTuple):
@@ -64,8 +65,11 @@ class SenseParams(NamedTuple):
 @numba.njit(cache=True)
 def sense_tick(robot_pos: np.ndarray, human_pos: np.ndarray, speed: np.ndarray,
                visible: np.ndarray, obs_mean: np.ndarray, obs_sigma: np.ndarray,
-               beliefs: BeliefArrays, tracks: Tracks, t: float, p: SenseParams) -> int:
-    """Count surprises, Kalman-update the beliefs with the visible observations (``visible``,
+               beliefs: BeliefArrays, tracks: Tracks, t: float, p: SenseParams,
+               predict: tuple[float, float, float] = (0.0, 0.5, 50.0)) -> int:
+    """CV-predict the beliefs by ``predict = (dt, q, max_pos_sigma)`` first (as
+    ``Beliefs.predict``; nothing when dt = 0), then count surprises, Kalman-update the beliefs
+    with the visible observations (``visible``,
     ``obs_mean``, ``obs_sigma``: this reading), start new tracks, keep the latest observation
     of every visible pair and make ``visible`` the tracks' current sight. Returns the number
     of surprises (a worker first seen within ``surprise_radius`` (2.5 m) of a robot driving
@@ -76,6 +80,9 @@ def sense_tick(robot_pos: np.ndarray, human_pos: np.ndarray, speed: np.ndarray,
     types a plain tuple in C, a NamedTuple in Python)."""
     track_timeout, s_radius, s_speed, s_memory = p
     b_mean, b_cov, b_has, b_t_update = beliefs
+    dt, q, max_pos_sigma = predict
+    if dt > 0.0:
+        _predict_all(b_mean, b_cov, b_has, dt, q, max_pos_sigma)
     prev_visible, track_since, last_obs_mean, last_obs_sigma, last_obs_time = tracks
     n, m = visible.shape
     surprises = 0
@@ -136,3 +143,26 @@ def deliver_tick(receivers: np.ndarray, subjects: np.ndarray, obs_mean: np.ndarr
     for c in range(k):
         if stale[c]:
             track_since[receivers[c], subjects[c]] = t
+
+
+@numba.njit(cache=True)
+def squared_errors(mean: np.ndarray, has: np.ndarray, human_pos: np.ndarray) -> np.ndarray:
+    """The squared position errors of every belief with ``has`` ([2k]: dx², dy² per pair in C
+    order): ``((mean[..., 0:2] - human_pos)[has] ** 2).ravel()``, whose ``sum()`` (numpy's,
+    pairwise) the simulation adds to the RMSE."""
+    n, m = has.shape
+    k = 0
+    for i in range(n):
+        for j in range(m):
+            k += has[i, j]
+    out = np.empty(2 * k)
+    k = 0
+    for i in range(n):
+        for j in range(m):
+            if has[i, j]:
+                dx = mean[i, j, 0] - human_pos[j, 0]
+                dy = mean[i, j, 1] - human_pos[j, 1]
+                out[k] = dx * dx
+                out[k + 1] = dy * dy
+                k += 2
+    return out
