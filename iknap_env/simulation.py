@@ -42,7 +42,7 @@ from iknap_env.nav.control import (
     control_tick,
 )
 from iknap_env.nav.paths import Paths
-from iknap_env.nav.planner import believed_blockers, blockers_on_path, plan_around
+from iknap_env.nav.planner import believed_blockers, changed_blockers, plan_around
 from iknap_env.perception.belief import Beliefs
 from iknap_env.perception.sensors import SensorParams, mutual_occlusion, observe
 from iknap_env.perception.tick import (
@@ -199,7 +199,8 @@ class Simulation:
         self.speed = np.zeros(self.n)
         self.at_goal = np.zeros(self.n, dtype=bool)
         self.nav = NavState.new(self.n, c.robots.v_max)  # timers, holds, watchdog, cap
-        self._route_key: list[frozenset[int]] = [frozenset() for _ in range(self.n)]
+        # believed blockers on each robot's remaining path at the last check (_replan)
+        self._on_route = np.zeros((self.n, self.m), dtype=bool)
         self.human_cmd = np.zeros((self.m, 2))
         self.beliefs = Beliefs(self.n, self.m, q=c.belief.process_noise,
                                prior_pos_sigma=c.belief.prior_pos_sigma,
@@ -374,19 +375,12 @@ class Simulation:
                                      c.nav.blocker_sigma,
                                      c.nav.blocker_memory_s)
         reach = c.humans.picking_radius + c.robots.radius
-        for i in range(self.n):
-            if self.at_goal[i] or not blockers[i].any():
-                self._route_key[i] = frozenset()
-                continue
-            idx = np.nonzero(blockers[i])[0]
-            xy = mean[i, idx, 0:2]
-            on = blockers_on_path(self.paths.points[i], int(self.paths.count[i]),
-                                  self.world.robot_pos[i], self.paths.next_waypoint(i), xy, reach)
-            key = frozenset(idx[on].tolist())
-            if not key or key == self._route_key[i]:
-                self._route_key[i] = key
-                continue
-            self._route_key[i] = key
+        paths = self.paths
+        changed = changed_blockers(blockers, self.at_goal, mean, paths.points, paths.arc,
+                                   paths.count, paths.progress, self.world.robot_pos, reach,
+                                   self._on_route)
+        for i in np.flatnonzero(changed).tolist():
+            xy = mean[i, blockers[i], 0:2]
             assert self.layout is not None
             new = plan_around(self.layout, self.world.robot_pos[i].copy(), self.goal[i],
                               c.robots.radius + c.nav.replan_clearance, xy,

@@ -13,7 +13,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["believed_blockers", "blockers_on_path", "plan_around", "block_grid"]
+__all__ = ["believed_blockers", "blockers_on_path", "plan_around", "block_grid",
+           "changed_blockers"]
 
 
 def believed_blockers(mean: np.ndarray, sig_p: np.ndarray, has: np.ndarray, age: np.ndarray,
@@ -45,6 +46,50 @@ def blockers_on_path(points: np.ndarray, count: int, progress_xy: np.ndarray,
                 break
             ax, ay = bx, by
     return out
+
+
+@numba.njit(cache=True)
+def changed_blockers(blockers: np.ndarray, at_goal: np.ndarray, mean: np.ndarray,
+                     points: np.ndarray, arc: np.ndarray, count: np.ndarray,
+                     progress: np.ndarray, robot_pos: np.ndarray, radius: float,
+                     on_route: np.ndarray) -> np.ndarray:
+    """bool [n]: the robots whose set of believed blockers on their remaining path (within
+    ``radius``: :func:`blockers_on_path` from the first waypoint ahead) is not empty and not
+    the one of the previous check, ``on_route`` [n, m] (updated in place to this check's sets;
+    emptied for robots at their goal or without believed blockers)."""
+    n, m = blockers.shape
+    changed = np.zeros(n, dtype=np.bool_)
+    xy = np.empty((m, 2))
+    for i in range(n):
+        k = 0
+        if not at_goal[i]:
+            for j in range(m):
+                if blockers[i, j]:
+                    xy[k, 0] = mean[i, j, 0]
+                    xy[k, 1] = mean[i, j, 1]
+                    k += 1
+        if k == 0:
+            on_route[i, :] = False
+            continue
+        c = count[i]
+        wp = 0  # the first waypoint ahead: np.searchsorted(arc, progress, side="right")
+        while wp < c and arc[i, wp] <= progress[i]:
+            wp += 1
+        on = blockers_on_path(points[i], c, robot_pos[i], min(wp, c - 1), xy[:k], radius)
+        q = 0
+        same = True
+        any_on = False
+        for j in range(m):
+            if blockers[i, j]:
+                now = on[q]
+                q += 1
+            else:
+                now = False
+            any_on = any_on or now
+            same = same and now == on_route[i, j]
+            on_route[i, j] = now
+        changed[i] = any_on and not same
+    return changed
 
 
 @numba.njit(cache=True)
