@@ -6,8 +6,10 @@ numba call for all humans: ORCA (reciprocal among humans, non-reciprocal w.r.t. 
 "other" agents such as robots, plus static boxes), followed by kinematic limits (speed,
 acceleration, turn rate) and a one-step box non-penetration guard (which may override the
 turn/acceleration limits in the rare case that they would carry a human into a box).
-The state machine is vectorised numpy; per-human Python work only
-happens on events (goal reached, new route, waypoint reached).
+The state machine runs in numba kernels (waypoint advances, progress and stall checks; the
+routes are kept padded in one array for them); Python only handles the transitions that draw
+random numbers or plan routes (goal reached, dwell over, walk timeout, stall), a few ticks in
+ten: at 18 humans the per-tick numpy glue had cost as much as the ORCA kernel.
 
 Units: metres [m], seconds [s], metres per second [m/s].  No pettingzoo/gymnasium imports.
 All randomness comes from the ``rng`` arguments (``numpy.random.Generator``).
