@@ -82,23 +82,27 @@ def observations_now(uplink: Uplink) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(mean), np.ascontiguousarray(sigma)
 
 
-@nb.njit(cache=True)
-def _point_at(points: np.ndarray, arc: np.ndarray, count: int, s: float) -> tuple[float, float]:
+@nb.njit(cache=True, inline="always")
+def _point_at(points: np.ndarray, arc: np.ndarray, count: int, s: float,
+              k: int = 0) -> tuple[float, float, int]:
+    """Point at arc length ``s`` on a path (clamped to its ends) and the segment index found.
+    The segment search starts at ``k``: pass the index a smaller ``s`` found (the search's
+    predicate is monotone in k on a non-decreasing ``arc``, so the result is the same as from
+    0, without rescanning the path at every time step)."""
     if count <= 1:
-        return points[0, 0], points[0, 1]
+        return points[0, 0], points[0, 1], k
     if s <= arc[0]:
-        return points[0, 0], points[0, 1]
+        return points[0, 0], points[0, 1], k
     if s >= arc[count - 1]:
-        return points[count - 1, 0], points[count - 1, 1]
-    k = 0
+        return points[count - 1, 0], points[count - 1, 1], k
     while k < count - 2 and arc[k + 1] < s:
         k += 1
     seg = arc[k + 1] - arc[k]
     if seg <= 1e-12:
-        return points[k + 1, 0], points[k + 1, 1]
+        return points[k + 1, 0], points[k + 1, 1], k
     u = (s - arc[k]) / seg
     return (points[k, 0] + u * (points[k + 1, 0] - points[k, 0]),
-            points[k, 1] + u * (points[k + 1, 1] - points[k, 1]))
+            points[k, 1] + u * (points[k + 1, 1] - points[k, 1]), k)
 
 
 @nb.njit(cache=True)
@@ -111,12 +115,15 @@ def _planned_motion(robot_pos: np.ndarray, speed: np.ndarray, points: np.ndarray
     for i in range(n):
         out[i, 0, 0] = robot_pos[i, 0]
         out[i, 0, 1] = robot_pos[i, 1]
+        seg = 0  # arc length grows with time (speed >= 0): the segment search carries on
+        pts, ar = points[i], arc[i]  # one view per robot, not one per time step
         for k in range(1, T):
             if speed[i] <= 0.0 or count[i] < 1:
                 out[i, k, 0] = robot_pos[i, 0]
                 out[i, k, 1] = robot_pos[i, 1]
             else:
-                x, y = _point_at(points[i], arc[i], count[i], progress[i] + speed[i] * times[k])
+                x, y, seg = _point_at(pts, ar, count[i], progress[i] + speed[i] * times[k],
+                                      seg)
                 out[i, k, 0] = x
                 out[i, k, 1] = y
     return out
