@@ -473,22 +473,23 @@ def speed_caps(p: AvoidanceParams, pose: np.ndarray, speed: np.ndarray, active: 
             continue
         s0 = progress[i]
         path_len = arc[i, count[i] - 1]
+        pts, ar = points[i], arc[i]  # row views taken once (a view per call costs refcounts)
         for k in range(n_t):
             s = min(s0 + v_max * k * dt_pred, path_len)
-            x, y, tx, ty = point_at(points[i], arc[i], count[i], s)
+            x, y, tx, ty = point_at(pts, ar, count[i], s)
             if k == 0:
                 x, y = pose[i, 0], pose[i, 1]
             rx[k], ry[k], tx_[k], ty_[k] = x, y, tx, ty
         # 1. tracked workers: speed tuning against constant-velocity predictions
-        c = _rule_tracked(p, cap[i], pose[i, 0], pose[i, 1], speed[i], points[i], arc[i],
-                          count[i], s0, path_len, b_mean[i], b_sig_p[i], b_sig_v[i], b_has[i],
-                          b_age[i], boxes, n_t)
+        c = _rule_tracked(p, cap[i], pose[i, 0], pose[i, 1], speed[i], pts, ar, count[i], s0,
+                          path_len, b_mean[i], b_sig_p[i], b_sig_v[i], b_has[i], b_age[i],
+                          boxes, n_t)
         if c < cap[i]:
             cap[i] = c
             cause[i] = CAUSE_HUMAN
         # 2. blind spots along the path ahead
-        c = _rule_blind_spots(p, cap[i], corner_floor[i], pose[i, 0], pose[i, 1], points[i],
-                              arc[i], count[i], s0, path_len, b_mean[i], b_sig_p[i], b_has[i],
+        c = _rule_blind_spots(p, cap[i], corner_floor[i], pose[i, 0], pose[i, 1], pts, ar,
+                              count[i], s0, path_len, b_mean[i], b_sig_p[i], b_has[i],
                               b_age[i], visible[i], boxes, coarse_free, cell, geo_rows,
                               geo_slot, geo_used, row, row32, free_area, free_frac)
         if c < cap[i]:
