@@ -74,12 +74,36 @@ def time_grid(horizon_s: float, dt: float) -> np.ndarray:
 
 def observations_now(uplink: Uplink) -> tuple[np.ndarray, np.ndarray]:
     """Fresh observation means at ``belief_time`` (CV) ``[n,m,4]`` and floored σ ``[n,m,2]``."""
-    mean = np.array(uplink.obs_mean, dtype=np.float64, copy=True)
-    gap = uplink.belief_time - np.asarray(uplink.obs_time, dtype=np.float64)
-    gap = np.where(uplink.fresh & np.isfinite(gap), np.maximum(gap, 0.0), 0.0)
-    mean[..., 0:2] += mean[..., 2:4] * gap[..., None]
-    sigma = np.maximum(np.asarray(uplink.obs_sigma, dtype=np.float64), SIGMA_FLOOR)
-    return np.ascontiguousarray(mean), np.ascontiguousarray(sigma)
+    return _observations_now(np.asarray(uplink.obs_mean, dtype=np.float64),
+                             np.asarray(uplink.obs_sigma, dtype=np.float64),
+                             np.asarray(uplink.obs_time, dtype=np.float64),
+                             np.asarray(uplink.fresh, dtype=np.bool_),
+                             float(uplink.belief_time), SIGMA_FLOOR)
+
+
+@nb.njit(cache=True)
+def _observations_now(obs_mean: np.ndarray, obs_sigma: np.ndarray, obs_time: np.ndarray,
+                      fresh: np.ndarray, belief_time: float,
+                      floor: float) -> tuple[np.ndarray, np.ndarray]:
+    """The arithmetic of :func:`observations_now`, as numpy did it: position + velocity · gap
+    (gap = belief_time - obs_time, >= 0, where fresh and finite, else 0), σ floored (NaN
+    kept, as ``np.maximum``)."""
+    n, m = fresh.shape
+    mean = obs_mean.copy()
+    sigma = np.empty((n, m, 2))
+    for i in range(n):
+        for j in range(m):
+            gap = belief_time - obs_time[i, j]
+            if fresh[i, j] and math.isfinite(gap):
+                gap = gap if (gap >= 0.0 or gap != gap) else 0.0
+            else:
+                gap = 0.0
+            mean[i, j, 0] += mean[i, j, 2] * gap
+            mean[i, j, 1] += mean[i, j, 3] * gap
+            for k in range(2):
+                v = obs_sigma[i, j, k]
+                sigma[i, j, k] = v if (v >= floor or v != v) else floor
+    return mean, sigma
 
 
 @nb.njit(cache=True, inline="always")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 __all__ = ["Uplink", "to_other_robots"]
@@ -76,5 +77,30 @@ class Uplink:
         return int(self.fresh.shape[1])
 
     def candidates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """All sendable (a, b, h): a != b and a holds a fresh observation of h."""
-        return np.nonzero(to_other_robots(self.fresh))
+        """All sendable (a, b, h): a != b and a holds a fresh observation of h, as int64 index
+        arrays in C order (``np.nonzero(to_other_robots(self.fresh))``)."""
+        return _candidates(np.asarray(self.fresh, dtype=np.bool_))
+
+
+@numba.njit(cache=True)
+def _candidates(fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``np.nonzero(to_other_robots(fresh))`` in one pass (selectors call it every cycle)."""
+    n, m = fresh.shape
+    per_sender = np.zeros(n, dtype=np.int64)
+    for a in range(n):
+        for h in range(m):
+            per_sender[a] += fresh[a, h]
+    k = int(per_sender.sum()) * max(n - 1, 0)
+    ca = np.empty(k, dtype=np.int64)
+    cb = np.empty(k, dtype=np.int64)
+    ch = np.empty(k, dtype=np.int64)
+    q = 0
+    for a in range(n):
+        for b in range(n):
+            if b == a:
+                continue
+            for h in range(m):
+                if fresh[a, h]:
+                    ca[q], cb[q], ch[q] = a, b, h
+                    q += 1
+    return ca, cb, ch
