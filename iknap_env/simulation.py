@@ -212,6 +212,7 @@ class Simulation:
         self.k = 0  # physics step counter
         self.cycle_start = 0.0
         self.stats = EpisodeStats(self.n)
+        self._cycle_collisions = 0  # collisions of the running cycle (its "new_collisions")
         self._tick_stats = TickStats.new(self.stats.slowdown, self.stats.arrival)
         self._tick_fields = tuple(self._tick_stats)
         self.last_delivered: tuple[np.ndarray, np.ndarray, np.ndarray] = (
@@ -274,16 +275,15 @@ class Simulation:
         s.dropped += adm.dropped
         s.bw_used += adm.bandwidth_used
         s.bw_offered += adm.bandwidth_requested
-        collisions_before = int(s.collisions.sum())
-        arrived_before = int(self.at_goal.sum())
-        active_before = int((~self.at_goal).sum())
+        self._cycle_collisions = 0
+        arrived_before = int(np.count_nonzero(self.at_goal))
         self.cycle_start = self.t
-        delivered: list[np.ndarray] = []
+        delivered = 0
         end = self.k + c.substeps
         periods = (self.every_control, self.every_crowd, self.every_sense)
         while self.k < end:
             if self.k % self.every_control == 0:
-                delivered.append(self._deliver())
+                delivered += self._deliver()
                 self._control()
             if self.k % self.every_crowd == 0:
                 self._crowd()
@@ -300,14 +300,15 @@ class Simulation:
         return {
             "requested": adm.requested,
             "masked": adm.masked,
-            "admitted": int(np.count_nonzero(adm.admitted)),
+            "admitted": int(adm.index[0].size) if adm.index is not None
+            else int(np.count_nonzero(adm.admitted)),
             "dropped": adm.dropped,
             "bandwidth_used": adm.bandwidth_used,
             "bandwidth_budget": c.comm.bandwidth,
-            "delivered": int(sum(d for d in delivered)),
-            "new_collisions": int(s.collisions.sum()) - collisions_before,
-            "new_arrivals": int(self.at_goal.sum()) - arrived_before,
-            "active_robots": active_before,
+            "delivered": delivered,
+            "new_collisions": self._cycle_collisions,
+            "new_arrivals": int(np.count_nonzero(self.at_goal)) - arrived_before,
+            "active_robots": self.n - arrived_before,
             "admitted_mask": adm.admitted,
         }
 
@@ -420,6 +421,7 @@ class Simulation:
             # that stands still is a contact only
             if self.speed[r] > self.cfg.robots.collision_speed:
                 self.stats.collisions[r] += 1
+                self._cycle_collisions += 1
                 self.nav.recover_until[r] = self.t + self.cfg.robots.recovery_s
                 self.speed[r] = 0.0
 
