@@ -54,7 +54,7 @@ def _rasterize(boxes: np.ndarray, nx: int, ny: int, res: float, inflate: float) 
 
 @numba.njit(cache=True)
 def _lex_sift_up(key: np.ndarray, val: np.ndarray, where: np.ndarray, i: int) -> None:
-    """``_sift_up`` with entries ordered by (key, val) lexicographically."""
+    """Sift heap entry ``i`` up; entries are ordered by (key, val) lexicographically."""
     k, v = key[i], val[i]
     while i > 0:
         parent = (i - 1) >> 1
@@ -72,8 +72,9 @@ def _lex_sift_up(key: np.ndarray, val: np.ndarray, where: np.ndarray, i: int) ->
 
 @numba.njit(cache=True)
 def _lex_sift_down(key: np.ndarray, val: np.ndarray, where: np.ndarray, size: int) -> None:
-    """``_sift_down`` with entries ordered by (key, val) lexicographically; the lesser child
-    is picked without a branch (``c += less``: ~15% faster A*, the pick is unpredictable)."""
+    """Sift the root entry down; entries are ordered by (key, val) lexicographically; the
+    lesser child is picked without a branch (``c += less``: ~15% faster A*, the pick is
+    unpredictable)."""
     k, v = key[0], val[0]
     i = 0
     while True:
@@ -270,85 +271,63 @@ def _plan_in(occ: np.ndarray, sj: int, si: int, gj: int, gi: int, res: float, sx
 
 
 @numba.njit(cache=True)
-def _sift_up(key: np.ndarray, val: np.ndarray, where: np.ndarray, i: int) -> None:
-    k, v = key[i], val[i]
-    while i > 0:
-        parent = (i - 1) >> 1
-        if key[parent] <= k:
-            break
-        key[i] = key[parent]
-        val[i] = val[parent]
-        where[val[i]] = i
-        i = parent
-    key[i] = k
-    val[i] = v
-    where[v] = i
-
-
-@numba.njit(cache=True)
-def _sift_down(key: np.ndarray, val: np.ndarray, where: np.ndarray, size: int) -> None:
-    k, v = key[0], val[0]
-    i = 0
-    while True:
-        c = 2 * i + 1
-        if c >= size:
-            break
-        if c + 1 < size and key[c + 1] < key[c]:
-            c += 1
-        if key[c] >= k:
-            break
-        key[i] = key[c]
-        val[i] = val[c]
-        where[val[i]] = i
-        i = c
-    key[i] = k
-    val[i] = v
-    where[v] = i
-
-
-@numba.njit(cache=True)
 def dijkstra_row(free: np.ndarray, src: int, out: np.ndarray) -> None:
-    """Walking distance [m] from coarse cell ``src`` to every coarse cell (inf if unreachable).
+    """Walking distance [m] from coarse cell ``src`` to every coarse cell (inf if unreachable):
+    8-connected, 0.5 m and 0.5·√2 m steps, no corner cutting.
 
-    Dijkstra on an indexed binary heap with decrease-key (numba's ``heapq`` on tuples was
-    several times slower). The distances do not depend on the order in which equal keys are
-    popped: each is the minimum over its neighbours u of fl(d_u + w), a fixed point."""
+    Dijkstra with a bucket queue (Dial's algorithm) instead of a binary heap, about twice as
+    fast: buckets are 0.5 m wide, the shortest step, so a cell popped from the current bucket
+    is final (any path through a cell not yet settled is at least one step, 0.5 m, longer)
+    and the cells of one bucket may be settled in any order; a step reaches at most two
+    buckets ahead, so four buckets suffice (a ring). The distances are the minimum over
+    paths of the left-to-right floating-point sums of their steps, whatever the order in
+    which cells are settled (the sum is monotone), so they equal the heap version's to the
+    last bit (``tests/sim/test_layout.py`` compares with a heapq Dijkstra on random grids and
+    warehouse maps)."""
     ny, nx = free.shape
     n_cells = nx * ny
     out[:] = np.inf
     out[src] = 0.0
-    key = np.empty(n_cells)
-    val = np.empty(n_cells, dtype=np.int64)
-    where = np.full(n_cells, -1, dtype=np.int64)  # heap slot of a cell, -1 if not queued
-    key[0], val[0], where[src] = 0.0, src, 0
-    size = 1
+    cap = 8 * n_cells + 1  # a cell enters a bucket at most once per improving neighbour
+    node = np.empty(cap, dtype=np.int64)
+    link = np.empty(cap, dtype=np.int64)  # the next entry of the same bucket, -1 at its end
+    head = np.full(4, -1, dtype=np.int64)
+    settled = np.zeros(n_cells, dtype=np.bool_)
+    node[0], link[0], head[0] = src, -1, 0
+    used = 1
+    pending = 1
     di = (1, -1, 0, 0, 1, 1, -1, -1)
     dj = (0, 0, 1, -1, 1, -1, 1, -1)
-    while size > 0:
-        d, cur = key[0], val[0]
-        where[cur] = -2  # settled
-        size -= 1
-        if size > 0:
-            key[0], val[0] = key[size], val[size]
-            _sift_down(key, val, where, size)
-        cj, ci = cur // nx, cur % nx
-        for k in range(8):
-            ni, nj = ci + di[k], cj + dj[k]
-            if ni < 0 or nj < 0 or ni >= nx or nj >= ny or not free[nj, ni]:
+    bucket = 0
+    while pending > 0:
+        e = head[bucket & 3]
+        head[bucket & 3] = -1
+        while e != -1:
+            pending -= 1
+            cur = node[e]
+            e = link[e]
+            if settled[cur]:  # an earlier, longer entry of a cell settled since
                 continue
-            if k >= 4 and (not free[cj, ni] or not free[nj, ci]):
-                continue
-            nxt = nj * nx + ni
-            nd = d + (0.5 if k < 4 else 0.7071067811865476)
-            if nd < out[nxt]:
-                out[nxt] = nd
-                slot = where[nxt]
-                if slot == -1:
-                    slot = size
-                    size += 1
-                key[slot] = nd
-                val[slot] = nxt
-                _sift_up(key, val, where, slot)
+            settled[cur] = True
+            d = out[cur]
+            cj, ci = cur // nx, cur % nx
+            for k in range(8):
+                ni, nj = ci + di[k], cj + dj[k]
+                if ni < 0 or nj < 0 or ni >= nx or nj >= ny or not free[nj, ni]:
+                    continue
+                if k >= 4 and (not free[cj, ni] or not free[nj, ci]):
+                    continue
+                nxt = nj * nx + ni
+                nd = d + (0.5 if k < 4 else 0.7071067811865476)
+                if nd < out[nxt]:
+                    out[nxt] = nd
+                    q = int(nd * 2.0) & 3  # its bucket: floor(nd / 0.5), in the ring
+                    node[used] = nxt
+                    link[used] = head[q]
+                    head[q] = used
+                    used += 1
+                    pending += 1
+        bucket += 1
 
 
 class GeoRows:

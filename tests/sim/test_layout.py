@@ -314,6 +314,20 @@ def test_dijkstra_row_equals_a_heapq_dijkstra_bit_for_bit(seed: int, density: fl
     np.testing.assert_allclose(row, ref, rtol=1e-12)
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_dijkstra_row_on_warehouse_maps_equals_a_heapq_dijkstra(seed: int) -> None:
+    """The bucket queue on the default warehouse's coarse grid (60 x 40 cells, long
+    distances: many buckets), from sources all over the map."""
+    from iknap_env.config import EnvConfig
+    from iknap_env.sim.layout import generate_layout
+
+    free = generate_layout(EnvConfig().world, np.random.default_rng(seed)).coarse_free
+    row = np.empty(free.size)
+    for src in np.flatnonzero(free)[::97]:
+        dijkstra_row(free, int(src), row)
+        assert row.tobytes() == heapq_dijkstra_row(free, int(src)).tobytes()
+
+
 def test_geo_rows_store_grows_and_keeps_rows() -> None:
     layout = layout_from_ascii("\n".join(["." * 12] * 8))
     geo = layout.geo
