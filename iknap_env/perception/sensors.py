@@ -114,10 +114,19 @@ def _segment_hits_box(
 
 @nb.njit(cache=True)
 def segment_blocked(p0x: float, p0y: float, p1x: float, p1y: float, boxes: np.ndarray) -> bool:
-    """True iff the open segment p0->p1 meets any closed box (see module docstring)."""
+    """True iff the open segment p0->p1 meets any closed box (see module docstring).
+
+    Boxes clear of the segment's bounding box (grown by 1e-9 m, far above the rounding of
+    its end points) cannot be met and are skipped before the slab test: the same answer
+    (``tests/perception/test_sensors.py`` compares with the plain test), most of the map's
+    boxes skipped for a sensor ray or a blind-corner probe."""
     dx = p1x - p0x
     dy = p1y - p0y
+    x_lo, x_hi = min(p0x, p1x) - 1e-9, max(p0x, p1x) + 1e-9
+    y_lo, y_hi = min(p0y, p1y) - 1e-9, max(p0y, p1y) + 1e-9
     for k in range(boxes.shape[0]):
+        if boxes[k, 0] > x_hi or boxes[k, 2] < x_lo or boxes[k, 1] > y_hi or boxes[k, 3] < y_lo:
+            continue
         if _segment_hits_box(p0x, p0y, dx, dy, boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3]):
             return True
     return False

@@ -259,3 +259,31 @@ def test_rng_draw_count_independent_of_visibility() -> None:
     assert none_blocked.visible.all() and not all_blocked.visible.any()
     assert rng_a.bit_generator.state == rng_b.bit_generator.state
     assert rng_a.random() == rng_b.random()
+
+
+def _segment_blocked_plain(p0x, p0y, p1x, p1y, boxes) -> bool:
+    """The slab test over every box, without the bounding-box prefilter (before issue 11)."""
+    from iknap_env.perception.sensors import _segment_hits_box
+
+    dx, dy = p1x - p0x, p1y - p0y
+    return any(_segment_hits_box(p0x, p0y, dx, dy, *boxes[k]) for k in range(len(boxes)))
+
+
+def test_segment_prefilter_gives_the_plain_answer() -> None:
+    """Random segments against boxes on a 0.5 m grid, with end points on box edges and
+    corners and axis-parallel segments (the boundary cases of the closed-box convention)."""
+    from iknap_env.perception.sensors import segment_blocked
+
+    rng = np.random.default_rng(7)
+    grid = np.arange(0.0, 10.5, 0.5)
+    for _ in range(3000):
+        k = rng.integers(1, 6)
+        x0, y0 = rng.choice(grid, (2, k))
+        boxes = np.column_stack([x0, y0, x0 + rng.integers(0, 4, k) * 0.5,
+                                 y0 + rng.integers(0, 4, k) * 0.5]).astype(np.float64)
+        pts = [rng.choice(grid) if rng.random() < 0.5 else rng.uniform(-1.0, 11.0)
+               for _ in range(4)]
+        if rng.random() < 0.2:
+            pts[3] = pts[1]  # horizontal
+        got = segment_blocked(*pts, boxes)
+        assert got == _segment_blocked_plain(*pts, boxes), (pts, boxes)
