@@ -364,9 +364,20 @@ def requests_to_actions(requests: np.ndarray, agents: Sequence[str]) -> dict[str
     if req.ndim != 3 or req.shape[0] != n or req.shape[1] != n:
         raise ValueError(f"requests must have shape ({n}, {n}, m) for {n} agents, got "
                          f"{req.shape}")
-    m = req.shape[2]
-    flat = req[np.arange(n)[:, None], receivers_of(n)].reshape(n, (n - 1) * m).astype(np.int8)
-    return dict(zip(agents, flat, strict=True))
+    return dict(zip(agents, _gather_actions(req, receivers_of(n)), strict=True))
+
+
+@numba.njit(cache=True)
+def _gather_actions(req: np.ndarray, recv: np.ndarray) -> np.ndarray:
+    """int8 [n, (n-1)m]: ``req[a, recv[a, r], h]`` at slot ``r*m + h`` of row a."""
+    n, _, m = req.shape
+    out = np.empty((n, (n - 1) * m), dtype=np.int8)
+    for a in range(n):
+        for r in range(n - 1):
+            b = recv[a, r]
+            for h in range(m):
+                out[a, r * m + h] = 1 if req[a, b, h] else 0
+    return out
 
 
 # ---------------------------------------------------------------------------- builders
