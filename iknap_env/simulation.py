@@ -27,6 +27,7 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from iknap_env.comm.channel import Channel, pair_costs
@@ -461,10 +462,12 @@ class Simulation:
         layout = self.layout
         assert layout is not None
         tr = self.tracks
-        fresh = tr.last_obs_time > self.cycle_start - 1e-9 if self.t > 0 else tr.visible.copy()
+        b = self.beliefs
+        fresh, obs_mean, obs_sigma, belief_age = _fresh_arrays(
+            tr.last_obs_time, tr.last_obs_mean, tr.last_obs_sigma, tr.visible, b.has,
+            b.t_update, self.t, self.cycle_start - 1e-9)
         occl = mutual_occlusion(w.robot_pos, layout.boxes)
         costs = pair_costs(w.robot_pos, occl, c.comm.beta_base, c.comm.beta_dist, c.comm.beta_occl)
-        b = self.beliefs
         ro = lambda a: _readonly(np.array(a, copy=True))  # noqa: E731 - state the sim mutates
         new = _readonly  # arrays built here and nowhere else referenced: no second copy
         self._uplink = Uplink(
@@ -472,10 +475,9 @@ class Simulation:
             robot_vel=ro(w.vel[: self.n]), goal=ro(self.goal), at_goal=ro(self.at_goal),
             path_points=ro(self.paths.points), path_arc=ro(self.paths.arc),
             path_count=ro(self.paths.count), path_progress=ro(self.paths.progress),
-            fresh=new(fresh), obs_mean=new(np.where(fresh[..., None], tr.last_obs_mean, 0.0)),
-            obs_sigma=new(np.where(fresh[..., None], tr.last_obs_sigma, 0.0)),
+            fresh=new(fresh), obs_mean=new(obs_mean), obs_sigma=new(obs_sigma),
             obs_time=ro(tr.last_obs_time), belief_mean=ro(b.mean), belief_cov=ro(b.cov),
-            belief_has=ro(b.has), belief_age=new(np.where(b.has, self.t - b.t_update, np.inf)),
+            belief_has=ro(b.has), belief_age=new(belief_age),
             belief_time=self.belief_time, costs=new(costs), occluded=new(occl),
             budget=float(c.comm.bandwidth), latency_s=c.comm.latency_s,
             horizon_s=c.nav.horizon_s, v_max=c.robots.v_max, robot_radius=c.robots.radius,
@@ -535,6 +537,31 @@ def _route_on(layout: Layout, a: np.ndarray, b: np.ndarray, inflate: float) -> n
     reference cycle: a finished env is freed at once, without waiting for the GC)."""
     p = layout.plan(a, b, inflate)
     return np.zeros((0, 2)) if p is None else p
+
+
+@numba.njit(cache=True)
+def _fresh_arrays(last_obs_time: np.ndarray, last_obs_mean: np.ndarray,
+                  last_obs_sigma: np.ndarray, visible: np.ndarray, has: np.ndarray,
+                  t_update: np.ndarray, t: float, since: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The uplink's fresh flags (observed after ``since``; at t = 0 what is in sight), the
+    fresh observations (0 elsewhere) and the belief ages (inf without a belief)."""
+    n, m = has.shape
+    fresh = np.empty((n, m), dtype=np.bool_)
+    obs_mean = np.zeros((n, m, 4))
+    obs_sigma = np.zeros((n, m, 2))
+    age = np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            f = last_obs_time[i, j] > since if t > 0 else visible[i, j]
+            fresh[i, j] = f
+            if f:
+                for k in range(4):
+                    obs_mean[i, j, k] = last_obs_mean[i, j, k]
+                obs_sigma[i, j, 0] = last_obs_sigma[i, j, 0]
+                obs_sigma[i, j, 1] = last_obs_sigma[i, j, 1]
+            age[i, j] = t - t_update[i, j] if has[i, j] else np.inf
+    return fresh, obs_mean, obs_sigma, age
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
