@@ -27,6 +27,7 @@ from iknap_env.observations import (
     observation_bounds,
     observation_layout,
     observations_and_masks,
+    own_request_counts,
     requests_to_actions,
     state_bounds,
 )
@@ -263,9 +264,9 @@ class WarehouseEnv(ParallelEnv):
                                "call reset() first")
         cfg = self.config
         requests = action_to_requests(actions, self.n, self.m)
-        allowed = self.sim.uplink.fresh  # [n, m] what each sender may send this cycle
-        own_requested = requests.sum(axis=(1, 2)).tolist()
-        own_masked = (requests & ~allowed[:, None, :]).sum(axis=(1, 2)).tolist()
+        # per sender: what it requested, and what was masked (no fresh observation to send)
+        own_requested, own_masked = (c.tolist() for c in own_request_counts(
+            requests, self.sim.uplink.fresh))
 
         cycle = self.sim.cycle(requests)
         self._cycles += 1

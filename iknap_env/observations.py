@@ -320,6 +320,23 @@ def _scatter_actions(vec: np.ndarray, rows: np.ndarray, recv: np.ndarray,
     return requests, True
 
 
+@numba.njit(cache=True)
+def own_request_counts(requests: np.ndarray, fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per sender a: the requests it made, and those masked because it holds no fresh
+    observation of the worker (int64 [n] each; the env's ``own_requested``/``own_masked``)."""
+    n, _, m = requests.shape
+    req = np.zeros(n, dtype=np.int64)
+    masked = np.zeros(n, dtype=np.int64)
+    for a in range(n):
+        for b in range(n):
+            for h in range(m):
+                if requests[a, b, h]:
+                    req[a] += 1
+                    if not fresh[a, h]:
+                        masked[a] += 1
+    return req, masked
+
+
 @functools.lru_cache(maxsize=64)
 def _agent_indices(n: int) -> dict[str, int]:
     """``{robot_i: i}`` of n robots: exactly the names :func:`agent_index` accepts."""
