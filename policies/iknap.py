@@ -145,18 +145,30 @@ def prune_dominated(values: np.ndarray, costs: np.ndarray, budget: float) -> np.
     Items with value <= 0 or cost > budget are dropped as well. (Not valid for the
     multiple-choice problem: the swapped-in item may share a group with a selected one.)
     """
-    v = np.asarray(values, dtype=np.float64)
-    c = np.asarray(costs, dtype=np.float64)
+    v = np.ascontiguousarray(values, dtype=np.float64)
+    c = np.ascontiguousarray(costs, dtype=np.float64)
+    return _prune_kernel(v, c, float(budget))
+
+
+@nb.njit(cache=True)
+def _prune_kernel(v: np.ndarray, c: np.ndarray, budget: float) -> np.ndarray:
+    """:func:`prune_dominated` in one kernel. The order (value desc, cost asc, index) is two
+    stable sorts (by cost, then by -value) of the kept items in index order, which is what
+    ``np.lexsort((idx, c, -v))`` gives (``tests/policies/test_iknap.py`` compares the masks)."""
     keep = (v > 0) & (c <= budget)
     idx = np.flatnonzero(keep)
     if idx.size == 0 or not math.isfinite(budget):
         return keep
-    k = int(_max_items(c[idx], float(budget)))
+    ci = c[idx]
+    k = _max_items(ci, budget)
     if k >= idx.size:
         return keep
-    order = np.lexsort((idx, c[idx], -v[idx]))
-    dom = _dominated(v[idx], c[idx], order.astype(np.int64), k)
-    keep[idx[dom]] = False
+    by_cost = np.argsort(ci, kind="mergesort")
+    order = by_cost[np.argsort(-v[idx][by_cost], kind="mergesort")]
+    dom = _dominated(v[idx], ci, order.astype(np.int64), k)
+    for q in range(idx.size):
+        if dom[q]:
+            keep[idx[q]] = False
     return keep
 
 

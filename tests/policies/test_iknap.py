@@ -85,6 +85,35 @@ def test_pruning_is_exact(values: list[float], data: st.DataObject) -> None:
     assert v[pruned].sum() >= v[full].sum() - 1e-9
 
 
+def _prune_reference(values: np.ndarray, costs: np.ndarray, budget: float) -> np.ndarray:
+    """prune_dominated as numpy wrote it (np.lexsort) before its kernel (issue 11)."""
+    from iknap_policies.iknap import _dominated, _max_items
+
+    v, c = np.asarray(values, dtype=np.float64), np.asarray(costs, dtype=np.float64)
+    keep = (v > 0) & (c <= budget)
+    idx = np.flatnonzero(keep)
+    if idx.size == 0 or not np.isfinite(budget):
+        return keep
+    k = int(_max_items(c[idx], float(budget)))
+    if k >= idx.size:
+        return keep
+    order = np.lexsort((idx, c[idx], -v[idx]))
+    keep[idx[_dominated(v[idx], c[idx], order.astype(np.int64), k)]] = False
+    return keep
+
+
+@settings(max_examples=300, deadline=None)
+@given(values=st.lists(st.sampled_from([-1.0, 0.0, 0.5, 1.0, 1.0, 2.0, 0.25, 3.5]),
+                       min_size=0, max_size=40),
+       data=st.data())
+def test_pruning_kernel_keeps_what_the_lexsort_version_kept(values, data) -> None:
+    v = np.array(values, dtype=np.float64)
+    c = np.array(data.draw(st.lists(st.sampled_from([0.0, 0.7, 1.0, 1.5, 2.0, 2.0, 3.0]),
+                                    min_size=v.size, max_size=v.size)), dtype=np.float64)
+    budget = data.draw(st.one_of(st.floats(0.0, 20.0), st.just(float("inf"))))
+    np.testing.assert_array_equal(prune_dominated(v, c, budget), _prune_reference(v, c, budget))
+
+
 def _one_pair_uplink(obs_sigma: float, belief_has: bool, human_xy: tuple[float, float],
                      budget: float = 100.0, at_goal: tuple[bool, bool] = (False, False)):
     """Robot 0 sees human 0; robot 1 drives along +x from the origin."""
