@@ -172,6 +172,26 @@ def _prune_kernel(v: np.ndarray, c: np.ndarray, budget: float) -> np.ndarray:
     return keep
 
 
+@nb.njit(cache=True)
+def _theta_and_cost(kappa: np.ndarray, tau: np.ndarray, a: np.ndarray, b: np.ndarray,
+                    h: np.ndarray, p1: float, p2: float, kappa_ref: float, r0: float,
+                    at_goal: np.ndarray, fresh: np.ndarray, unseen_only: bool,
+                    costs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """θ = p1·κ/kappa_ref + p2·τ·r0² per candidate (0 for a receiver at its goal, and with
+    ``unseen_only`` for one that sees the worker itself) and its cost β_ab: the numpy
+    expression's operations in its order."""
+    k = kappa.shape[0]
+    theta = np.empty(k)
+    cost = np.empty(k)
+    r0sq = r0 * r0
+    for i in range(k):
+        theta[i] = p1 * kappa[i] / kappa_ref + p2 * tau[i] * r0sq
+        if at_goal[b[i]] or (unseen_only and fresh[b[i], h[i]]):
+            theta[i] = 0.0
+        cost[i] = costs[a[i], b[i]]
+    return theta, cost
+
+
 class IKnap:
     """iKnap selector: utility θ = p1·κ/kappa_ref + p2·τ·r0² per pairwise candidate, exact knapsack.
 
@@ -256,11 +276,11 @@ class IKnap:
             traj = planned_motion(uplink, times, self.receiver_speed)
             kappa, tau = score_candidates(a, b, h, bmean, bcov, obs_mean, obs_sigma, traj,
                                           times, r0)
-        theta = self.p1 * kappa / self.kappa_ref + self.p2 * tau * (r0 * r0)
-        theta[np.asarray(uplink.at_goal, dtype=bool)[b]] = 0.0
-        if self.unseen_only:
-            theta[np.asarray(uplink.fresh, dtype=bool)[b, h]] = 0.0
-        cost = np.asarray(uplink.costs, dtype=np.float64)[a, b]
+        theta, cost = _theta_and_cost(kappa, tau, a, b, h, self.p1, self.p2, self.kappa_ref,
+                                      r0, np.asarray(uplink.at_goal, dtype=np.bool_),
+                                      np.asarray(uplink.fresh, dtype=np.bool_),
+                                      self.unseen_only,
+                                      np.asarray(uplink.costs, dtype=np.float64))
         return {"a": a, "b": b, "h": h, "kappa": kappa, "tau": tau, "theta": theta, "cost": cost}
 
     def _solve(self, theta: np.ndarray, cost: np.ndarray, budget: float,
