@@ -286,18 +286,26 @@ def dijkstra_row(free: np.ndarray, src: int, out: np.ndarray) -> None:
     warehouse maps)."""
     ny, nx = free.shape
     n_cells = nx * ny
-    out[:] = np.inf
-    out[src] = 0.0
+    w = nx + 2  # a border of blocked cells: neighbours need no bounds checks
+    fp = np.zeros((ny + 2) * w, dtype=np.bool_)
+    for j in range(ny):
+        for i in range(nx):
+            fp[(j + 1) * w + i + 1] = free[j, i]
+    dist = np.full((ny + 2) * w, np.inf)
+    s = (src // nx + 1) * w + src % nx + 1
+    dist[s] = 0.0
     cap = 8 * n_cells + 1  # a cell enters a bucket at most once per improving neighbour
     node = np.empty(cap, dtype=np.int64)
     link = np.empty(cap, dtype=np.int64)  # the next entry of the same bucket, -1 at its end
     head = np.full(4, -1, dtype=np.int64)
-    settled = np.zeros(n_cells, dtype=np.bool_)
-    node[0], link[0], head[0] = src, -1, 0
+    settled = np.zeros((ny + 2) * w, dtype=np.bool_)
+    node[0], link[0], head[0] = s, -1, 0
     used = 1
     pending = 1
-    di = (1, -1, 0, 0, 1, 1, -1, -1)
-    dj = (0, 0, 1, -1, 1, -1, 1, -1)
+    step = (1, -1, w, -w, w + 1, -w + 1, w - 1, -w - 1)
+    # the two orthogonal neighbours a diagonal step must not cut through (steps 4-7)
+    side_x = (0, 0, 0, 0, 1, 1, -1, -1)
+    side_y = (0, 0, 0, 0, w, -w, w, -w)
     bucket = 0
     while pending > 0:
         e = head[bucket & 3]
@@ -309,25 +317,26 @@ def dijkstra_row(free: np.ndarray, src: int, out: np.ndarray) -> None:
             if settled[cur]:  # an earlier, longer entry of a cell settled since
                 continue
             settled[cur] = True
-            d = out[cur]
-            cj, ci = cur // nx, cur % nx
+            d = dist[cur]
             for k in range(8):
-                ni, nj = ci + di[k], cj + dj[k]
-                if ni < 0 or nj < 0 or ni >= nx or nj >= ny or not free[nj, ni]:
+                nb = cur + step[k]
+                if not fp[nb]:
                     continue
-                if k >= 4 and (not free[cj, ni] or not free[nj, ci]):
+                if k >= 4 and (not fp[cur + side_x[k]] or not fp[cur + side_y[k]]):
                     continue
-                nxt = nj * nx + ni
                 nd = d + (0.5 if k < 4 else 0.7071067811865476)
-                if nd < out[nxt]:
-                    out[nxt] = nd
+                if nd < dist[nb]:
+                    dist[nb] = nd
                     q = int(nd * 2.0) & 3  # its bucket: floor(nd / 0.5), in the ring
-                    node[used] = nxt
+                    node[used] = nb
                     link[used] = head[q]
                     head[q] = used
                     used += 1
                     pending += 1
         bucket += 1
+    for j in range(ny):
+        for i in range(nx):
+            out[j * nx + i] = dist[(j + 1) * w + i + 1]
 
 
 class GeoRows:
