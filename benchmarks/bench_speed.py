@@ -9,11 +9,13 @@ its own; the throughput figure is measured on a separate, untimed run.
 
     python -m iknap_bench.bench_speed                # both sizes, 60 simulated seconds each
     python -m iknap_bench.bench_speed --sizes 10 --sim-seconds 20
+    python -m iknap_bench.bench_speed --markdown docs/speed.md   # README's Speed block
 
 Then the RL loop through the public API (``env.step`` + ``env.unwrapped.uplink()`` + a
 selector's ``select`` + ``iknap_policies.to_actions``) at 10 + 10, ``comm_hz`` 10, with iKnap and
 with the cheap ``random_pairwise`` (which isolates the env's cost from the selector's), and the
-PettingZoo env at the default config with random actions.
+PettingZoo env at the default config (and at world v0's) with random actions; the env
+figures are the best of two runs, each line says whether the issue's goal is reached.
 
 Goals (DESIGN.md): >= 200 sim-s/s at 10+10, >= 10 at 50+50 (one core); through the public API
 >= 200 sim-s/s at 10+10 and >= 2,000 env steps per wall s at the default config.
@@ -22,16 +24,19 @@ Goals (DESIGN.md): >= 200 sim-s/s at 10+10, >= 10 at 50+50 (one core); through t
 from __future__ import annotations
 
 import argparse
+import contextlib
 import resource
+import sys
 import time
 import tracemalloc
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import iknap_policies
 from iknap_bench.episode import Hooks, Step, run_selector
-from iknap_env.config import EnvConfig
+from iknap_env.config import WORLDS, EnvConfig
 from iknap_env.simulation import Simulation
 
 LARGE_WORLD = {"world.width": 60.0, "world.height": 40.0}
@@ -135,11 +140,11 @@ def _env_episodes(cfg: EnvConfig, selector: Any, episodes: int,
     return wall, sim_s, steps, select_s
 
 
-def env_rate(episodes: int, seed: int) -> tuple[float, float, int]:
-    """PettingZoo ``parallel_env()`` at the default config, a fixed random action per agent per
-    episode: (env steps per wall s, simulated s per wall s, steps). Observations, action
-    validation, rewards and infos included."""
-    cfg = EnvConfig()
+def env_rate(episodes: int, seed: int, world: str = "v1") -> tuple[float, float, int]:
+    """PettingZoo ``parallel_env()`` at the default config (or a named world version's), a
+    fixed random action per agent per episode: (env steps per wall s, simulated s per wall s,
+    steps). Observations, action validation, rewards and infos included."""
+    cfg = EnvConfig.from_dict(dict(WORLDS[world]))
     wall, _, steps, _ = _env_episodes(cfg, FixedRandomActions(), episodes, seed)
     return steps / wall, steps / wall / cfg.comm.comm_hz, steps
 
@@ -165,7 +170,26 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--no-profile", action="store_true")
     ap.add_argument("--env-episodes", type=int, default=4,
                     help="episodes of the PettingZoo env at the default config (0: skip)")
+    ap.add_argument("--markdown", type=Path, default=None,
+                    help="also write the output, as an indented block headed by the command, "
+                         "to this file (docs/speed.md, which README's Speed section includes)")
     args = ap.parse_args(argv)
+    if args.markdown is None:
+        _run(args)
+        return
+    tee = _Tee(sys.stdout)
+    with contextlib.redirect_stdout(tee):
+        _run(args)
+    command = " ".join(["python -m iknap_bench.bench_speed",
+                        *[a for a in (argv if argv is not None else sys.argv[1:])
+                          if a != "--markdown" and a != str(args.markdown)]])
+    lines = [f"$ {command}", *"".join(tee.parts).rstrip("\n").splitlines()]
+    args.markdown.parent.mkdir(parents=True, exist_ok=True)
+    args.markdown.write_text("".join(f"    {line}\n" for line in lines))
+    print(f"wrote {args.markdown}")
+
+
+def _run(args: argparse.Namespace) -> None:
     # compile/warm numba kernels outside the measurements (every code path of a short episode)
     run_cycles(make(10, 10.0, args.seed + 1)[0], args.seed + 1)
     for n in args.sizes:
@@ -200,18 +224,46 @@ def main(argv: list[str] | None = None) -> None:
               f"{100 * (pwall - accounted) / pwall:5.1f}%")
 
     if args.env_episodes > 0:
+        eps = args.env_episodes
         for selector in ("random_pairwise", "iknap"):
             rl_loop_rate(selector, 10, 5.0, 1, args.seed)  # warm the selector's kernels
-            sim_rate, rate, share = rl_loop_rate(selector, 10, args.sim_seconds,
-                                                 args.env_episodes, args.seed)
+            # best of two runs (a shared machine only ever slows a run down)
+            sim_rate, rate, share = max(rl_loop_rate(selector, 10, args.sim_seconds, eps,
+                                                     args.seed) for _ in range(2))
             print(f"RL loop (env.step + uplink() + {selector}.select + to_actions, 10 + 10, "
-                  f"comm_hz 10, {args.env_episodes} episodes): {sim_rate:.0f} sim-s per wall "
-                  f"s, {rate:.0f} env steps per wall s, select {100 * share:.0f}% of the wall "
-                  "time")
-        rate, sim_rate, steps = env_rate(args.env_episodes, args.seed)
-        print(f"PettingZoo parallel_env (default config, fixed random actions, "
-              f"{args.env_episodes} episodes, {steps} steps): {rate:.0f} env steps per wall s "
-              f"= {sim_rate:.0f} sim-s per wall s")
+                  f"comm_hz 10, {eps} episodes, best of 2): {sim_rate:.0f} sim-s per wall s "
+                  f"({_goal(sim_rate, RL_LOOP_GOAL)}), {rate:.0f} env steps per wall s, "
+                  f"select {100 * share:.0f}% of the wall time")
+        for world, label in (("v1", "default config = world v1, 12 + 18"),
+                             ("v0", "world v0, 8 + 12")):
+            rate, sim_rate, steps = max(env_rate(eps, args.seed, world) for _ in range(2))
+            print(f"PettingZoo parallel_env ({label}, comm_hz 5, fixed random actions, {eps} "
+                  f"episodes, {steps} steps, best of 2): {rate:.0f} env steps per wall s"
+                  + (f" ({_goal(rate, ENV_STEPS_GOAL)})" if world == "v1" else "")
+                  + f" = {sim_rate:.0f} sim-s per wall s")
+
+
+#: The issue's goals for the RL loop (issue 11 item 10): simulated s per wall s through the
+#: public API at 10 + 10 with iKnap, and env steps per wall s at the default config.
+RL_LOOP_GOAL, ENV_STEPS_GOAL = 200.0, 2000.0
+
+
+def _goal(value: float, goal: float) -> str:
+    return f"goal {goal:.0f}: {'reached' if value >= goal else 'not reached'}"
+
+
+class _Tee:
+    """stdout that also keeps what was written (``--markdown``)."""
+
+    def __init__(self, stream: Any) -> None:
+        self.stream, self.parts = stream, []
+
+    def write(self, text: str) -> int:
+        self.parts.append(text)
+        return self.stream.write(text)
+
+    def flush(self) -> None:
+        self.stream.flush()
 
 
 if __name__ == "__main__":

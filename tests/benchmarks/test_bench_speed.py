@@ -16,5 +16,19 @@ def test_bench_speed_prints_rates_memory_profile_and_env_rate(capsys) -> None:
     for phase in bench_speed.PHASES:
         assert phase in out
     for selector in ("random_pairwise", "iknap"):
-        assert re.search(rf"RL loop .*{selector}.*: \d+ sim-s per wall s, \d+ env steps", out)
-    assert re.search(r"PettingZoo parallel_env .*: \d+ env steps per wall s", out)
+        assert re.search(rf"RL loop .*{selector}.*: \d+ sim-s per wall s \(goal 200: "
+                         rf"(not )?reached\), \d+ env steps", out)
+    assert re.search(r"PettingZoo parallel_env \(default config.*: \d+ env steps per wall s "
+                     r"\(goal 2000: (not )?reached\)", out)
+    assert re.search(r"PettingZoo parallel_env \(world v0.*: \d+ env steps per wall s", out)
+
+
+def test_bench_speed_writes_its_output_as_the_readme_block(tmp_path, capsys) -> None:
+    out = tmp_path / "speed.md"
+    bench_speed.main(["--sizes", "3", "--sim-seconds", "2", "--env-episodes", "0",
+                      "--no-profile", "--markdown", str(out)])
+    text = out.read_text()
+    assert text.startswith("    $ python -m iknap_bench.bench_speed --sizes 3 --sim-seconds 2 "
+                           "--env-episodes 0 --no-profile\n")
+    assert "    n = m = 3 " in text and all(line.startswith("    ")
+                                              for line in text.splitlines())
