@@ -405,8 +405,10 @@ class Simulation:
         self.human_cmd = self.crowd.step(w.human_pos.copy(), w.human_vel.copy(), self.t, dt,
                                          self.rng_crowd, others[0], others[1], c.robots.radius,
                                          seen)
-        robot_vel = np.column_stack([self.speed * np.cos(self.pose[:, 2]),
-                                     self.speed * np.sin(self.pose[:, 2])])
+        heading = self.pose[:, 2]
+        robot_vel = np.empty((self.n, 2))
+        np.multiply(self.speed, np.cos(heading), out=robot_vel[:, 0])
+        np.multiply(self.speed, np.sin(heading), out=robot_vel[:, 1])
         w.set_velocities(robot_vel, self.human_cmd)
 
     def _contacts(self) -> None:
