@@ -21,7 +21,7 @@ from typing import Any
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
-from iknap_env.comm.uplink import Uplink, to_other_robots
+from iknap_env.comm.uplink import Uplink, candidates_kernel, to_other_robots
 from iknap_env.config import EVAL_SEED_BASE, WORLDS, EnvConfig
 from iknap_env.env import WarehouseEnv, action_to_requests, agent_name, requests_to_actions
 from iknap_env.observations import observation_layout, state_layout
@@ -46,6 +46,7 @@ __all__ = [
     "EnvConfig",
     "Uplink",
     "to_other_robots",
+    "candidates_kernel",
     "action_to_requests",
     "requests_to_actions",
     "agent_name",

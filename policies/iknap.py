@@ -60,11 +60,16 @@ from typing import Any
 import numba as nb
 import numpy as np
 
+from iknap_env import candidates_kernel
 from iknap_policies import knapsack
 from iknap_policies.base import Uplink
 from iknap_policies.utility import (
+    SIGMA_FLOOR,
+    _observations_now,
+    _planned_motion,
     observations_now,
     planned_motion,
+    receiver_speeds,
     score_candidates,
     score_candidates_delayed,
     time_grid,
@@ -173,6 +178,29 @@ def _prune_kernel(v: np.ndarray, c: np.ndarray, budget: float) -> np.ndarray:
 
 
 @nb.njit(cache=True)
+def _utilities_now(fresh, obs_mean, obs_sigma, obs_time, belief_time, belief_mean, belief_cov,
+                   robot_pos, speed, points, arc, count, progress, times, r0, p1, p2,
+                   kappa_ref, at_goal, unseen_only, costs, sigma_floor):  # pragma: no cover
+    """``IKnap.utilities`` without latency awareness as one kernel: the candidates
+    (``Uplink.candidates``), the observations at belief time (``observations_now``), the
+    receivers' planned motion (``planned_motion``), κ and τ (``score_candidates``), θ and the
+    costs, by calling the same kernels in the same order (one Python call instead of six:
+    selectors run every cycle)."""
+    a, b, h = candidates_kernel(fresh)
+    if a.size == 0:
+        z = np.zeros(0)
+        return a, b, h, z, z, z.copy(), z.copy()
+    omean, osig = _observations_now(obs_mean, obs_sigma, obs_time, fresh, belief_time,
+                                    sigma_floor)
+    traj = _planned_motion(robot_pos, speed, points, arc, count, progress, times)
+    kappa, tau = score_candidates(a, b, h, belief_mean, belief_cov, omean, osig, traj, times,
+                                  r0)
+    theta, cost = _theta_and_cost(kappa, tau, a, b, h, p1, p2, kappa_ref, r0, at_goal, fresh,
+                                  unseen_only, costs)
+    return a, b, h, kappa, tau, theta, cost
+
+
+@nb.njit(cache=True)
 def _theta_and_cost(kappa: np.ndarray, tau: np.ndarray, a: np.ndarray, b: np.ndarray,
                     h: np.ndarray, p1: float, p2: float, kappa_ref: float, r0: float,
                     at_goal: np.ndarray, fresh: np.ndarray, unseen_only: bool,
@@ -254,28 +282,41 @@ class IKnap:
 
     def utilities(self, uplink: Uplink) -> dict[str, np.ndarray]:
         """Candidates and their terms: keys ``a, b, h, kappa, tau, theta, cost``."""
-        a, b, h = (np.asarray(x, dtype=np.int64) for x in uplink.candidates())
         r0 = float(uplink.robot_radius + uplink.human_radius)
+        times = time_grid(float(uplink.horizon_s), self.dt)
+        latency = float(uplink.latency_s)
+        if not (self.latency_aware and latency > 0.0):
+            # the common case in one kernel call: the functions below, composed
+            a, b, h, kappa, tau, theta, cost = _utilities_now(
+                np.asarray(uplink.fresh, dtype=np.bool_),
+                np.asarray(uplink.obs_mean, dtype=np.float64),
+                np.asarray(uplink.obs_sigma, dtype=np.float64),
+                np.asarray(uplink.obs_time, dtype=np.float64), float(uplink.belief_time),
+                np.asarray(uplink.belief_mean, dtype=np.float64),
+                np.asarray(uplink.belief_cov, dtype=np.float64),
+                np.asarray(uplink.robot_pos, dtype=np.float64),
+                receiver_speeds(uplink, self.receiver_speed),
+                np.asarray(uplink.path_points, dtype=np.float64),
+                np.asarray(uplink.path_arc, dtype=np.float64),
+                np.asarray(uplink.path_count, dtype=np.int64),
+                np.asarray(uplink.path_progress, dtype=np.float64), times, r0, self.p1,
+                self.p2, self.kappa_ref, np.asarray(uplink.at_goal, dtype=np.bool_),
+                self.unseen_only, np.asarray(uplink.costs, dtype=np.float64), SIGMA_FLOOR)
+            return {"a": a, "b": b, "h": h, "kappa": kappa, "tau": tau, "theta": theta,
+                    "cost": cost}
+        # latency-aware: observations and receivers valued at the delivery time
+        a, b, h = (np.asarray(x, dtype=np.int64) for x in uplink.candidates())
         if a.size == 0:
             z = np.zeros(0)
             return {"a": a, "b": b, "h": h, "kappa": z, "tau": z, "theta": z, "cost": z}
-        times = time_grid(float(uplink.horizon_s), self.dt)
         obs_mean, obs_sigma = observations_now(uplink)
         bmean = np.ascontiguousarray(uplink.belief_mean, dtype=np.float64)
         bcov = np.ascontiguousarray(uplink.belief_cov, dtype=np.float64)
-        latency = float(uplink.latency_s)
-        if self.latency_aware and latency > 0.0:
-            # receiver motion at L + t (the first sample of planned_motion is always "now")
-            shifted = np.concatenate([[0.0], latency + times])
-            traj = np.ascontiguousarray(
-                planned_motion(uplink, shifted, self.receiver_speed)[:, 1:])
-            kappa, tau = score_candidates_delayed(
-                a, b, h, bmean, bcov, obs_mean, obs_sigma, traj, times, r0, latency,
-                float(uplink.process_noise))
-        else:
-            traj = planned_motion(uplink, times, self.receiver_speed)
-            kappa, tau = score_candidates(a, b, h, bmean, bcov, obs_mean, obs_sigma, traj,
-                                          times, r0)
+        # receiver motion at L + t (the first sample of planned_motion is always "now")
+        shifted = np.concatenate([[0.0], latency + times])
+        traj = np.ascontiguousarray(planned_motion(uplink, shifted, self.receiver_speed)[:, 1:])
+        kappa, tau = score_candidates_delayed(a, b, h, bmean, bcov, obs_mean, obs_sigma, traj,
+                                              times, r0, latency, float(uplink.process_noise))
         theta, cost = _theta_and_cost(kappa, tau, a, b, h, self.p1, self.p2, self.kappa_ref,
                                       r0, np.asarray(uplink.at_goal, dtype=np.bool_),
                                       np.asarray(uplink.fresh, dtype=np.bool_),

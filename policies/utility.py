@@ -153,8 +153,9 @@ def _planned_motion(robot_pos: np.ndarray, speed: np.ndarray, points: np.ndarray
     return out
 
 
-def planned_motion(uplink: Uplink, times: np.ndarray, speed: str = "v_max") -> np.ndarray:
-    """Positions ``[n, T, 2]`` of every robot at ``times`` along its planned path (module doc)."""
+def receiver_speeds(uplink: Uplink, speed: str = "v_max") -> np.ndarray:
+    """[n] the speed each robot is assumed to drive its path at: ``"v_max"`` (intended
+    motion) or ``"current"``; 0 at the goal."""
     if speed == "v_max":
         v = np.full(uplink.n, float(uplink.v_max))
     elif speed == "current":
@@ -162,6 +163,12 @@ def planned_motion(uplink: Uplink, times: np.ndarray, speed: str = "v_max") -> n
     else:
         raise ValueError(f"speed must be 'v_max' or 'current', got {speed!r}")
     v[np.asarray(uplink.at_goal, dtype=bool)] = 0.0
+    return v
+
+
+def planned_motion(uplink: Uplink, times: np.ndarray, speed: str = "v_max") -> np.ndarray:
+    """Positions ``[n, T, 2]`` of every robot at ``times`` along its planned path (module doc)."""
+    v = receiver_speeds(uplink, speed)
     return _planned_motion(
         np.ascontiguousarray(uplink.robot_pos, dtype=np.float64), v,
         np.ascontiguousarray(uplink.path_points, dtype=np.float64),

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-__all__ = ["Uplink", "to_other_robots"]
+__all__ = ["Uplink", "to_other_robots", "candidates_kernel"]
 
 
 @functools.lru_cache(maxsize=64)
@@ -79,12 +79,13 @@ class Uplink:
     def candidates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """All sendable (a, b, h): a != b and a holds a fresh observation of h, as int64 index
         arrays in C order (``np.nonzero(to_other_robots(self.fresh))``)."""
-        return _candidates(np.asarray(self.fresh, dtype=np.bool_))
+        return candidates_kernel(np.asarray(self.fresh, dtype=np.bool_))
 
 
 @numba.njit(cache=True)
-def _candidates(fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``np.nonzero(to_other_robots(fresh))`` in one pass (selectors call it every cycle)."""
+def candidates_kernel(fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``np.nonzero(to_other_robots(fresh))`` in one pass (selectors call it every cycle; a
+    numba kernel, so selectors' own kernels can call it too)."""
     n, m = fresh.shape
     per_sender = np.zeros(n, dtype=np.int64)
     for a in range(n):
