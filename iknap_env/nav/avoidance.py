@@ -188,7 +188,7 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
                     mean: np.ndarray, sig_p: np.ndarray, sig_v: np.ndarray, usable: np.ndarray,
                     t_block: np.ndarray, n_t: int, dt_pred: float, R0: float,
                     extra: np.ndarray, k_sig: float, behind: float, behind_now: float,
-                    sig_max: float = 1.0, any_only: bool = False) -> tuple[float, float]:
+                    sig_max: float = 1.0) -> tuple[float, float]:
     """Path distance [m] to the first predicted conflict of the robot driving its path with the
     speed profile v0 -> v_c against the CV predictions of the usable beliefs (``mean`` [m, 4]),
     and the prediction σ [m] of that conflict; (-1.0, 0.0) when there is none within the
@@ -196,9 +196,10 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
     more than ``behind_now`` behind the robot now ends the check of that worker, one more than
     ``behind`` behind at a later step is skipped. Interpolated between time steps.
 
-    With ``any_only`` the check stops at the first worker found in conflict (its distance is
-    returned, not the nearest one's): what speed tuning needs, which only asks whether a
-    profile conflicts at all."""
+    Every worker is checked even when a caller only asks whether there is a conflict: the
+    interpolated distance of a conflict right after a skipped one (behind the robot) can come
+    out negative, and a negative result reads as "none" (later workers overwrite it), so
+    stopping at the first conflict would change the answer."""
     m = mean.shape[0]
     # the robot's trajectory does not depend on the worker: each time step is sampled once,
     # when a worker's check first reaches it (early exits leave the rest unsampled)
@@ -247,8 +248,6 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
                 if best < 0.0 or dc < best:
                     best = dc
                     best_sig = sig
-                if any_only:
-                    return best, best_sig
                 break
             prev_gap, prev_d = gap, d
     return best, best_sig
@@ -289,7 +288,7 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: floa
             v_c = v_max * lev / n_levels
             d_c, _ = _first_conflict(points, arc, count, s0, path_len, x, y, v0, v_c, decel,
                                      b_mean, b_sig_p, b_sig_v, usable, t_block, n_t, dt_pred,
-                                     R0, extra, k_sig, r_r + r_h, behind_now, 1.0, True)
+                                     R0, extra, k_sig, r_r + r_h, behind_now)
             if d_c < 0.0:
                 chosen = v_c
                 break
@@ -312,8 +311,7 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: floa
                 break
             d_c, _ = _first_conflict(points, arc, count, s0, path_len, x, y, v0, v_c, decel,
                                      b_mean, b_sig_p, b_sig_v, usable, t_block, n_t, dt_pred,
-                                     R0, extra, k_sig, r_r + r_h, behind_now, anticip_sig,
-                                     True)
+                                     R0, extra, k_sig, r_r + r_h, behind_now, anticip_sig)
             if d_c < 0.0:
                 chosen = v_c
                 break
