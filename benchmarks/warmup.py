@@ -1,7 +1,8 @@
 """Compile the numba kernels once, in parallel, before episodes run (cold start).
 
 Every kernel is ``numba.njit(cache=True)``: once compiled, a process loads it from the on-disk
-cache (``__pycache__`` beside the source, or ``NUMBA_CACHE_DIR``) in milliseconds. On a fresh
+cache (``.numba_cache/<digest of the sources>`` beside the packages, see
+``iknap_env._numba_cache``, or ``NUMBA_CACHE_DIR``) in milliseconds. On a fresh
 clone that cache is empty and the first episode compiles everything: 25-40 CPU-seconds (more on
 a loaded machine) over about a hundred kernels -- the env's ~26 s (crowd and ORCA, avoidance
 and control, perception, fusion, layout search), iKnap's knapsack ~9 s, and numba's own numpy

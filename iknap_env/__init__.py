@@ -21,6 +21,7 @@ from typing import Any
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
+import iknap_env._numba_cache  # noqa: F401 - first: numba's cache keyed by the sources
 from iknap_env.comm.uplink import Uplink, candidates_kernel, to_other_robots
 from iknap_env.config import EVAL_SEED_BASE, WORLDS, EnvConfig
 from iknap_env.env import WarehouseEnv, action_to_requests, agent_name, requests_to_actions

@@ -26,6 +26,7 @@ import inspect
 from collections.abc import Callable
 from typing import Any
 
+import iknap_env  # noqa: F401 - first: it sets numba's cache directory (iknap_env._numba_cache)
 from iknap_policies.aoi import AoI
 from iknap_policies.base import (
     AgentPolicy,
