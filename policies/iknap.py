@@ -201,6 +201,17 @@ def _utilities_now(fresh, obs_mean, obs_sigma, obs_time, belief_time, belief_mea
 
 
 @nb.njit(cache=True)
+def _selection(a: np.ndarray, b: np.ndarray, h: np.ndarray, chosen: np.ndarray, n: int,
+               m: int) -> np.ndarray:
+    """bool [n, n, m]: the chosen candidates (a, b, h) as requests."""
+    out = np.zeros((n, n, m), dtype=np.bool_)
+    for i in range(chosen.shape[0]):
+        if chosen[i]:
+            out[a[i], b[i], h[i]] = True
+    return out
+
+
+@nb.njit(cache=True)
 def _theta_and_cost(kappa: np.ndarray, tau: np.ndarray, a: np.ndarray, b: np.ndarray,
                     h: np.ndarray, p1: float, p2: float, kappa_ref: float, r0: float,
                     at_goal: np.ndarray, fresh: np.ndarray, unseen_only: bool,
@@ -355,8 +366,7 @@ class IKnap:
             n_dp = int(idx.size)
             if idx.size:
                 chosen[idx] = self._solve(theta[idx], cost[idx], budget, u, idx)
-        out = np.zeros((uplink.n, uplink.n, uplink.m), dtype=bool)
-        out[u["a"][chosen], u["b"][chosen], u["h"][chosen]] = True
+        out = _selection(u["a"], u["b"], u["h"], chosen, uplink.n, uplink.m)
         t2 = time.perf_counter()
         self.last_ms = (t2 - t0) * 1e3
         self.last_info = {
