@@ -7,8 +7,9 @@ edit of ``nav/avoidance.py`` the cached ``nav/control.py`` tick kept running the
 rules (it hid a broken golden episode once). So the cache lives in
 ``<install root>/.numba_cache/<digest of every .py of iknap_env and iknap_policies>``: any edit
 of any source selects a fresh directory and everything is compiled from the current code;
-unchanged sources reuse the cache (``python -m iknap_bench.warmup`` fills it). A
-``NUMBA_CACHE_DIR`` set by the user wins. Hand-written because numba offers no dependency-aware
+unchanged sources reuse the cache (``python -m iknap_bench.warmup`` fills it); the caches
+of the three most recent earlier sources are kept, older ones removed. A ``NUMBA_CACHE_DIR``
+set by the user wins. Hand-written because numba offers no dependency-aware
 invalidation (numba issue 6845).
 """
 
@@ -19,7 +20,7 @@ import importlib.util
 import os
 from pathlib import Path
 
-__all__ = ["source_digest", "cache_dir", "configure"]
+__all__ = ["source_digest", "cache_dir", "configure", "prune"]
 
 _HERE = Path(__file__).resolve().parent
 
@@ -50,6 +51,24 @@ def cache_dir() -> Path:
     return _HERE.parent / ".numba_cache" / source_digest()
 
 
+#: cache directories of earlier sources kept beside the current one (each is ~15 MB)
+KEEP_OLD = 3
+
+
+def prune(root: Path, current: Path, keep: int = KEEP_OLD) -> None:
+    """Remove the cache directories under ``root`` other than ``current`` and the ``keep``
+    most recently modified ones (best effort: a directory in use elsewhere may stay)."""
+    import shutil
+
+    try:
+        old = sorted((p for p in root.iterdir() if p.is_dir() and p != current),
+                     key=lambda p: p.stat().st_mtime, reverse=True)
+    except OSError:
+        return
+    for path in old[keep:]:
+        shutil.rmtree(path, ignore_errors=True)
+
+
 def configure() -> None:
     """Point numba's cache at :func:`cache_dir` unless the user chose one. Runs when this
     module is imported (the first thing ``iknap_env`` imports), before any kernel is defined
@@ -61,7 +80,10 @@ def configure() -> None:
 
     if numba.config.CACHE_DIR:
         return
-    numba.config.CACHE_DIR = str(cache_dir())
+    current = cache_dir()
+    numba.config.CACHE_DIR = str(current)
+    if current.parent.is_dir():
+        prune(current.parent, current)
 
 
 configure()  # on import (first import of iknap_env), before any kernel is defined

@@ -12,7 +12,7 @@ from pathlib import Path
 import numba
 
 import iknap_env  # noqa: F401
-from iknap_env._numba_cache import cache_dir, source_digest
+from iknap_env._numba_cache import cache_dir, prune, source_digest
 
 
 def test_the_project_kernels_cache_under_the_source_keyed_directory() -> None:
@@ -59,3 +59,14 @@ def test_importing_the_policies_first_still_uses_the_keyed_directory() -> None:
                                 capture_output=True, timeout=300,
                                 check=True).stdout.splitlines()[-2:]
     assert Path(path).is_relative_to(root) and ".numba_cache" in root
+
+
+def test_old_cache_directories_are_pruned_to_the_most_recent(tmp_path: Path) -> None:
+    dirs = []
+    for k in range(6):
+        d = tmp_path / f"digest{k}"
+        d.mkdir()
+        os.utime(d, (1_000_000 + k, 1_000_000 + k))
+        dirs.append(d)
+    prune(tmp_path, dirs[0], keep=2)  # the current one is kept whatever its age
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["digest0", "digest4", "digest5"]
