@@ -306,9 +306,9 @@ class WarehouseEnv(ParallelEnv):
         flat = self.config.flat_observation
         obs, mask = observations_and_masks(up, self._scales, strict=self.config.debug, flat=flat)
         if flat:
-            return {agent: obs[a] for a, agent in enumerate(self.possible_agents)}
-        return {agent: {"observation": obs[a], "action_mask": mask[a]}
-                for a, agent in enumerate(self.possible_agents)}
+            return dict(zip(self.possible_agents, obs, strict=True))
+        return {agent: {"observation": o, "action_mask": k}
+                for agent, o, k in zip(self.possible_agents, obs, mask, strict=True)}
 
     # -- centralized access
     def state(self) -> np.ndarray:

@@ -200,6 +200,7 @@ class Simulation:
         self.speed = np.zeros(self.n)
         self.at_goal = np.zeros(self.n, dtype=bool)
         self.nav = NavState.new(self.n, c.robots.v_max)  # timers, holds, watchdog, cap
+        self._nav_fields = tuple(self.nav)  # the same arrays, as the kernel takes them
         # believed blockers on each robot's remaining path at the last check (_replan)
         self._on_route = np.zeros((self.n, self.m), dtype=bool)
         self.human_cmd = np.zeros((self.m, 2))
@@ -208,6 +209,11 @@ class Simulation:
                                prior_vel_sigma=c.belief.prior_vel_sigma)
         self.belief_time = 0.0
         self.tracks = Tracks.new(self.n, self.m)  # sight, tracks, latest own observations
+        # the kernels' views of the belief store and the tracks (the same arrays, updated in
+        # place for the whole episode): BeliefArrays and Tracks as plain tuples
+        b = self.beliefs
+        self._belief_fields = (b.mean, b.cov, b.has, b.t_update)
+        self._track_fields = tuple(self.tracks)
         self.channel = Channel(c.comm.latency_s)
         self.t = 0.0
         self.k = 0  # physics step counter
@@ -321,7 +327,7 @@ class Simulation:
         # belief was absent or stale starts a new track (confirmation)
         b = self.beliefs
         deliver_tick(msg.receivers, msg.subjects, msg.obs_mean, msg.obs_sigma, msg.obs_time,
-                     self.belief_time, (b.mean, b.cov, b.has, b.t_update),
+                     self.belief_time, self._belief_fields,
                      self.tracks.track_since, self.t, self.cfg.nav.track_timeout_s, b.q)
         self.stats.delivered += int(msg.senders.size)
         self.last_delivered = (msg.senders, msg.receivers, msg.subjects)
@@ -355,7 +361,7 @@ class Simulation:
             (paths.points, paths.arc, paths.count, paths.progress),  # PathView
             (mean, sig_p, sig_v, has, age, self.tracks.visible),  # BeliefView
             (layout.boxes, layout.coarse_free, COARSE, *layout.geo_args()),  # MapView
-            tuple(self.nav), self._tick_fields)
+            self._nav_fields, self._tick_fields)
         s = self.stats
         s.corner_stops += int(tick.corner_stops[0])
         s.watchdog += int(tick.watchdog_releases[0])
@@ -439,7 +445,7 @@ class Simulation:
         self.belief_time = self.t
         surprises = sense_tick(
             w.robot_pos, w.human_pos, self.speed, obs.visible, obs.mean, obs.sigma,
-            (b.mean, b.cov, b.has, b.t_update), tuple(self.tracks), self.t,  # BeliefArrays
+            self._belief_fields, self._track_fields, self.t,
             self._sense_fields, (dt, b.q, b.max_pos_sigma))
         if surprises < 0:
             raise ValueError("observation sigma must be > 0 for every visible worker; allowed: "
