@@ -45,12 +45,12 @@ from iknap_env.nav.control import (
 from iknap_env.nav.paths import Paths
 from iknap_env.nav.planner import believed_blockers, changed_blockers, plan_around
 from iknap_env.perception.belief import Beliefs
-from iknap_env.perception.sensors import SensorParams, mutual_occlusion, observe
+from iknap_env.perception.sensors import SensorParams, draw_noise, mutual_occlusion
 from iknap_env.perception.tick import (
     SenseParams,
     Tracks,
     deliver_tick,
-    sense_tick,
+    perceive_tick,
     squared_errors,
 )
 from iknap_env.sim.crowd import Crowd, CrowdParams
@@ -140,6 +140,7 @@ class Simulation:
         self._avoid_fields = tuple(self.avoid)  # what the kernels take (see _control)
         self._control_fields = tuple(self.control_params)
         self._sense_fields = tuple(self.sense_params)
+        self._sensor_fields = self.sensor.kernel_args()
         dt = c.world.dt
         self.every_control = max(1, round(1.0 / (c.robots.control_hz * dt)))
         self.every_crowd = max(1, round(1.0 / (c.humans.crowd_hz * dt)))
@@ -438,15 +439,15 @@ class Simulation:
         w = self.world
         layout = self.layout
         assert layout is not None
-        obs = observe(w.robot_pos, w.human_pos, w.human_vel, layout.boxes, self.sensor,
-                      self.rng_sense)
         b = self.beliefs
         dt = self.t - self.belief_time  # the beliefs are CV-predicted to now by the kernel
         self.belief_time = self.t
-        surprises = sense_tick(
-            w.robot_pos, w.human_pos, self.speed, obs.visible, obs.mean, obs.sigma,
-            self._belief_fields, self._track_fields, self.t,
-            self._sense_fields, (dt, b.q, b.max_pos_sigma))
+        # sensors.observe's readings and the bookkeeping in one kernel call
+        surprises = perceive_tick(
+            w.robot_pos, w.human_pos, w.human_vel, layout.boxes,
+            draw_noise(self.rng_sense, self.n, self.m), self._sensor_fields, self.speed,
+            self._belief_fields, self._track_fields, self.t, self._sense_fields,
+            (dt, b.q, b.max_pos_sigma))
         if surprises < 0:
             raise ValueError("observation sigma must be > 0 for every visible worker; allowed: "
                              "sensors.sigma0 > 0 or sensors.noise_alpha > 0")

@@ -34,6 +34,7 @@ import numpy as np
 from iknap_env.config import EnvConfig
 
 __all__ = [
+    "draw_noise",
     "NOISE_MODELS",
     "Observation",
     "SensorParams",
@@ -293,6 +294,12 @@ class SensorParams:
         if not self.d_min > 0.0:
             raise ValueError(f"d_min must be > 0, got {self.d_min!r}")
 
+    def kernel_args(self) -> tuple[float, float, float, bool, float, float, float]:
+        """(max_range, sigma0, alpha, paper model?, d_min, vel_sigma_ratio, perceived_factor):
+        the scalars the observation kernel takes, in its order."""
+        return (float(self.max_range), self.sigma0, self.alpha, self.model == "paper",
+                self.d_min, self.vel_sigma_ratio, self.perceived_factor)
+
 
 @dataclass
 class Observation:
@@ -374,9 +381,14 @@ def observe(
 
     if params.model not in NOISE_MODELS:
         raise ValueError(f"unknown noise model {params.model!r}; allowed values: {NOISE_MODELS}")
-    noise = rng.standard_normal((n, m, 4))
     vis, mean, sigma, true_sigma = _observe_kernel(
-        rp, hp, hv, _as_boxes(boxes), float(params.max_range), noise, params.sigma0,
-        params.alpha, params.model == "paper", params.d_min, params.vel_sigma_ratio,
-        params.perceived_factor)
+        rp, hp, hv, _as_boxes(boxes), float(params.max_range), draw_noise(rng, n, m),
+        *params.kernel_args()[1:])
     return Observation(visible=vis, mean=mean, sigma=sigma, true_sigma=true_sigma)
+
+
+def draw_noise(rng: np.random.Generator, n: int, m: int) -> np.ndarray:
+    """The standard normals of one reading: exactly ``n * m * 4``, in one
+    ``rng.standard_normal((n, m, 4))``, whatever is visible (the random stream does not
+    depend on the scene)."""
+    return rng.standard_normal((n, m, 4))
