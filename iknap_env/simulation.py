@@ -40,7 +40,7 @@ from iknap_env.nav.control import (
     NavState,
     TickStats,
     belief_view,
-    control_tick_beliefs,
+    control_tick,
 )
 from iknap_env.nav.paths import Paths
 from iknap_env.nav.planner import believed_blockers, changed_blockers, plan_around
@@ -149,7 +149,7 @@ class Simulation:
         self.layout: Layout | None = None
         self._control_dt = dt * self.every_control
         self._admit = Channel.admit
-        self._control_tick = control_tick_beliefs
+        self._control_tick = control_tick
         self._phase_totals: dict[str, float] | None = None
 
     # ------------------------------------------------------------------ profiling hook
@@ -346,11 +346,10 @@ class Simulation:
         The arithmetic runs in two numba kernels (``nav.control``)."""
         c = self.cfg
         b = self.beliefs
-        lag = self.t - self.belief_time
-        if self.k % self.every_replan == 0:  # route choice reads the same view the tick builds
-            mean, sig_p, _, age, _ = belief_view(b.mean, b.cov, b.has, b.t_update,
-                                                 self.tracks.track_since, self.t, lag,
-                                                 c.sensors.confirm_s)
+        mean, sig_p, sig_v, age, has = belief_view(
+            b.mean, b.cov, b.has, b.t_update, self.tracks.track_since, self.t,
+            self.t - self.belief_time, c.sensors.confirm_s)
+        if self.k % self.every_replan == 0:
             self._replan(mean, sig_p, age)
         layout = self.layout
         assert layout is not None
@@ -361,8 +360,7 @@ class Simulation:
             (self.pose, self.speed, self.at_goal, self.goal),  # Robots
             (w.robot_pos, w.vel[: self.n], w.human_pos),  # Bodies
             (paths.points, paths.arc, paths.count, paths.progress),  # PathView
-            (*self._belief_fields, self.tracks.track_since, lag, c.sensors.confirm_s,
-             self.tracks.visible),  # the belief store, viewed by the kernel (belief_view)
+            (mean, sig_p, sig_v, has, age, self.tracks.visible),  # BeliefView
             (layout.boxes, layout.coarse_free, COARSE, *layout.geo_args()),  # MapView
             self._nav_fields, self._tick_fields)
         s = self.stats

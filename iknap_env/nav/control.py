@@ -33,7 +33,7 @@ from iknap_env.perception.gaussian import pos_sigma
 from iknap_env.sim.robots import drive_step
 
 __all__ = ["ControlParams", "Robots", "Bodies", "PathView", "BeliefView", "MapView", "NavState",
-           "TickStats", "belief_view", "control_tick", "control_tick_beliefs"]
+           "TickStats", "belief_view", "control_tick"]
 
 
 class ControlParams(NamedTuple):
@@ -324,18 +324,3 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
     cap_out[:] = cap
     cause[:] = new_cause
     return vel
-
-
-@numba.njit(cache=True)
-def control_tick_beliefs(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
-                         robots: Robots, bodies: Bodies, paths: PathView, beliefs: tuple,
-                         grid: MapView, nav: NavState, stats: TickStats) -> np.ndarray:
-    """:func:`control_tick` on the belief store itself: ``beliefs`` = (mean, cov, has,
-    t_update, track_since, lag, confirm_s, visible) is turned into the :class:`BeliefView`
-    by :func:`belief_view` first (one call from Python instead of two; the simulation's
-    control tick)."""
-    mean, cov, has, t_update, track_since, lag, confirm_s, visible = beliefs
-    m_now, sig_p, sig_v, age, confirmed = belief_view(mean, cov, has, t_update, track_since, t,
-                                                      lag, confirm_s)
-    return control_tick(avoid, p, t, dt, robots, bodies, paths,
-                        (m_now, sig_p, sig_v, confirmed, age, visible), grid, nav, stats)
