@@ -398,26 +398,35 @@ def _gather_actions(req: np.ndarray, recv: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- builders
-def _path_fraction(up: Uplink) -> np.ndarray:
-    n = up.n
-    length = up.path_arc[np.arange(n), np.maximum(up.path_count, 1) - 1]
-    return np.where(length > 1e-9, up.path_progress / np.maximum(length, 1e-9), 1.0)
-
-
 def build_action_masks(up: Uplink) -> np.ndarray:
     """int8 [n, (n-1)m]: mask[a, r·m + h] = 1 iff robot a holds a fresh observation of h."""
-    n, m = up.n, up.m
-    return np.repeat(up.fresh[:, None, :], max(n - 1, 0), axis=1).reshape(n, (n - 1) * m).astype(
-        np.int8)
+    return _action_masks(np.asarray(up.fresh, dtype=np.bool_))
+
+
+@numba.njit(cache=True)
+def _action_masks(fresh: np.ndarray) -> np.ndarray:
+    """The rule of :func:`build_action_masks` (one copy: the env's pass uses it too)."""
+    n, m = fresh.shape
+    mask = np.empty((n, max(n - 1, 0) * m), dtype=np.int8)
+    for a in range(n):
+        for r in range(n - 1):
+            for h in range(m):
+                mask[a, r * m + h] = 1 if fresh[a, h] else 0
+    return mask
 
 
 @functools.lru_cache(maxsize=64)
 def _obs_offsets(n: int, m: int) -> tuple[int, int, int, int]:
-    """(start of robots.*, of humans.*, of slot_cost, D) from the layout (the kernel's
-    offsets; ``tests/test_env_api.py`` checks they agree)."""
+    """(start of robots.*, of humans.*, of slot_cost, D) from the layout: the blocks
+    :func:`_fill_observations` fills."""
     spans = dict((name, (a, b)) for name, a, b in observation_layout(n, m))
     return (spans["robots.dx"][0], spans["humans.has"][0], spans["slot_cost"][0],
             observation_size(n, m))
+
+
+@functools.lru_cache(maxsize=64)
+def _obs_offsets_array(n: int, m: int) -> np.ndarray:
+    return _frozen(np.array(_obs_offsets(n, m), dtype=np.int64))
 
 
 def build_observations(up: Uplink, scales: ObsScales, strict: bool = False) -> np.ndarray:
@@ -441,21 +450,22 @@ def observations_and_masks(up: Uplink, scales: ObsScales, strict: bool = False,
     of the layout table, so that nothing depends on which libm numba links: every value is
     the same IEEE operation on the same operands (``tests/test_env_golden.py``)."""
     n, m = up.n, up.m
-    size = _obs_offsets(n, m)[3]
+    offsets = _obs_offsets_array(n, m)
+    size = int(offsets[3])
     head = up.robot_heading
     sigmas = _belief_sigmas(up.belief_cov)  # [2, n, m]: σ_pos (worst direction), σ_vel
     log_sig = np.log(np.maximum(sigmas, 1e-12))
     log_sig /= LOG_SCALE
     low, high = _bounds64(n, m)
     out = np.empty((n, size + ((n - 1) * m if flat else 0)), dtype=np.float32)
-    mask = np.empty((n, (n - 1) * m), dtype=np.int8)
+    mask = _action_masks(np.asarray(up.fresh, dtype=np.bool_))
     scalars = np.array([up.time, scales.length, scales.width, scales.height, scales.v_max,
                         scales.human_speed, scales.cost_max, scales.max_time_s, AGE_MAX_S])
     bad, first = _fill_observations(
         out, mask, up.robot_pos, up.robot_vel, np.cos(head), np.sin(head), up.goal,
         up.at_goal, up.path_arc, up.path_count, up.path_progress, up.belief_has, up.fresh,
         up.belief_mean, log_sig, up.belief_age, up.costs, receivers_of(n), low, high, scalars,
-        flat, strict)
+        offsets, flat, strict)
     if bad and strict:
         a, k = divmod(int(first), size)
         name = next(f for f, lo, hi in observation_layout(n, m) if lo <= k < hi)
@@ -485,22 +495,19 @@ def _belief_sigmas(cov: np.ndarray) -> np.ndarray:
 
 @numba.njit(cache=True)
 def _fill_observations(out, mask, pos, vel, cos, sin, goal, at_goal, arc, count, progress, has,
-                       fresh, mean, log_sig, age, costs, recv, low, high, scalars, flat,
-                       strict):  # pragma: no cover - numba
-    """Fill ``out`` float32 [n, D (+ (n-1)m if flat)] and ``mask`` int8 [n, (n-1)m] (see
-    :func:`observations_and_masks`); returns (the number of non-finite raw values, the flat
-    index of the first). Non-finite values become 0 (unless ``strict``: then the raw value is
-    kept for the message); every value is then clipped to [low, high] as ``np.clip`` does
-    and rounded to float32. ``scalars``: time, L, W, H, v_max, v_h, β_max, max_time_s,
-    AGE_MAX_S."""
+                       fresh, mean, log_sig, age, costs, recv, low, high, scalars, offsets,
+                       flat, strict):  # pragma: no cover - numba
+    """Fill ``out`` float32 [n, D (+ (n-1)m if flat: then the action masks ``mask`` int8 [n,
+    (n-1)m] follow as floats)] (see :func:`observations_and_masks`); returns (the number of
+    non-finite raw values, the flat index of the first). Non-finite values become 0 (unless
+    ``strict``: then the raw value is kept for the message); every value is then clipped to
+    [low, high] as ``np.clip`` does and rounded to float32. ``scalars``: time, L, W, H,
+    v_max, v_h, β_max, max_time_s, AGE_MAX_S; ``offsets``: :func:`_obs_offsets`."""
     t, L, W, H, v_max, human_speed, cost_max, max_time_s, age_max = scalars
+    rs, hs, cs, size = offsets[0], offsets[1], offsets[2], offsets[3]
     n = pos.shape[0]
     m = has.shape[1]
-    size = low.shape[0]
     k1 = n - 1
-    rs = 10
-    hs = rs + 7 * k1
-    cs = hs + 9 * m
     row = np.empty(size)
     bad = 0
     first = -1
@@ -556,12 +563,9 @@ def _fill_observations(out, mask, pos, vel, cos, sin, goal, at_goal, arc, count,
             v = v if v > low[k] else low[k]
             v = v if v < high[k] else high[k]
             out[a, k] = v
-        for r in range(k1):
-            for h in range(m):
-                f = 1 if fresh[a, h] else 0
-                mask[a, r * m + h] = f
-                if flat:
-                    out[a, size + r * m + h] = f
+        if flat:
+            for k in range(mask.shape[1]):
+                out[a, size + k] = mask[a, k]
     return bad, first
 
 

@@ -308,8 +308,7 @@ class Simulation:
         return {
             "requested": adm.requested,
             "masked": adm.masked,
-            "admitted": int(adm.index[0].size) if adm.index is not None
-            else int(np.count_nonzero(adm.admitted)),
+            "admitted": int(adm.index[0].size),
             "dropped": adm.dropped,
             "bandwidth_used": adm.bandwidth_used,
             "bandwidth_budget": c.comm.bandwidth,

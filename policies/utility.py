@@ -33,6 +33,7 @@ Conventions used by both iKnap and OCBC
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numba as nb
@@ -61,14 +62,18 @@ __all__ = [
 SIGMA_FLOOR = 1e-6
 
 
+@functools.lru_cache(maxsize=32)
 def time_grid(horizon_s: float, dt: float) -> np.ndarray:
-    """``0, dt, 2 dt, ..., horizon_s`` (the last step shortened to end exactly at the horizon)."""
+    """``0, dt, 2 dt, ..., horizon_s`` (the last step shortened to end exactly at the horizon).
+
+    Read-only and cached: every selector asks for the same grid every cycle."""
     if not (math.isfinite(horizon_s) and horizon_s >= 0.0):
         raise ValueError(f"horizon_s must be a finite number >= 0, got {horizon_s!r}")
     if not dt > 0.0:
         raise ValueError(f"dt must be > 0, got {dt!r}")
     k = max(1, math.ceil(horizon_s / dt - 1e-9))
     t = np.minimum(np.arange(k + 1, dtype=np.float64) * dt, horizon_s)
+    t.flags.writeable = False
     return t
 
 

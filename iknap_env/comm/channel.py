@@ -100,7 +100,7 @@ class Admission:
     bandwidth_used: float
     bandwidth_requested: float
     #: (senders, receivers, subjects) of the admitted messages, ``np.nonzero(admitted)``
-    index: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    index: tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 @dataclass

@@ -13,7 +13,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["Paths", "point_at", "project", "pure_pursuit"]
+__all__ = ["Paths", "point_at", "project", "pure_pursuit", "waypoint_ahead"]
 
 
 class Paths:
@@ -62,10 +62,15 @@ class Paths:
         self.count[i] = k
         self.progress[i] = 0.0
 
-    def next_waypoint(self, i: int) -> int:
-        """Index of the first waypoint ahead of robot i's progress."""
-        k = int(np.searchsorted(self.arc[i, : self.count[i]], self.progress[i], side="right"))
-        return min(k, int(self.count[i]) - 1)
+
+@numba.njit(cache=True)
+def waypoint_ahead(arc: np.ndarray, count: int, s: float) -> int:
+    """Index of the first waypoint beyond arc length ``s`` on one path (the last one if none):
+    ``min(np.searchsorted(arc[:count], s, side="right"), count - 1)``."""
+    k = 0
+    while k < count and arc[k] <= s:
+        k += 1
+    return min(k, count - 1)
 
 
 @numba.njit(cache=True)

@@ -13,6 +13,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from iknap_env.nav.paths import waypoint_ahead
+
 __all__ = ["believed_blockers", "blockers_on_path", "plan_around", "block_grid",
            "changed_blockers"]
 
@@ -72,10 +74,8 @@ def changed_blockers(blockers: np.ndarray, at_goal: np.ndarray, mean: np.ndarray
             on_route[i, :] = False
             continue
         c = count[i]
-        wp = 0  # the first waypoint ahead: np.searchsorted(arc, progress, side="right")
-        while wp < c and arc[i, wp] <= progress[i]:
-            wp += 1
-        on = blockers_on_path(points[i], c, robot_pos[i], min(wp, c - 1), xy[:k], radius)
+        on = blockers_on_path(points[i], c, robot_pos[i], waypoint_ahead(arc[i], c, progress[i]),
+                              xy[:k], radius)
         q = 0
         same = True
         any_on = False

@@ -381,9 +381,9 @@ def observe(
 
     if params.model not in NOISE_MODELS:
         raise ValueError(f"unknown noise model {params.model!r}; allowed values: {NOISE_MODELS}")
+    max_range, *noise_model = params.kernel_args()
     vis, mean, sigma, true_sigma = _observe_kernel(
-        rp, hp, hv, _as_boxes(boxes), float(params.max_range), draw_noise(rng, n, m),
-        *params.kernel_args()[1:])
+        rp, hp, hv, _as_boxes(boxes), max_range, draw_noise(rng, n, m), *noise_model)
     return Observation(visible=vis, mean=mean, sigma=sigma, true_sigma=true_sigma)
 
 
