@@ -55,7 +55,7 @@ import numba
 import numpy as np
 
 from iknap_env.config import EnvConfig
-from iknap_env.nav.paths import point_at
+from iknap_env.nav.paths import point_at, sample_path
 from iknap_env.perception.sensors import segment_blocked
 from iknap_env.sim.layout import dijkstra_row
 
@@ -120,7 +120,7 @@ def _coarse(x: float, y: float, nx: int, ny: int, cell: float) -> int:
     return j * nx + i
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline='always')
 def ray_hit_fraction(x0: float, y0: float, dx: float, dy: float, boxes: np.ndarray) -> float:
     """Fraction u in [0, 1] of the segment (x0, y0) + u·(dx, dy) where it first enters a box
     (1.0 if it enters none; 0.0 if it starts inside one). Slab test; ``segment_blocked`` in
@@ -182,13 +182,13 @@ def _profile_s(v0: float, v_c: float, accel: float, t: float) -> float:
     return v0 * t1 + 0.5 * a * t1 * t1 + v_c * (t - t1)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline='always')
 def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, path_len: float,
                     x_now: float, y_now: float, v0: float, v_c: float, accel: float,
                     mean: np.ndarray, sig_p: np.ndarray, sig_v: np.ndarray, usable: np.ndarray,
                     t_block: np.ndarray, n_t: int, dt_pred: float, R0: float,
                     extra: np.ndarray, k_sig: float, behind: float, behind_now: float,
-                    sig_max: float = 1.0) -> tuple[float, float]:
+                    scratch: np.ndarray, sig_max: float = 1.0) -> tuple[float, float]:
     """Path distance [m] to the first predicted conflict of the robot driving its path with the
     speed profile v0 -> v_c against the CV predictions of the usable beliefs (``mean`` [m, 4]),
     and the prediction σ [m] of that conflict; (-1.0, 0.0) when there is none within the
@@ -201,14 +201,11 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
     out negative, and a negative result reads as "none" (later workers overwrite it), so
     stopping at the first conflict would change the answer."""
     m = mean.shape[0]
-    # the robot's trajectory does not depend on the worker: each time step is sampled once,
-    # when a worker's check first reaches it (early exits leave the rest unsampled)
-    ds = np.empty(n_t)
-    rx = np.empty(n_t)
-    ry = np.empty(n_t)
-    tx = np.empty(n_t)
-    ty = np.empty(n_t)
-    n_done = 0
+    # the robot's trajectory does not depend on the worker: it is sampled once, when the
+    # first usable worker is checked (one sample_path call: see its docstring)
+    ds, sa, rx, ry = scratch[0], scratch[1], scratch[2], scratch[3]
+    tx, ty = scratch[4], scratch[5]
+    sampled = False
     best = -1.0
     best_sig = 0.0
     for j in range(m):
@@ -220,14 +217,13 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
             t = k * dt_pred
             if t > t_block[j]:
                 break
-            if k == n_done:
-                d = min(_profile_s(v0, v_c, accel, k * dt_pred), path_len - s0)
-                ds[k] = d
-                px, py, ux, uy = point_at(points, arc, count, s0 + d)
-                if k == 0:
-                    px, py = x_now, y_now
-                rx[k], ry[k], tx[k], ty[k] = px, py, ux, uy
-                n_done = k + 1
+            if not sampled:
+                for q in range(n_t):
+                    ds[q] = min(_profile_s(v0, v_c, accel, q * dt_pred), path_len - s0)
+                    sa[q] = s0 + ds[q]
+                sample_path(points, arc, count, sa, n_t, rx, ry, tx, ty)
+                rx[0], ry[0] = x_now, y_now
+                sampled = True
             d = ds[k]
             hx = mean[j, 0] + mean[j, 2] * t
             hy = mean[j, 1] + mean[j, 3] * t
@@ -253,11 +249,12 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
     return best, best_sig
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline='always')
 def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: float,
                   points: np.ndarray, arc: np.ndarray, count: int, s0: float, path_len: float,
                   b_mean: np.ndarray, b_sig_p: np.ndarray, b_sig_v: np.ndarray,
-                  b_has: np.ndarray, b_age: np.ndarray, boxes: np.ndarray, n_t: int) -> float:
+                  b_has: np.ndarray, b_age: np.ndarray, boxes: np.ndarray, n_t: int,
+                  scratch: np.ndarray) -> float:
     """Rule 1 (and 1b, anticipation) for one robot at (x, y) driving at v0 with the beliefs
     ``b_*`` [m] about the workers: the cap, ``cap_i`` where the rule does not bind."""
     (v_max, decel, emergency, r_r, r_h, pick_extra, horizon, k_sig, margin, sig_cap, track_to,
@@ -280,7 +277,7 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: floa
                 b_mean[j, 3] * horizon, boxes)
     d_max, _ = _first_conflict(points, arc, count, s0, path_len, x, y, v0, v_max, decel,
                                b_mean, b_sig_p, b_sig_v, usable, t_block, n_t, dt_pred, R0,
-                               extra, k_sig, r_r + r_h, behind_now)
+                               extra, k_sig, r_r + r_h, behind_now, scratch)
     floor_c = _field_cap(decel, emergency, field, d_max) if d_max >= 0.0 else v_max
     if d_max >= 0.0 and floor_c < cap_i:  # tuning cannot matter beyond stopping distance
         chosen = -1.0
@@ -288,7 +285,7 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: floa
             v_c = v_max * lev / n_levels
             d_c, _ = _first_conflict(points, arc, count, s0, path_len, x, y, v0, v_c, decel,
                                      b_mean, b_sig_p, b_sig_v, usable, t_block, n_t, dt_pred,
-                                     R0, extra, k_sig, r_r + r_h, behind_now)
+                                     R0, extra, k_sig, r_r + r_h, behind_now, scratch)
             if d_c < 0.0:
                 chosen = v_c
                 break
@@ -311,7 +308,7 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: floa
                 break
             d_c, _ = _first_conflict(points, arc, count, s0, path_len, x, y, v0, v_c, decel,
                                      b_mean, b_sig_p, b_sig_v, usable, t_block, n_t, dt_pred,
-                                     R0, extra, k_sig, r_r + r_h, behind_now, anticip_sig)
+                                     R0, extra, k_sig, r_r + r_h, behind_now, scratch, anticip_sig)
             if d_c < 0.0:
                 chosen = v_c
                 break
@@ -320,7 +317,7 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: floa
     return cap_i
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline='always')
 def _rule_blind_spots(p: AvoidanceParams, cap_i: float, floor_i: float, x: float, y: float,
                       points: np.ndarray, arc: np.ndarray, count: int, s0: float,
                       path_len: float, b_mean: np.ndarray, b_sig_p: np.ndarray,
@@ -395,7 +392,7 @@ def _rule_blind_spots(p: AvoidanceParams, cap_i: float, floor_i: float, x: float
     return cap_i
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline='always')
 def _rule_robots(p: AvoidanceParams, i: int, cap_i: float, active: np.ndarray,
                  pose: np.ndarray, robot_vel: np.ndarray, rx: np.ndarray, ry: np.ndarray,
                  tx_: np.ndarray, ty_: np.ndarray, s0: float, path_len: float,
@@ -458,6 +455,8 @@ def speed_caps(p: AvoidanceParams, pose: np.ndarray, speed: np.ndarray, active: 
     ry = np.empty(n_t)
     tx_ = np.empty(n_t)
     ty_ = np.empty(n_t)
+    s_cruise = np.empty(n_t)
+    scratch = np.empty((6, n_t))  # _first_conflict's trajectory samples
     row = np.empty(geo_rows.shape[1])
     row32 = np.empty(geo_rows.shape[1], dtype=np.float32)  # a row that found no room
     n_free = 0
@@ -473,15 +472,13 @@ def speed_caps(p: AvoidanceParams, pose: np.ndarray, speed: np.ndarray, active: 
         path_len = arc[i, count[i] - 1]
         pts, ar = points[i], arc[i]  # row views taken once (a view per call costs refcounts)
         for k in range(n_t):
-            s = min(s0 + v_max * k * dt_pred, path_len)
-            x, y, tx, ty = point_at(pts, ar, count[i], s)
-            if k == 0:
-                x, y = pose[i, 0], pose[i, 1]
-            rx[k], ry[k], tx_[k], ty_[k] = x, y, tx, ty
+            s_cruise[k] = min(s0 + v_max * k * dt_pred, path_len)
+        sample_path(pts, ar, count[i], s_cruise, n_t, rx, ry, tx_, ty_)
+        rx[0], ry[0] = pose[i, 0], pose[i, 1]
         # 1. tracked workers: speed tuning against constant-velocity predictions
         c = _rule_tracked(p, cap[i], pose[i, 0], pose[i, 1], speed[i], pts, ar, count[i], s0,
                           path_len, b_mean[i], b_sig_p[i], b_sig_v[i], b_has[i], b_age[i],
-                          boxes, n_t)
+                          boxes, n_t, scratch)
         if c < cap[i]:
             cap[i] = c
             cause[i] = CAUSE_HUMAN

@@ -13,7 +13,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["Paths", "point_at", "project", "pure_pursuit", "waypoint_ahead"]
+__all__ = ["Paths", "point_at", "project", "pure_pursuit", "sample_path", "waypoint_ahead"]
 
 
 class Paths:
@@ -73,15 +73,18 @@ def waypoint_ahead(arc: np.ndarray, count: int, s: float) -> int:
     return min(k, count - 1)
 
 
-@numba.njit(cache=True)
-def point_at(points: np.ndarray, arc: np.ndarray, count: int,
-             s: float) -> tuple[float, float, float, float]:
-    """Point and unit tangent on one path at arc length ``s`` (clamped)."""
-    if count == 1:
-        return points[0, 0], points[0, 1], 1.0, 0.0
-    k = 0
+@numba.njit(cache=True, inline='always')
+def _segment_from(arc: np.ndarray, count: int, s: float, k: int) -> int:
+    """The segment ``point_at`` evaluates at arc length ``s``, scanning from segment ``k``
+    (``k`` = 0, or the segment of an arc length <= ``s`` on the same path: the same answer)."""
     while k < count - 2 and arc[k + 1] < s:
         k += 1
+    return k
+
+
+@numba.njit(cache=True, inline='always')
+def _on_segment(points: np.ndarray, arc: np.ndarray, k: int,
+                s: float) -> tuple[float, float, float, float]:
     seg = arc[k + 1] - arc[k]
     tx = points[k + 1, 0] - points[k, 0]
     ty = points[k + 1, 1] - points[k, 1]
@@ -89,6 +92,34 @@ def point_at(points: np.ndarray, arc: np.ndarray, count: int,
         return points[k + 1, 0], points[k + 1, 1], 1.0, 0.0
     u = min(max((s - arc[k]) / seg, 0.0), 1.0)
     return points[k, 0] + u * tx, points[k, 1] + u * ty, tx / seg, ty / seg
+
+
+@numba.njit(cache=True, inline='always')
+def point_at(points: np.ndarray, arc: np.ndarray, count: int,
+             s: float) -> tuple[float, float, float, float]:
+    """Point and unit tangent on one path at arc length ``s`` (clamped)."""
+    if count == 1:
+        return points[0, 0], points[0, 1], 1.0, 0.0
+    return _on_segment(points, arc, _segment_from(arc, count, s, 0), s)
+
+
+@numba.njit(cache=True)
+def sample_path(points: np.ndarray, arc: np.ndarray, count: int, s: np.ndarray, n: int,
+                x: np.ndarray, y: np.ndarray, tx: np.ndarray, ty: np.ndarray) -> None:
+    """``point_at`` of the first ``n`` arc lengths ``s`` into ``x, y, tx, ty`` (the same values
+    to the last bit). One call for a whole trajectory: a kernel that calls ``point_at`` per
+    sample pays numba's reference counting of the two path arrays per call, which cost more
+    than the arithmetic; here the segment search also resumes where the previous, shorter arc
+    length left it."""
+    k = 0
+    for q in range(n):
+        if count == 1:
+            x[q], y[q], tx[q], ty[q] = points[0, 0], points[0, 1], 1.0, 0.0
+            continue
+        if q > 0 and s[q] < s[q - 1]:
+            k = 0  # not monotone: search from the start
+        k = _segment_from(arc, count, s[q], k)
+        x[q], y[q], tx[q], ty[q] = _on_segment(points, arc, k, s[q])
 
 
 @numba.njit(cache=True)
