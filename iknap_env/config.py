@@ -9,6 +9,7 @@ Variants are made with ``EnvConfig.replace(**flat_or_nested)``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -340,16 +341,19 @@ class EnvConfig:
     def n_humans(self) -> int:
         return self.humans.n_humans
 
-    @property
+    # the config is frozen (its parts too), so the derived counts the env reads every step
+    # are computed once per instance (cached_property writes the instance __dict__, which
+    # dataclass equality, hashing and the field-based serialization below never read)
+    @functools.cached_property
     def substeps(self) -> int:
         """Physics steps per communication cycle (δt / Δt, rounded)."""
         return max(1, round(1.0 / (self.comm.comm_hz * self.world.dt)))
 
-    @property
+    @functools.cached_property
     def cycle_s(self) -> float:
         return self.substeps * self.world.dt
 
-    @property
+    @functools.cached_property
     def max_cycles(self) -> int:
         return math.ceil(self.max_time_s / self.cycle_s)
 

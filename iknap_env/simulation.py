@@ -497,7 +497,7 @@ class Simulation:
 
     @property
     def done(self) -> bool:
-        return bool(self.at_goal.all())
+        return bool(np.count_nonzero(self.at_goal) == self.n)  # at_goal.all(), not a ufunc
 
     # ------------------------------------------------------------------ metrics
     def metrics(self, truncated: bool) -> dict:

@@ -78,17 +78,41 @@ def _valid_requests(requests: np.ndarray, fresh: np.ndarray, costs: np.ndarray
 
 
 @numba.njit(cache=True)
-def _fit_in_order(order: np.ndarray, cost: np.ndarray, budget: float) -> np.ndarray:
-    """bool [k]: message ``order[i]`` is kept if its cost still fits what is left of
-    ``budget`` (the admission's seeded random order; a Python loop over every request cost
-    ~0.1 us per request)."""
+def _fit_in_order(order: np.ndarray, cost: np.ndarray, budget: float, a: np.ndarray,
+                  b: np.ndarray, h: np.ndarray, n: int, m: int
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The requests (a, b, h) with costs ``cost`` kept when message ``order[i]`` is kept if its
+    cost still fits what is left of ``budget`` (the admission's seeded random order): the kept
+    (a, b, h, cost) in their original order, and the admitted mask bool [n, n, m]. (A Python
+    loop over every request cost ~0.1 us per request; numpy's boolean and fancy indexing
+    several us per cycle.)"""
     keep = np.zeros(cost.size, dtype=np.bool_)
     left = budget
-    for k in order:
-        if cost[k] <= left:
-            keep[k] = True
-            left -= cost[k]
-    return keep
+    k = 0
+    for q in order:
+        if cost[q] <= left:
+            keep[q] = True
+            left -= cost[q]
+            k += 1
+    ka = np.empty(k, dtype=np.int64)
+    kb = np.empty(k, dtype=np.int64)
+    kh = np.empty(k, dtype=np.int64)
+    kc = np.empty(k)
+    k = 0
+    for q in range(cost.size):
+        if keep[q]:
+            ka[k], kb[k], kh[k], kc[k] = a[q], b[q], h[q], cost[q]
+            k += 1
+    return ka, kb, kh, kc, _admitted(n, m, ka, kb, kh)
+
+
+@numba.njit(cache=True)
+def _admitted(n: int, m: int, a: np.ndarray, b: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """bool [n, n, m], True at the requests (a, b, h)."""
+    out = np.zeros((n, n, m), dtype=np.bool_)
+    for q in range(a.size):
+        out[a[q], b[q], h[q]] = True
+    return out
 
 
 @dataclass
@@ -134,16 +158,15 @@ class Channel:
         a, b, h, c, masked = _valid_requests(requests, np.asarray(fresh, dtype=np.bool_),
                                              np.asarray(costs, dtype=np.float64))
         total = float(c.sum())
-        admitted = np.zeros(requests.shape, dtype=bool)
         # the permutation is always drawn, so rng consumption does not depend on the load
         order = rng.permutation(a.size)
         if total <= budget:
             used = total
+            admitted = _admitted(requests.shape[0], requests.shape[2], a, b, h)
         else:
-            keep = _fit_in_order(order, c, float(budget))
-            a, b, h = a[keep], b[keep], h[keep]
-            used = float(c[keep].sum())
-        admitted[a, b, h] = True
+            a, b, h, kept, admitted = _fit_in_order(order, c, float(budget), a, b, h,
+                                                    requests.shape[0], requests.shape[2])
+            used = float(kept.sum())
         return Admission(admitted, int(c.size) + masked, masked, int(c.size - a.size), used,
                          total, (a, b, h))
 
@@ -156,8 +179,9 @@ class Channel:
         a, b, h = np.nonzero(admitted) if index is None else index
         if a.size == 0:
             return
-        self.queue.append(_Pending(now + self.latency_s, a, b, h, obs_mean[a, h].copy(),
-                                   obs_sigma[a, h].copy(), obs_time[a, h].copy()))
+        # fancy indexing copies: the queued observations do not alias the snapshot's
+        self.queue.append(_Pending(now + self.latency_s, a, b, h, obs_mean[a, h],
+                                   obs_sigma[a, h], obs_time[a, h]))
 
     def pop_due(self, now: float) -> _Pending | None:
         """All messages due at ``now`` (concatenated, in send order), or None."""

@@ -27,6 +27,7 @@ import numba
 import numpy as np
 import pymunk
 import pymunk.batch
+from pymunk._chipmunk_cffi import ffi as _ffi
 from pymunk._chipmunk_cffi import lib as _cp
 
 from iknap_env.sim.layout import Layout
@@ -92,6 +93,15 @@ def _unpack_records(data: np.ndarray, ours: np.ndarray, slot: np.ndarray, pos: n
         vel[k, 1] = data[r, 3]
 
 
+def _batched_data(fields: pymunk.batch.BodyFields, buffer: pymunk.batch.Buffer) -> object:
+    """The ``pmBatchedData`` that ``pymunk.batch.get/set_space_bodies`` build per call."""
+    data = _ffi.new("pmBatchedData *")
+    data.fields = fields.value
+    data.floatArray = buffer._float_arr
+    data.intArray = buffer._int_arr
+    return data
+
+
 def _weak_begin(world: World) -> Callable[[pymunk.Arbiter, pymunk.Space, object], None]:
     ref = weakref.ref(world)
 
@@ -145,7 +155,6 @@ class World:
         # (pymunk 7), so no pre_solve callback is needed to keep the pair a ghost; one cost a
         # Python call per overlapping pair and physics step
         self.space.on_collision(TYPE_ROBOT, TYPE_HUMAN, begin=_weak_begin(self))
-        self._buf = pymunk.batch.Buffer()
         self._fields = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
         self._vel_field = pymunk.batch.BodyFields.VELOCITY
         self.pos = np.zeros((n_robots + n_humans, 2))
@@ -167,6 +176,22 @@ class World:
         # 7.4 aborts with realloc()), so reads use their own ``_buf``.
         self._vel_buf = pymunk.batch.Buffer()
         self._vel_buf.set_float_buf(self._records.reshape(-1))
+        # Reads and writes call the iterator pymunk.batch.get/set_space_bodies call, with the
+        # pmBatchedData those functions build on every call built once here (their Python
+        # part cost more than Chipmunk's iteration). Reads fill ``_read`` through a Buffer
+        # that exports it, with room to spare so the float array never grows (a push past an
+        # exported buffer's capacity would realloc() memory numpy owns); ``read`` checks the
+        # count.
+        self._read = np.zeros(4 * self._n_records + 64)
+        self._read_buf = pymunk.batch.Buffer()
+        self._read_buf.set_float_buf(self._read)
+        self._read_arr = self._read_buf._float_arr
+        self._read_rows = self._read[: 4 * self._n_records].reshape(self._n_records, 4)
+        self._get_data = _batched_data(self._fields, self._read_buf)
+        self._set_data = _batched_data(self._vel_field, self._vel_buf)
+        self._set_arr = self._vel_buf._float_arr
+        self._get_fn = _ffi.addressof(_cp, "pmSpaceBodyGetIteratorFuncBatched")
+        self._set_fn = _ffi.addressof(_cp, "pmSpaceBodySetIteratorFuncBatched")
 
     # -- contacts
     def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
@@ -197,15 +222,21 @@ class World:
                          np.ascontiguousarray(human_vel, dtype=np.float64), self.pos,
                          self._radius, self.layout.boxes, self.guard_horizon, self._ours,
                          self._slot, self._records)
-        pymunk.batch.set_space_bodies(self.space, self._vel_field, self._vel_buf)
+        # pymunk.batch.set_space_bodies: the iteration starts at record 0
+        arr = self._set_arr
+        num = arr.num
+        arr.num = 0
+        _cp.cpSpaceEachBody(self.space._space, self._set_fn, self._set_data)
+        arr.num = num
 
     def read(self) -> None:
         """Refresh ``pos`` and ``vel`` [n+m, 2] from pymunk."""
-        self._buf.clear()
-        pymunk.batch.get_space_bodies(self.space, self._fields, self._buf)
-        k = self._n_records
-        data = np.frombuffer(self._buf.float_buf(), dtype=np.float64)[: 4 * k].reshape(k, 4)
-        _unpack_records(data, self._ours, self._slot, self.pos, self.vel)
+        self._read_arr.num = 0  # pymunk.batch.get_space_bodies after Buffer.clear()
+        _cp.cpSpaceEachBody(self.space._space, self._get_fn, self._get_data)
+        if self._read_arr.num != 4 * self._n_records:
+            raise RuntimeError(f"pymunk.batch read {self._read_arr.num} values, expected "
+                               f"{4 * self._n_records} (4 per body record)")
+        _unpack_records(self._read_rows, self._ours, self._slot, self.pos, self.vel)
 
     def step(self, substeps: int) -> None:
         """``substeps`` physics steps of ``dt``, then :meth:`read`.
