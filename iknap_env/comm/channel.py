@@ -45,6 +45,13 @@ def _pair_costs(pos: np.ndarray, occluded: np.ndarray, beta_base: float, beta_di
     return c
 
 
+@numba.njit(cache=True, inline='always')
+def _request_arrays(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Room for k requests: (a, b, h) int64 and their costs float64."""
+    return np.empty(k, dtype=np.int64), np.empty(k, dtype=np.int64), np.empty(k, dtype=np.int64), \
+        np.empty(k)
+
+
 @numba.njit(cache=True)
 def _valid_requests(requests: np.ndarray, fresh: np.ndarray, costs: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
@@ -61,10 +68,7 @@ def _valid_requests(requests: np.ndarray, fresh: np.ndarray, costs: np.ndarray
                         k += 1
                     else:
                         masked += 1
-    a = np.empty(k, dtype=np.int64)
-    b = np.empty(k, dtype=np.int64)
-    h = np.empty(k, dtype=np.int64)
-    c = np.empty(k)
+    a, b, h, c = _request_arrays(k)
     k = 0
     for i in range(n):
         for j in range(n):
@@ -94,10 +98,7 @@ def _fit_in_order(order: np.ndarray, cost: np.ndarray, budget: float, a: np.ndar
             keep[q] = True
             left -= cost[q]
             k += 1
-    ka = np.empty(k, dtype=np.int64)
-    kb = np.empty(k, dtype=np.int64)
-    kh = np.empty(k, dtype=np.int64)
-    kc = np.empty(k)
+    ka, kb, kh, kc = _request_arrays(k)
     k = 0
     for q in range(cost.size):
         if keep[q]:
