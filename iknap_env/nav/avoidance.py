@@ -120,7 +120,7 @@ def _coarse(x: float, y: float, nx: int, ny: int, cell: float) -> int:
     return j * nx + i
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def ray_hit_fraction(x0: float, y0: float, dx: float, dy: float, boxes: np.ndarray) -> float:
     """Fraction u in [0, 1] of the segment (x0, y0) + u·(dx, dy) where it first enters a box
     (1.0 if it enters none; 0.0 if it starts inside one). Slab test; ``segment_blocked`` in
@@ -182,7 +182,7 @@ def _profile_s(v0: float, v_c: float, accel: float, t: float) -> float:
     return v0 * t1 + 0.5 * a * t1 * t1 + v_c * (t - t1)
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, path_len: float,
                     x_now: float, y_now: float, v0: float, v_c: float, accel: float,
                     mean: np.ndarray, sig_p: np.ndarray, sig_v: np.ndarray, usable: np.ndarray,
@@ -249,7 +249,7 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
     return best, best_sig
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: float,
                   points: np.ndarray, arc: np.ndarray, count: int, s0: float, path_len: float,
                   b_mean: np.ndarray, b_sig_p: np.ndarray, b_sig_v: np.ndarray,
@@ -317,7 +317,7 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: floa
     return cap_i
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def _rule_blind_spots(p: AvoidanceParams, cap_i: float, floor_i: float, x: float, y: float,
                       points: np.ndarray, arc: np.ndarray, count: int, s0: float,
                       path_len: float, b_mean: np.ndarray, b_sig_p: np.ndarray,
@@ -392,7 +392,7 @@ def _rule_blind_spots(p: AvoidanceParams, cap_i: float, floor_i: float, x: float
     return cap_i
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def _rule_robots(p: AvoidanceParams, i: int, cap_i: float, active: np.ndarray,
                  pose: np.ndarray, robot_vel: np.ndarray, rx: np.ndarray, ry: np.ndarray,
                  tx_: np.ndarray, ty_: np.ndarray, s0: float, path_len: float,

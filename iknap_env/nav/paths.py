@@ -94,7 +94,7 @@ def _on_segment(points: np.ndarray, arc: np.ndarray, k: int,
     return points[k, 0] + u * tx, points[k, 1] + u * ty, tx / seg, ty / seg
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def point_at(points: np.ndarray, arc: np.ndarray, count: int,
              s: float) -> tuple[float, float, float, float]:
     """Point and unit tangent on one path at arc length ``s`` (clamped)."""

@@ -59,7 +59,7 @@ def _symmetrize(P: np.ndarray) -> None:
             P[j, i] = v
 
 
-@nb.njit(cache=True, inline='always')
+@nb.njit(cache=True)
 def _chol_inv4(S: np.ndarray, L: np.ndarray, Sinv: np.ndarray) -> float:
     """Cholesky ``S = L L^T`` and ``Sinv = S^-1``; returns ``log det S``.
 
@@ -106,7 +106,7 @@ def _chol_inv4(S: np.ndarray, L: np.ndarray, Sinv: np.ndarray) -> float:
     return logdet
 
 
-@nb.njit(cache=True, inline='always')
+@nb.njit(cache=True)
 def _fuse_into(
     mu_a: np.ndarray, S_a: np.ndarray, mu_b: np.ndarray, S_b: np.ndarray,
     mu_out: np.ndarray, S_out: np.ndarray, W: np.ndarray,
@@ -169,7 +169,7 @@ def _fuse_into(
             S_out[j, i] = Sinv[i, j]
 
 
-@nb.njit(cache=True, inline='always')
+@nb.njit(cache=True)
 def _cv_predict_inplace(mu: np.ndarray, P: np.ndarray, dt: float, q: float) -> None:
     """In-place CV prediction ``mu <- F mu``, ``P <- F P F^T + Q``."""
     mu[0] += dt * mu[2]

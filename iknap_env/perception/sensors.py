@@ -113,7 +113,7 @@ def _segment_hits_box(
     return t_lo <= t_hi and t_hi > 0.0 and t_lo < 1.0
 
 
-@nb.njit(cache=True, inline='always')
+@nb.njit(cache=True)
 def segment_blocked(p0x: float, p0y: float, p1x: float, p1y: float, boxes: np.ndarray) -> bool:
     """True iff the open segment p0->p1 meets any closed box (see module docstring).
 

@@ -133,7 +133,7 @@ def limit_velocities(
     return out
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def _blend_out_of_boxes(
     px: float,
     py: float,
@@ -245,7 +245,7 @@ def crowd_velocities_nb(
     return out
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def _select_wp(i: int, k: int, px: float, py: float, t: float, wr2: float,
                route_xy: np.ndarray, route_len: np.ndarray, wp_idx: np.ndarray,
                target: np.ndarray, is_final: np.ndarray, best_dist: np.ndarray,

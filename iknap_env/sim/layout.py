@@ -52,7 +52,7 @@ def _rasterize(boxes: np.ndarray, nx: int, ny: int, res: float, inflate: float) 
     return occ
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def _lex_sift_up(key: np.ndarray, val: np.ndarray, where: np.ndarray, i: int) -> None:
     """Sift heap entry ``i`` up; entries are ordered by (key, val) lexicographically."""
     k, v = key[i], val[i]
@@ -70,7 +70,7 @@ def _lex_sift_up(key: np.ndarray, val: np.ndarray, where: np.ndarray, i: int) ->
     where[v] = i
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def _lex_sift_down(key: np.ndarray, val: np.ndarray, where: np.ndarray, size: int) -> None:
     """Sift the root entry down; entries are ordered by (key, val) lexicographically; the
     lesser child is picked without a branch (``c += less``: ~15% faster A*, the pick is
@@ -209,7 +209,7 @@ class _AStarScratch:
 _ASTAR_SCRATCH = _AStarScratch()
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def _line_free(occ: np.ndarray, j0: int, i0: int, j1: int, i1: int) -> bool:
     """Supercover-style check that the straight line between two cell centres stays free.
 

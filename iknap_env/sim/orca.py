@@ -145,7 +145,7 @@ def boxes_to_obstacles(boxes: np.ndarray) -> Obstacles:
 # --------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def _lp1(
     lp: np.ndarray,
     ld: np.ndarray,
@@ -195,7 +195,7 @@ def _lp1(
     return True, px + t * dx, py + t * dy
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def _lp2(
     lp: np.ndarray,
     ld: np.ndarray,
@@ -226,7 +226,7 @@ def _lp2(
     return n, rx, ry
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def _lp3(
     lp: np.ndarray,
     ld: np.ndarray,
@@ -283,7 +283,7 @@ def _lp3(
     return rx, ry
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def solve_lp_nb(
     lp: np.ndarray,
     ld: np.ndarray,
@@ -325,7 +325,7 @@ def _dist_sq_point_segment(
     return (cx - qx) ** 2 + (cy - qy) ** 2
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True)
 def agent_lines_nb(
     i: int,
     pos: np.ndarray,
