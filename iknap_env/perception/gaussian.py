@@ -59,7 +59,7 @@ def _symmetrize(P: np.ndarray) -> None:
             P[j, i] = v
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _chol_inv4(S: np.ndarray, L: np.ndarray, Sinv: np.ndarray) -> float:
     """Cholesky ``S = L L^T`` and ``Sinv = S^-1``; returns ``log det S``.
 
@@ -106,7 +106,7 @@ def _chol_inv4(S: np.ndarray, L: np.ndarray, Sinv: np.ndarray) -> float:
     return logdet
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _fuse_into(
     mu_a: np.ndarray, S_a: np.ndarray, mu_b: np.ndarray, S_b: np.ndarray,
     mu_out: np.ndarray, S_out: np.ndarray, W: np.ndarray,
@@ -169,7 +169,7 @@ def _fuse_into(
             S_out[j, i] = Sinv[i, j]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _cv_predict_inplace(mu: np.ndarray, P: np.ndarray, dt: float, q: float) -> None:
     """In-place CV prediction ``mu <- F mu``, ``P <- F P F^T + Q``."""
     mu[0] += dt * mu[2]
@@ -203,7 +203,7 @@ def _pos_lambda_max(P: np.ndarray) -> float:
     return 0.5 * (a + c) + math.sqrt(h * h + b * b)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _cap_pos_sigma(P: np.ndarray, max_pos_sigma: float) -> None:
     """Scale position rows/cols (congruence D P D, D = diag(s, s, 1, 1)) so that
     sqrt(lambda_max(P_pos)) <= max_pos_sigma. Keeps P SPD and its correlations."""
@@ -432,7 +432,7 @@ def fusion_kl_batch(
 # ---------------------------------------------------------------------------
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def obs_cov(sp: float, sv: float, R: np.ndarray) -> None:
     """Fill ``R`` [4, 4] with the covariance of an observation of σ_pos ``sp``, σ_vel ``sv``."""
     for i in range(4):
