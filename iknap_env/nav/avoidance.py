@@ -194,7 +194,8 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
     and the prediction σ [m] of that conflict; (-1.0, 0.0) when there is none within the
     horizon. The prediction σ(t) = sqrt(σ_p² + (σ_v t)²) is capped at ``sig_max``. A conflict
     more than ``behind_now`` behind the robot now ends the check of that worker, one more than
-    ``behind`` behind at a later step is skipped. Interpolated between time steps.
+    ``behind`` behind at a later step is skipped. Interpolated between time steps. ``scratch``
+    is work space [6, >= n_t] (the caller's, allocated once per tick).
 
     Every worker is checked even when a caller only asks whether there is a conflict: the
     interpolated distance of a conflict right after a skipped one (behind the robot) can come
