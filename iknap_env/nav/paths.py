@@ -111,11 +111,12 @@ def sample_path(points: np.ndarray, arc: np.ndarray, count: int, s: np.ndarray, 
     sample pays numba's reference counting of the two path arrays per call, which cost more
     than the arithmetic; here the segment search also resumes where the previous, shorter arc
     length left it."""
+    if count == 1:
+        for q in range(n):
+            x[q], y[q], tx[q], ty[q] = points[0, 0], points[0, 1], 1.0, 0.0
+        return
     k = 0
     for q in range(n):
-        if count == 1:
-            x[q], y[q], tx[q], ty[q] = points[0, 0], points[0, 1], 1.0, 0.0
-            continue
         if q > 0 and s[q] < s[q - 1]:
             k = 0  # not monotone: search from the start
         k = _segment_from(arc, count, s[q], k)

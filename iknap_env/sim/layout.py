@@ -97,6 +97,24 @@ def _lex_sift_down(key: np.ndarray, val: np.ndarray, where: np.ndarray, size: in
 
 
 @numba.njit(cache=True)
+def _path_cells(parent: np.ndarray, goal: int, nx: int) -> np.ndarray:
+    """The (row, col) cells [k, 2] from the search's start to ``goal``, following ``parent``
+    links (-1 at the start)."""
+    count = 0
+    c = goal
+    while c != -1:
+        count += 1
+        c = parent[c]
+    out = np.empty((count, 2), dtype=np.int64)
+    c = goal
+    for k in range(count - 1, -1, -1):
+        out[k, 0] = c // nx
+        out[k, 1] = c % nx
+        c = parent[c]
+    return out
+
+
+@numba.njit(cache=True)
 def _astar_in(occ: np.ndarray, sj: int, si: int, gj: int, gi: int, g: np.ndarray,
               parent: np.ndarray, where: np.ndarray, key: np.ndarray, val: np.ndarray,
               touched: np.ndarray) -> np.ndarray:
@@ -150,20 +168,7 @@ def _astar_in(occ: np.ndarray, sj: int, si: int, gj: int, gi: int, g: np.ndarray
                 key[slot] = ng + h
                 val[slot] = nxt
                 _lex_sift_up(key, val, where, slot)
-    if where[goal] != -2:
-        out = np.empty((0, 2), dtype=np.int64)
-    else:
-        count = 0
-        c = goal
-        while c != -1:
-            count += 1
-            c = parent[c]
-        out = np.empty((count, 2), dtype=np.int64)
-        c = goal
-        for k in range(count - 1, -1, -1):
-            out[k, 0] = c // nx
-            out[k, 1] = c % nx
-            c = parent[c]
+    out = _path_cells(parent, goal, nx) if where[goal] == -2 else np.empty((0, 2), dtype=np.int64)
     for q in range(n_touched):
         c = touched[q]
         g[c] = np.inf

@@ -182,11 +182,12 @@ class World:
         # that exports it, with room to spare so the float array never grows (a push past an
         # exported buffer's capacity would realloc() memory numpy owns); ``read`` checks the
         # count.
-        self._read = np.zeros(4 * self._n_records + 64)
+        self._n_floats = 4 * self._n_records  # position and velocity per record
+        self._read = np.zeros(self._n_floats + 64)
         self._read_buf = pymunk.batch.Buffer()
         self._read_buf.set_float_buf(self._read)
         self._read_arr = self._read_buf._float_arr
-        self._read_rows = self._read[: 4 * self._n_records].reshape(self._n_records, 4)
+        self._read_rows = self._read[: self._n_floats].reshape(self._n_records, 4)
         self._get_data = _batched_data(self._fields, self._read_buf)
         self._set_data = _batched_data(self._vel_field, self._vel_buf)
         self._set_arr = self._vel_buf._float_arr
@@ -233,9 +234,9 @@ class World:
         """Refresh ``pos`` and ``vel`` [n+m, 2] from pymunk."""
         self._read_arr.num = 0  # pymunk.batch.get_space_bodies after Buffer.clear()
         _cp.cpSpaceEachBody(self.space._space, self._get_fn, self._get_data)
-        if self._read_arr.num != 4 * self._n_records:
+        if self._read_arr.num != self._n_floats:
             raise RuntimeError(f"pymunk.batch read {self._read_arr.num} values, expected "
-                               f"{4 * self._n_records} (4 per body record)")
+                               f"{self._n_floats} (4 per body record)")
         _unpack_records(self._read_rows, self._ours, self._slot, self.pos, self.vel)
 
     def step(self, substeps: int) -> None:

@@ -23,6 +23,7 @@ from iknap_env.sim.layout import (
     _astar,
     _astar_in,
     _line_free,
+    _path_cells,
     _shortcut,
     generate_layout,
     grid_astar,
@@ -76,18 +77,7 @@ def reference_astar(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> np.n
                 heapq.heappush(heap, (ng + h, nxt))
     if not closed[goal]:
         return np.empty((0, 2), dtype=np.int64)
-    count = 0
-    c = goal
-    while c != -1:
-        count += 1
-        c = parent[c]
-    out = np.empty((count, 2), dtype=np.int64)
-    c = goal
-    for k in range(count - 1, -1, -1):
-        out[k, 0] = c // nx
-        out[k, 1] = c % nx
-        c = parent[c]
-    return out
+    return _path_cells(parent, goal, nx)  # the path read-out, shared (not what is compared)
 
 
 @numba.njit
