@@ -155,8 +155,6 @@ class World:
         # (pymunk 7), so no pre_solve callback is needed to keep the pair a ghost; one cost a
         # Python call per overlapping pair and physics step
         self.space.on_collision(TYPE_ROBOT, TYPE_HUMAN, begin=_weak_begin(self))
-        self._fields = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
-        self._vel_field = pymunk.batch.BodyFields.VELOCITY
         self.pos = np.zeros((n_robots + n_humans, 2))
         self.vel = np.zeros((n_robots + n_humans, 2))
         # pymunk.batch reads and writes records in Chipmunk's native body order, which also
@@ -171,9 +169,7 @@ class World:
             raise RuntimeError("pymunk.batch body order does not cover every body exactly once")
         self._records = np.zeros((self._n_records, 2))
         # the velocity records Chipmunk reads: a Buffer that exports ``_records`` for the
-        # world's lifetime (only ever written in place, never resized). A Buffer that was
-        # given external memory must not be cleared and refilled by get_space_bodies (pymunk
-        # 7.4 aborts with realloc()), so reads use their own ``_buf``.
+        # world's lifetime (only ever written in place, never resized)
         self._vel_buf = pymunk.batch.Buffer()
         self._vel_buf.set_float_buf(self._records.reshape(-1))
         # Reads and writes call the iterator pymunk.batch.get/set_space_bodies call, with the
@@ -188,8 +184,9 @@ class World:
         self._read_buf.set_float_buf(self._read)
         self._read_arr = self._read_buf._float_arr
         self._read_rows = self._read[: self._n_floats].reshape(self._n_records, 4)
-        self._get_data = _batched_data(self._fields, self._read_buf)
-        self._set_data = _batched_data(self._vel_field, self._vel_buf)
+        fields = pymunk.batch.BodyFields
+        self._get_data = _batched_data(fields.POSITION | fields.VELOCITY, self._read_buf)
+        self._set_data = _batched_data(fields.VELOCITY, self._vel_buf)
         self._set_arr = self._vel_buf._float_arr
         self._get_fn = _ffi.addressof(_cp, "pmSpaceBodyGetIteratorFuncBatched")
         self._set_fn = _ffi.addressof(_cp, "pmSpaceBodySetIteratorFuncBatched")
