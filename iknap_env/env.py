@@ -27,7 +27,7 @@ from iknap_env.observations import (
     observation_bounds,
     observation_layout,
     observations_and_masks,
-    own_request_counts,
+    requests_and_counts,
     requests_to_actions,
     state_bounds,
 )
@@ -263,10 +263,10 @@ class WarehouseEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished (or never reset) episode; "
                                "call reset() first")
         cfg = self.config
-        requests = action_to_requests(actions, self.n, self.m)
-        # per sender: what it requested, and what was masked (no fresh observation to send)
-        own_requested, own_masked = (c.tolist() for c in own_request_counts(
-            requests, self.sim.uplink.fresh))
+        # the requests and, per sender, what it requested and what was masked (no fresh
+        # observation to send)
+        requests, own_requested, own_masked = requests_and_counts(actions, self.n, self.m,
+                                                                  self.sim.uplink.fresh)
 
         cycle = self.sim.cycle(requests)
         self._cycles += 1

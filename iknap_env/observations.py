@@ -277,36 +277,54 @@ def action_to_requests(actions: Mapping[str, Any] | None, n: int, m: int) -> np.
     of human h to robot b). Agent a's slot ``r*m + h`` addresses the r-th robot b != a in
     increasing order. Missing agents (and ``None`` actions) request nothing; unknown agents and
     malformed actions raise ValueError."""
-    requests = np.zeros((n, n, m), dtype=bool)
-    if actions is None:
-        return requests
-    if not isinstance(actions, Mapping):
+    return requests_and_counts(actions, n, m, None)[0]
+
+
+def requests_and_counts(actions: Mapping[str, Any] | None, n: int, m: int,
+                        fresh: np.ndarray | None) -> tuple[np.ndarray, list[int], list[int]]:
+    """:func:`action_to_requests` and, per sender, :func:`own_request_counts` against ``fresh``
+    bool [n, m] (what the env's infos report; both lists empty when ``fresh`` is None), in one
+    pass in the common case of an RL loop (stacked numpy actions): the env's ``step()``."""
+    if actions is not None and not isinstance(actions, Mapping):
         raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}"
                          f" {actions!r}")
-    stacked = _stacked_actions(actions, n, (n - 1) * m)
-    if stacked is not None:
-        rows, vec = stacked
-        requests, ok = _scatter_actions(vec, rows, receivers_of(n), m)
-        if ok:
-            return requests
+    count = fresh is not None
+    if actions:
+        stacked = _stacked_actions(actions, n, (n - 1) * m)
+        if stacked is not None:
+            rows, vec = stacked
+            requests, ok, req, masked = _scatter_actions(
+                vec, rows, receivers_of(n), m, fresh if count else _NO_FRESH, count)
+            if ok:
+                return requests, req.tolist(), masked.tolist()
     # the per-agent path: any input it accepts, and the error messages
     requests = np.zeros((n, n, m), dtype=bool)
     recv = receivers_of(n)
-    for agent, action in actions.items():
+    for agent, action in (actions or {}).items():
         a = agent_index(agent, n)
         vec = _validate_action(agent, action, (n - 1) * m)
         requests[a, recv[a], :] = vec.reshape(n - 1, m)
-    return requests
+    if not count:
+        return requests, [], []
+    req, masked = own_request_counts(requests, fresh)
+    return requests, req.tolist(), masked.tolist()
+
+
+_NO_FRESH = np.zeros((0, 0), dtype=np.bool_)
 
 
 @numba.njit(cache=True)
-def _scatter_actions(vec: np.ndarray, rows: np.ndarray, recv: np.ndarray,
-                     m: int) -> tuple[np.ndarray, bool]:
+def _scatter_actions(vec: np.ndarray, rows: np.ndarray, recv: np.ndarray, m: int,
+                     fresh: np.ndarray, count: bool
+                     ) -> tuple[np.ndarray, bool, np.ndarray, np.ndarray]:
     """Requests bool [n, n, m] from the stacked actions ``vec`` [k, (n-1)m] of robots ``rows``,
-    and whether every value was 0 or 1 (False: the caller takes the per-agent path, which
-    names the bad value). Slot ``r*m + h`` of robot a is the request (a, recv[a, r], h)."""
+    whether every value was 0 or 1 (False: the caller takes the per-agent path, which names
+    the bad value), and with ``count`` :func:`own_request_counts` against ``fresh`` (zeros
+    otherwise). Slot ``r*m + h`` of robot a is the request (a, recv[a, r], h)."""
     n = recv.shape[0]
     requests = np.zeros((n, n, m), dtype=np.bool_)
+    req = np.zeros(n, dtype=np.int64)
+    masked = np.zeros(n, dtype=np.int64)
     for q in range(rows.shape[0]):
         a = rows[q]
         for r in range(n - 1):
@@ -315,9 +333,13 @@ def _scatter_actions(vec: np.ndarray, rows: np.ndarray, recv: np.ndarray,
                 v = vec[q, r * m + h]
                 if v == 1:
                     requests[a, b, h] = True
+                    if count:
+                        req[a] += 1
+                        if not fresh[a, h]:
+                            masked[a] += 1
                 elif v != 0:
-                    return requests, False
-    return requests, True
+                    return requests, False, req, masked
+    return requests, True, req, masked
 
 
 @numba.njit(cache=True)

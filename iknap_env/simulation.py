@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from iknap_env.comm.channel import Channel, pair_costs
+from iknap_env.comm.channel import Channel, pair_costs_kernel
 from iknap_env.comm.uplink import Uplink
 from iknap_env.config import EnvConfig
 from iknap_env.metrics import SIMULATION_METRICS
@@ -45,7 +45,11 @@ from iknap_env.nav.control import (
 from iknap_env.nav.paths import Paths
 from iknap_env.nav.planner import believed_blockers, changed_blockers, plan_around
 from iknap_env.perception.belief import Beliefs
-from iknap_env.perception.sensors import SensorParams, draw_noise, mutual_occlusion
+from iknap_env.perception.sensors import (
+    SensorParams,
+    draw_noise,
+    mutual_occlusion_kernel,
+)
 from iknap_env.perception.tick import (
     SenseParams,
     Tracks,
@@ -151,6 +155,9 @@ class Simulation:
         self._admit = Channel.admit
         self._control_tick = control_tick
         self._phase_totals: dict[str, float] | None = None
+        self._schedules: dict[int, tuple[tuple[bool, bool, int, bool], ...]] = {}
+        self._schedule_period = math.lcm(self.every_control, self.every_crowd,
+                                         self.every_sense, c.substeps)
 
     # ------------------------------------------------------------------ profiling hook
     def time_phases(self, totals: dict[str, float]) -> None:
@@ -196,6 +203,7 @@ class Simulation:
                            functools.partial(_route_on, layout, inflate=inflate_h))
         self.crowd.reset(humans, self.rng_crowd)
         self.goal = goals
+        self._goal = _readonly(goals.copy())  # the uplink's (the goals never change)
         self.paths = Paths(paths)
         self.pose = np.column_stack([starts, headings])
         self.speed = np.zeros(self.n)
@@ -287,22 +295,18 @@ class Simulation:
         arrived_before = int(np.count_nonzero(self.at_goal))
         self.cycle_start = self.t
         delivered = 0
-        end = self.k + c.substeps
-        periods = (self.every_control, self.every_crowd, self.every_sense)
-        while self.k < end:
-            if self.k % self.every_control == 0:
+        dt = c.world.dt
+        for control, crowd, chunk, sense in self._schedule(self.k):
+            if control:
                 delivered += self._deliver()
                 self._control()
-            if self.k % self.every_crowd == 0:
+            if crowd:
                 self._crowd()
-            # physics runs uninterrupted up to the next tick of any rate (positions are read
-            # once per chunk, not every 0.01 s step)
-            nxt = min(min(self.k // p * p + p for p in periods), end)
-            self.world.step(nxt - self.k)
-            self.k = nxt
-            self.t = self.k * c.world.dt
+            self.world.step(chunk)
+            self.k += chunk
+            self.t = self.k * dt
             self._contacts()
-            if self.k % self.every_sense == 0:
+            if sense:
                 self._sense()
         self._snapshot()
         return {
@@ -318,6 +322,26 @@ class Simulation:
             "active_robots": self.n - arrived_before,
             "admitted_mask": adm.admitted,
         }
+
+    def _schedule(self, k: int) -> tuple[tuple[bool, bool, int, bool], ...]:
+        """The cycle that starts at physics step ``k``, as chunks (control tick?, crowd tick?,
+        physics steps, sensor reading after them?): physics runs uninterrupted up to the next
+        tick of any rate (positions are read once per chunk, not every 0.01 s step). The
+        pattern repeats every lcm of the periods and the cycle length, so it is built once
+        per phase."""
+        periods = (self.every_control, self.every_crowd, self.every_sense)
+        key = k % self._schedule_period
+        plan = self._schedules.get(key)
+        if plan is None:
+            chunks = []
+            end = k + self.cfg.substeps
+            while k < end:
+                nxt = min(min(k // p * p + p for p in periods), end)
+                chunks.append((k % periods[0] == 0, k % periods[1] == 0, nxt - k,
+                               nxt % periods[2] == 0))
+                k = nxt
+            plan = self._schedules[key] = tuple(chunks)
+        return plan
 
     def _deliver(self) -> int:
         msg = self.channel.pop_due(self.t)
@@ -471,18 +495,18 @@ class Simulation:
         assert layout is not None
         tr = self.tracks
         b = self.beliefs
-        fresh, obs_mean, obs_sigma, belief_age = _fresh_arrays(
+        fresh, obs_mean, obs_sigma, belief_age, occl, costs = _uplink_arrays(
             tr.last_obs_time, tr.last_obs_mean, tr.last_obs_sigma, tr.visible, b.has,
-            b.t_update, self.t, self.cycle_start - 1e-9)
-        occl = mutual_occlusion(w.robot_pos, layout.boxes)
-        costs = pair_costs(w.robot_pos, occl, c.comm.beta_base, c.comm.beta_dist, c.comm.beta_occl)
-        ro = lambda a: _readonly(np.array(a, copy=True))  # noqa: E731 - state the sim mutates
+            b.t_update, self.t, self.cycle_start - 1e-9, w.robot_pos, layout.boxes,
+            float(c.comm.beta_base), float(c.comm.beta_dist), float(c.comm.beta_occl))
+        ro = lambda a: _readonly(a.copy())  # noqa: E731 - state the sim mutates
         new = _readonly  # arrays built here and nowhere else referenced: no second copy
+        points, arc, count = self.paths.frozen()  # copied again only after a replan
         self._uplink = Uplink(
             time=self.t, robot_pos=ro(w.robot_pos), robot_heading=ro(self.pose[:, 2]),
-            robot_vel=ro(w.vel[: self.n]), goal=ro(self.goal), at_goal=ro(self.at_goal),
-            path_points=ro(self.paths.points), path_arc=ro(self.paths.arc),
-            path_count=ro(self.paths.count), path_progress=ro(self.paths.progress),
+            robot_vel=ro(w.vel[: self.n]), goal=self._goal, at_goal=ro(self.at_goal),
+            path_points=points, path_arc=arc, path_count=count,
+            path_progress=ro(self.paths.progress),
             fresh=new(fresh), obs_mean=new(obs_mean), obs_sigma=new(obs_sigma),
             obs_time=ro(tr.last_obs_time), belief_mean=ro(b.mean), belief_cov=ro(b.cov),
             belief_has=ro(b.has), belief_age=new(belief_age),
@@ -545,6 +569,24 @@ def _route_on(layout: Layout, a: np.ndarray, b: np.ndarray, inflate: float) -> n
     reference cycle: a finished env is freed at once, without waiting for the GC)."""
     p = layout.plan(a, b, inflate)
     return np.zeros((0, 2)) if p is None else p
+
+
+@numba.njit(cache=True)
+def _uplink_arrays(last_obs_time: np.ndarray, last_obs_mean: np.ndarray,
+                   last_obs_sigma: np.ndarray, visible: np.ndarray, has: np.ndarray,
+                   t_update: np.ndarray, t: float, since: float, robot_pos: np.ndarray,
+                   boxes: np.ndarray, beta_base: float, beta_dist: float, beta_occl: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                              np.ndarray]:
+    """The snapshot's derived arrays in one call: :func:`_fresh_arrays`, then the robots'
+    mutual occlusion and the pair costs β_ab (``sensors.mutual_occlusion``,
+    ``channel.pair_costs``)."""
+    fresh, obs_mean, obs_sigma, age = _fresh_arrays(last_obs_time, last_obs_mean,
+                                                    last_obs_sigma, visible, has, t_update, t,
+                                                    since)
+    occl = mutual_occlusion_kernel(robot_pos, boxes)
+    costs = pair_costs_kernel(robot_pos, occl, beta_base, beta_dist, beta_occl)
+    return fresh, obs_mean, obs_sigma, age, occl, costs
 
 
 @numba.njit(cache=True)

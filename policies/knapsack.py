@@ -366,7 +366,8 @@ def _core(
     gs = max(gstar, 5e-324)  # g* can underflow to 0 with subnormal values
     for g in range(n_groups):
         ku = up[g] / gs
-        kd = gs / down[g]
+        kd = gs / down[g] if down[g] > 0.0 else np.inf  # a zero slope (values that
+        # underflow to equal): the IEEE quotient, which numba's error model would raise on
         key[g] = -max(ku, kd)
     key[alt_group[inc_from[order[brk]]]] = -np.inf  # the break group first
     corder = np.argsort(key, kind="mergesort")

@@ -13,7 +13,12 @@ from pettingzoo.test import parallel_api_test
 
 import iknap_env
 from iknap_env.env import action_to_requests, requests_to_actions
-from iknap_env.observations import observation_layout, observation_size
+from iknap_env.observations import (
+    observation_layout,
+    observation_size,
+    own_request_counts,
+    requests_and_counts,
+)
 
 SMALL = dict(n_robots=3, n_humans=4, max_time_s=20.0)
 
@@ -121,6 +126,12 @@ def test_stacked_actions_equal_the_per_agent_path(n, m, seed, dtype, bad) -> Non
             action_to_requests(actions, n, m)
         return
     assert np.array_equal(action_to_requests(actions, n, m), want)
+    # the env's one pass: the same requests and the per-sender counts of own_request_counts
+    fresh = rng.random((n, m)) < 0.5
+    requests, own, masked = requests_and_counts(actions, n, m, fresh)
+    want_own, want_masked = own_request_counts(want, fresh)
+    assert np.array_equal(requests, want)
+    assert (own, masked) == (want_own.tolist(), want_masked.tolist())
 
 
 def test_random_actions_masked_requests_ignored_and_counted() -> None:

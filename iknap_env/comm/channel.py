@@ -27,14 +27,15 @@ __all__ = ["pair_costs", "Admission", "Channel"]
 def pair_costs(robot_pos: np.ndarray, occluded: np.ndarray, beta_base: float, beta_dist: float,
                beta_occl: float) -> np.ndarray:
     """β_ab for all robot pairs [n, n]; the diagonal is 0 (a robot never messages itself)."""
-    return _pair_costs(np.ascontiguousarray(robot_pos, dtype=np.float64),
+    return pair_costs_kernel(np.ascontiguousarray(robot_pos, dtype=np.float64),
                        np.ascontiguousarray(occluded, dtype=np.bool_), float(beta_base),
                        float(beta_dist), float(beta_occl))
 
 
 @numba.njit(cache=True)
-def _pair_costs(pos: np.ndarray, occluded: np.ndarray, beta_base: float, beta_dist: float,
-                beta_occl: float) -> np.ndarray:
+def pair_costs_kernel(pos: np.ndarray, occluded: np.ndarray, beta_base: float,
+                      beta_dist: float, beta_occl: float) -> np.ndarray:
+    """:func:`pair_costs` on float64 [n, 2] positions and bool [n, n] occlusion (no checks)."""
     n = pos.shape[0]
     c = np.zeros((n, n))
     for a in range(n):

@@ -37,6 +37,17 @@ class Paths:
             self.arc[i, k:] = self.arc[i, k - 1]
             self.count[i] = k
         self.progress = np.zeros(n)  # arc length of the closest point on the path
+        self._frozen: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def frozen(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Read-only copies of (points, arc, count), made again only after :meth:`set`: the
+        paths change at a replan, not every cycle, so consecutive snapshots share them."""
+        if self._frozen is None:
+            copies = (self.points.copy(), self.arc.copy(), self.count.copy())
+            for a in copies:
+                a.flags.writeable = False
+            self._frozen = copies
+        return self._frozen
 
     @property
     def length(self) -> np.ndarray:
@@ -61,6 +72,7 @@ class Paths:
         self.arc[i, k:] = self.arc[i, k - 1]
         self.count[i] = k
         self.progress[i] = 0.0
+        self._frozen = None
 
 
 @numba.njit(cache=True)

@@ -156,7 +156,8 @@ def _visibility_kernel(
 
 
 @nb.njit(cache=True)
-def _mutual_occlusion_kernel(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+def mutual_occlusion_kernel(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """:func:`mutual_occlusion` on float64 [n, 2] points and [K, 4] boxes (no checks)."""
     n = points.shape[0]
     out = np.zeros((n, n), dtype=np.bool_)
     for i in range(n):
@@ -195,7 +196,7 @@ def mutual_occlusion(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     the diagonal. Used as the robot-robot communication-cost indicator I_occl.
     """
     p = _as_points(points, "points")
-    return _mutual_occlusion_kernel(p, _as_boxes(boxes))
+    return mutual_occlusion_kernel(p, _as_boxes(boxes))
 
 
 def visible_points(

@@ -9,7 +9,7 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from ortools.algorithms.python import knapsack_solver as ks
 
@@ -126,6 +126,9 @@ def instances(draw: st.DrawFn, max_n: int = 12) -> tuple[np.ndarray, np.ndarray,
 
 @settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(instances())
+# subnormal values: a zero slope between equal (underflowed) values once divided by zero
+@example((np.array([0.0, 2.22507386e-311, 0.0, 0.0, 2.22507386e-309]),
+          np.array([0.0, 1.73176169, 0.0, 0.0, 1.0]), 2.0))
 def test_matches_brute_force(inst) -> None:
     values, costs, budget = inst
     sel, info = solve(values, costs, budget, return_info=True)
