@@ -279,12 +279,10 @@ class WarehouseEnv(ParallelEnv):
         reward = total_reward(components)
         comm = {key: _plain(cycle[key]) for key in COMM_INFO_KEYS}
         agents = self.agents
-        infos: dict[str, dict[str, Any]] = {}
-        for a, agent in enumerate(agents):
-            own = comm.copy()
-            own["own_requested"] = own_requested[a]
-            own["own_masked"] = own_masked[a]
-            infos[agent] = {"comm": own, "reward_components": components.copy()}
+        infos: dict[str, dict[str, Any]] = {
+            agent: {"comm": {**comm, "own_requested": req, "own_masked": masked},
+                    "reward_components": components.copy()}
+            for agent, req, masked in zip(agents, own_requested, own_masked, strict=True)}
         if cfg.debug:
             self._check_invariants(cycle, reward)
         if terminated or truncated:

@@ -476,11 +476,11 @@ def observations_and_masks(up: Uplink, scales: ObsScales, strict: bool = False,
     size = int(offsets[3])
     head = up.robot_heading
     sigmas = _belief_sigmas(up.belief_cov)  # [2, n, m]: σ_pos (worst direction), σ_vel
-    log_sig = np.log(np.maximum(sigmas, 1e-12))
+    log_sig = np.log(np.maximum(sigmas, 1e-12, out=sigmas), out=sigmas)
     log_sig /= LOG_SCALE
     low, high = _bounds64(n, m)
     out = np.empty((n, size + ((n - 1) * m if flat else 0)), dtype=np.float32)
-    mask = _action_masks(np.asarray(up.fresh, dtype=np.bool_))
+    mask = np.empty((n, (n - 1) * m), dtype=np.int8)  # the kernel fills it (_action_masks)
     scalars = np.array([up.time, scales.length, scales.width, scales.height, scales.v_max,
                         scales.human_speed, scales.cost_max, scales.max_time_s, AGE_MAX_S])
     bad, first = _fill_observations(
@@ -519,8 +519,9 @@ def _belief_sigmas(cov: np.ndarray) -> np.ndarray:
 def _fill_observations(out, mask, pos, vel, cos, sin, goal, at_goal, arc, count, progress, has,
                        fresh, mean, log_sig, age, costs, recv, low, high, scalars, offsets,
                        flat, strict):  # pragma: no cover - numba
-    """Fill ``out`` float32 [n, D (+ (n-1)m if flat: then the action masks ``mask`` int8 [n,
-    (n-1)m] follow as floats)] (see :func:`observations_and_masks`); returns (the number of
+    """Fill ``out`` float32 [n, D (+ (n-1)m if flat: then the action masks follow as floats)]
+    and ``mask`` int8 [n, (n-1)m] with the action masks (:func:`_action_masks`' rule) (see
+    :func:`observations_and_masks`); returns (the number of
     non-finite raw values, the flat index of the first). Non-finite values become 0 (unless
     ``strict``: then the raw value is kept for the message); every value is then clipped to
     [low, high] as ``np.clip`` does and rounded to float32. ``scalars``: time, L, W, H,
@@ -530,6 +531,7 @@ def _fill_observations(out, mask, pos, vel, cos, sin, goal, at_goal, arc, count,
     n = pos.shape[0]
     m = has.shape[1]
     k1 = n - 1
+    mask[:] = _action_masks(fresh)
     row = np.empty(size)
     bad = 0
     first = -1

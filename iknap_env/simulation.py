@@ -55,7 +55,7 @@ from iknap_env.perception.tick import (
     Tracks,
     deliver_tick,
     perceive_tick,
-    squared_errors,
+    squared_error_sum,
 )
 from iknap_env.sim.crowd import Crowd, CrowdParams
 from iknap_env.sim.layout import COARSE, Layout, generate_layout
@@ -102,10 +102,10 @@ class EpisodeStats:
     collisions: np.ndarray = field(init=False)
     contacts: int = 0
     slowdown: np.ndarray = field(init=False)
-    slow_human: float = 0.0
-    slow_corner: float = 0.0
-    slow_robot: float = 0.0
-    hard_stops: int = 0
+    #: corner stops, watchdog releases, protective stops (int64 [3]; the control tick adds)
+    events: np.ndarray = field(init=False)
+    #: robot·s slowed by a worker, a blind corner, a robot ([3]; the control tick adds)
+    slowed: np.ndarray = field(init=False)
     surprises: int = 0
     requested: int = 0
     masked: int = 0
@@ -116,14 +116,21 @@ class EpisodeStats:
     budget_violations: int = 0
     rmse_sq: float = 0.0
     rmse_count: int = 0
-    watchdog: int = 0
     replans: int = 0
-    corner_stops: int = 0
 
     def __post_init__(self) -> None:
         self.arrival = np.full(self.n, np.nan)
         self.collisions = np.zeros(self.n, dtype=np.int64)
         self.slowdown = np.zeros(self.n)
+        self.events = np.zeros(3, dtype=np.int64)
+        self.slowed = np.zeros(3)
+
+    corner_stops = property(lambda self: int(self.events[0]))
+    watchdog = property(lambda self: int(self.events[1]))
+    hard_stops = property(lambda self: int(self.events[2]))
+    slow_human = property(lambda self: float(self.slowed[0]))
+    slow_corner = property(lambda self: float(self.slowed[1]))
+    slow_robot = property(lambda self: float(self.slowed[2]))
 
 
 class Simulation:
@@ -229,7 +236,8 @@ class Simulation:
         self.cycle_start = 0.0
         self.stats = EpisodeStats(self.n)
         self._cycle_collisions = 0  # collisions of the running cycle (its "new_collisions")
-        self._tick_stats = TickStats.new(self.stats.slowdown, self.stats.arrival)
+        st = self.stats
+        self._tick_stats = TickStats.new(st.slowdown, st.arrival, st.events, st.slowed)
         self._tick_fields = tuple(self._tick_stats)
         self.last_delivered: tuple[np.ndarray, np.ndarray, np.ndarray] = (
             np.zeros(0, int), np.zeros(0, int), np.zeros(0, int))
@@ -366,34 +374,29 @@ class Simulation:
         knew the human was coming has slowed, so its field is small: knowledge avoids the stop;
         a human stepping out of a blind corner in front of a fast robot does not. At a blind
         intersection a robot stopped for ``corner_stop_s`` may creep on at ``corner_speed``.
-        The arithmetic runs in two numba kernels (``nav.control``)."""
+        The arithmetic runs in one numba kernel (``nav.control.control_tick``, which reads the
+        beliefs through ``belief_view`` and adds to the episode statistics itself)."""
         c = self.cfg
         b = self.beliefs
-        mean, sig_p, sig_v, age, has = belief_view(
-            b.mean, b.cov, b.has, b.t_update, self.tracks.track_since, self.t,
-            self.t - self.belief_time, c.sensors.confirm_s)
+        lag = self.t - self.belief_time
         if self.k % self.every_replan == 0:
+            mean, sig_p, _, age, _ = belief_view(
+                b.mean, b.cov, b.has, b.t_update, self.tracks.track_since, self.t, lag,
+                c.sensors.confirm_s)
             self._replan(mean, sig_p, age)
         layout = self.layout
         assert layout is not None
-        w, paths, tick = self.world, self.paths, self._tick_stats
+        w, paths = self.world, self.paths
         # plain tuples of the NamedTuples' fields: numba types them in C (control_tick)
         vel = self._control_tick(
             self._avoid_fields, self._control_fields, self.t, self._control_dt,
             (self.pose, self.speed, self.at_goal, self.goal),  # Robots
             (w.robot_pos, w.vel[: self.n], w.human_pos),  # Bodies
             (paths.points, paths.arc, paths.count, paths.progress),  # PathView
-            (mean, sig_p, sig_v, has, age, self.tracks.visible),  # BeliefView
+            (b.mean, b.cov, b.has, b.t_update, self.tracks.track_since, self.tracks.visible,
+             lag, c.sensors.confirm_s),  # BeliefState: the tick takes its belief_view
             (layout.boxes, layout.coarse_free, COARSE, *layout.geo_args()),  # MapView
             self._nav_fields, self._tick_fields)
-        s = self.stats
-        s.corner_stops += int(tick.corner_stops[0])
-        s.watchdog += int(tick.watchdog_releases[0])
-        s.hard_stops += int(tick.hard_stops[0])
-        dt = self._control_dt
-        s.slow_human += dt * int(tick.slowed_human[0])
-        s.slow_corner += dt * int(tick.slowed_corner[0])
-        s.slow_robot += dt * int(tick.slowed_robot[0])
         # the crowd tick that follows at the same step sets every body's velocity anyway
         # (the robots' from the same speed and heading), so only set them here otherwise
         if self.k % self.every_crowd != 0:
@@ -466,7 +469,7 @@ class Simulation:
         dt = self.t - self.belief_time  # the beliefs are CV-predicted to now by the kernel
         self.belief_time = self.t
         # sensors.observe's readings and the bookkeeping in one kernel call
-        surprises = perceive_tick(
+        surprises, sq_sum, sq_count = perceive_tick(
             w.robot_pos, w.human_pos, w.human_vel, layout.boxes,
             draw_noise(self.rng_sense, self.n, self.m), self._sensor_fields, self.speed,
             self._belief_fields, self._track_fields, self.t, self._sense_fields,
@@ -482,10 +485,10 @@ class Simulation:
             self.beliefs.has[...] = True
             self.beliefs.t_update[...] = self.t
             self.tracks.track_since[...] = -np.inf
-        sq = squared_errors(b.mean, b.has, w.human_pos)
-        if sq.size:
-            self.stats.rmse_sq += float(sq.sum())
-            self.stats.rmse_count += sq.size // 2
+            sq_sum, sq_count = squared_error_sum(b.mean, b.has, w.human_pos)
+        if sq_count:
+            self.stats.rmse_sq += sq_sum
+            self.stats.rmse_count += sq_count
 
     # ------------------------------------------------------------------ snapshot
     def _snapshot(self) -> None:

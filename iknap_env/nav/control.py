@@ -32,8 +32,8 @@ from iknap_env.nav.paths import pure_pursuit
 from iknap_env.perception.gaussian import pos_sigma
 from iknap_env.sim.robots import drive_step
 
-__all__ = ["ControlParams", "Robots", "Bodies", "PathView", "BeliefView", "MapView", "NavState",
-           "TickStats", "belief_view", "control_tick"]
+__all__ = ["ControlParams", "Robots", "Bodies", "PathView", "BeliefView", "BeliefState",
+           "MapView", "NavState", "TickStats", "belief_view", "control_tick"]
 
 
 class ControlParams(NamedTuple):
@@ -143,6 +143,20 @@ class BeliefView(NamedTuple):
     visible: np.ndarray  # bool [n, m] in the robot's own sight at its latest sensor reading
 
 
+class BeliefState(NamedTuple):
+    """The belief store and the own sight as the control tick takes them: it derives the
+    :class:`BeliefView` itself (:func:`belief_view`), so a tick is one kernel call."""
+
+    mean: np.ndarray  # [n, m, 4] at the belief time
+    cov: np.ndarray  # [n, m, 4, 4]
+    has: np.ndarray  # bool [n, m]
+    t_update: np.ndarray  # [n, m] [s]
+    track_since: np.ndarray  # [n, m] [s] start of the current track (confirmation)
+    visible: np.ndarray  # bool [n, m] in the robot's own sight at its latest sensor reading
+    lag: float  # [s] now minus the belief time (the means are extrapolated by it)
+    confirm_s: float  # [s] a belief counts once tracked this long
+
+
 class MapView(NamedTuple):
     """The static map for the kernels (``sim.layout.Layout``)."""
 
@@ -175,32 +189,31 @@ class NavState(NamedTuple):
 
 
 class TickStats(NamedTuple):
-    """What one tick adds to the episode statistics: ``slowdown`` [robot·s] and ``arrival``
-    [s] per robot (episode arrays, updated in place) and this tick's counts (int64 [1] each,
-    overwritten every tick): new corner stops, watchdog releases, protective stops, and the
-    robots slowed by a worker, a blind corner and a robot."""
+    """The episode statistics the ticks add to, in place: ``slowdown`` [robot·s] and
+    ``arrival`` [s] per robot, ``events`` int64 [3] (corner stops, watchdog releases,
+    protective stops) and ``slowed`` [3] [robot·s] (robots slowed by a worker, a blind corner,
+    a robot, times the tick length)."""
 
     slowdown: np.ndarray
     arrival: np.ndarray
-    corner_stops: np.ndarray
-    watchdog_releases: np.ndarray
-    hard_stops: np.ndarray
-    slowed_human: np.ndarray
-    slowed_corner: np.ndarray
-    slowed_robot: np.ndarray
+    events: np.ndarray
+    slowed: np.ndarray
 
     @classmethod
-    def new(cls, slowdown: np.ndarray, arrival: np.ndarray) -> TickStats:
-        return cls(slowdown, arrival, *(np.zeros(1, dtype=np.int64) for _ in range(6)))
+    def new(cls, slowdown: np.ndarray, arrival: np.ndarray, events: np.ndarray,
+            slowed: np.ndarray) -> TickStats:
+        return cls(slowdown, arrival, events, slowed)
 
 
 @numba.njit(cache=True)
 def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
-                 robots: Robots, bodies: Bodies, paths: PathView, beliefs: BeliefView,
+                 robots: Robots, bodies: Bodies, paths: PathView, beliefs: BeliefState,
                  grid: MapView, nav: NavState, stats: TickStats) -> np.ndarray:
     """One control tick of every robot; returns the body velocities [n, 2].
 
-    Updates in place: ``robots`` (pose x, y from the bodies; heading, speed, at_goal),
+    ``beliefs`` is the raw store (:class:`BeliefState`); the tick reads it through
+    :func:`belief_view`. Updates in place: ``robots`` (pose x, y from the bodies; heading,
+    speed, at_goal),
     ``paths.progress``, ``nav`` (the cap and cause of this tick, the timers) and ``stats``
     (see :class:`TickStats`). ``nav.cause`` is read as the previous tick's binding cause
     before it is overwritten. ``p`` is a :class:`ControlParams`.
@@ -216,18 +229,19 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
     pose, speed, at_goal, goal = robots
     robot_pos, robot_vel, human_pos = bodies
     points, arc, count, progress = paths
-    mean, sig_p, sig_v, has, age, visible = beliefs
+    b_mean, b_cov, b_has, t_update, track_since, visible, lag, confirm_s = beliefs
+    mean, sig_p, sig_v, age, has = belief_view(b_mean, b_cov, b_has, t_update, track_since, t,
+                                               lag, confirm_s)
     boxes, coarse_free, cell, geo_rows, geo_slot, geo_used = grid
     (cap_out, cause, corner_stop_since, ghost_until, yield_since, recover_until,
      protect_until) = nav
-    (slowdown, arrival, n_corner_stops, n_watchdog, n_hard_stops, n_slowed_human,
-     n_slowed_corner, n_slowed_robot) = stats
-    n_corner_stops[0] = 0
-    n_watchdog[0] = 0
-    n_hard_stops[0] = 0
-    n_slowed_human[0] = 0
-    n_slowed_corner[0] = 0
-    n_slowed_robot[0] = 0
+    slowdown, arrival, events, slowed = stats
+    n_corner_stops = 0  # this tick's counts
+    n_watchdog = 0
+    n_hard_stops = 0
+    n_slowed_human = 0
+    n_slowed_corner = 0
+    n_slowed_robot = 0
     n = pose.shape[0]
     m = human_pos.shape[0]
     active = np.empty(n, dtype=np.bool_)
@@ -241,7 +255,7 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
         # stop-and-creep at blind intersections: stopped for corner_stop_s -> may creep on
         if cause[i] == CAUSE_CORNER:
             if speed[i] < stop_speed and math.isnan(corner_stop_since[i]):
-                n_corner_stops[0] += 1
+                n_corner_stops += 1
                 corner_stop_since[i] = t
         else:
             corner_stop_since[i] = np.nan
@@ -261,7 +275,7 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
         if t - yield_since[i] > watchdog_s:
             ghost_until[i] = t + pass_s
             yield_since[i] = np.nan
-            n_watchdog[0] += 1
+            n_watchdog += 1
     omega, factor = pure_pursuit(points, arc, count, progress, pose, lookahead, heading_gain,
                                  omega_max, turn_in_place)
     v_target = np.empty(n)
@@ -294,7 +308,7 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
                     break
             if intrude and active[i] and speed[i] > protect_min and protect_until[i] <= t:
                 protect_until[i] = t + speed[i] / emergency + protect_s
-                n_hard_stops[0] += 1
+                n_hard_stops += 1
         protecting = protect_until[i] > t
         if protecting:
             v = 0.0
@@ -309,11 +323,18 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
                 and protect_until[i] <= t):
             slowdown[i] += dt
             if new_cause[i] == CAUSE_HUMAN:
-                n_slowed_human[0] += 1
+                n_slowed_human += 1
             elif new_cause[i] == CAUSE_CORNER:
-                n_slowed_corner[0] += 1
+                n_slowed_corner += 1
             elif new_cause[i] == CAUSE_ROBOT:
-                n_slowed_robot[0] += 1
+                n_slowed_robot += 1
+    # the episode totals (the tick's slowed robots times its length, cause by cause)
+    events[0] += n_corner_stops
+    events[1] += n_watchdog
+    events[2] += n_hard_stops
+    slowed[0] += dt * n_slowed_human
+    slowed[1] += dt * n_slowed_corner
+    slowed[2] += dt * n_slowed_robot
     # arrivals
     for i in range(n):
         if active[i] and math.hypot(robot_pos[i, 0] - goal[i, 0],
