@@ -175,8 +175,8 @@ def pairwise_sum(a: np.ndarray) -> float:
     (blocks of at most 128 summed in eight interleaved partial sums, larger ones split in
     halves rounded to a multiple of 8, left total + right total, added to 0.0). A kernel that
     needs numpy's figure then needs no second call; ``tests/perception/test_tick.py``
-    compares it with ``np.sum`` on random vectors. The split is walked with an explicit stack: numba's cache
-    cannot reload a recursive function (the process crashes)."""
+    compares it with ``np.sum`` on random vectors. The split is walked with an explicit
+    stack: numba's cache cannot reload a recursive function (the process crashes)."""
     lo_s = np.empty(64, dtype=np.int64)
     n_s = np.empty(64, dtype=np.int64)
     state = np.empty(64, dtype=np.int64)
