@@ -435,7 +435,8 @@ class Simulation:
         mode = c.humans.avoid_robots
         others = (w.robot_pos, w.vel[: self.n]) if mode != "none" else (None, None)
         seen = self.tracks.visible.T if mode == "seen" else None  # line of sight is symmetric
-        self.human_cmd = self.crowd.step(w.human_pos.copy(), w.human_vel.copy(), self.t, dt,
+        # views of the world's state: the crowd reads them and keeps none (no copies)
+        self.human_cmd = self.crowd.step(w.human_pos, w.human_vel, self.t, dt,
                                          self.rng_crowd, others[0], others[1], c.robots.radius,
                                          seen)
         heading = self.pose[:, 2]

@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from iknap_env.numeric import pairwise_sum
+
 __all__ = ["pair_costs", "Admission", "Channel"]
 
 
@@ -55,9 +57,10 @@ def _request_arrays(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
 
 @numba.njit(cache=True)
 def _valid_requests(requests: np.ndarray, fresh: np.ndarray, costs: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, float]:
     """The valid requests (a != b, a holds a fresh observation of h) as index arrays (a, b, h)
-    in C order (``np.nonzero``'s), their costs ``costs[a, b]``, and the number masked."""
+    in C order (``np.nonzero``'s), their costs ``costs[a, b]``, the number masked and the
+    costs' total (numpy's ``sum``, to the last bit)."""
     n, _, m = requests.shape
     k = 0
     masked = 0
@@ -79,16 +82,17 @@ def _valid_requests(requests: np.ndarray, fresh: np.ndarray, costs: np.ndarray
                 if requests[i, j, q] and fresh[i, q]:
                     a[k], b[k], h[k], c[k] = i, j, q, costs[i, j]
                     k += 1
-    return a, b, h, c, masked
+    return a, b, h, c, masked, pairwise_sum(c)
 
 
 @numba.njit(cache=True)
 def _fit_in_order(order: np.ndarray, cost: np.ndarray, budget: float, a: np.ndarray,
                   b: np.ndarray, h: np.ndarray, n: int, m: int
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
     """The requests (a, b, h) with costs ``cost`` kept when message ``order[i]`` is kept if its
     cost still fits what is left of ``budget`` (the admission's seeded random order): the kept
-    (a, b, h, cost) in their original order, and the admitted mask bool [n, n, m]. (A Python
+    (a, b, h) in their original order, the kept costs' total (numpy's ``sum``) and the
+    admitted mask bool [n, n, m]. (A Python
     loop over every request cost ~0.1 us per request; numpy's boolean and fancy indexing
     several us per cycle.)"""
     keep = np.zeros(cost.size, dtype=np.bool_)
@@ -105,7 +109,7 @@ def _fit_in_order(order: np.ndarray, cost: np.ndarray, budget: float, a: np.ndar
         if keep[q]:
             ka[k], kb[k], kh[k], kc[k] = a[q], b[q], h[q], cost[q]
             k += 1
-    return ka, kb, kh, kc, _admitted(n, m, ka, kb, kh)
+    return ka, kb, kh, pairwise_sum(kc), _admitted(n, m, ka, kb, kh)
 
 
 @numba.njit(cache=True)
@@ -154,21 +158,20 @@ class Channel:
         """Budget admission of one cycle's requests (bool [n, n, m], sender-receiver-subject).
 
         The index work runs in two numba kernels (``_valid_requests``, ``_fit_in_order``); the
-        sums stay numpy's (pairwise), so the figures are the same to the last bit as the numpy
-        formulation (``tests/comm/test_channel.py`` compares the two)."""
+        sums are numpy's pairwise summation (``iknap_env.numeric.pairwise_sum``), so the figures
+        are the same to the last bit as the numpy formulation (``tests/comm/test_channel.py``
+        compares the two)."""
         requests = np.asarray(requests, dtype=np.bool_)
-        a, b, h, c, masked = _valid_requests(requests, np.asarray(fresh, dtype=np.bool_),
-                                             np.asarray(costs, dtype=np.float64))
-        total = float(c.sum())
+        a, b, h, c, masked, total = _valid_requests(requests, np.asarray(fresh, dtype=np.bool_),
+                                                    np.asarray(costs, dtype=np.float64))
         # the permutation is always drawn, so rng consumption does not depend on the load
         order = rng.permutation(a.size)
         if total <= budget:
             used = total
             admitted = _admitted(requests.shape[0], requests.shape[2], a, b, h)
         else:
-            a, b, h, kept, admitted = _fit_in_order(order, c, float(budget), a, b, h,
+            a, b, h, used, admitted = _fit_in_order(order, c, float(budget), a, b, h,
                                                     requests.shape[0], requests.shape[2])
-            used = float(kept.sum())
         return Admission(admitted, int(c.size) + masked, masked, int(c.size - a.size), used,
                          total, (a, b, h))
 
