@@ -325,21 +325,26 @@ def _scatter_actions(vec: np.ndarray, rows: np.ndarray, recv: np.ndarray, m: int
     requests = np.zeros((n, n, m), dtype=np.bool_)
     req = np.zeros(n, dtype=np.int64)
     masked = np.zeros(n, dtype=np.int64)
+    ok = True
+    # branch-free: random actions make every data-dependent branch a coin flip (a
+    # mispredicted branch per slot cost ~3x the loop)
     for q in range(rows.shape[0]):
         a = rows[q]
+        n_req = 0
+        n_masked = 0
         for r in range(n - 1):
             b = recv[a, r]
             for h in range(m):
                 v = vec[q, r * m + h]
-                if v == 1:
-                    requests[a, b, h] = True
-                    if count:
-                        req[a] += 1
-                        if not fresh[a, h]:
-                            masked[a] += 1
-                elif v != 0:
-                    return requests, False, req, masked
-    return requests, True, req, masked
+                one = v == 1
+                ok &= one | (v == 0)
+                requests[a, b, h] = one
+                n_req += one
+                n_masked += (one & (not fresh[a, h])) if count else 0
+        if count:
+            req[a] = n_req
+            masked[a] = n_masked
+    return requests, ok, req, masked
 
 
 @numba.njit(cache=True)

@@ -602,18 +602,18 @@ def _fresh_arrays(last_obs_time: np.ndarray, last_obs_mean: np.ndarray,
     fresh observations (0 elsewhere) and the belief ages (inf without a belief)."""
     n, m = has.shape
     fresh = np.empty((n, m), dtype=np.bool_)
-    obs_mean = np.zeros((n, m, 4))
-    obs_sigma = np.zeros((n, m, 2))
+    obs_mean = np.empty((n, m, 4))
+    obs_sigma = np.empty((n, m, 2))
     age = np.empty((n, m))
     for i in range(n):
         for j in range(m):
             f = last_obs_time[i, j] > since if t > 0 else visible[i, j]
             fresh[i, j] = f
-            if f:
-                for k in range(4):
-                    obs_mean[i, j, k] = last_obs_mean[i, j, k]
-                obs_sigma[i, j, 0] = last_obs_sigma[i, j, 0]
-                obs_sigma[i, j, 1] = last_obs_sigma[i, j, 1]
+            # selects, not branches: which pairs are fresh is a coin flip per pair
+            for k in range(4):
+                obs_mean[i, j, k] = last_obs_mean[i, j, k] if f else 0.0
+            obs_sigma[i, j, 0] = last_obs_sigma[i, j, 0] if f else 0.0
+            obs_sigma[i, j, 1] = last_obs_sigma[i, j, 1] if f else 0.0
             age[i, j] = t - t_update[i, j] if has[i, j] else np.inf
     return fresh, obs_mean, obs_sigma, age
 

@@ -64,25 +64,24 @@ def _valid_requests(requests: np.ndarray, fresh: np.ndarray, costs: np.ndarray
     n, _, m = requests.shape
     k = 0
     masked = 0
+    # branch-free: random requests make a data-dependent branch a coin flip per slot
     for i in range(n):
         for j in range(n):
             for q in range(m):
-                if requests[i, j, q]:
-                    if i != j and fresh[i, q]:
-                        k += 1
-                    else:
-                        masked += 1
-    a, b, h, c = _request_arrays(k)
+                r = requests[i, j, q]
+                valid = r & (i != j) & fresh[i, q]
+                k += valid
+                masked += r & (not valid)
+    a, b, h, c = _request_arrays(k + 1)  # one spare entry: every slot is written, kept or not
     k = 0
     for i in range(n):
         for j in range(n):
             if i == j:
                 continue
             for q in range(m):
-                if requests[i, j, q] and fresh[i, q]:
-                    a[k], b[k], h[k], c[k] = i, j, q, costs[i, j]
-                    k += 1
-    return a, b, h, c, masked, pairwise_sum(c)
+                a[k], b[k], h[k], c[k] = i, j, q, costs[i, j]
+                k += requests[i, j, q] & fresh[i, q]
+    return a[:k], b[:k], h[:k], c[:k], masked, pairwise_sum(c[:k])
 
 
 @numba.njit(cache=True)
@@ -98,17 +97,17 @@ def _fit_in_order(order: np.ndarray, cost: np.ndarray, budget: float, a: np.ndar
     keep = np.zeros(cost.size, dtype=np.bool_)
     left = budget
     k = 0
-    for q in order:
-        if cost[q] <= left:
-            keep[q] = True
-            left -= cost[q]
-            k += 1
-    ka, kb, kh, kc = _request_arrays(k)
+    for q in order:  # selects, not branches (whether a message still fits is data)
+        fits = cost[q] <= left
+        keep[q] = fits
+        left = left - cost[q] if fits else left
+        k += fits
+    ka, kb, kh, kc = _request_arrays(k + 1)  # one spare entry (branch-free gather)
     k = 0
     for q in range(cost.size):
-        if keep[q]:
-            ka[k], kb[k], kh[k], kc[k] = a[q], b[q], h[q], cost[q]
-            k += 1
+        ka[k], kb[k], kh[k], kc[k] = a[q], b[q], h[q], cost[q]
+        k += keep[q]
+    ka, kb, kh, kc = ka[:k], kb[:k], kh[:k], kc[:k]
     return ka, kb, kh, pairwise_sum(kc), _admitted(n, m, ka, kb, kh)
 
 
