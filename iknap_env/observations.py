@@ -380,22 +380,16 @@ def _stacked_actions(actions: Mapping[str, Any], n: int,
     result is the one the per-agent path gives."""
     if not actions:
         return np.zeros(0, dtype=np.int64), np.zeros((0, slots), dtype=bool)
-    index = _agent_indices(n)
-    rows = np.empty(len(actions), dtype=np.int64)
-    dtype = None
-    for q, (agent, action) in enumerate(actions.items()):
-        a = index.get(agent) if isinstance(agent, str) else None
-        if a is None or type(action) is not np.ndarray or action.shape != (slots,):
-            return None
-        if dtype is None:
-            dtype = action.dtype
-        elif action.dtype != dtype:
-            return None
-        rows[q] = a
-    assert dtype is not None
-    if dtype.kind not in "biuf":
+    try:  # every name known (a KeyError or an unhashable name: the per-agent path)
+        rows = np.fromiter(map(_agent_indices(n).__getitem__, actions), np.int64, len(actions))
+    except (KeyError, TypeError):
         return None
-    return rows, np.concatenate(list(actions.values())).reshape(len(rows), slots)
+    values = list(actions.values())
+    first = values[0]
+    if {type(v) for v in values} != {np.ndarray} or first.dtype.kind not in "biuf" \
+            or {(v.shape, v.dtype) for v in values} != {((slots,), first.dtype)}:
+        return None
+    return rows, np.concatenate(values).reshape(len(rows), slots)
 
 
 def requests_to_actions(requests: np.ndarray, agents: Sequence[str]) -> dict[str, np.ndarray]:

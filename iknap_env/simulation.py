@@ -506,7 +506,7 @@ class Simulation:
         ro = lambda a: _readonly(a.copy())  # noqa: E731 - state the sim mutates
         new = _readonly  # arrays built here and nowhere else referenced: no second copy
         points, arc, count = self.paths.frozen()  # copied again only after a replan
-        self._uplink = Uplink(
+        self._uplink = Uplink.build(
             time=self.t, robot_pos=ro(w.robot_pos), robot_heading=ro(self.pose[:, 2]),
             robot_vel=ro(w.vel[: self.n]), goal=self._goal, at_goal=ro(self.at_goal),
             path_points=points, path_arc=arc, path_count=count,

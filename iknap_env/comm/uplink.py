@@ -9,7 +9,7 @@ through ``env.unwrapped.uplink()``. Arrays are read-only copies.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numba
 import numpy as np
@@ -68,6 +68,20 @@ class Uplink:
     human_radius: float
     process_noise: float
 
+    @classmethod
+    def build(cls, **values: object) -> Uplink:
+        """``Uplink(**values)`` for the simulation's per-cycle snapshot: every field, by
+        name, set in one ``__dict__`` update instead of the frozen dataclass's one
+        ``object.__setattr__`` call per field (~4 us of a cycle's glue). Raises TypeError,
+        as the constructor does, if a field is missing or unknown."""
+        if values.keys() != _FIELD_NAMES:
+            missing = sorted(_FIELD_NAMES - values.keys())
+            unknown = sorted(values.keys() - _FIELD_NAMES)
+            raise TypeError(f"Uplink.build: missing fields {missing}, unknown fields {unknown}")
+        up = object.__new__(cls)
+        up.__dict__.update(values)
+        return up
+
     @property
     def n(self) -> int:
         return int(self.robot_pos.shape[0])
@@ -105,3 +119,6 @@ def candidates_kernel(fresh: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
                     ca[q], cb[q], ch[q] = a, b, h
                     q += 1
     return ca, cb, ch
+
+
+_FIELD_NAMES = frozenset(f.name for f in fields(Uplink))
