@@ -62,26 +62,20 @@ def _valid_requests(requests: np.ndarray, fresh: np.ndarray, costs: np.ndarray
     in C order (``np.nonzero``'s), their costs ``costs[a, b]``, the number masked and the
     costs' total (numpy's ``sum``, to the last bit)."""
     n, _, m = requests.shape
+    # one branch-free pass (random requests make a data-dependent branch a coin flip per
+    # slot): every slot is written at the next free entry, which advances if it is valid
+    a, b, h, c = _request_arrays(n * n * m + 1)
     k = 0
-    masked = 0
-    # branch-free: random requests make a data-dependent branch a coin flip per slot
+    n_req = 0
     for i in range(n):
         for j in range(n):
+            cost = costs[i, j]
             for q in range(m):
                 r = requests[i, j, q]
-                valid = r & (i != j) & fresh[i, q]
-                k += valid
-                masked += r & (not valid)
-    a, b, h, c = _request_arrays(k + 1)  # one spare entry: every slot is written, kept or not
-    k = 0
-    for i in range(n):
-        for j in range(n):
-            if i == j:
-                continue
-            for q in range(m):
-                a[k], b[k], h[k], c[k] = i, j, q, costs[i, j]
-                k += requests[i, j, q] & fresh[i, q]
-    return a[:k], b[:k], h[:k], c[:k], masked, pairwise_sum(c[:k])
+                a[k], b[k], h[k], c[k] = i, j, q, cost
+                k += r & (i != j) & fresh[i, q]
+                n_req += r
+    return a[:k], b[:k], h[:k], c[:k], n_req - k, pairwise_sum(c[:k])
 
 
 @numba.njit(cache=True)
