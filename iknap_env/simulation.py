@@ -225,6 +225,8 @@ class Simulation:
                                prior_vel_sigma=c.belief.prior_vel_sigma)
         self.belief_time = 0.0
         self.tracks = Tracks.new(self.n, self.m)  # sight, tracks, latest own observations
+        self._noise = np.empty((self.n, self.m, 4))  # each reading's normals (draw_noise)
+        self._heading = self.pose[:, 2]  # a view (the tick writes pose in place)
         # the kernels' views of the belief store and the tracks (the same arrays, updated in
         # place for the whole episode): BeliefArrays and Tracks as plain tuples
         b = self.beliefs
@@ -391,7 +393,7 @@ class Simulation:
         vel = self._control_tick(
             self._avoid_fields, self._control_fields, self.t, self._control_dt,
             (self.pose, self.speed, self.at_goal, self.goal),  # Robots
-            (w.robot_pos, w.vel[: self.n], w.human_pos),  # Bodies
+            (w.robot_pos, w.robot_vel, w.human_pos),  # Bodies
             (paths.points, paths.arc, paths.count, paths.progress),  # PathView
             (b.mean, b.cov, b.has, b.t_update, self.tracks.track_since, self.tracks.visible,
              lag, c.sensors.confirm_s),  # BeliefState: the tick takes its belief_view
@@ -433,13 +435,13 @@ class Simulation:
         dt = c.world.dt * self.every_crowd
         w = self.world
         mode = c.humans.avoid_robots
-        others = (w.robot_pos, w.vel[: self.n]) if mode != "none" else (None, None)
+        others = (w.robot_pos, w.robot_vel) if mode != "none" else (None, None)
         seen = self.tracks.visible.T if mode == "seen" else None  # line of sight is symmetric
         # views of the world's state: the crowd reads them and keeps none (no copies)
         self.human_cmd = self.crowd.step(w.human_pos, w.human_vel, self.t, dt,
                                          self.rng_crowd, others[0], others[1], c.robots.radius,
                                          seen)
-        heading = self.pose[:, 2]
+        heading = self._heading
         robot_vel = np.empty((self.n, 2))
         np.multiply(self.speed, np.cos(heading), out=robot_vel[:, 0])
         np.multiply(self.speed, np.sin(heading), out=robot_vel[:, 1])
@@ -472,7 +474,8 @@ class Simulation:
         # sensors.observe's readings and the bookkeeping in one kernel call
         surprises, sq_sum, sq_count = perceive_tick(
             w.robot_pos, w.human_pos, w.human_vel, layout.boxes,
-            draw_noise(self.rng_sense, self.n, self.m), self._sensor_fields, self.speed,
+            draw_noise(self.rng_sense, self.n, self.m, self._noise), self._sensor_fields,
+            self.speed,
             self._belief_fields, self._track_fields, self.t, self._sense_fields,
             (dt, b.q, b.max_pos_sigma))
         if surprises < 0:
@@ -507,8 +510,8 @@ class Simulation:
         new = _readonly  # arrays built here and nowhere else referenced: no second copy
         points, arc, count = self.paths.frozen()  # copied again only after a replan
         self._uplink = Uplink.build(
-            time=self.t, robot_pos=ro(w.robot_pos), robot_heading=ro(self.pose[:, 2]),
-            robot_vel=ro(w.vel[: self.n]), goal=self._goal, at_goal=ro(self.at_goal),
+            time=self.t, robot_pos=ro(w.robot_pos), robot_heading=ro(self._heading),
+            robot_vel=ro(w.robot_vel), goal=self._goal, at_goal=ro(self.at_goal),
             path_points=points, path_arc=arc, path_count=count,
             path_progress=ro(self.paths.progress),
             fresh=new(fresh), obs_mean=new(obs_mean), obs_sigma=new(obs_sigma),

@@ -132,7 +132,9 @@ def ray_hit_fraction(x0: float, y0: float, dx: float, dy: float, boxes: np.ndarr
     x_lo, x_hi = min(x0, x0 + dx) - 1e-9, max(x0, x0 + dx) + 1e-9
     y_lo, y_hi = min(y0, y0 + dy) - 1e-9, max(y0, y0 + dy) + 1e-9
     for k in range(boxes.shape[0]):
-        if boxes[k, 0] > x_hi or boxes[k, 2] < x_lo or boxes[k, 1] > y_hi or boxes[k, 3] < y_lo:
+        # one branch on the four tests (``|``, not ``or``: each test alone is a coin flip)
+        if ((boxes[k, 0] > x_hi) | (boxes[k, 2] < x_lo)
+                | (boxes[k, 1] > y_hi) | (boxes[k, 3] < y_lo)):
             continue
         t0, t1 = 0.0, best
         ok = True

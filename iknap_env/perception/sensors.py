@@ -126,7 +126,9 @@ def segment_blocked(p0x: float, p0y: float, p1x: float, p1y: float, boxes: np.nd
     x_lo, x_hi = min(p0x, p1x) - 1e-9, max(p0x, p1x) + 1e-9
     y_lo, y_hi = min(p0y, p1y) - 1e-9, max(p0y, p1y) + 1e-9
     for k in range(boxes.shape[0]):
-        if boxes[k, 0] > x_hi or boxes[k, 2] < x_lo or boxes[k, 1] > y_hi or boxes[k, 3] < y_lo:
+        # one branch on the four tests (``|``, not ``or``: each test alone is a coin flip)
+        if ((boxes[k, 0] > x_hi) | (boxes[k, 2] < x_lo)
+                | (boxes[k, 1] > y_hi) | (boxes[k, 3] < y_lo)):
             continue
         if _segment_hits_box(p0x, p0y, dx, dy, boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3]):
             return True
@@ -388,8 +390,15 @@ def observe(
     return Observation(visible=vis, mean=mean, sigma=sigma, true_sigma=true_sigma)
 
 
-def draw_noise(rng: np.random.Generator, n: int, m: int) -> np.ndarray:
+def draw_noise(rng: np.random.Generator, n: int, m: int,
+               out: np.ndarray | None = None) -> np.ndarray:
     """The standard normals of one reading: exactly ``n * m * 4``, in one
     ``rng.standard_normal((n, m, 4))``, whatever is visible (the random stream does not
-    depend on the scene)."""
-    return rng.standard_normal((n, m, 4))
+    depend on the scene). ``out`` (float64 [n, m, 4], C order): filled in place and returned,
+    the same numbers without a new array (the simulation reuses one per episode)."""
+    if out is None:
+        return rng.standard_normal((n, m, 4))
+    if out.shape != (n, m, 4) or out.dtype != np.float64 or not out.flags.c_contiguous:
+        raise ValueError(f"out must be a C-contiguous float64 array of shape {(n, m, 4)}, got "
+                         f"{out.dtype} {out.shape}")
+    return rng.standard_normal(out=out)

@@ -157,6 +157,8 @@ class World:
         self.space.on_collision(TYPE_ROBOT, TYPE_HUMAN, begin=_weak_begin(self))
         self.pos = np.zeros((n_robots + n_humans, 2))
         self.vel = np.zeros((n_robots + n_humans, 2))
+        self._views = (self.pos[:n_robots], self.pos[n_robots:], self.vel[:n_robots],
+                       self.vel[n_robots:])
         # pymunk.batch reads and writes records in Chipmunk's native body order, which also
         # visits the static body once static shapes are attached to it: map that order once.
         ids = pymunk.batch.Buffer()
@@ -264,14 +266,20 @@ class World:
                                "steps Chipmunk directly and does not handle that")
         self.read()
 
+    # views of ``pos``/``vel`` (updated in place by every read), made once: a slice per access
+    # cost more than the property
     @property
     def robot_pos(self) -> np.ndarray:
-        return self.pos[: self.n]
+        return self._views[0]
 
     @property
     def human_pos(self) -> np.ndarray:
-        return self.pos[self.n:]
+        return self._views[1]
+
+    @property
+    def robot_vel(self) -> np.ndarray:
+        return self._views[2]
 
     @property
     def human_vel(self) -> np.ndarray:
-        return self.vel[self.n:]
+        return self._views[3]
