@@ -442,10 +442,7 @@ class Simulation:
                                          self.rng_crowd, others[0], others[1], c.robots.radius,
                                          seen)
         heading = self._heading
-        robot_vel = np.empty((self.n, 2))
-        np.multiply(self.speed, np.cos(heading), out=robot_vel[:, 0])
-        np.multiply(self.speed, np.sin(heading), out=robot_vel[:, 1])
-        w.set_velocities(robot_vel, self.human_cmd)
+        w.set_velocities_polar(self.speed, np.cos(heading), np.sin(heading), self.human_cmd)
 
     def _contacts(self) -> None:
         events = self.world.pop_contacts()

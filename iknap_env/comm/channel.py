@@ -114,6 +114,22 @@ def _admitted(n: int, m: int, a: np.ndarray, b: np.ndarray, h: np.ndarray) -> np
     return out
 
 
+@numba.njit(cache=True)
+def _gather_observations(a: np.ndarray, h: np.ndarray, obs_mean: np.ndarray,
+                         obs_sigma: np.ndarray, obs_time: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``obs_mean[a, h]``, ``obs_sigma[a, h]``, ``obs_time[a, h]`` (new arrays) in one call."""
+    k = a.size
+    mean = np.empty((k, obs_mean.shape[2]))
+    sigma = np.empty((k, obs_sigma.shape[2]))
+    t = np.empty(k)
+    for q in range(k):
+        mean[q] = obs_mean[a[q], h[q]]
+        sigma[q] = obs_sigma[a[q], h[q]]
+        t[q] = obs_time[a[q], h[q]]
+    return mean, sigma, t
+
+
 @dataclass
 class Admission:
     admitted: np.ndarray  # bool [n, n, m]
@@ -177,9 +193,9 @@ class Channel:
         a, b, h = np.nonzero(admitted) if index is None else index
         if a.size == 0:
             return
-        # fancy indexing copies: the queued observations do not alias the snapshot's
-        self.queue.append(_Pending(now + self.latency_s, a, b, h, obs_mean[a, h],
-                                   obs_sigma[a, h], obs_time[a, h]))
+        # copies: the queued observations do not alias the snapshot's
+        self.queue.append(_Pending(now + self.latency_s, a, b, h,
+                                   *_gather_observations(a, h, obs_mean, obs_sigma, obs_time)))
 
     def pop_due(self, now: float) -> _Pending | None:
         """All messages due at ``now`` (concatenated, in send order), or None."""

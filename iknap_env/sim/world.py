@@ -82,6 +82,19 @@ def _pack_velocities(robot_vel: np.ndarray, human_vel: np.ndarray, pos: np.ndarr
 
 
 @numba.njit(cache=True)
+def _pack_polar(speed: np.ndarray, cos: np.ndarray, sin: np.ndarray, human_vel: np.ndarray,
+                pos: np.ndarray, radius: np.ndarray, boxes: np.ndarray, horizon: float,
+                ours: np.ndarray, slot: np.ndarray, records: np.ndarray) -> None:
+    """:func:`_pack_velocities` with the robots' velocities ``speed * (cos, sin)``."""
+    n = speed.shape[0]
+    robot_vel = np.empty((n, 2))
+    for i in range(n):
+        robot_vel[i, 0] = speed[i] * cos[i]
+        robot_vel[i, 1] = speed[i] * sin[i]
+    _pack_velocities(robot_vel, human_vel, pos, radius, boxes, horizon, ours, slot, records)
+
+
+@numba.njit(cache=True)
 def _unpack_records(data: np.ndarray, ours: np.ndarray, slot: np.ndarray, pos: np.ndarray,
                     vel: np.ndarray) -> None:
     """Position and velocity rows [k, 4] of Chipmunk's records into ``pos``/``vel`` [n+m, 2]."""
@@ -222,6 +235,19 @@ class World:
                          np.ascontiguousarray(human_vel, dtype=np.float64), self.pos,
                          self._radius, self.layout.boxes, self.guard_horizon, self._ours,
                          self._slot, self._records)
+        self._push_velocities()
+
+    def set_velocities_polar(self, speed: np.ndarray, cos: np.ndarray, sin: np.ndarray,
+                             human_vel: np.ndarray) -> None:
+        """:meth:`set_velocities` with the robots' velocities ``speed * (cos, sin)`` [n]
+        (float64; the products taken in the kernel, the same IEEE products as numpy's)."""
+        _pack_polar(speed, cos, sin, np.ascontiguousarray(human_vel, dtype=np.float64),
+                    self.pos, self._radius, self.layout.boxes, self.guard_horizon, self._ours,
+                    self._slot, self._records)
+        self._push_velocities()
+
+    def _push_velocities(self) -> None:
+        """Hand the packed records to Chipmunk (``pymunk.batch.set_space_bodies``)."""
         # pymunk.batch.set_space_bodies: the iteration starts at record 0
         arr = self._set_arr
         num = arr.num
