@@ -62,20 +62,30 @@ def _valid_requests(requests: np.ndarray, fresh: np.ndarray, costs: np.ndarray
     in C order (``np.nonzero``'s), their costs ``costs[a, b]``, the number masked and the
     costs' total (numpy's ``sum``, to the last bit)."""
     n, _, m = requests.shape
-    # one branch-free pass (random requests make a data-dependent branch a coin flip per
-    # slot): every slot is written at the next free entry, which advances if it is valid
-    a, b, h, c = _request_arrays(n * n * m + 1)
+    # random requests make a branch on each request a coin flip: the count is branch-free,
+    # and the gather branches once per slot, on "valid" (rare at the default, and equal for
+    # every receiver of a sender's observation), not on the request and then on the
+    # observation (writing every slot and advancing by "valid" wrote 4 values for each of
+    # the 122,500 slots at n = m = 50)
     k = 0
     n_req = 0
     for i in range(n):
         for j in range(n):
-            cost = costs[i, j]
             for q in range(m):
                 r = requests[i, j, q]
-                a[k], b[k], h[k], c[k] = i, j, q, cost
                 k += r & (i != j) & fresh[i, q]
                 n_req += r
-    return a[:k], b[:k], h[:k], c[:k], n_req - k, pairwise_sum(c[:k])
+    a, b, h, c = _request_arrays(k)
+    k = 0
+    for i in range(n):
+        for j in range(n):
+            if i == j:
+                continue
+            for q in range(m):
+                if requests[i, j, q] & fresh[i, q]:
+                    a[k], b[k], h[k], c[k] = i, j, q, costs[i, j]
+                    k += 1
+    return a, b, h, c, n_req - k, pairwise_sum(c)
 
 
 @numba.njit(cache=True)
