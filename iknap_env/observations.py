@@ -426,14 +426,22 @@ def build_action_masks(up: Uplink) -> np.ndarray:
 
 @numba.njit(cache=True)
 def _action_masks(fresh: np.ndarray) -> np.ndarray:
-    """The rule of :func:`build_action_masks` (one copy: the env's pass uses it too)."""
+    """The rule of :func:`build_action_masks` in a new array (:func:`_fill_action_masks`)."""
     n, m = fresh.shape
     mask = np.empty((n, max(n - 1, 0) * m), dtype=np.int8)
+    _fill_action_masks(fresh, mask)
+    return mask
+
+
+@numba.njit(cache=True)
+def _fill_action_masks(fresh: np.ndarray, mask: np.ndarray) -> None:
+    """The rule of :func:`build_action_masks`, into ``mask`` int8 [n, (n-1)m] (one copy: the
+    observation kernel fills the env's masks with it)."""
+    n, m = fresh.shape
     for a in range(n):
         for r in range(n - 1):
             for h in range(m):
                 mask[a, r * m + h] = 1 if fresh[a, h] else 0
-    return mask
 
 
 @functools.lru_cache(maxsize=64)
@@ -479,7 +487,7 @@ def observations_and_masks(up: Uplink, scales: ObsScales, strict: bool = False,
     log_sig /= LOG_SCALE
     low, high = _bounds64(n, m)
     out = np.empty((n, size + ((n - 1) * m if flat else 0)), dtype=np.float32)
-    mask = np.empty((n, (n - 1) * m), dtype=np.int8)  # the kernel fills it (_action_masks)
+    mask = np.empty((n, (n - 1) * m), dtype=np.int8)  # the kernel fills it
     scalars = np.array([up.time, scales.length, scales.width, scales.height, scales.v_max,
                         scales.human_speed, scales.cost_max, scales.max_time_s, AGE_MAX_S])
     bad, first = _fill_observations(
@@ -519,7 +527,7 @@ def _fill_observations(out, mask, pos, vel, cos, sin, goal, at_goal, arc, count,
                        fresh, mean, log_sig, age, costs, recv, low, high, scalars, offsets,
                        flat, strict):  # pragma: no cover - numba
     """Fill ``out`` float32 [n, D (+ (n-1)m if flat: then the action masks follow as floats)]
-    and ``mask`` int8 [n, (n-1)m] with the action masks (:func:`_action_masks`' rule) (see
+    and ``mask`` int8 [n, (n-1)m] with the action masks (:func:`_fill_action_masks`) (see
     :func:`observations_and_masks`); returns (the number of
     non-finite raw values, the flat index of the first). Non-finite values become 0 (unless
     ``strict``: then the raw value is kept for the message); every value is then clipped to
@@ -530,7 +538,7 @@ def _fill_observations(out, mask, pos, vel, cos, sin, goal, at_goal, arc, count,
     n = pos.shape[0]
     m = has.shape[1]
     k1 = n - 1
-    mask[:] = _action_masks(fresh)
+    _fill_action_masks(fresh, mask)
     row = np.empty(size)
     bad = 0
     first = -1

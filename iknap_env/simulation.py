@@ -239,7 +239,7 @@ class Simulation:
         self.stats = EpisodeStats(self.n)
         self._cycle_collisions = 0  # collisions of the running cycle (its "new_collisions")
         st = self.stats
-        self._tick_stats = TickStats.new(st.slowdown, st.arrival, st.events, st.slowed)
+        self._tick_stats = TickStats(st.slowdown, st.arrival, st.events, st.slowed)
         self._tick_fields = tuple(self._tick_stats)
         self.last_delivered: tuple[np.ndarray, np.ndarray, np.ndarray] = (
             np.zeros(0, int), np.zeros(0, int), np.zeros(0, int))

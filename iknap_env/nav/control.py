@@ -199,11 +199,6 @@ class TickStats(NamedTuple):
     events: np.ndarray
     slowed: np.ndarray
 
-    @classmethod
-    def new(cls, slowdown: np.ndarray, arrival: np.ndarray, events: np.ndarray,
-            slowed: np.ndarray) -> TickStats:
-        return cls(slowdown, arrival, events, slowed)
-
 
 @numba.njit(cache=True)
 def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
