@@ -128,14 +128,159 @@ def save_checkpoint(folder: str | os.PathLike[str], scorer: Scorer, method: str,
     return out
 
 
+class _Refused(ValueError):
+    """A checkpoint refused by this module (its message names the path)."""
+
+
 def _bad(path: Path, why: str) -> ValueError:
-    return ValueError(f"checkpoint {str(path)!r}: {why}")
+    return _Refused(f"checkpoint {str(path)!r}: {why}")
+
+
+#: limits of what :func:`load_checkpoint` reads; a checkpoint beyond them is refused before
+#: its data is read (the shipped ones are ~40 KB of weights and ~2 KB of meta.json)
+META_MAX_BYTES = 256 << 10  # meta.json file size
+META_MAX_DEPTH = 32  # nesting of JSON objects and arrays in meta.json
+WEIGHTS_MAX_BYTES = 64 << 20  # all arrays of weights.npz together, uncompressed
+MAX_LAYERS = 16  # hidden layers
+MAX_WIDTH = 4096  # units per hidden layer
+NPY_MAX_HEADER = 4096  # bytes of one .npy header inside weights.npz
+LOG_STD_RANGE = (-20.0, 2.0)  # exp(log_std) is the exploration std of ppo_knapsack's scores
+_FLOAT_DTYPES = ("<f4", "<f8", ">f4", ">f8")
+
+
+def _json_depth(value: Any, limit: int) -> int:
+    """The nesting depth of the parsed JSON ``value`` (lists and dicts), without recursion;
+    stops counting past ``limit``."""
+    deepest, stack = 0, [(value, 1)]
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, dict | list):
+            deepest = max(deepest, depth)
+            if deepest > limit:
+                break
+            stack.extend((v, depth + 1) for v in (item.values() if isinstance(item, dict)
+                                                   else item))
+    return deepest
+
+
+def _read_meta(p: Path) -> dict[str, Any]:
+    path = p / "meta.json"
+    try:
+        with path.open("rb") as f:
+            raw = f.read(META_MAX_BYTES + 1)
+    except OSError as exc:
+        raise _bad(p, f"meta.json cannot be read: {exc}") from exc
+    if len(raw) > META_MAX_BYTES:
+        raise _bad(p, f"meta.json is larger than {META_MAX_BYTES} bytes (the limit)")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise _bad(p, f"meta.json is not valid JSON: {exc}") from exc
+    too_deep = f"meta.json nests deeper than {META_MAX_DEPTH} levels (the limit)"
+    try:  # json's C parser: linear in the (capped) size, a RecursionError past ~1000 levels
+        meta = json.loads(text)
+    except RecursionError:
+        raise _bad(p, too_deep) from None
+    except ValueError as exc:  # JSONDecodeError, an integer too long
+        raise _bad(p, f"meta.json is not valid JSON: {exc}") from exc
+    if _json_depth(meta, META_MAX_DEPTH) > META_MAX_DEPTH:
+        raise _bad(p, too_deep)
+    if not isinstance(meta, dict):
+        raise _bad(p, "meta.json must hold a JSON object")
+    return meta
+
+
+def _read_weights(p: Path, shapes: Mapping[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
+    """The arrays of ``weights.npz``, exactly the names and shapes of ``shapes`` (float32 or
+    float64). Every name, dtype, shape and size is checked from the zip directory and the
+    ``.npy`` headers before any array data is read; an entry is read only up to the size its
+    header implies (a zip bomb is never inflated); nothing is unpickled."""
+    path = p / "weights.npz"
+    want_bytes = sum(8 * math.prod(s) for s in shapes.values())
+
+    def bad(why: str) -> ValueError:
+        return _bad(p, f"weights.npz cannot be read without unpickling: {why}")
+
+    try:
+        size = path.stat().st_size
+    except OSError as exc:
+        raise bad(f"{type(exc).__name__}: {exc}") from exc
+    if size > want_bytes + NPY_MAX_HEADER * len(shapes) + (64 << 10):
+        raise bad(f"the file has {size} bytes; the architecture in meta.json needs at most "
+                  f"{want_bytes} bytes of float64 arrays")
+    arrays: dict[str, np.ndarray] = {}
+    try:
+        with zipfile.ZipFile(path) as zf:
+            infos = zf.infolist()
+            names = [i.filename for i in infos]
+            want = {f"{k}.npy" for k in shapes}
+            extra = sorted(set(names) - want)
+            if extra:
+                raise _bad(p, f"unexpected arrays {[n.removesuffix('.npy') for n in extra]} "
+                              f"in weights.npz; allowed: {sorted(shapes)}")
+            missing = sorted(want - set(names))
+            if missing or len(names) != len(want):
+                raise _bad(p, f"weights.npz must hold each of {sorted(shapes)} once; "
+                              f"it holds {names}")
+            for info in infos:
+                if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+                    raise bad(f"{info.filename} uses zip compression {info.compress_type}; "
+                              "allowed: stored or deflated (numpy.savez / savez_compressed)")
+                limit = 8 * math.prod(shapes[info.filename[:-4]]) + NPY_MAX_HEADER
+                if info.file_size > limit:
+                    raise bad(f"{info.filename} claims {info.file_size} bytes uncompressed; "
+                              f"its shape in meta.json allows at most {limit}")
+            for info in infos:
+                name = info.filename[:-4]
+                arrays[name] = _read_entry(zf, info, shapes[name], bad)
+    except _Refused:
+        raise
+    except Exception as exc:  # BadZipFile, zlib.error, EOFError, OSError, ...
+        raise bad(f"{type(exc).__name__}: {exc}") from exc
+    return arrays
+
+
+def _read_entry(zf: zipfile.ZipFile, info: zipfile.ZipInfo, shape: tuple[int, ...],
+                bad: Any) -> np.ndarray:
+    from numpy.lib import format as npy
+
+    with zf.open(info) as f:
+        version = npy.read_magic(f)
+        if version == (1, 0):
+            got, fortran, dtype = npy.read_array_header_1_0(f, max_header_size=NPY_MAX_HEADER)
+        elif version in ((2, 0), (3, 0)):
+            got, fortran, dtype = npy.read_array_header_2_0(f, max_header_size=NPY_MAX_HEADER)
+        else:
+            raise bad(f"{info.filename}: .npy format version {version}")
+        if dtype.hasobject or dtype.str not in _FLOAT_DTYPES:
+            raise bad(f"{info.filename} holds dtype {dtype}; allowed: float32 or float64 "
+                      "arrays (an object array would be a pickle)")
+        if tuple(got) != tuple(shape):
+            layer = info.filename[1:-4]
+            raise bad(f"layer {layer}: {info.filename} has shape {tuple(got)}; the "
+                      f"architecture in meta.json implies {tuple(shape)}")
+        nbytes = dtype.itemsize * math.prod(shape)
+        if info.file_size != f.tell() + nbytes:
+            raise bad(f"{info.filename} claims {info.file_size} bytes; its header implies "
+                      f"{f.tell() + nbytes}")
+        data = f.read(nbytes)
+        if len(data) != nbytes or f.read(1):  # the read to the end checks the CRC too
+            raise bad(f"{info.filename} is truncated ({len(data)} of {nbytes} data bytes)")
+    order = "F" if fortran else "C"
+    return np.frombuffer(data, dtype=dtype).reshape(shape, order=order).astype(np.float64)
 
 
 def load_checkpoint(path: str | os.PathLike[str], method: str) -> Scorer:
     """Load the checkpoint folder ``path`` (or its ``meta.json`` / ``weights.npz``) of
-    ``method``. ValueError naming the path for a missing, unreadable, inconsistent or foreign
-    checkpoint (another method, other features, an old SB3 ``model.zip``)."""
+    ``method``. ValueError naming the path for a missing, unreadable, inconsistent, oversized
+    or foreign checkpoint (another method, other features, an old SB3 ``model.zip``).
+
+    Nothing is trusted: ``meta.json`` is read up to :data:`META_MAX_BYTES` and
+    :data:`META_MAX_DEPTH` levels of nesting; its architecture (at most :data:`MAX_LAYERS`
+    hidden layers of at most :data:`MAX_WIDTH` units, :data:`WEIGHTS_MAX_BYTES` of float64
+    parameters) fixes the only array names and shapes ``weights.npz`` may hold, checked from
+    the zip directory and the ``.npy`` headers before any data is read; ``log_std`` must lie in
+    :data:`LOG_STD_RANGE`. Nothing is unpickled (no code in a checkpoint can run)."""
     p = Path(path)
     if p.is_file() and p.name in ("meta.json", "weights.npz"):
         p = p.parent
@@ -146,12 +291,7 @@ def load_checkpoint(path: str | os.PathLike[str], method: str) -> Scorer:
     if not (p / "meta.json").is_file() or not (p / "weights.npz").is_file():
         raise _bad(p, "not found (expected a folder with weights.npz and meta.json written by "
                       "python -m iknap_policies.learned.train)")
-    try:
-        meta = json.loads((p / "meta.json").read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise _bad(p, f"meta.json is not valid JSON: {exc}") from exc
-    if not isinstance(meta, dict):
-        raise _bad(p, "meta.json must hold a JSON object")
+    meta = _read_meta(p)
     if meta.get("format") != CHECKPOINT_FORMAT:
         raise _bad(p, f"format {meta.get('format')!r}; this release reads format "
                       f"{CHECKPOINT_FORMAT}")
@@ -165,32 +305,30 @@ def load_checkpoint(path: str | os.PathLike[str], method: str) -> Scorer:
     if activation not in ACTIVATIONS:
         raise _bad(p, f"activation {activation!r}; allowed: {list(ACTIVATIONS)}")
     hidden = meta.get("hidden")
-    if not (isinstance(hidden, list) and all(isinstance(h, int) and h > 0 for h in hidden)):
-        raise _bad(p, f"hidden must be a list of positive integers, got {hidden!r}")
+    if not (isinstance(hidden, list) and len(hidden) <= MAX_LAYERS and all(
+            type(h) is int and 0 < h <= MAX_WIDTH for h in hidden)):
+        raise _bad(p, f"hidden must be a list of at most {MAX_LAYERS} integers in "
+                      f"1..{MAX_WIDTH}, got {hidden!r}"[:300])
     log_std = meta.get("log_std", -1.0)
-    if not (isinstance(log_std, int | float) and math.isfinite(log_std)):
-        raise _bad(p, f"log_std must be a finite number, got {log_std!r}")
-    try:
-        with np.load(p / "weights.npz", allow_pickle=False) as data:
-            arrays = {k: np.asarray(data[k]) for k in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise _bad(p, f"weights.npz cannot be read without unpickling: "
-                      f"{type(exc).__name__}: {exc}") from exc
+    lo, hi = LOG_STD_RANGE
+    if not (isinstance(log_std, int | float) and not isinstance(log_std, bool)
+            and math.isfinite(log_std) and lo <= log_std <= hi):
+        raise _bad(p, f"log_std must be a finite number in [{lo}, {hi}], got {log_std!r}")
     widths = [N_FEATURES, *hidden, 1]
+    shapes: dict[str, tuple[int, ...]] = {}
+    for k in range(len(widths) - 1):
+        shapes[f"w{k}"] = (widths[k], widths[k + 1])
+        shapes[f"b{k}"] = (widths[k + 1],)
+    n_bytes = sum(8 * math.prod(s) for s in shapes.values())
+    if n_bytes > WEIGHTS_MAX_BYTES:
+        raise _bad(p, f"hidden {hidden} needs {n_bytes} bytes of weights; allowed: at most "
+                      f"{WEIGHTS_MAX_BYTES}")
+    arrays = _read_weights(p, shapes)
     weights, biases = [], []
     for k in range(len(widths) - 1):
-        w, b = arrays.get(f"w{k}"), arrays.get(f"b{k}")
-        want_w, want_b = (widths[k], widths[k + 1]), (widths[k + 1],)
-        if w is None or b is None or w.shape != want_w or b.shape != want_b:
-            raise _bad(p, f"layer {k}: expected w{k} {want_w} and b{k} {want_b}, got "
-                          f"{None if w is None else w.shape} and "
-                          f"{None if b is None else b.shape}")
-        if w.dtype.kind != "f" or b.dtype.kind != "f" or not (
-                np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
+        w, b = arrays[f"w{k}"], arrays[f"b{k}"]
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
             raise _bad(p, f"layer {k}: weights must be finite floats")
-        weights.append(w.astype(np.float64))
-        biases.append(b.astype(np.float64))
-    extra = sorted(set(arrays) - {f"{c}{k}" for k in range(len(widths) - 1) for c in "wb"})
-    if extra:
-        raise _bad(p, f"unexpected arrays {extra} in weights.npz")
+        weights.append(w)
+        biases.append(b)
     return Scorer(weights, biases, activation, float(log_std), meta)
