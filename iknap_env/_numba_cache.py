@@ -11,16 +11,40 @@ unchanged sources reuse the cache (``python -m iknap_bench.warmup`` fills it); t
 of the three most recent earlier sources are kept, older ones removed. A ``NUMBA_CACHE_DIR``
 set by the user wins. Hand-written because numba offers no dependency-aware
 invalidation (numba issue 6845).
+
+Faults are contained (:func:`install_guards`, on import):
+
+* an unreadable entry (random bytes, a truncated ``.nbi`` / ``.nbc``, a data file whose
+  checksum does not match) is removed and its kernel compiled again, with one
+  :class:`NumbaCacheWarning` per process, instead of numba's ``UnpicklingError`` in every later
+  process. The data files under the project's cache carry a sha256 of their payload, so a
+  damaged one is detected before numba unpickles or links it;
+* an unwritable cache directory (or a subdirectory of it) falls back to a per-user cache under
+  :func:`fallback_root` (``<tempdir>/iknap-numba-<uid>/<digest>``, mode 0700), with one
+  warning, instead of numba's fall-back to ``__pycache__`` beside the sources; no cache file is
+  ever written in the source tree. Should the fall-back be unwritable too, the kernels compile
+  in every process (still with nothing written in the tree).
 """
 
 from __future__ import annotations
 
+import contextlib
+import glob
 import hashlib
 import importlib.util
 import os
+import stat
+import tempfile
+import warnings
 from pathlib import Path
+from typing import Any
 
-__all__ = ["source_digest", "cache_dir", "configure", "prune"]
+__all__ = ["source_digest", "cache_dir", "configure", "prune", "fallback_root",
+           "install_guards", "NumbaCacheWarning"]
+
+
+class NumbaCacheWarning(UserWarning):
+    """The numba cache was damaged or unwritable; the kernels are compiled again."""
 
 _HERE = Path(__file__).resolve().parent
 
@@ -69,21 +93,202 @@ def prune(root: Path, current: Path, keep: int = KEEP_OLD) -> None:
         shutil.rmtree(path, ignore_errors=True)
 
 
+def _writable(path: Path) -> bool:
+    """``path`` exists (created if needed) and a file can be created in it."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=path).close()
+    except OSError:
+        return False
+    return True
+
+
+def _private_dir(path: Path) -> bool:
+    """``path`` is a directory of this user that nobody else can write (created 0700)."""
+    try:
+        path.mkdir(mode=0o700, parents=True, exist_ok=True)
+        st = os.lstat(path)
+    except OSError:
+        return False
+    return (stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid()
+            and not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH))
+
+
+_fallback: Path | None = None
+
+
+def fallback_root() -> Path:
+    """The per-user cache used when the configured one is unwritable:
+    ``<tempfile.gettempdir()>/iknap-numba-<uid>/<digest>`` (outside the source tree). Its top
+    folder must belong to this user and be writable by nobody else (a cache is unpickled
+    when loaded); if not, a fresh private ``mkdtemp`` folder is used for this process."""
+    global _fallback
+    if _fallback is None:
+        top = Path(tempfile.gettempdir()) / f"iknap-numba-{os.getuid()}"
+        if _private_dir(top):
+            _fallback = top / source_digest()
+            prune(top, _fallback)
+        else:
+            _fallback = Path(tempfile.mkdtemp(prefix=f"iknap-numba-{os.getuid()}-"))
+    return _fallback
+
+
+_warned: set[str] = set()
+
+
+def _warn_once(kind: str, message: str) -> None:
+    if kind not in _warned:
+        _warned.add(kind)
+        warnings.warn(message, NumbaCacheWarning, stacklevel=3)
+
+
 def configure() -> None:
-    """Point numba's cache at :func:`cache_dir` unless the user chose one. Runs when this
-    module is imported (the first thing ``iknap_env`` imports), before any kernel is defined
-    (numba reads the setting when a cached function is created; an unwritable directory
-    falls back to numba's own locations)."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return
+    """Point numba's cache at :func:`cache_dir` unless the user chose one (``NUMBA_CACHE_DIR``),
+    and at :func:`fallback_root` if that directory is unwritable; install the guards. Runs
+    when this module is imported (the first thing ``iknap_env`` imports), before any kernel
+    is defined (numba reads the setting when a cached function is created)."""
     import numba
 
-    if numba.config.CACHE_DIR:
-        return
-    current = cache_dir()
+    install_guards()
+    chosen = os.environ.get("NUMBA_CACHE_DIR") or numba.config.CACHE_DIR
+    current = Path(chosen) if chosen else cache_dir()
+    if not _writable(current):
+        fallback = fallback_root()
+        _warn_once("unwritable", f"the numba cache {str(current)!r} is not writable; using "
+                                 f"{str(fallback)!r} instead (kernels compile once there)")
+        current = fallback
     numba.config.CACHE_DIR = str(current)
-    if current.parent.is_dir():
+    if not chosen and current.parent.is_dir():
         prune(current.parent, current)
+
+
+# ---------------------------------------------------------------------------- the guards
+#: header of a data file of the project's kernels: magic + sha256 of the payload
+_MAGIC = b"IKNC1\0"
+_HEADER = len(_MAGIC) + 32
+
+
+def _in_project(py_file: str) -> bool:
+    """``py_file`` is a source of iknap_env or iknap_policies (their cached kernels carry the
+    checksum header; other packages' caches keep numba's own format, readable without
+    these guards)."""
+    global _roots
+    if _roots is None:
+        _roots = tuple(str(root) + os.sep for root in _source_roots())
+    return os.path.realpath(py_file).startswith(_roots)
+
+
+_roots: tuple[str, ...] | None = None
+
+
+def _discard(cache: Any) -> None:
+    """Remove the index and every data file of ``cache`` (a ``numba.core.caching.Cache``)."""
+    cache_file = cache._cache_file
+    base = glob.escape(os.path.join(cache._cache_path, cache._impl.filename_base))
+    for path in [cache_file._index_path, *glob.glob(base + ".*.nbc")]:
+        with contextlib.suppress(OSError):
+            os.unlink(path)
+
+
+_installed = False
+
+
+def install_guards() -> None:
+    """Wrap numba's cache (``numba.core.caching``) so that its faults are contained (see the
+    module docstring). Idempotent; applies to every numba cache of the process, the
+    checksum header only to the project's."""
+    global _installed
+    if _installed:
+        return
+    _installed = True
+    from numba.core import caching
+
+    init = caching.Cache.__init__
+    load, save = caching.Cache.load_overload, caching.Cache.save_overload
+    load_data, save_data = (caching.IndexDataCacheFile._load_data,
+                            caching.IndexDataCacheFile._save_data)
+
+    def cache_init(self: Any, py_func: Any) -> None:
+        init(self, py_func)
+        import inspect
+
+        self._cache_file._iknap_checksum = _in_project(inspect.getfile(py_func))
+
+    def load_overload(self: Any, sig: Any, target_context: Any) -> Any:
+        try:
+            return load(self, sig, target_context)
+        except Exception as exc:
+            _discard(self)
+            _warn_once("corrupt", f"the numba cache of {self._py_func.__qualname__} in "
+                                  f"{self._cache_path!r} is unreadable ({type(exc).__name__}: "
+                                  f"{exc}); removed, the kernel is compiled again")
+            return None
+
+    def save_overload(self: Any, sig: Any, data: Any) -> None:
+        try:
+            save(self, sig, data)
+        except Exception as exc:
+            _discard(self)
+            _warn_once("save", f"the numba cache of {self._py_func.__qualname__} in "
+                               f"{self._cache_path!r} cannot be written ({type(exc).__name__}: "
+                               f"{exc}); the kernel is compiled again in the next process")
+
+    def _load_data(self: Any, name: str) -> Any:
+        if not getattr(self, "_iknap_checksum", False):
+            return load_data(self, name)
+        import pickle
+
+        with open(self._data_path(name), "rb") as f:
+            raw = f.read()
+        payload = raw[_HEADER:]
+        if raw[:len(_MAGIC)] != _MAGIC or raw[len(_MAGIC):_HEADER] != hashlib.sha256(
+                payload).digest():
+            raise ValueError(f"{self._data_path(name)!r} fails its checksum")
+        return pickle.loads(payload)
+
+    def _save_data(self: Any, name: str, data: Any) -> None:
+        if not getattr(self, "_iknap_checksum", False):
+            return save_data(self, name, data)
+        payload = self._dump(data)
+        with self._open_for_write(self._data_path(name)) as f:
+            f.write(_MAGIC + hashlib.sha256(payload).digest() + payload)
+        return None
+
+    class Locator(caching.UserProvidedCacheLocator):
+        """numba's locator for ``NUMBA_CACHE_DIR``, but a directory that cannot be written
+        moves to :func:`fallback_root` instead of the ``__pycache__`` beside the source."""
+
+        @classmethod
+        def from_function(cls, py_func: Any, py_file: str) -> Any:
+            import numba
+
+            found = super().from_function(py_func, py_file)
+            if found is not None or not numba.config.CACHE_DIR or not os.path.exists(py_file):
+                return found
+            self = cls(py_func, py_file)
+            configured = self._cache_path
+            self._cache_path = os.path.join(str(fallback_root()),
+                                            self.get_suitable_cache_subpath(py_file))
+            try:
+                self.ensure_cache_path()
+            except OSError:  # no writable cache at all: load what is there, write nothing
+                self._cache_path = configured
+                _warn_once("unwritable", f"neither the numba cache {configured!r} nor "
+                                         f"{str(fallback_root())!r} is writable; kernels "
+                                         "compile in every process")
+                return self
+            _warn_once("unwritable", f"the numba cache {configured!r} is not writable; "
+                                     f"using {self._cache_path!r} instead")
+            return self
+
+    caching.Cache.__init__ = cache_init
+    caching.Cache.load_overload = load_overload
+    caching.Cache.save_overload = save_overload
+    caching.IndexDataCacheFile._load_data = _load_data
+    caching.IndexDataCacheFile._save_data = _save_data
+    caching.CacheImpl._locator_classes = [
+        Locator if c is caching.UserProvidedCacheLocator else c
+        for c in caching.CacheImpl._locator_classes]
 
 
 configure()  # on import (first import of iknap_env), before any kernel is defined

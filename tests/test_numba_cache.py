@@ -5,11 +5,15 @@ of any kernel's file selects a fresh cache, so no kernel runs stale code compile
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numba
+import numpy as np
+import pytest
 
 import iknap_env  # noqa: F401
 from iknap_env._numba_cache import cache_dir, prune, source_digest
@@ -70,3 +74,119 @@ def test_old_cache_directories_are_pruned_to_the_most_recent(tmp_path: Path) -> 
         dirs.append(d)
     prune(tmp_path, dirs[0], keep=2)  # the current one is kept whatever its age
     assert sorted(p.name for p in tmp_path.iterdir()) == ["digest0", "digest4", "digest5"]
+
+
+# ---------------------------------------------------------------------------- cache faults
+REPO = Path(__file__).resolve().parents[1]
+#: one real kernel of the env, small enough to compile in about a second
+KERNEL_SCRIPT = ("import numpy as np, iknap_env; from iknap_env.numeric import pairwise_sum; "
+                 "print(repr(pairwise_sum(np.arange(1000.0) / 7.0)))")
+EXPECTED = repr(float(np.sum(np.arange(1000.0) / 7.0)))
+
+
+def _in_tree_cache_files() -> dict[str, float]:
+    """numba cache files under the source tree, with their modification times."""
+    files = {}
+    for root in (REPO / "iknap_env", REPO / "policies"):
+        for pattern in ("*.nbi", "*.nbc"):
+            files.update({str(p): p.stat().st_mtime for p in root.rglob(pattern)})
+    return files
+
+
+def _run_kernel(cache: Path, tmp: Path) -> tuple[str, int]:
+    """(the kernel's result, NumbaCacheWarnings printed) in a fresh process whose numba cache
+    is ``cache`` and whose temporary directory (the fall-back's parent) is ``tmp``."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "TMPDIR": str(tmp)}
+    proc = subprocess.run([sys.executable, "-c", KERNEL_SCRIPT], env=env, text=True,
+                          capture_output=True, timeout=120, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout.strip(), proc.stderr.count("NumbaCacheWarning")
+
+
+@pytest.fixture(scope="module")
+def filled_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("filled")
+    assert _run_kernel(root / "cache", root) == (EXPECTED, 0)
+    assert list((root / "cache").rglob("numeric.pairwise_sum-*.nbc"))
+    return root / "cache"
+
+
+def _entry(cache: Path, suffix: str) -> Path:
+    (path,) = cache.rglob(f"numeric.pairwise_sum-*{suffix}")
+    return path
+
+
+def _random_bytes(path: Path) -> None:
+    path.write_bytes(np.random.default_rng(0).bytes(path.stat().st_size))
+
+
+def _truncate(path: Path) -> None:
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+
+
+def _flip_one_byte(path: Path) -> None:  # pickle still loads: the checksum catches it
+    data = bytearray(path.read_bytes())
+    data[-100] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize(("suffix", "damage"), [
+    (".nbc", _random_bytes), (".nbc", _truncate), (".nbc", _flip_one_byte),
+    (".nbi", _random_bytes), (".nbi", _truncate)],
+    ids=["nbc-random", "nbc-truncated", "nbc-one-byte", "nbi-random", "nbi-truncated"])
+def test_a_corrupt_cache_entry_is_discarded_and_recompiled(
+        filled_cache: Path, tmp_path: Path, suffix: str, damage: Any) -> None:
+    cache = tmp_path / "cache"
+    shutil.copytree(filled_cache, cache)
+    damage(_entry(cache, suffix))
+    before = _in_tree_cache_files()
+    assert _run_kernel(cache, tmp_path) == (EXPECTED, 1)  # same result, one warning
+    if suffix == ".nbc" and damage is _random_bytes:  # the entry was rewritten: clean now
+        assert _run_kernel(cache, tmp_path) == (EXPECTED, 0)
+    assert _in_tree_cache_files() == before
+    assert not (tmp_path / f"iknap-numba-{os.getuid()}").exists()  # no fall-back needed
+
+
+def _blocked_root(tmp_path: Path) -> Path:
+    (tmp_path / "a-file").write_text("")
+    return tmp_path / "a-file" / "cache"  # cannot be created, whoever runs the test
+
+
+def _blocked_subdirectory(tmp_path: Path) -> Path:
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    from numba.core.caching import _CacheLocator
+
+    subpath = _CacheLocator.get_suitable_cache_subpath(str(REPO / "iknap_env" / "numeric.py"))
+    (cache / subpath).write_text("")  # a file where numba wants the kernel's directory
+    return cache
+
+
+@pytest.mark.parametrize("block", [_blocked_root, _blocked_subdirectory],
+                         ids=["root", "subdirectory"])
+def test_an_unwritable_cache_falls_back_to_a_private_temporary_cache(
+        tmp_path: Path, block: Any) -> None:
+    cache = block(tmp_path)
+    before = _in_tree_cache_files()
+    assert _run_kernel(cache, tmp_path) == (EXPECTED, 1)
+    fallback = tmp_path / f"iknap-numba-{os.getuid()}"
+    assert list(fallback.rglob("numeric.pairwise_sum-*.nbc"))
+    assert os.stat(fallback).st_mode & 0o077 == 0
+    assert _run_kernel(cache, tmp_path) == (EXPECTED, 1)  # warned again, loaded from there
+    assert _in_tree_cache_files() == before  # numba's own fall-back is __pycache__ in the tree
+
+
+@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0,
+                    reason="root writes into read-only directories")
+def test_a_read_only_cache_falls_back(filled_cache: Path, tmp_path: Path) -> None:
+    cache = tmp_path / "cache"
+    shutil.copytree(filled_cache, cache)
+    for path in [cache, *cache.rglob("*")]:
+        path.chmod(path.stat().st_mode & ~0o222)
+    try:
+        before = _in_tree_cache_files()
+        assert _run_kernel(cache, tmp_path) == (EXPECTED, 1)
+        assert _in_tree_cache_files() == before
+    finally:
+        for path in [cache, *cache.rglob("*")]:
+            path.chmod(path.stat().st_mode | 0o200)
