@@ -129,6 +129,24 @@ def read_episodes(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+def check_unique(rows: Sequence[Mapping[str, str]], where: str = "the rows") -> None:
+    """ValueError naming the (study, point, policy, seed) keys that occur more than once in
+    ``rows``: a copy of an episode is not another seed (it would shrink the intervals)."""
+    seen: set[tuple[str, str, str, str]] = set()
+    duplicates: dict[tuple[str, str, str, str], int] = {}
+    for r in rows:
+        key = (r["study"], r["point"], r["policy"], r["seed"])
+        if key in seen:
+            duplicates[key] = duplicates.get(key, 1) + 1
+        seen.add(key)
+    if duplicates:
+        named = ", ".join(f"{k} x{n}" for k, n in list(duplicates.items())[:5])
+        more = f" and {len(duplicates) - 5} more" if len(duplicates) > 5 else ""
+        raise ValueError(f"{where} hold {len(duplicates)} duplicate (study, point, policy, "
+                         f"seed) rows: {named}{more}; each episode must appear once (were two "
+                         "runs writing the same folder?): delete the extra lines")
+
+
 @dataclass
 class Group:
     """The episodes of one (study, param, point, policy)."""
@@ -151,7 +169,9 @@ def _policy_rank(policy: str) -> tuple[int, str]:
 
 
 def summarize(rows: Sequence[Mapping[str, str]]) -> list[Group]:
-    """One :class:`Group` per (study, param, point, policy), in study/sweep/x/policy order."""
+    """One :class:`Group` per (study, param, point, policy), in study/sweep/x/policy order.
+    ValueError if a (study, point, policy, seed) occurs twice (:func:`check_unique`)."""
+    check_unique(rows)
     by_key: dict[tuple[str, str, str, str], list[Mapping[str, str]]] = defaultdict(list)
     for row in rows:
         by_key[(row["study"], row["param"], row["point"], row["policy"])].append(row)
@@ -218,7 +238,9 @@ def _reference(policies: Iterable[str]) -> str:
 def paired_differences(rows: Sequence[Mapping[str, str]]) -> list[Paired]:
     """Per (study, point, policy != reference, metric): the differences policy − reference
     over the seeds where both have a finite value (failed episodes left out). The runtime
-    study is left out: its episodes are cut short on purpose."""
+    study is left out: its episodes are cut short on purpose. ValueError on duplicate rows
+    (:func:`check_unique`)."""
+    check_unique(rows)
     points: dict[tuple[str, str, str], list[Mapping[str, str]]] = defaultdict(list)
     for r in rows:
         if r["study"] != "runtime":
@@ -432,6 +454,7 @@ def write_report(out: Path) -> list[Path]:
     rows = read_episodes(out / "episodes.csv")
     if not rows:
         raise ValueError(f"{str(out / 'episodes.csv')!r} has no episodes")
+    check_unique(rows, repr(str(out / "episodes.csv")))
     groups = summarize(rows)
     written = [out / "summary.csv", out / "paired.csv"]
     write_summary(groups, written[0])
@@ -588,7 +611,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not (args.dir / "episodes.csv").is_file():
         parser.error(f"{str(args.dir / 'episodes.csv')!r} does not exist")
-    for path in write_report(args.dir):
+    try:
+        written = write_report(args.dir)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    for path in written:
         print(path)
     return 0
 

@@ -10,13 +10,20 @@ Run ``python -m iknap_bench.run --help`` for the usage. Module layout:
 * :class:`EpisodeLog` appends rows to ``episodes.csv``: one row per line, each written with a
   single ``write`` on an ``O_APPEND`` descriptor and ``fsync``-ed, so a run killed at any moment
   keeps every finished episode and never leaves half a row (a torn last line, should the OS
-  ever leave one, is cut off on resume).
+  ever leave one, is cut off on resume);
+* :class:`OutLock` makes a run the only writer of its ``--out`` folder (``flock`` on
+  ``<out>/.lock``, held until the report is written); a second run on the folder is refused;
+* the pool's workers exit when the run's process dies, even by ``kill -9``
+  (:func:`_worker_init`).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import ctypes
+import ctypes.util
+import errno
 import importlib
 import io
 import json
@@ -28,6 +35,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -49,6 +57,7 @@ from iknap_bench.studies import (
     PRESET_DIR,
     STUDIES,
     STUDY_HELP,
+    Preset,
     Task,
     available_presets,
     load_preset,
@@ -58,8 +67,8 @@ from iknap_bench.studies import (
 from iknap_env.config import EnvConfig
 from iknap_env.metrics import SIMULATION_METRICS
 
-__all__ = ["main", "execute", "EpisodeLog", "metric_names", "git_commit", "parse_set",
-           "check_policies", "policy_problem"]
+__all__ = ["main", "execute", "EpisodeLog", "OutLock", "metric_names", "git_commit",
+           "parse_set", "check_policies", "policy_problem"]
 
 #: Columns that place a row in its study (then the metrics, timing, provenance and config).
 META_COLUMNS = ("study", "point", "param", "value", "x", "policy", "seed", "seed_offset", "error")
@@ -67,6 +76,7 @@ TIMING_COLUMNS = ("optimizer_ms", "wall_s")
 PROVENANCE_COLUMNS = ("version", "git_commit")
 CONFIG_PREFIX = "config."
 EPISODES_FILE = "episodes.csv"
+LOCK_FILE = ".lock"
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -169,9 +179,17 @@ class EpisodeLog:
                                      f"{missing[:5]}{' ...' if len(missing) > 5 else ''} "
                                      "(another iknap_env version, or not an episodes file); "
                                      "use another --out or --overwrite")
+                duplicates = []
                 for row in reader:
-                    self.done[(row["study"], row["point"], row["policy"],
-                               int(row["seed"]))] = row
+                    key = (row["study"], row["point"], row["policy"], int(row["seed"]))
+                    if key in self.done:
+                        duplicates.append(key)
+                    self.done[key] = row
+                if duplicates:
+                    raise ValueError(
+                        f"cannot resume: {str(path)!r} holds {len(duplicates)} duplicate "
+                        f"(study, point, policy, seed) rows, e.g. {duplicates[:3]} (two runs "
+                        "wrote to it at once?); delete the extra lines or use another --out")
             self._fd = os.open(path, os.O_WRONLY | os.O_APPEND)
         else:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -240,6 +258,81 @@ class RowBuilder:
         return row
 
 
+class OutLock:
+    """The one writer of a results folder: an exclusive ``flock`` on ``<out>/.lock``, held
+    from before ``episodes.csv`` is opened until the report is written, and released by the
+    kernel when the process ends (however it ends). The file holds the holder's PID."""
+
+    def __init__(self, out: Path) -> None:
+        """Create ``out`` if needed and take its lock; ValueError if ``out`` is not a folder
+        or another process holds the lock."""
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"--out {str(out)!r} is a file; allowed: a folder (new or of an "
+                             "earlier run)")
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            self.path = out / LOCK_FILE
+            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise ValueError(f"--out {str(out)!r} cannot be used: {exc.strerror or exc}"
+                             ) from exc
+        try:
+            import fcntl
+
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except ImportError:  # no flock (Windows): the folder is not guarded
+            pass
+        except OSError as exc:
+            holder = os.pread(self._fd, 32, 0).decode(errors="replace").strip()
+            os.close(self._fd)
+            if exc.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                raise ValueError(f"--out {str(out)!r}: cannot lock {str(self.path)!r}: "
+                                 f"{exc}") from exc
+            raise ValueError(
+                f"--out {str(out)!r} is in use by another run (pid {holder or '?'}); one run "
+                "writes a results folder at a time: wait for it to finish, or choose another "
+                "--out") from None
+        os.ftruncate(self._fd, 0)
+        os.pwrite(self._fd, f"{os.getpid()}\n".encode(), 0)
+
+    def release(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)  # drops the flock
+            self._fd = -1
+
+
+#: PR_SET_PDEATHSIG of prctl(2): the signal a process gets when its parent dies
+_PR_SET_PDEATHSIG = 1
+
+
+def _exit_with_parent(parent: int) -> None:
+    """End this worker when process ``parent`` dies: on Linux the kernel sends SIGKILL
+    (``prctl(PR_SET_PDEATHSIG)``); everywhere a daemon thread also checks ``os.getppid()``
+    twice a second (the parent may have died before the prctl, or there is no prctl)."""
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def _worker_init(parent: int, imports: Sequence[str]) -> None:
+    """Initializer of a pool worker: exit with the run's process, import ``imports``."""
+    _exit_with_parent(parent)
+    _import_all(imports)
+
+
 # ---------------------------------------------------------------------------- backends
 def run_local(tasks: Sequence[Task], workers: int,
               imports: Sequence[str]) -> Iterator[tuple[Task, dict[str, Any]]]:
@@ -256,8 +349,8 @@ def run_local(tasks: Sequence[Task], workers: int,
 
     warm_up(list(dict.fromkeys(t.policy for t in tasks)))
     ctx = multiprocessing.get_context("spawn")  # no fork of a process holding threads
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                               initializer=_import_all, initargs=(tuple(imports),))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                               initargs=(os.getpid(), tuple(imports)))
     futures: dict[Future, Task] = {}
     queue = iter(tasks)
     try:
@@ -530,6 +623,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         parser.error(str(exc))
     out: Path = args.out or Path("results") / f"{args.study}-{preset.name}"
+    try:
+        lock = OutLock(out)
+    except ValueError as exc:
+        parser.error(str(exc))
+    try:
+        return _run(parser, args, argv, out, preset, studies, seeds, overrides, tasks)
+    finally:
+        lock.release()
+
+
+def _run(parser: argparse.ArgumentParser, args: argparse.Namespace,
+         argv: Sequence[str] | None, out: Path, preset: Preset, studies: list[str],
+         seeds: tuple[int, int] | None, overrides: dict[str, Any],
+         tasks: list[Task]) -> int:
+    """The run of :func:`main` once its arguments are checked and ``out`` is locked."""
     version, commit = iknap_env.__version__, git_commit()
     builder = RowBuilder(EVAL_SEED_BASE, version, commit)
     columns = [*META_COLUMNS, *metric_names(), *TIMING_COLUMNS, *PROVENANCE_COLUMNS,
@@ -594,7 +702,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     run_info = json.loads((out / "run.json").read_text())
     run_info["wall_s"] = wall
     (out / "run.json").write_text(json.dumps(run_info, indent=2, default=str) + "\n")
-    written = write_report(out)
+    try:
+        written = write_report(out)
+    except ValueError as exc:  # e.g. duplicate rows left by an earlier unguarded run
+        print(f"error: the report cannot be written: {exc}", file=sys.stderr)
+        return 1
     print(f"{len(todo)} episodes in {wall:.1f} s ({errors} failed); wrote "
           + ", ".join(str(p) for p in [log_path, *written]))
     if errors:

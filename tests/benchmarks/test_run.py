@@ -379,3 +379,131 @@ def test_paired_differences_equal_numpy_on_random_episodes() -> None:
     assert p.stats.mean == pytest.approx(d.mean(), rel=1e-12)
     assert p.stats.ci95 == pytest.approx(t_quantile(24) * d.std(ddof=1) / 5.0, rel=1e-9)
     assert p.apart == (abs(d.mean()) > p.stats.ci95)
+
+
+# ---------------------------------------------------------------------------- one writer per --out
+def test_out_naming_a_file_is_a_usage_error(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    target = tmp_path / "a-file"
+    target.write_text("not a folder")
+    with pytest.raises(SystemExit) as exc:
+        main(["--study", "runtime", "--preset", str(_preset(tmp_path)), "--workers", "1",
+              "--out", str(target), "--no-progress"])
+    assert exc.value.code == 2
+    assert f"--out {str(target)!r} is a file" in capsys.readouterr().err
+    assert target.read_text() == "not a folder"
+
+
+def _start_run(preset: str, out: Path, *extra: str) -> subprocess.Popen[bytes]:
+    cmd = [sys.executable, "-m", "iknap_bench.run", "--study", "capability", "--preset", preset,
+           "--out", str(out), "--no-progress", *extra]
+    return subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _wait_for_rows(proc: subprocess.Popen[bytes], out: Path, rows: int) -> None:
+    log = out / "episodes.csv"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        if log.exists() and log.read_text().count("\n") >= rows + 1:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"the run wrote no {rows} rows in time (exit {proc.poll()})")
+
+
+def test_a_second_run_on_the_same_out_is_refused(tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    preset = str(_preset(tmp_path))
+    out = tmp_path / "out"
+    base = ["--study", "capability", "--preset", preset, "--workers", "1", "--out", str(out),
+            "--no-progress"]
+    proc = _start_run(preset, out, "--workers", "1")
+    try:
+        _wait_for_rows(proc, out, 1)
+        for extra in (["--resume"], ["--overwrite"], []):
+            with pytest.raises(SystemExit) as exc:
+                main([*base, *extra])
+            assert exc.value.code == 2
+            err = capsys.readouterr().err
+            assert f"is in use by another run (pid {proc.pid})" in err, err
+        assert proc.poll() is None  # the first run went on untouched
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    assert main([*base, "--resume"]) == 0  # the holder died: its lock went with it
+    rows = _rows(out)
+    assert len(rows) == 24 and len(set(_keys(rows))) == 24
+
+
+def test_duplicate_rows_are_refused_by_the_report(tmp_path: Path) -> None:
+    from iknap_bench import report
+
+    rows = [_row("iknap", 1, 30.0), _row("iknap", 2, 40.0), _row("none", 1, 35.0),
+            _row("iknap", 1, 30.0)]  # a copy of seed 1 is not a third seed
+    for build in (report.summarize, report.paired_differences):
+        with pytest.raises(ValueError, match=r"1 duplicate .*\('capability', 'n_walls=4', "
+                                             r"'iknap', '1'\) x2"):
+            build(rows)
+    assert report.summarize(rows[:3])  # the same rows without the copy are fine
+    out = tmp_path / "out"
+    assert main(["--study", "runtime", "--preset", str(_preset(tmp_path)), "--workers", "1",
+                 "--seeds", "0:1", "--out", str(out), "--no-progress"]) == 0
+    log = out / "episodes.csv"
+    lines = log.read_text().splitlines(keepends=True)
+    log.write_text("".join([*lines, lines[1]]))  # a row written twice
+    with pytest.raises(ValueError, match=f"{str(log)!r} hold 1 duplicate"):
+        report.write_report(out)
+    assert report.main([str(out)]) == 1
+    with pytest.raises(SystemExit) as exc:  # and a resume of that folder stops at once
+        main(["--study", "runtime", "--preset", str(_preset(tmp_path)), "--workers", "1",
+              "--out", str(out), "--no-progress", "--resume"])
+    assert exc.value.code == 2
+
+
+def _children(pid: int) -> set[int]:
+    """The live (not zombie) descendants of ``pid``, from /proc."""
+    parent_of: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if fields[0] != "Z":
+            parent_of[int(stat.parent.name)] = int(fields[1])
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {c for c, p in parent_of.items() if p in frontier} - found
+        found |= frontier
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
+def test_workers_exit_when_the_run_is_killed(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    proc = _start_run(str(_preset(tmp_path)), out, "--workers", "2")
+    workers: set[int] = set()
+    try:
+        _wait_for_rows(proc, out, 1)
+        workers = {c for c in _children(proc.pid)
+                   if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()}
+        assert len(workers) == 2, workers
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and any(_alive(w) for w in workers):
+            time.sleep(0.05)
+        assert not [w for w in workers if _alive(w)], "workers outlived the killed run"
+    finally:
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=10)
+        for w in workers:  # should the test fail: leave no orphan behind
+            if _alive(w):
+                os.kill(w, signal.SIGKILL)
