@@ -534,8 +534,9 @@ outputs (in --out, default results/<study>-<preset>):
 
 interrupting (Ctrl-C, kill) loses no finished episode; --resume skips the (study, point,
 policy, seed) rows already in episodes.csv (failed ones included: delete their lines to
-rerun them). Exit status: 0 all episodes ran, 1 some failed (see the error column),
-2 bad arguments, 130 interrupted.
+rerun them). One run writes an --out folder at a time (a lock on <out>/.lock); a second
+one is refused. Exit status: 0 all episodes ran, 1 some failed (see the error column),
+2 bad arguments or --out in use, 130 interrupted.
 
 examples:
   python -m iknap_bench.run --study all --preset quick
