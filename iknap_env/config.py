@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -35,20 +36,105 @@ __all__ = [
 EVAL_SEED_BASE = 1_000_000
 
 
-def _check(name: str, value: Any, ok: bool, allowed: str) -> None:
+#: Bounds that keep every episode finite in time and memory, checked at construction (each
+#: field's own range is in its section's ``validate``; these bound products of fields).
+MAX_WORLD_M = 200.0  # [m] warehouse width and height (an ASCII map's extent too)
+MAX_GRID_CELLS = 1_000_000  # occupancy-grid cells: ceil(width / res) * ceil(height / res)
+MAX_ASCII_CHARS = 1_000_000  # characters of world.ascii_map
+MAX_SHELF_ROWS = 500  # shelf rows of a generated layout
+MAX_PHYSICS_STEPS = 2_000_000  # physics steps per episode (max_cycles * substeps)
+MAX_SLOTS = 10_000_000  # n_robots**2 * n_humans: the selection/message/observation array size
+#: [Hz] every rate (control, crowd, perception, communication) lies in [MIN_HZ, MAX_HZ]
+MIN_HZ, MAX_HZ = 0.01, 1000.0
+
+
+def _check(name: str, value: Any, ok: bool, allowed: str, *, type_ok: bool | None = None) -> None:
     """ValueError naming the field, the value and what is allowed; a value of the wrong type
-    (a string where a number is wanted, ...) is reported as such, not as out of range."""
+    (a string where a number is wanted, ...) is reported as such, not as out of range.
+    ``type_ok`` says whether the type is right; None guesses it from ``allowed``."""
     if not ok:
-        wants_number = "string" not in allowed and "'" not in allowed
-        is_number = isinstance(value, int | float) and not isinstance(value, bool)
-        if wants_number and not is_number:
-            raise ValueError(f"config field {name!r} = {value!r} has the wrong type "
+        if type_ok is None:
+            wants_number = "string" not in allowed and "'" not in allowed
+            type_ok = not wants_number or _is_real(value)
+        shown = repr(value)
+        if len(shown) > 120:  # an absurd value (a huge int, a long list) shown by its ends
+            shown = f"{shown[:80]}...{shown[-20:]} ({len(shown)} characters)"
+        if not type_ok:
+            raise ValueError(f"config field {name!r} = {shown} has the wrong type "
                              f"({type(value).__name__}); allowed: {allowed}")
-        raise ValueError(f"config field {name!r} = {value!r} is out of range; allowed: {allowed}")
+        raise ValueError(f"config field {name!r} = {shown} is out of range; allowed: {allowed}")
+
+
+def _is_real(x: Any) -> bool:
+    """A real number that is not a bool (``True`` is an int to Python, never a count here)."""
+    return isinstance(x, numbers.Real) and not isinstance(x, bool)
 
 
 def _finite(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+    try:
+        return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+    except OverflowError:  # an int too large for a float
+        return False
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal, NaN equal to NaN (config values compared field by field)."""
+    return a == b or (isinstance(a, float) and isinstance(b, float) and a != a and b != b)
+
+
+def _bound(x: float) -> str:
+    return f"{x:g}"
+
+
+def _number(name: str, value: Any, lo: float, hi: float, *, lo_open: bool = False,
+            hi_open: bool = False, inf_ok: bool = False, unit: str = "") -> None:
+    """``value`` must be a finite real number (not a bool) in the interval from ``lo`` to
+    ``hi`` (open ends as flagged); ``inf_ok``: ``math.inf`` is allowed too."""
+    is_inf = inf_ok and isinstance(value, float) and value == math.inf
+    ok = is_inf or (_finite(value) and (value > lo if lo_open else value >= lo)
+                    and (value < hi if hi_open else value <= hi))
+    allowed = (f"a finite number in {'(' if lo_open else '['}{_bound(lo)}, {_bound(hi)}"
+               f"{')' if hi_open else ']'}{' ' + unit if unit else ''}"
+               f"{', or inf' if inf_ok else ''}")
+    _check(name, value, ok, allowed, type_ok=_is_real(value))
+
+
+def _integer(name: str, value: Any, lo: int, hi: int) -> None:
+    """``value`` must be an int (not a bool) in [lo, hi]."""
+    type_ok = isinstance(value, int) and not isinstance(value, bool)
+    _check(name, value, type_ok and lo <= value <= hi, f"an integer in [{lo}, {hi}]",
+           type_ok=type_ok)
+
+
+def _flag(name: str, value: Any) -> None:
+    """``value`` must be a bool (a string such as 'false' is truthy: never guessed)."""
+    ok = isinstance(value, bool)
+    _check(name, value, ok, "True or False (a bool)", type_ok=ok)
+
+
+def _choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
+    ok = isinstance(value, str) and value in choices
+    _check(name, value, ok, " or ".join(repr(c) for c in choices),
+           type_ok=isinstance(value, str))
+
+
+def _coerce_numbers(section: Any) -> None:
+    """In place, at construction: a number given for a ``float`` field becomes a Python float
+    and an integral number for an ``int`` field a Python int. Every numba kernel the config
+    reaches is compiled for float64 arguments; an int (or a numpy float32) would compile a
+    specialisation of its own in every process (10-40 s). Bools are left as they are, for
+    ``validate`` to refuse."""
+    for f in dataclasses.fields(section):
+        v = getattr(section, f.name)
+        if isinstance(v, bool) or not isinstance(v, numbers.Real):
+            continue
+        if f.type == "float" and type(v) is not float:
+            try:
+                object.__setattr__(section, f.name, float(v))
+            except OverflowError:  # an int too large for a float: validate refuses it
+                pass
+        elif f.type == "int" and type(v) is not int and isinstance(v, numbers.Integral):
+            object.__setattr__(section, f.name, int(v))
 
 
 @dataclass(frozen=True)
@@ -67,19 +153,49 @@ class WorldConfig:
     ascii_cell: float = 1.0  # [m] size of one ASCII map character
     dt: float = 0.01  # [s] physics step (the paper's Δt)
 
+    def __post_init__(self) -> None:
+        _coerce_numbers(self)
+
     def validate(self) -> None:
         for name in ("width", "height", "aisle_width", "shelf_depth", "cross_aisle_width",
-                     "margin", "wall_thickness", "grid_resolution", "ascii_cell"):
-            v = getattr(self, name)
-            _check(f"world.{name}", v, _finite(v) and v > 0, "a finite number > 0")
-        _check("world.dt", self.dt, _finite(self.dt) and 0 < self.dt <= 0.05, "0 < dt <= 0.05 s")
-        _check("n_walls", self.n_walls, isinstance(self.n_walls, int) and 0 <= self.n_walls <= 50,
-               "an integer in [0, 50]")
-        _check("world.n_cross_aisles", self.n_cross_aisles,
-               isinstance(self.n_cross_aisles, int) and 0 <= self.n_cross_aisles <= 10,
-               "an integer in [0, 10]")
-        _check("world.ascii_map", self.ascii_map, self.ascii_map is None
-               or isinstance(self.ascii_map, str), "None or a string")
+                     "margin", "wall_thickness", "ascii_cell"):
+            _number(f"world.{name}", getattr(self, name), 0, MAX_WORLD_M, lo_open=True, unit="m")
+        _number("world.grid_resolution", self.grid_resolution, 0.01, 10, unit="m")
+        _number("world.dt", self.dt, 1e-4, 0.05, unit="s")
+        _integer("n_walls", self.n_walls, 0, 50)
+        _integer("world.n_cross_aisles", self.n_cross_aisles, 0, 10)
+        is_str = isinstance(self.ascii_map, str)
+        _check("world.ascii_map", self.ascii_map, self.ascii_map is None or is_str,
+               "None or a string", type_ok=self.ascii_map is None or is_str)
+        if is_str:
+            _check("world.ascii_map", f"<{len(self.ascii_map)} characters>",
+                   len(self.ascii_map) <= MAX_ASCII_CHARS,
+                   f"at most {MAX_ASCII_CHARS} characters", type_ok=True)
+        width, height = self.extent()
+        if self.ascii_map is not None:
+            _check("world.ascii_map", f"<a map of {width:g} x {height:g} m>",
+                   max(width, height) <= MAX_WORLD_M,
+                   f"columns and rows * ascii_cell <= {MAX_WORLD_M:g} m", type_ok=True)
+        res = self.grid_resolution
+        cells = math.ceil(width / res) * math.ceil(height / res)
+        _check("world.grid_resolution", res, cells <= MAX_GRID_CELLS,
+               f"a resolution giving at most {MAX_GRID_CELLS} grid cells (this one gives {cells} "
+               f"for {width:g} x {height:g} m)", type_ok=True)
+        if self.ascii_map is None:
+            period = self.shelf_depth + self.aisle_width
+            rows = (self.width - 2 * self.margin + self.aisle_width) // period
+            _check("world.aisle_width", self.aisle_width, rows <= MAX_SHELF_ROWS,
+                   f"aisle_width + shelf_depth at least {self.width / (MAX_SHELF_ROWS + 1):g} m "
+                   f"(at most {MAX_SHELF_ROWS} shelf rows in width {self.width:g} m)",
+                   type_ok=True)
+
+    def extent(self) -> tuple[float, float]:
+        """[m] (width, height) of the warehouse: the fields, or the ASCII map's size."""
+        if self.ascii_map is None:
+            return self.width, self.height
+        lines = [ln.strip() for ln in self.ascii_map.strip("\n").splitlines() if ln.strip()]
+        cols = max((len(ln) for ln in lines), default=0)
+        return cols * self.ascii_cell, len(lines) * self.ascii_cell
 
 
 @dataclass(frozen=True)
@@ -108,21 +224,28 @@ class RobotConfig:
     start_clearance: float = 0.1  # [m] beyond the radius: starts, goals and first paths
     start_separation: float = 1.5  # [m] starts (and goals) at least this far apart
 
+    def __post_init__(self) -> None:
+        _coerce_numbers(self)
+
     def validate(self) -> None:
-        _check("n_robots", self.n_robots, isinstance(self.n_robots, int) and self.n_robots >= 1,
-               "an integer >= 1")
-        for name in ("radius", "v_max", "omega_max", "accel_max", "decel_max", "goal_tolerance",
-                     "control_hz", "lookahead", "heading_gain", "turn_in_place"):
-            v = getattr(self, name)
-            _check(f"robots.{name}", v, _finite(v) and v > 0, "a finite number > 0")
-        _check("robots.emergency_decel", self.emergency_decel, _finite(self.emergency_decel)
-               and self.emergency_decel >= self.decel_max, "a finite number >= decel_max")
-        for name in ("recovery_s", "min_goal_distance", "protective_stop_s", "stop_speed",
-                     "collision_speed", "goal_approach_speed", "protective_field",
-                     "protective_field_width", "protective_min_speed", "start_clearance",
-                     "start_separation"):
-            v = getattr(self, name)
-            _check(f"robots.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")
+        _integer("n_robots", self.n_robots, 1, 256)
+        positive = {"radius": (10, "m"), "v_max": (20, "m/s"), "omega_max": (100, "rad/s"),
+                    "accel_max": (100, "m/s^2"), "decel_max": (100, "m/s^2"),
+                    "goal_tolerance": (100, "m"), "lookahead": (100, "m"),
+                    "heading_gain": (1000, "1/s"), "turn_in_place": (10, "rad")}
+        for name, (hi, unit) in positive.items():
+            _number(f"robots.{name}", getattr(self, name), 0, hi, lo_open=True, unit=unit)
+        _number("robots.control_hz", self.control_hz, MIN_HZ, MAX_HZ, unit="Hz")
+        _number("robots.emergency_decel", self.emergency_decel, self.decel_max, 100,
+                unit="m/s^2 (at least decel_max)")
+        non_negative = {"recovery_s": (3600, "s"), "protective_stop_s": (3600, "s"),
+                        "min_goal_distance": (1000, "m"), "stop_speed": (100, "m/s"),
+                        "collision_speed": (100, "m/s"), "goal_approach_speed": (100, "m/s"),
+                        "protective_min_speed": (100, "m/s"), "protective_field": (100, "m"),
+                        "protective_field_width": (100, "m"), "start_clearance": (100, "m"),
+                        "start_separation": (100, "m")}
+        for name, (hi, unit) in non_negative.items():
+            _number(f"robots.{name}", getattr(self, name), 0, hi, unit=unit)
 
 
 @dataclass(frozen=True)
@@ -155,24 +278,29 @@ class HumanConfig:
     start_separation: float = 1.0  # [m] workers start at least this far apart (and from robots)
     route_clearance: float = 0.05  # [m] beyond the radius: stations must be reachable so
 
+    def __post_init__(self) -> None:
+        _coerce_numbers(self)
+
     def validate(self) -> None:
-        _check("n_humans", self.n_humans, isinstance(self.n_humans, int) and self.n_humans >= 0,
-               "an integer >= 0")
-        for name in ("radius", "pref_speed", "max_speed", "max_accel", "max_omega_deg", "crowd_hz",
-                     "picking_radius", "goal_radius", "waypoint_radius", "walk_timeout_s",
-                     "stall_timeout_s", "orca_time_horizon", "orca_obstacle_time_horizon",
-                     "orca_neighbor_dist"):
-            v = getattr(self, name)
-            _check(f"humans.{name}", v, _finite(v) and v > 0, "a finite number > 0")
-        for name in ("pref_noise", "start_clearance", "start_separation", "route_clearance"):
-            v = getattr(self, name)
-            _check(f"humans.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")
-        _check("humans.dwell_min_s", self.dwell_min_s, _finite(self.dwell_min_s)
-               and 0 <= self.dwell_min_s <= self.dwell_max_s, "0 <= dwell_min_s <= dwell_max_s")
-        _check("humans.avoid_robots", self.avoid_robots,
-               self.avoid_robots in ("none", "seen", "all"), "'none', 'seen' or 'all'")
-        _check("humans.n_stations", self.n_stations,
-               isinstance(self.n_stations, int) and self.n_stations >= 2, "an integer >= 2")
+        _integer("n_humans", self.n_humans, 0, 10_000)
+        positive = {"radius": (10, "m"), "pref_speed": (100, "m/s"), "max_speed": (100, "m/s"),
+                    "max_accel": (1000, "m/s^2"), "max_omega_deg": (36_000, "deg/s"),
+                    "picking_radius": (100, "m"), "goal_radius": (100, "m"),
+                    "waypoint_radius": (100, "m"), "walk_timeout_s": (3600, "s"),
+                    "stall_timeout_s": (3600, "s"), "orca_time_horizon": (100, "s"),
+                    "orca_obstacle_time_horizon": (100, "s"), "orca_neighbor_dist": (1000, "m")}
+        for name, (hi, unit) in positive.items():
+            _number(f"humans.{name}", getattr(self, name), 0, hi, lo_open=True, unit=unit)
+        _number("humans.crowd_hz", self.crowd_hz, MIN_HZ, MAX_HZ, unit="Hz")
+        non_negative = {"pref_noise": (100, "m/s"), "start_clearance": (100, "m"),
+                        "start_separation": (100, "m"), "route_clearance": (100, "m")}
+        for name, (hi, unit) in non_negative.items():
+            _number(f"humans.{name}", getattr(self, name), 0, hi, unit=unit)
+        _number("humans.dwell_max_s", self.dwell_max_s, 0, 3600, unit="s")
+        _number("humans.dwell_min_s", self.dwell_min_s, 0, self.dwell_max_s,
+                unit="s (at most dwell_max_s)")
+        _choice("humans.avoid_robots", self.avoid_robots, ("none", "seen", "all"))
+        _integer("humans.n_stations", self.n_stations, 2, 10_000)
 
 
 @dataclass(frozen=True)
@@ -187,20 +315,24 @@ class SensorConfig:
     confirm_s: float = 0.3  # [s] a new track is acted on after this long (tracker confirmation)
     paper_d_min: float = 0.5  # [m] the 'paper' model's distance clamp (α/d² for d >= d_min)
 
+    def __post_init__(self) -> None:
+        _coerce_numbers(self)
+
     def validate(self) -> None:
-        _check("sensors.sigma0", self.sigma0, _finite(self.sigma0) and self.sigma0 > 0,
-               "a finite number > 0")
-        _check("noise_alpha", self.noise_alpha, _finite(self.noise_alpha)
-               and self.noise_alpha >= 0, "a finite number >= 0")
-        _check("sensors.noise_model", self.noise_model, self.noise_model in ("quadratic", "paper"),
-               "'quadratic' or 'paper'")
-        _check("sensors.confirm_s", self.confirm_s, _finite(self.confirm_s)
-               and self.confirm_s >= 0, "a finite number >= 0")
-        for name in ("vel_sigma_ratio", "perceived_factor", "sensor_hz", "paper_d_min"):
-            v = getattr(self, name)
-            _check(f"sensors.{name}", v, _finite(v) and v > 0, "a finite number > 0")
-        _check("sensors.max_range", self.max_range, isinstance(self.max_range, int | float)
-               and self.max_range > 0, "a number > 0 (inf allowed)")
+        _number("sensors.sigma0", self.sigma0, 0, 100, lo_open=True, unit="m")
+        _number("noise_alpha", self.noise_alpha, 0, 100)
+        _choice("sensors.noise_model", self.noise_model, ("quadratic", "paper"))
+        # the paper model's sigma is alpha / d**2 alone (no floor): alpha = 0 is no noise at all
+        _check("noise_alpha", self.noise_alpha,
+               self.noise_model != "paper" or self.noise_alpha > 0,
+               "a finite number in (0, 100] with noise_model = 'paper' (sigma = alpha / d^2)",
+               type_ok=True)
+        _number("sensors.confirm_s", self.confirm_s, 0, 3600, unit="s")
+        for name in ("vel_sigma_ratio", "perceived_factor"):
+            _number(f"sensors.{name}", getattr(self, name), 0, 1000, lo_open=True)
+        _number("sensors.sensor_hz", self.sensor_hz, MIN_HZ, MAX_HZ, unit="Hz")
+        _number("sensors.paper_d_min", self.paper_d_min, 0, 100, lo_open=True, unit="m")
+        _number("sensors.max_range", self.max_range, 0, 1000, lo_open=True, inf_ok=True, unit="m")
 
 
 @dataclass(frozen=True)
@@ -209,10 +341,14 @@ class BeliefConfig:
     prior_pos_sigma: float = 50.0  # [m] broad prior of a never-seen human
     prior_vel_sigma: float = 2.0  # [m/s]
 
+    def __post_init__(self) -> None:
+        _coerce_numbers(self)
+
     def validate(self) -> None:
-        for name in ("process_noise", "prior_pos_sigma", "prior_vel_sigma"):
-            v = getattr(self, name)
-            _check(f"belief.{name}", v, _finite(v) and v > 0, "a finite number > 0")
+        bounds = {"process_noise": (10_000, "m^2/s^3"), "prior_pos_sigma": (10_000, "m"),
+                  "prior_vel_sigma": (1000, "m/s")}
+        for name, (hi, unit) in bounds.items():
+            _number(f"belief.{name}", getattr(self, name), 0, hi, lo_open=True, unit=unit)
 
 
 @dataclass(frozen=True)
@@ -254,28 +390,34 @@ class NavConfig:
     surprise_memory_s: float = 1.0  # [s] ... that knew nothing of it for this long
     oracle: bool = False  # analysis only: every robot believes the true human states (bound)
 
+    def __post_init__(self) -> None:
+        _coerce_numbers(self)
+
     def validate(self) -> None:
-        _check("horizon_s", self.horizon_s, _finite(self.horizon_s) and 0 < self.horizon_s <= 30,
-               "0 < horizon_s <= 30")
-        for name in ("k_sigma", "safety_margin", "conflict_sigma_cap", "track_timeout_s",
-                     "corner_speed", "corner_lookahead", "corner_probe", "reach_speed",
-                     "corner_risk", "corner_stop_s", "watchdog_s", "replan_s", "blocker_memory_s",
-                     "wait_estimate_s", "anticipation_sigma_cap", "behind_tolerance",
-                     "reach_margin", "robot_gap", "watchdog_pass_s", "picking_speed",
-                     "blocker_sigma", "replan_clearance", "surprise_radius", "surprise_speed",
-                     "surprise_memory_s"):
-            v = getattr(self, name)
-            _check(f"nav.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")
-        for name in ("prediction_dt", "corner_step"):
-            v = getattr(self, name)
-            _check(f"nav.{name}", v, _finite(v) and v > 0, "a finite number > 0")
-        _check("nav.speed_levels", self.speed_levels, isinstance(self.speed_levels, int)
-               and not isinstance(self.speed_levels, bool) and self.speed_levels >= 1,
-               "an integer >= 1")
-        _check("nav.slowdown_fraction", self.slowdown_fraction, _finite(self.slowdown_fraction)
-               and 0 < self.slowdown_fraction <= 1, "a number in (0, 1]")
-        _check("nav.anticipation", self.anticipation, _finite(self.anticipation)
-               and 0 <= self.anticipation < 1, "a number in [0, 1)")
+        _number("horizon_s", self.horizon_s, 0, 30, lo_open=True, unit="s")
+        # the sample spacings bound the work of one check: <= 3,000 prediction steps and
+        # <= 10,000 corner probes per robot and control tick
+        _number("nav.prediction_dt", self.prediction_dt, 0.01, 10, unit="s")
+        _number("nav.corner_step", self.corner_step, 0.01, 10, unit="m")
+        bounds = {"k_sigma": (100, ""), "safety_margin": (100, "m"),
+                  "conflict_sigma_cap": (1000, "m"), "track_timeout_s": (3600, "s"),
+                  "corner_speed": (100, "m/s"), "corner_stop_s": (3600, "s"),
+                  "corner_lookahead": (100, "m"), "corner_probe": (100, "m"),
+                  "reach_speed": (100, "m/s"), "corner_risk": (1, "(a probability)"),
+                  "watchdog_s": (3600, "s"), "replan_s": (3600, "s"),
+                  "blocker_memory_s": (3600, "s"), "wait_estimate_s": (3600, "s"),
+                  "anticipation_sigma_cap": (1000, "m"), "behind_tolerance": (100, "m"),
+                  "reach_margin": (100, "m"), "robot_gap": (100, "m"),
+                  "watchdog_pass_s": (3600, "s"), "picking_speed": (100, "m/s"),
+                  "blocker_sigma": (1000, "m"), "replan_clearance": (100, "m"),
+                  "surprise_radius": (1000, "m"), "surprise_speed": (100, "m/s"),
+                  "surprise_memory_s": (3600, "s")}
+        for name, (hi, unit) in bounds.items():
+            _number(f"nav.{name}", getattr(self, name), 0, hi, unit=unit)
+        _integer("nav.speed_levels", self.speed_levels, 1, 1000)
+        _number("nav.slowdown_fraction", self.slowdown_fraction, 0, 1, lo_open=True)
+        _number("nav.anticipation", self.anticipation, 0, 1, hi_open=True)
+        _flag("nav.oracle", self.oracle)
 
 
 @dataclass(frozen=True)
@@ -287,18 +429,16 @@ class CommConfig:
     beta_dist: float = 0.05  # cost per metre between sender and receiver
     beta_occl: float = 1.0  # extra cost when sender and receiver cannot see each other
 
+    def __post_init__(self) -> None:
+        _coerce_numbers(self)
+
     def validate(self) -> None:
-        _check("comm_hz", self.comm_hz, _finite(self.comm_hz) and 0 < self.comm_hz <= 100,
-               "0 < comm_hz <= 100")
-        _check("bandwidth", self.bandwidth, isinstance(self.bandwidth, int | float)
-               and not math.isnan(self.bandwidth) and self.bandwidth >= 0, ">= 0 (inf allowed)")
-        _check("latency_s", self.latency_s, _finite(self.latency_s) and 0 <= self.latency_s <= 10,
-               "0 <= latency_s <= 10")
-        _check("comm.beta_base", self.beta_base, _finite(self.beta_base) and self.beta_base > 0,
-               "a finite number > 0")
+        _number("comm_hz", self.comm_hz, MIN_HZ, 100, unit="Hz")
+        _number("bandwidth", self.bandwidth, 0, 1e9, inf_ok=True)
+        _number("latency_s", self.latency_s, 0, 10, unit="s")
+        _number("comm.beta_base", self.beta_base, 0, 1e6, lo_open=True)
         for name in ("beta_dist", "beta_occl"):
-            v = getattr(self, name)
-            _check(f"comm.{name}", v, _finite(v) and v >= 0, "a finite number >= 0")
+            _number(f"comm.{name}", getattr(self, name), 0, 1e6)
 
 
 @dataclass(frozen=True)
@@ -310,10 +450,12 @@ class RewardConfig:
     # whether or not they are delivered yet; 0: the budget is the constraint)
     comm: float = 0.0
 
+    def __post_init__(self) -> None:
+        _coerce_numbers(self)
+
     def validate(self) -> None:
         for name in ("time", "collision", "goal", "comm"):
-            v = getattr(self, name)
-            _check(f"reward.{name}", v, _finite(v), "a finite number")
+            _number(f"reward.{name}", getattr(self, name), -1e6, 1e6)
 
 
 @dataclass(frozen=True)
@@ -331,6 +473,9 @@ class EnvConfig:
     max_time_s: float = 200.0  # [s] truncation
     flat_observation: bool = False  # True: observation is one flat Box (SB3); else Dict
     debug: bool = False  # check invariants every cycle (slower)
+
+    def __post_init__(self) -> None:
+        _coerce_numbers(self)
 
     # ------------------------------------------------------------------ derived
     @property
@@ -362,8 +507,19 @@ class EnvConfig:
         for section in (self.world, self.robots, self.humans, self.sensors, self.belief,
                         self.nav, self.comm, self.reward):
             section.validate()
-        _check("max_time_s", self.max_time_s, _finite(self.max_time_s) and self.max_time_s > 0,
-               "a finite number > 0")
+        _number("max_time_s", self.max_time_s, 0, 3600, lo_open=True, unit="s")
+        _flag("flat_observation", self.flat_observation)
+        _flag("debug", self.debug)
+        steps = self.max_cycles * self.substeps
+        _check("max_time_s", self.max_time_s, steps <= MAX_PHYSICS_STEPS,
+               f"at most {MAX_PHYSICS_STEPS} physics steps per episode (max_time_s / world.dt; "
+               f"this one: {steps} at world.dt = {self.world.dt:g} s, comm_hz = "
+               f"{self.comm.comm_hz:g} Hz)", type_ok=True)
+        slots = self.n_robots ** 2 * self.n_humans
+        _check("n_robots", self.n_robots, slots <= MAX_SLOTS,
+               f"n_robots**2 * n_humans <= {MAX_SLOTS} (the size of the selection, message and "
+               f"observation arrays; this one: {slots} with n_humans = {self.n_humans})",
+               type_ok=True)
         return self
 
     def to_dict(self) -> dict[str, Any]:

@@ -32,6 +32,7 @@ from iknap_env.observations import (
     state_bounds,
 )
 from iknap_env.rewards import REWARD_COMPONENTS, reward_components, total_reward
+from iknap_env.sim.layout import PlacementError
 from iknap_env.simulation import Simulation
 
 __all__ = [
@@ -230,9 +231,9 @@ class WarehouseEnv(ParallelEnv):
             self.np_random, self.np_random_seed = seeding.np_random(seed)
         try:
             self.sim.reset(self.np_random)
-        except ValueError as e:
+        except PlacementError as e:  # only this one is about the counts and the warehouse
             c = self.config
-            raise ValueError(
+            raise PlacementError(
                 f"cannot set up an episode with n_robots={c.n_robots}, n_humans={c.n_humans}, "
                 f"n_walls={c.world.n_walls} in a {c.world.width} x {c.world.height} m warehouse: "
                 f"{e}") from e

@@ -58,7 +58,7 @@ from iknap_env.perception.tick import (
     squared_error_sum,
 )
 from iknap_env.sim.crowd import Crowd, CrowdParams
-from iknap_env.sim.layout import COARSE, Layout, generate_layout
+from iknap_env.sim.layout import COARSE, Layout, PlacementError, generate_layout
 from iknap_env.sim.robots import DriveParams
 from iknap_env.sim.world import World
 
@@ -194,8 +194,9 @@ class Simulation:
             if placed is not None:
                 break
         else:
-            raise ValueError("could not place robots, goals and humans reachably after 20 "
-                             "layouts; allowed: fewer bodies, a larger warehouse or fewer walls")
+            raise PlacementError("could not place robots, goals and humans reachably after 20 "
+                                 "layouts; allowed: fewer bodies, a larger warehouse or fewer "
+                                 "walls")
         self.layout = layout
         starts, headings, goals, paths, humans = placed
         self.world = World(layout, self.n, self.m, c.robots.radius, c.humans.radius, c.world.dt,

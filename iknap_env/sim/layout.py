@@ -24,10 +24,16 @@ import numpy as np
 
 from iknap_env.config import WorldConfig
 
-__all__ = ["Layout", "generate_layout", "layout_from_ascii", "grid_astar", "dijkstra_row"]
+__all__ = ["Layout", "PlacementError", "generate_layout", "layout_from_ascii", "grid_astar",
+           "dijkstra_row"]
 
 _SQRT2 = math.sqrt(2.0)
 COARSE = 0.5  # [m] cell of the geodesic-distance grid
+
+
+class PlacementError(ValueError):
+    """The warehouse cannot hold what the config asks for (shelf rows, cross-aisles, walls,
+    bodies at their separations): raised while laying out or placing an episode."""
 
 
 # --------------------------------------------------------------------------- numba kernels
@@ -496,7 +502,7 @@ class Layout:
         occ = self.occupancy(inflate)
         free_j, free_i = np.nonzero(~occ)
         if free_j.size == 0:
-            raise ValueError("layout has no free cell for the requested clearance")
+            raise PlacementError("layout has no free cell for the requested clearance")
         pts: list[np.ndarray] = []
         others = [] if avoid is None else list(np.asarray(avoid).reshape(-1, 2))
         for _ in range(tries):
@@ -507,7 +513,7 @@ class Layout:
             if all(np.hypot(*(p - q)) >= min_sep for q in pts + others):
                 pts.append(p)
         if len(pts) < k:
-            raise ValueError(
+            raise PlacementError(
                 f"the layout holds only {len(pts)} of the {k} requested bodies with {min_sep} m "
                 f"separation; allowed: fewer robots/humans or a larger warehouse")
         return np.array(pts, dtype=np.float64).reshape(k, 2)
@@ -547,14 +553,15 @@ def generate_layout(cfg: WorldConfig, rng: np.random.Generator) -> Layout:
     period = cfg.shelf_depth + cfg.aisle_width
     n_rows = int((W - 2 * m + cfg.aisle_width) // period)
     if n_rows < 2:
-        raise ValueError(f"world.width = {W} holds fewer than 2 shelf rows; allowed: a width of at "
-                         f"least {2 * m + 2 * cfg.shelf_depth + cfg.aisle_width} m")
+        raise PlacementError(f"world.width = {W} holds fewer than 2 shelf rows; allowed: a width "
+                             f"of at least {2 * m + 2 * cfg.shelf_depth + cfg.aisle_width} m")
     x_start = (W - (n_rows * period - cfg.aisle_width)) / 2.0
     y0, y1 = m, H - m
     span = y1 - y0 - cfg.n_cross_aisles * cfg.cross_aisle_width
     seg = span / (cfg.n_cross_aisles + 1)
     if seg < 1.0:
-        raise ValueError(f"world.height = {H} is too small for {cfg.n_cross_aisles} cross-aisles")
+        raise PlacementError(f"world.height = {H} is too small for {cfg.n_cross_aisles} "
+                             "cross-aisles")
     boxes: list[tuple[float, float, float, float]] = []
     kinds: list[int] = []
     for r in range(n_rows):
@@ -568,8 +575,8 @@ def generate_layout(cfg: WorldConfig, rng: np.random.Generator) -> Layout:
     # routes can only get longer — occlusion that never shortens a route
     sites = [(r, s) for r in range(n_rows) for s in range(cfg.n_cross_aisles)]
     if cfg.n_walls > len(sites):
-        raise ValueError(f"n_walls = {cfg.n_walls} exceeds the {len(sites)} wall sites of this "
-                         f"layout (shelf rows x cross-aisles); allowed: 0..{len(sites)}")
+        raise PlacementError(f"n_walls = {cfg.n_walls} exceeds the {len(sites)} wall sites of "
+                             f"this layout (shelf rows x cross-aisles); allowed: 0..{len(sites)}")
     chosen = rng.permutation(len(sites))[: cfg.n_walls]
     for c in sorted(chosen.tolist()):
         r, s_ = sites[c]
