@@ -10,7 +10,10 @@ Episode ``i`` draws its config, its policy and its env seed from
 ``debug=True`` (invariants are checked every cycle and violations raise) through the one
 episode loop, ``run_selector``'s env path (observations every cycle), driven by a selector
 from ``iknap_policies.make(name)`` or by uniformly random 0/1 actions (masked slots
-included).
+included). After the reset and in a quarter of the cycles a malformed action (wrong shape,
+a value other than 0/1, NaN, strings, an unknown agent, ...; :func:`bad_action`) is stepped
+for a random agent first: the env must refuse it with a ValueError naming the agent, without
+advancing.
 
 Outcomes:
 
@@ -21,13 +24,17 @@ Outcomes:
   ``infos[agent]["episode"]`` metric (NaN allowed only for ``makespan`` on a timeout,
   ``mean_travel_time`` when no robot arrived and ``belief_rmse`` when no robot ever had a
   belief);
-* **budget violation** -- ``infos[agent]["episode"]["budget_violations"] != 0``.
+* **budget violation** -- ``infos[agent]["episode"]["budget_violations"] != 0``;
+* **invalid-action finding** -- a malformed action accepted, refused with another error or
+  without naming the agent, or the env advanced by the refused step.
 
 Memory (``ru_maxrss`` and ``tracemalloc`` current, after ``gc.collect()``; the simulation holds
 no reference cycles, so this only tidies what callers leave behind) is sampled every 50
 episodes per process and the growth after a warm-up of 100 episodes is reported (tracemalloc
 makes the run several times slower).
-Exit code 1 if any exception, NaN finding or budget violation was seen.
+The summary ends with one line of counts: episodes, invalid actions tried, failures
+(episodes with an exception or a finding; 0 expected).
+Exit code 1 if any exception, NaN finding, budget violation or invalid-action finding was seen.
 """
 
 from __future__ import annotations
@@ -52,6 +59,7 @@ from iknap_bench.episode import Hooks, Step, make_config, run_selector
 from iknap_env import action_to_requests
 from iknap_env import metrics as metric_table
 from iknap_env.env import agent_name
+from iknap_env.sim.layout import PlacementError
 
 SELECTORS = ("none", "random_pairwise", "random_broadcast", "iknap", "ocbc", "unlimited")
 RANDOM_ACTIONS = "random_actions"
@@ -61,6 +69,7 @@ REJECT_MARKERS = ("holds only", "could not place", "wall sites", "no free cell")
 MEMORY_EVERY = 50
 WARMUP = 100
 MAX_FINDINGS_PER_EPISODE = 5
+INVALID_ACTION_P = 0.25  # chance per cycle of trying a malformed action first
 SHOW_EXCEPTIONS = 5
 SHOW_FINDINGS = 10
 
@@ -87,6 +96,13 @@ class Outcome:
     traceback: str = ""
     nan_findings: list[str] = field(default_factory=list)
     budget_violations: int = 0
+    invalid_tried: int = 0
+    invalid_findings: list[str] = field(default_factory=list)
+
+    @property
+    def failed(self) -> bool:
+        return bool(self.status == "exception" or self.nan_findings or self.budget_violations
+                    or self.invalid_findings)
 
 
 @dataclass(frozen=True)
@@ -168,9 +184,69 @@ def check_metrics(metrics: Mapping[str, Any], saw_belief: bool, out: list[str]) 
                        f"saw_belief={saw_belief})")
 
 
+# ---------------------------------------------------------------------------- invalid actions
+BAD_ACTION_KINDS = ("short", "long", "2d", "two", "minus_one", "half", "nan", "inf", "strings",
+                    "string", "scalar", "dict", "unknown_agent")
+#: kinds that are malformed whatever the slot count (with 0 slots a value can be nothing)
+SHAPE_KINDS = ("long", "2d", "string", "scalar", "dict", "unknown_agent")
+
+
+def bad_action(rng: np.random.Generator, slots: int) -> tuple[str, Any]:
+    """A random malformed action for an agent with ``slots`` slots: (kind, action). For
+    ``unknown_agent`` the action is well formed; the agent name is what is wrong."""
+    kinds = BAD_ACTION_KINDS if slots else SHAPE_KINDS
+    kind = str(kinds[int(rng.integers(len(kinds)))])
+    good = rng.integers(0, 2, size=slots).astype(np.int8)
+    at = int(rng.integers(max(slots, 1)))
+    if kind == "short":
+        return kind, good[:-1]
+    if kind == "long":
+        return kind, np.concatenate([good, [0]])
+    if kind == "2d":
+        return kind, np.zeros((2, slots + 1), np.int8)
+    if kind in ("two", "minus_one", "half", "nan", "inf"):
+        value = {"two": 2, "minus_one": -1, "half": 0.5, "nan": np.nan, "inf": np.inf}[kind]
+        bad = good.astype(np.float64)
+        bad[at] = value
+        return kind, bad
+    if kind == "strings":
+        return kind, np.array(["1"] * slots)
+    if kind == "string":
+        return kind, "robot"
+    if kind == "scalar":
+        return kind, 3
+    if kind == "dict":
+        return kind, {"slots": good}
+    return kind, good  # unknown_agent
+
+
+def try_invalid_action(env: Any, rng: np.random.Generator) -> tuple[str, str | None]:
+    """Step ``env`` with one malformed action for a random agent (the others send nothing);
+    it must be refused with a ValueError naming the agent, and the env must not advance.
+    Returns (kind, finding or None)."""
+    env = env.unwrapped
+    slots = env.n_slots
+    kind, action = bad_action(rng, slots)
+    agent = env.possible_agents[int(rng.integers(len(env.possible_agents)))]
+    if kind == "unknown_agent":
+        agent = f"robot_{len(env.possible_agents) + int(rng.integers(100))}"
+    cycles = env.cycles
+    try:
+        env.step({agent: action})
+    except ValueError as exc:
+        if agent not in str(exc):
+            return kind, f"{kind} action for {agent} refused without naming it: {exc}"
+        if env.cycles != cycles:
+            return kind, f"{kind} action for {agent} refused, but the env advanced"
+        return kind, None
+    except Exception as exc:  # noqa: BLE001 - the finding is the point
+        return kind, f"{kind} action for {agent} raised {type(exc).__name__}: {exc}"
+    return kind, f"{kind} action for {agent} accepted: {action!r}"
+
+
 # ---------------------------------------------------------------------------- one episode
 def _is_rejection(exc: ValueError) -> bool:
-    return any(marker in str(exc) for marker in REJECT_MARKERS)
+    return isinstance(exc, PlacementError) or any(marker in str(exc) for marker in REJECT_MARKERS)
 
 
 def run_episode(spec: EpisodeSpec) -> Outcome:
@@ -208,18 +284,30 @@ def _run_episode(spec: EpisodeSpec) -> Outcome:
     selector = (RandomActions() if spec.policy == RANDOM_ACTIONS
                 else iknap_policies.make(spec.policy))
     findings: list[str] = []
+    invalid: list[str] = []
+    tried = [0]
     seen = {"reset": False, "belief": False}
+    bad_rng = np.random.default_rng([spec.seed, 7])  # apart from the episode's own streams
+
+    def try_invalid(step: Step, p: float) -> None:
+        if step.env is not None and step.env.agents and bad_rng.random() < p:
+            tried[0] += 1
+            _kind, finding = try_invalid_action(step.env, bad_rng)
+            if finding is not None:
+                invalid.append(f"cycle {step.cycles}: {finding}")
 
     def on_reset(step: Step) -> None:
         seen["reset"] = True
         seen["belief"] |= bool(step.sim.uplink.belief_has.any())
         check_observations(step.observations or {}, "reset", findings)
+        try_invalid(step, 1.0)
 
     def on_cycle(step: Step) -> None:
         seen["belief"] |= bool(step.sim.uplink.belief_has.any())
         where = f"cycle {step.cycles}"
         check_observations(step.observations or {}, where, findings)
         check_rewards(step.rewards or {}, where, findings)
+        try_invalid(step, INVALID_ACTION_P)
 
     try:
         metrics, _ = run_selector(cfg, selector, spec.seed, use_env=True,
@@ -230,7 +318,8 @@ def _run_episode(spec: EpisodeSpec) -> Outcome:
         raise
     check_metrics(metrics, seen["belief"], findings)
     return Outcome(spec, "ok", nan_findings=findings[:MAX_FINDINGS_PER_EPISODE],
-                   budget_violations=int(metrics.get("budget_violations", 0)))
+                   budget_violations=int(metrics.get("budget_violations", 0)),
+                   invalid_tried=tried[0], invalid_findings=invalid[:MAX_FINDINGS_PER_EPISODE])
 
 
 # ---------------------------------------------------------------------------- a process's share
@@ -303,13 +392,20 @@ def summarize(reports: Sequence[ChunkReport], wall_s: float) -> int:
           f"(in {len(violations)} episodes)")
     for o in violations[:SHOW_FINDINGS]:
         print(f"  - {o.budget_violations}  [{o.spec.describe()}]")
+    invalid = [(o, f) for o in outcomes for f in o.invalid_findings]
+    tried = sum(o.invalid_tried for o in outcomes)
+    print(f"invalid actions:   {tried} tried, {len(invalid)} not refused as required")
+    for o, f in invalid[:SHOW_FINDINGS]:
+        print(f"  - {f}  [{o.spec.describe()}]")
     print("memory (per process, after a warm-up of "
           f"{WARMUP} episodes; samples every {MEMORY_EVERY}):")
     for report in sorted(reports, key=lambda r: r.worker):
         for line in memory_lines(report):
             print(line)
     print(f"wall time:         {wall_s:.1f} s")
-    failed = bool(exceptions or findings or violations)
+    failures = sum(o.failed for o in outcomes)
+    print(f"counts: episodes {len(outcomes)}, invalid actions tried {tried}, failures {failures}")
+    failed = failures > 0
     print("result:            " + ("FAIL" if failed else "OK"))
     return 1 if failed else 0
 
