@@ -192,9 +192,10 @@ def _read_meta(p: Path) -> dict[str, Any]:
 
 def _read_weights(p: Path, shapes: Mapping[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
     """The arrays of ``weights.npz``, exactly the names and shapes of ``shapes`` (float32 or
-    float64). Every name, dtype, shape and size is checked from the zip directory and the
-    ``.npy`` headers before any array data is read; an entry is read only up to the size its
-    header implies (a zip bomb is never inflated); nothing is unpickled."""
+    float64). The names come from the zip directory, then every dtype, shape and size from the
+    ``.npy`` headers (each read up to :data:`NPY_MAX_HEADER` bytes), all before any array data
+    is read; an entry is then read only up to the size its header implies (a zip bomb is
+    never inflated); nothing is unpickled."""
     path = p / "weights.npz"
     want_bytes = sum(8 * math.prod(s) for s in shapes.values())
 
@@ -211,28 +212,28 @@ def _read_weights(p: Path, shapes: Mapping[str, tuple[int, ...]]) -> dict[str, n
     arrays: dict[str, np.ndarray] = {}
     try:
         with zipfile.ZipFile(path) as zf:
-            infos = zf.infolist()
-            names = [i.filename for i in infos]
-            want = {f"{k}.npy" for k in shapes}
-            extra = sorted(set(names) - want)
+            infos = {i.filename: i for i in zf.infolist()}
+            names = [i.filename for i in zf.infolist()]
+            extra = sorted(set(names) - {f"{k}.npy" for k in shapes})
             if extra:
                 raise _bad(p, f"unexpected arrays {[n.removesuffix('.npy') for n in extra]} "
                               f"in weights.npz; allowed: {sorted(shapes)}")
-            missing = sorted(want - set(names))
-            if missing or len(names) != len(want):
+            if len(names) != len(infos):
                 raise _bad(p, f"weights.npz must hold each of {sorted(shapes)} once; "
                               f"it holds {names}")
-            for info in infos:
+            headers = {}
+            for name, shape in shapes.items():  # layer by layer: w0, b0, w1, b1, ...
+                info = infos.get(f"{name}.npy")
+                if info is None:
+                    raise _bad(p, f"layer {name[1:]}: {name} is missing from weights.npz (the "
+                                  f"architecture in meta.json implies {name} {shape})")
                 if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
                     raise bad(f"{info.filename} uses zip compression {info.compress_type}; "
                               "allowed: stored or deflated (numpy.savez / savez_compressed)")
-                limit = 8 * math.prod(shapes[info.filename[:-4]]) + NPY_MAX_HEADER
-                if info.file_size > limit:
-                    raise bad(f"{info.filename} claims {info.file_size} bytes uncompressed; "
-                              f"its shape in meta.json allows at most {limit}")
-            for info in infos:
-                name = info.filename[:-4]
-                arrays[name] = _read_entry(zf, info, shapes[name], bad)
+                headers[name] = _read_header(zf, info, shape, bad)
+            for name, (offset, fortran, dtype) in headers.items():
+                arrays[name] = _read_data(zf, infos[f"{name}.npy"], offset, shapes[name],
+                                          fortran, dtype, bad)
     except _Refused:
         raise
     except Exception as exc:  # BadZipFile, zlib.error, EOFError, OSError, ...
@@ -240,29 +241,53 @@ def _read_weights(p: Path, shapes: Mapping[str, tuple[int, ...]]) -> dict[str, n
     return arrays
 
 
-def _read_entry(zf: zipfile.ZipFile, info: zipfile.ZipInfo, shape: tuple[int, ...],
-                bad: Any) -> np.ndarray:
+def _read_header(zf: zipfile.ZipFile, info: zipfile.ZipInfo, shape: tuple[int, ...],
+                 bad: Any) -> tuple[int, bool, np.dtype]:
+    """(data offset, fortran order, dtype) of the ``.npy`` entry ``info``, whose shape must
+    be ``shape`` and whose size must be its header plus ``shape``'s data exactly."""
+    import io
+    import struct
+
     from numpy.lib import format as npy
 
     with zf.open(info) as f:
-        version = npy.read_magic(f)
-        if version == (1, 0):
-            got, fortran, dtype = npy.read_array_header_1_0(f, max_header_size=NPY_MAX_HEADER)
-        elif version in ((2, 0), (3, 0)):
-            got, fortran, dtype = npy.read_array_header_2_0(f, max_header_size=NPY_MAX_HEADER)
-        else:
-            raise bad(f"{info.filename}: .npy format version {version}")
-        if dtype.hasobject or dtype.str not in _FLOAT_DTYPES:
-            raise bad(f"{info.filename} holds dtype {dtype}; allowed: float32 or float64 "
-                      "arrays (an object array would be a pickle)")
-        if tuple(got) != tuple(shape):
-            layer = info.filename[1:-4]
-            raise bad(f"layer {layer}: {info.filename} has shape {tuple(got)}; the "
-                      f"architecture in meta.json implies {tuple(shape)}")
-        nbytes = dtype.itemsize * math.prod(shape)
-        if info.file_size != f.tell() + nbytes:
-            raise bad(f"{info.filename} claims {info.file_size} bytes; its header implies "
-                      f"{f.tell() + nbytes}")
+        prefix = f.read(8)  # magic string, major, minor
+        if len(prefix) < 8 or prefix[:6] != b"\x93NUMPY" or prefix[6] not in (1, 2, 3):
+            raise bad(f"{info.filename} is not a .npy array")
+        size_len = 2 if prefix[6] == 1 else 4
+        raw_len = f.read(size_len)
+        if len(raw_len) < size_len:
+            raise bad(f"{info.filename} is truncated")
+        (header_len,) = struct.unpack("<H" if size_len == 2 else "<I", raw_len)
+        if header_len > NPY_MAX_HEADER:
+            raise bad(f"{info.filename} has a {header_len}-byte header; allowed: at most "
+                      f"{NPY_MAX_HEADER}")
+        header = f.read(header_len)
+    if len(header) < header_len:
+        raise bad(f"{info.filename} is truncated")
+    buf = io.BytesIO(prefix + raw_len + header)
+    version = npy.read_magic(buf)
+    read = npy.read_array_header_1_0 if version == (1, 0) else npy.read_array_header_2_0
+    got, fortran, dtype = read(buf, max_header_size=NPY_MAX_HEADER)  # ast.literal_eval
+    if dtype.hasobject or dtype.str not in _FLOAT_DTYPES:
+        raise bad(f"{info.filename} holds dtype {dtype}; allowed: float32 or float64 "
+                  "arrays (an object array would be a pickle)")
+    if tuple(got) != tuple(shape):
+        raise bad(f"layer {info.filename[1:-4]}: {info.filename} has shape {tuple(got)}; the "
+                  f"architecture in meta.json implies {tuple(shape)}")
+    offset = 8 + size_len + header_len
+    implied = offset + dtype.itemsize * math.prod(shape)
+    if info.file_size != implied:
+        raise bad(f"{info.filename} claims {info.file_size} bytes uncompressed; its header "
+                  f"and meta.json imply {implied}")
+    return offset, bool(fortran), dtype
+
+
+def _read_data(zf: zipfile.ZipFile, info: zipfile.ZipInfo, offset: int,
+               shape: tuple[int, ...], fortran: bool, dtype: np.dtype, bad: Any) -> np.ndarray:
+    nbytes = dtype.itemsize * math.prod(shape)
+    with zf.open(info) as f:
+        f.read(offset)
         data = f.read(nbytes)
         if len(data) != nbytes or f.read(1):  # the read to the end checks the CRC too
             raise bad(f"{info.filename} is truncated ({len(data)} of {nbytes} data bytes)")

@@ -123,6 +123,29 @@ def _zip_bomb(size: int) -> Callable[[Path], None]:
     return craft
 
 
+def _lying_bomb(ck: Path) -> None:
+    """w0.npy inflates to 64 MiB, but the zip's size fields claim the 1,088 bytes that
+    meta.json implies: reading stops there (and the CRC no longer matches)."""
+    import struct
+
+    entries = _npy_entries(ck)
+    entries["w0"] = entries["w0"] + bytes(64 << 20)
+    _write_zip(ck, {f"{k}.npy": v for k, v in entries.items()}, zipfile.ZIP_DEFLATED)
+    data = bytearray((ck / "weights.npz").read_bytes())
+    with zipfile.ZipFile(ck / "weights.npz") as zf:
+        info = zf.getinfo("w0.npy")
+    true_size = struct.pack("<I", info.file_size)
+    claimed = struct.pack("<I", len(entries["w0"]) - (64 << 20))
+    lfh = info.header_offset
+    assert data[lfh + 22:lfh + 26] == true_size
+    data[lfh + 22:lfh + 26] = claimed
+    cdh = data.index(b"PK\x01\x02")  # the central directory, w0.npy first
+    assert data[cdh + 46:cdh + 52] == b"w0.npy"
+    assert data[cdh + 24:cdh + 28] == true_size
+    data[cdh + 24:cdh + 28] = claimed
+    (ck / "weights.npz").write_bytes(bytes(data))
+
+
 def _log_std(value: float) -> Callable[[Path], None]:
     def craft(ck: Path) -> None:
         meta = json.loads((ck / "meta.json").read_text())
@@ -140,6 +163,15 @@ def _truncated_entry(ck: Path) -> None:
     entries = _npy_entries(ck)
     entries["w1"] = entries["w1"][: -40]
     _write_zip(ck, {f"{k}.npy": v for k, v in entries.items()})
+
+
+def _long_header(ck: Path) -> None:
+    """A version-2 .npy header claiming 100 KB (numpy would read all of it first)."""
+    import struct
+
+    entries = _npy_entries(ck)
+    entries["w0"] = b"\x93NUMPY\x02\x00" + struct.pack("<I", 100_000) + b" " * 100_000
+    _write_zip(ck, {f"{k}.npy": v for k, v in entries.items()}, zipfile.ZIP_DEFLATED)
 
 
 def _object_dtype(ck: Path) -> None:
@@ -171,15 +203,18 @@ CRAFTED = {
     "hidden widths beyond the cap": (_huge_hidden, "bytes of weights; allowed"),
     "extra array names": (_extra_name, r"unexpected arrays \['extra'\]"),
     "zip bomb (32 MiB in 32 KB)": (_zip_bomb(32 << 20), "w0.npy claims 33554560 bytes "
-                                   "uncompressed; its shape in meta.json allows at most"),
+                                   "uncompressed; its header and meta.json imply 1088"),
     "zip bomb (96 MiB in 94 KB)": (_zip_bomb(96 << 20), "the file has .* bytes; the "
                                      "architecture in meta.json needs at most 1352 bytes"),
+    "zip bomb with lying sizes": (_lying_bomb, "BadZipFile: Bad CRC-32 for file 'w0.npy'"),
     "log_std = 1000": (_log_std(1000.0), r"log_std must be a finite number in \[-20.0, 2.0\]"),
     "log_std = -1e9": (_log_std(-1e9), "log_std"),
     "log_std = NaN": (_log_std(float("nan")), "log_std"),
     "log_std = true": (_log_std(True), "log_std"),
     "truncated file": (_truncated, "cannot be read without unpickling: BadZipFile"),
-    "truncated entry": (_truncated_entry, "w1.npy claims"),
+    "truncated entry": (_truncated_entry, "w1.npy claims 344 bytes uncompressed; its header "
+                        "and meta.json imply 384"),
+    "header of 100 KB": (_long_header, "w0.npy has a 100000-byte header; allowed: at most"),
     "object dtype": (_object_dtype, "dtype object"),
     "duplicate name": (_duplicate_name, "once"),
     "bzip2 compression": (_bzip2, "compression 12"),
@@ -227,5 +262,5 @@ def test_missing_array_is_named(tmp_path: Path) -> None:
     arrays = _arrays(ck)
     del arrays["b2"]
     np.savez(ck / "weights.npz", **arrays)
-    with pytest.raises(ValueError, match=r"must hold each of .*'b2'"):
+    with pytest.raises(ValueError, match=r"layer 2: b2 is missing from weights.npz"):
         load_checkpoint(ck, "ppo")
