@@ -36,7 +36,7 @@ import numpy as np
 
 import iknap_policies
 from iknap_bench.episode import Hooks, Step, run_selector
-from iknap_env.config import WORLDS, EnvConfig
+from iknap_env.config import EnvConfig
 from iknap_env.simulation import Simulation
 
 LARGE_WORLD = {"world.width": 60.0, "world.height": 40.0}
@@ -140,11 +140,11 @@ def _env_episodes(cfg: EnvConfig, selector: Any, episodes: int,
     return wall, sim_s, steps, select_s
 
 
-def env_rate(episodes: int, seed: int, world: str = "v1") -> tuple[float, float, int]:
-    """PettingZoo ``parallel_env()`` at the default config (or a named world version's), a
+def env_rate(episodes: int, seed: int, scenario: str = "v1") -> tuple[float, float, int]:
+    """PettingZoo ``parallel_env()`` at a scenario's config (default: v1, the defaults), a
     fixed random action per agent per episode: (env steps per wall s, simulated s per wall s,
     steps). Observations, action validation, rewards and infos included."""
-    cfg = EnvConfig.from_dict(dict(WORLDS[world]))
+    cfg = EnvConfig.for_scenario(scenario)
     wall, _, steps, _ = _env_episodes(cfg, FixedRandomActions(), episodes, seed)
     return steps / wall, steps / wall / cfg.comm.comm_hz, steps
 
@@ -234,8 +234,8 @@ def _run(args: argparse.Namespace) -> None:
                   f"comm_hz 10, {eps} episodes, best of 2): {sim_rate:.0f} sim-s per wall s "
                   f"({_goal(sim_rate, RL_LOOP_GOAL)}), {rate:.0f} env steps per wall s, "
                   f"select {100 * share:.0f}% of the wall time")
-        for world, label in (("v1", "default config = world v1, 12 + 18"),
-                             ("v0", "world v0, 8 + 12")):
+        for world, label in (("v1", "default config = scenario v1, 12 + 18"),
+                             ("v0", "scenario v0, 8 + 12")):
             rate, sim_rate, steps = max(env_rate(eps, args.seed, world) for _ in range(2))
             print(f"PettingZoo parallel_env ({label}, comm_hz 5, fixed random actions, {eps} "
                   f"episodes, {steps} steps, best of 2): {rate:.0f} env steps per wall s"

@@ -1,6 +1,6 @@
 """Who sees whom: the share of the workers a robot sees, and the share the team sees.
 
-    python -m iknap_bench.coverage [--seeds 20] [--world v0] [--set sensors.max_range=6]
+    python -m iknap_bench.coverage [--seeds 20] [--scenario v0] [--set sensors.max_range=6]
 
 Over every cycle of ``--seeds`` evaluation episodes (``EVAL_SEED_BASE + k``, no messages:
 sensing does not depend on what is shared), the mean over robots of the share of workers in
@@ -18,7 +18,8 @@ import statistics
 from typing import Any
 
 from iknap_bench.episode import Hooks, Step, make_config, make_selector, run_selector
-from iknap_env.config import EVAL_SEED_BASE, WORLDS
+from iknap_env import scenarios
+from iknap_env.config import EVAL_SEED_BASE
 
 __all__ = ["coverage", "main"]
 
@@ -46,16 +47,16 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m iknap_bench.coverage",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=20, help="evaluation episodes (default 20)")
-    ap.add_argument("--world", choices=sorted(WORLDS), default=None,
-                    help="a published world (default: the installed defaults)")
+    ap.add_argument("--scenario", choices=scenarios.available(), default=None,
+                    help="a scenario (default: v1, the installed defaults)")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="config overrides, e.g. sensors.max_range=inf")
     args = ap.parse_args(argv)
     from iknap_bench.run import parse_set
 
-    config = {**(dict(WORLDS[args.world]) if args.world else {}), **parse_set(args.set)}
+    config = {**({"scenario": args.scenario} if args.scenario else {}), **parse_set(args.set)}
     own, team = coverage(config, args.seeds)
-    label = f"world {args.world}" if args.world else "the defaults"
+    label = f"scenario {args.scenario}" if args.scenario else "the defaults"
     label += f" with {' '.join(args.set)}" if args.set else ""
     print(f"{label}: a robot sees {100 * own:.0f}% of the workers, "
           f"the team {100 * team:.0f}% ({args.seeds} episodes, every cycle)")

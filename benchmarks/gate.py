@@ -1,7 +1,7 @@
 """The gate: does information matter here, and does *which* information is sent matter?
 
 Paired episodes (same seed = same warehouse, starts, goals, crowd and sensor noise) at the
-default config (or ``--world v0`` / ``--set``), on evaluation seeds. Three parts:
+default config (or ``--scenario v0`` / ``--set``), on evaluation seeds. Three parts:
 
 1. **Selection** (does *which* message is sent matter? — the acceptance of world v1): arms
 
@@ -28,7 +28,7 @@ Usage::
 
     python -m iknap_bench.gate                          # ≈ 5 min on 2 cores
     python -m iknap_bench.gate --seeds 10 --no-sweeps
-    python -m iknap_bench.gate --world v0 --markdown docs/gate_v0.md
+    python -m iknap_bench.gate --scenario v0 --markdown docs/gate_v0.md
     python -m iknap_bench.gate --log gate.jsonl         # resumable: finished episodes are kept
 
 Seeds are the evaluation seeds ``EVAL_SEED_BASE + k`` (``--seed0 0`` for training seeds).
@@ -53,7 +53,8 @@ import numpy as np
 from iknap_bench.episode import EVAL_SEED_BASE, run_episode
 from iknap_bench.report import describe
 from iknap_env import metrics as metric_table
-from iknap_env.config import WORLDS, EnvConfig
+from iknap_env import scenarios
+from iknap_env.config import EnvConfig
 
 __all__ = ["main", "plan_arms", "checks"]
 
@@ -224,9 +225,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--seed0", type=int, default=EVAL_SEED_BASE,
                     help=f"first seed (default {EVAL_SEED_BASE}, the evaluation range; 0 to tune)")
-    ap.add_argument("--world", choices=sorted(WORLDS), default=None,
-                    help="a named world version (default: the installed defaults, "
-                         f"{max(WORLDS)})")
+    ap.add_argument("--scenario", choices=scenarios.available(), default="v1",
+                    help="the scenario (iknap_env.scenarios; default v1, the installed "
+                         "defaults)")
     ap.add_argument("--best", default="aoi",
                     help="the selector whose bandwidth curve is checked (default aoi)")
     ap.add_argument("--headroom", type=float, default=0.15,
@@ -246,13 +247,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.sweep_seeds < 2:
         ap.error(f"--sweep-seeds must be >= 2 (got {args.sweep_seeds}) to give a confidence "
                  "interval")
-    base: dict[str, Any] = dict(WORLDS[args.world]) if args.world else {}
+    base: dict[str, Any] = {"scenario": args.scenario}
     base.update(_parse_sets(args.set, ap))
-    cfg = EnvConfig().replace(**base)  # validate early, with the config's own error messages
+    cfg = EnvConfig.from_dict(base)  # validate early, with the config's own error messages
     budget = float(cfg.comm.bandwidth)
     seeds = [args.seed0 + k for k in range(args.seeds)]
-    world = args.world or f"{max(WORLDS)} (defaults)"
-    lines: list[str] = [f"Gate: world {world}, n = {cfg.n_robots} robots, m = {cfg.n_humans} "
+    lines: list[str] = [f"Gate: scenario {args.scenario}, n = {cfg.n_robots} robots, m = {cfg.n_humans} "
                         f"workers, B = {budget:g} per cycle"
                         + (f", overrides {args.set}" if args.set else "")]
     t0 = time.perf_counter()

@@ -17,8 +17,9 @@ Studies:
   ``n + m`` for iKnap and OCBC, on short episodes (the study's ``base`` sets ``max_time_s``).
 
 A preset (``presets/<name>.json``) holds ``seeds`` (evaluation seeds per point), an optional
-``world`` (a named world version of ``iknap_env.config.WORLDS``, e.g. ``"v0"`` for the first
-release's world, applied beneath everything else), ``base`` (config overrides for every
+``scenario`` (a name of ``iknap_env.scenarios.available()``, e.g. ``"v0"`` for the first
+release's world: every other value is changed from that scenario's config), ``base`` (config
+overrides for every
 study), ``policy_overrides`` (config overrides per policy name: the
 ``unlimited`` ceiling runs with ``bandwidth = inf``, as its selector assumes) and per study its
 ``policies``, an optional ``base`` and its ``sweeps``: ``{"name", "key", "values"}`` for one
@@ -40,7 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from iknap_bench.episode import EVAL_SEED_BASE, make_config, make_selector, parse_policy
-from iknap_env.config import FLAT_KEYS, WORLDS
+from iknap_env.config import FLAT_KEYS
 
 __all__ = [
     "STUDIES",
@@ -188,14 +189,17 @@ def _held_value(base: Mapping[str, Any], key: str) -> Any:
 
 def _preset_from(name: str, data: Mapping[str, Any],
                  overrides: Mapping[str, Any]) -> Preset:
-    unknown = set(data) - {"description", "seeds", "world", "base", "policy_overrides",
+    unknown = set(data) - {"description", "seeds", "scenario", "base", "policy_overrides",
                            "studies"}
     _need(not unknown, name, f"unknown fields {sorted(unknown)}")
-    world = data.get("world")
-    _need(world is None or world in WORLDS, name,
-          f"'world' must be one of {sorted(WORLDS)}, got {world!r}")
-    # a named world version (iknap_env.config.WORLDS) is the bottom of the preset's base
-    data = {**data, "base": {**(WORLDS[world] if world else {}), **dict(data.get("base", {}))}}
+    if "scenario" in data:  # the preset's scenario (iknap_env.scenarios) goes into its base
+        _need("scenario" not in dict(data.get("base", {})), name,
+              "'scenario' given both at the top and in 'base'")
+        data = {**data, "base": {"scenario": data["scenario"], **dict(data.get("base", {}))}}
+    try:  # a bad base (an unknown scenario, key or value) fails at load, not in a worker
+        make_config(dict(data.get("base", {})))
+    except ValueError as e:
+        _need(False, name, f"base: {e}")
     seeds = data.get("seeds")
     _need(isinstance(seeds, int) and seeds >= 1, name, f"'seeds' must be an int >= 1, got "
           f"{seeds!r}")

@@ -23,7 +23,8 @@ from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 import iknap_env._numba_cache  # noqa: F401 - first: numba's cache keyed by the sources
 from iknap_env.comm.uplink import Uplink, candidates_kernel, to_other_robots
-from iknap_env.config import EVAL_SEED_BASE, WORLDS, EnvConfig
+from iknap_env import scenarios
+from iknap_env.config import EVAL_SEED_BASE, EnvConfig
 from iknap_env.env import WarehouseEnv, action_to_requests, agent_name, requests_to_actions
 from iknap_env.observations import observation_layout, state_layout
 from iknap_env.perception.gaussian import (
@@ -38,7 +39,7 @@ from iknap_env.perception.gaussian import (
 __all__ = [
     "EVAL_SEED_BASE",
     "obs_cov",
-    "WORLDS",
+    "scenarios",
     "__version__",
     "parallel_env",
     "env",

@@ -26,7 +26,6 @@ __all__ = [
     "RewardConfig",
     "EnvConfig",
     "FLAT_KEYS",
-    "WORLDS",
     "EVAL_SEED_BASE",
 ]
 
@@ -470,6 +469,9 @@ class EnvConfig:
     nav: NavConfig = field(default_factory=NavConfig)
     comm: CommConfig = field(default_factory=CommConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    # the world this config belongs to (iknap_env.scenarios): its overrides are the base that
+    # every other value here is changed from; "v1" = the installed defaults
+    scenario: str = "v1"
     max_time_s: float = 200.0  # [s] truncation
     flat_observation: bool = False  # True: observation is one flat Box (SB3); else Dict
     debug: bool = False  # check invariants every cycle (slower)
@@ -520,6 +522,9 @@ class EnvConfig:
                f"n_robots**2 * n_humans <= {MAX_SLOTS} (the size of the selection, message and "
                f"observation arrays; this one: {slots} with n_humans = {self.n_humans})",
                type_ok=True)
+        from iknap_env import scenarios  # above the config: imported when first validated
+
+        scenarios.get(self.scenario)  # ValueError naming the value and the available names
         return self
 
     def to_dict(self) -> dict[str, Any]:
@@ -538,11 +543,39 @@ class EnvConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | None = None, **overrides: Any) -> EnvConfig:
+        """The config of ``data``'s scenario (key ``"scenario"``, default ``"v1"``) with the
+        other keys of ``data`` and ``overrides`` changed on top of it."""
         return cls().replace(**(data or {}), **overrides)
+
+    @classmethod
+    def for_scenario(cls, name: str) -> EnvConfig:
+        """The scenario's own config: the installed defaults with its ``overrides``."""
+        from iknap_env import scenarios
+
+        return cls()._replace_fields(scenario=name, **scenarios.get(name).overrides)
+
+    def overrides(self) -> dict[str, Any]:
+        """The dotted keys whose values differ from this config's scenario's own config
+        (``EnvConfig.from_dict({"scenario": ..., **cfg.overrides()}) == cfg``)."""
+        base = EnvConfig.for_scenario(self.scenario).flat_dict()
+        return {k: v for k, v in self.flat_dict().items()
+                if k != "scenario" and not _same(v, base[k])}
 
     def replace(self, **changes: Any) -> EnvConfig:
         """Return a validated copy. Keys may be flat names (``bandwidth``), dotted paths
-        (``comm.bandwidth``) or section dicts (``comm={"bandwidth": 5}``)."""
+        (``comm.bandwidth``) or section dicts (``comm={"bandwidth": 5}``). A new ``scenario``
+        re-bases the config: the new scenario's own config, with what this config changed
+        from its own scenario's carried over, then ``changes``."""
+        if "scenario" in changes and changes["scenario"] != self.scenario:
+            changes = dict(changes)
+            name = changes.pop("scenario")
+            if not isinstance(name, str):
+                _check("scenario", name, False, "a scenario name (string)")
+            carried = self.overrides()
+            return EnvConfig.for_scenario(name).replace(**carried, **changes)
+        return self._replace_fields(**changes)
+
+    def _replace_fields(self, **changes: Any) -> EnvConfig:
         sections = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         top_level = [k for k, v in sections.items() if not dataclasses.is_dataclass(v)]
         top: dict[str, Any] = {}
@@ -612,22 +645,3 @@ FLAT_KEYS: dict[str, tuple[str, str]] = {
     "ascii_map": ("world", "ascii_map"),
 }
 
-
-#: Named world versions: config overrides that rebuild each published world on top of the
-#: installed defaults (``EnvConfig.from_dict(WORLDS["v0"])``, ``parallel_env(**WORLDS["v0"])``,
-#: ``python -m iknap_bench.gate --world v0``, ``"world": "v0"`` in a benchmark preset). Every
-#: field a later version changed is listed, so an old world stays exactly reproducible.
-#:
-#: * ``v0`` — the first release: 8 robots, 12 workers, B = 60 per cycle, 6 m sensing, 2 s stop
-#:   at blind intersections, 3 s collision recovery. At its default the budget bound nothing
-#:   and the selectors tied (README "World versions").
-#: * ``v1`` — the installed defaults: 12 robots, 18 workers, B = 15, 5 m sensing, 4 s corner
-#:   stop, 5 s recovery (chosen on training seeds so that *which* messages are sent matters).
-WORLDS: dict[str, dict[str, Any]] = {
-    "v0": {
-        "n_robots": 8, "n_humans": 12, "bandwidth": 60.0,
-        "sensors.max_range": 6.0, "nav.corner_stop_s": 2.0, "robots.recovery_s": 3.0,
-        "nav.anticipation": 0.0, "humans.avoid_robots": "none",
-    },
-    "v1": {},
-}

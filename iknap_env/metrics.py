@@ -23,8 +23,10 @@ __all__ = ["Metric", "METRICS", "SIMULATION_METRICS", "NAN_WHEN", "metric", "nam
 
 #: When a NaN is allowed: situation -> what it means.
 NAN_WHEN: dict[str, str] = {
-    "timeout": "the episode timed out (not every robot arrived)",
-    "none_arrived": "no robot arrived",
+    "timeout": "not every robot arrived: a timeout, or any lifelong episode",
+    "none_arrived": "no robot arrived (one-shot) or completed a task (lifelong: always for "
+                    "mean_travel_time)",
+    "no_time": "the episode simulated no time",
     "no_belief": "no robot ever had a belief",
 }
 
@@ -51,6 +53,14 @@ METRICS: tuple[Metric, ...] = (
     Metric("mean_travel_time", "s", "mean arrival time of the robots that arrived",
            summary=2, paired=2, gate=2, gate_table=2, nan_when="none_arrived",
            title="mean travel time"),
+    Metric("tasks_completed", "count", "tasks completed (one-shot: robots arrived; lifelong: "
+           "pick -> drop trips)"),
+    Metric("throughput", "tasks/robot·h", "tasks completed per robot-hour of simulated time",
+           summary=8, paired=6, gate=11, nan_when="no_time", title="throughput"),
+    Metric("mean_task_time", "s", "mean duration of the completed tasks (one-shot: the mean "
+           "travel time)", summary=9, paired=7, nan_when="none_arrived", title="mean task time"),
+    Metric("collisions_per_hour", "1/h", "collisions per hour of simulated time (the team's)",
+           summary=10, paired=8, gate=12, nan_when="no_time", title="collisions per hour"),
     Metric("sim_time", "s", "simulated time at the end of the episode"),
     Metric("collisions", "count", "robot-worker contacts while the robot moved",
            summary=3, paired=3, gate=3, gate_table=3),

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from iknap_env import scenarios
 from iknap_env.comm.channel import Channel, pair_costs_kernel
 from iknap_env.comm.uplink import Uplink
 from iknap_env.config import EnvConfig
@@ -117,6 +118,8 @@ class EpisodeStats:
     rmse_sq: float = 0.0
     rmse_count: int = 0
     replans: int = 0
+    tasks: int = 0  # lifelong: completed tasks
+    task_time: float = 0.0  # [s] lifelong: their summed durations
 
     def __post_init__(self) -> None:
         self.arrival = np.full(self.n, np.nan)
@@ -158,6 +161,8 @@ class Simulation:
         self.every_sense = max(1, round(1.0 / (c.sensors.sensor_hz * dt)))
         self.every_replan = max(1, round(c.nav.replan_s / dt))
         self.layout: Layout | None = None
+        self.scenario = scenarios.get(c.scenario)  # start state and task hooks
+        self._lifelong = self.scenario.lifelong
         self._control_dt = dt * self.every_control
         self._admit = Channel.admit
         self._control_tick = control_tick
@@ -190,7 +195,7 @@ class Simulation:
         self.rng_crowd, self.rng_sense, self.rng_comm = rng.spawn(3)
         for _attempt in range(20):
             layout = generate_layout(c.world, rng)
-            placed = self._place(layout, rng)
+            placed = self.scenario.place(layout, rng, c)
             if placed is not None:
                 break
         else:
@@ -238,6 +243,10 @@ class Simulation:
         self.k = 0  # physics step counter
         self.cycle_start = 0.0
         self.stats = EpisodeStats(self.n)
+        if self._lifelong:  # tasks draw from their own child stream (common random numbers)
+            self.rng_task = rng.spawn(1)[0]
+            self._tasks = self.scenario.reset_tasks(layout, self.rng_task, c, goals)
+            self._task_since = np.zeros(self.n)  # [s] when each robot's current task began
         self._cycle_collisions = 0  # collisions of the running cycle (its "new_collisions")
         st = self.stats
         self._tick_stats = TickStats(st.slowdown, st.arrival, st.events, st.slowed)
@@ -250,41 +259,6 @@ class Simulation:
         self._snapshot()
         if self._phase_totals is not None:  # time the new world's physics too
             self.time_phases(self._phase_totals)
-
-    def _place(self, layout: Layout, rng: np.random.Generator):
-        c = self.cfg
-        rr = c.robots.radius + c.robots.start_clearance
-        sep = c.robots.start_separation
-        # sample_free raises ValueError when the layout cannot hold the bodies
-        starts = layout.sample_free(self.n, rng, rr, min_sep=sep)
-        goals = np.zeros_like(starts)
-        paths = []
-        for i in range(self.n):
-            for _ in range(200):
-                g = layout.sample_free(1, rng, rr, min_sep=sep,
-                                       avoid=goals[:i] if i else None)[0]
-                if np.hypot(*(g - starts[i])) < c.robots.min_goal_distance:
-                    continue
-                p = layout.plan(starts[i], g, rr)
-                if p is not None:
-                    goals[i] = g
-                    paths.append(p)
-                    break
-            else:
-                return None
-        h = c.humans
-        humans = layout.sample_free(self.m, rng, h.radius + h.start_clearance,
-                                    min_sep=h.start_separation,
-                                    avoid=starts) if self.m else np.zeros((0, 2))
-        # every station and human start reachable from the first station
-        st = layout.stations
-        if len(st) < 2:
-            return None
-        for p in list(st[1:]) + list(humans):
-            if layout.plan(st[0], p, h.radius + h.route_clearance) is None:
-                return None
-        headings = np.array([math.atan2(*(p[min(1, len(p) - 1)] - p[0])[::-1]) for p in paths])
-        return starts, headings, goals, paths, humans
 
     # ------------------------------------------------------------------ cycle
     def cycle(self, requests: np.ndarray) -> dict:
@@ -303,6 +277,7 @@ class Simulation:
         s.bw_used += adm.bandwidth_used
         s.bw_offered += adm.bandwidth_requested
         self._cycle_collisions = 0
+        self._cycle_tasks = 0
         arrived_before = int(np.count_nonzero(self.at_goal))
         self.cycle_start = self.t
         delivered = 0
@@ -311,6 +286,8 @@ class Simulation:
             if control:
                 delivered += self._deliver()
                 self._control()
+                if self._lifelong and self.at_goal.any():
+                    self._next_tasks()
             if crowd:
                 self._crowd()
             self.world.step(chunk)
@@ -329,7 +306,9 @@ class Simulation:
             "bandwidth_budget": c.comm.bandwidth,
             "delivered": delivered,
             "new_collisions": self._cycle_collisions,
-            "new_arrivals": int(np.count_nonzero(self.at_goal)) - arrived_before,
+            # lifelong: a completed task is an arrival, and every robot is always driving
+            "new_arrivals": (self._cycle_tasks if self._lifelong
+                             else int(np.count_nonzero(self.at_goal)) - arrived_before),
             "active_robots": self.n - arrived_before,
             "admitted_mask": adm.admitted,
         }
@@ -404,6 +383,25 @@ class Simulation:
         # (the robots' from the same speed and heading), so only set them here otherwise
         if self.k % self.every_crowd != 0:
             self.world.set_velocities(vel, self.human_cmd)
+
+    def _next_tasks(self) -> None:
+        """Lifelong: every robot that reached its goal gets its next goal and path from the
+        scenario (:meth:`Scenario.advance`); a completed task is counted with its duration."""
+        layout = self.layout
+        assert layout is not None
+        s = self.stats
+        for i in np.flatnonzero(self.at_goal).tolist():
+            goal, path, completed = self.scenario.advance(i, self.goal[i].copy(), layout,
+                                                          self.rng_task, self._tasks)
+            if completed:
+                s.tasks += 1
+                s.task_time += self.t - self._task_since[i]
+                self._task_since[i] = self.t
+                self._cycle_tasks += 1
+            self.goal[i] = goal
+            self.paths.set(i, path)
+            self.at_goal[i] = False
+        self._goal = _readonly(self.goal.copy())
 
     def _replan(self, mean: np.ndarray, sig_p: np.ndarray, age: np.ndarray) -> None:
         """Route choice from beliefs: replan around believed picking workers on the route when
@@ -526,6 +524,8 @@ class Simulation:
 
     @property
     def done(self) -> bool:
+        if self._lifelong:  # continuous operation: only the fixed duration ends it
+            return False
         return bool(np.count_nonzero(self.at_goal) == self.n)  # at_goal.all(), not a ufunc
 
     # ------------------------------------------------------------------ metrics
@@ -534,15 +534,26 @@ class Simulation:
         :mod:`iknap_env.metrics`, in its order."""
         s = self.stats
         arrival = s.arrival
-        timeout = bool(truncated and not self.done)
-        finished = arrival[~np.isnan(arrival)]
+        # lifelong: the fixed duration is the design, not a timeout; there is no last arrival
+        timeout = bool(truncated and not self.done and not self._lifelong)
+        finished = arrival[~np.isnan(arrival)] if not self._lifelong else arrival[:0]
+        hours = self.t / 3600.0
+        collisions = int(s.collisions.sum())
+        if self._lifelong:
+            tasks, task_time = s.tasks, s.task_time
+        else:  # one-shot: a robot's one trip is its task
+            tasks, task_time = int(finished.size), float(finished.sum())
         values = {
             "makespan": float(np.nanmax(arrival)) if self.done else float("nan"),
             "timeout": timeout,
             "robots_arrived": int(finished.size),
             "mean_travel_time": float(finished.mean()) if finished.size else float("nan"),
+            "tasks_completed": tasks,
+            "throughput": tasks / (self.n * hours) if hours > 0 else float("nan"),
+            "mean_task_time": float(task_time / tasks) if tasks else float("nan"),
+            "collisions_per_hour": collisions / hours if hours > 0 else float("nan"),
             "sim_time": self.t,
-            "collisions": int(s.collisions.sum()),
+            "collisions": collisions,
             "contacts": s.contacts,
             "slowdown_time": float(s.slowdown.sum()),
             "slowdown_human": s.slow_human,

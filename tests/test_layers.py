@@ -28,7 +28,32 @@ def _package(module: str) -> str:
 
 
 def test_config_is_the_bottom_layer() -> None:
-    assert _imports(PKG / "config.py") == []
+    """The config reads only the scenario registry (the scenarios' own overrides are the base
+    of every config), and the scenarios import nothing of the env at run time."""
+    assert [m for m, _ in _imports(PKG / "config.py")] == ["iknap_env"] * 2
+    assert all(names == ["scenarios"] for _, names in _imports(PKG / "config.py"))
+    for path in (PKG / "scenarios").glob("*.py"):
+        for module in _runtime_imports(path):
+            assert module.startswith("iknap_env.scenarios") or not module.startswith(
+                "iknap_env"), (path.name, module)
+
+
+def _runtime_imports(path: Path) -> list[str]:
+    """Modules imported by ``path`` outside ``if TYPE_CHECKING:`` blocks."""
+    import ast
+
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    skip = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If)
+            and getattr(node.test, "id", "") == "TYPE_CHECKING" for n in ast.walk(node)}
+    out = []
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.ImportFrom) and node.module:
+            out.append(node.module)
+        elif isinstance(node, ast.Import):
+            out += [a.name for a in node.names]
+    return out
 
 
 def test_sim_never_imports_perception_or_nav() -> None:

@@ -1,6 +1,6 @@
-"""World versions: every published world stays reachable, bit for bit.
+"""World versions: every published world stays reachable, bit for bit, as a scenario.
 
-``iknap_env.config.WORLDS["v0"]`` must rebuild the first release's world exactly. The digest
+Scenario ``v0`` (``iknap_env.scenarios``) must rebuild the first release's world exactly. The digest
 below was computed by this file's ``_digest`` with the *code of the first release* (commit
 2c4b615, whose defaults were v0) — so a change that alters v0 episodes, even one that keeps
 the v1 defaults intact, fails here. Policies with a knapsack are left out on purpose (the
@@ -16,7 +16,8 @@ import pytest
 
 from iknap_bench import run_episode
 from iknap_bench.studies import load_preset
-from iknap_env.config import WORLDS, EnvConfig
+from iknap_env import scenarios
+from iknap_env.config import EnvConfig
 
 V0_DIGEST = "c25069902bb3f52a18ab163bb929ec879a50fb3e51c4acabf6af34bf409e1d49"
 KEYS = ["makespan", "mean_travel_time", "collisions", "contacts", "slowdown_time",
@@ -35,23 +36,25 @@ def _digest(base: dict) -> str:
 
 
 def test_world_v0_reproduces_the_first_release_bit_for_bit() -> None:
-    assert _digest(dict(WORLDS["v0"])) == V0_DIGEST
+    assert _digest({"scenario": "v0"}) == V0_DIGEST
 
 
-def test_every_world_is_a_valid_config_and_the_newest_is_the_defaults() -> None:
-    for overrides in WORLDS.values():
-        EnvConfig.from_dict(dict(overrides))  # raises on a bad key or value
-    assert WORLDS[max(WORLDS)] == {}
-    v0 = EnvConfig.from_dict(dict(WORLDS["v0"]))
+def test_the_v0_scenario_is_the_first_release_overrides_and_v1_the_defaults() -> None:
+    v0 = EnvConfig.from_dict({"scenario": "v0"})
     assert (v0.n_robots, v0.n_humans, v0.comm.bandwidth) == (8, 12, 60.0)
+    assert (v0.sensors.max_range, v0.nav.corner_stop_s, v0.robots.recovery_s) == (6.0, 2.0, 3.0)
+    assert EnvConfig.from_dict({"scenario": "v1"}) == EnvConfig()
+    assert scenarios.get("v1").overrides == {}
 
 
-def test_presets_name_their_world(tmp_path) -> None:
+def test_presets_name_their_scenario(tmp_path) -> None:
     v0 = load_preset("paper_v0")
-    assert v0.base["n_robots"] == 8 and v0.base["bandwidth"] == 60.0
+    assert v0.base["scenario"] == "v0"
+    cfg = EnvConfig.from_dict(v0.base)
+    assert cfg.n_robots == 8 and cfg.comm.bandwidth == 60.0
     bad = tmp_path / "bad.json"
-    bad.write_text(json.dumps({"seeds": 1, "world": "v9", "studies": {}}))
-    with pytest.raises(ValueError, match="'world' must be one of"):
+    bad.write_text(json.dumps({"seeds": 1, "base": {"scenario": "v9"}, "studies": {}}))
+    with pytest.raises(ValueError, match="'scenario' = 'v9' is not a known scenario"):
         load_preset(str(bad))
 
 

@@ -35,11 +35,11 @@ def test_gate_prints_selection_checks_and_both_sweeps(tmp_path, capsys) -> None:
     assert len(log.read_text().splitlines()) == n_lines
 
 
-def test_gate_world_v0_and_bad_arguments(capsys) -> None:
-    assert gate.main(["--world", "v0", "--seeds", "2", "--no-sweeps", "--workers", "1",
+def test_gate_scenario_v0_and_bad_arguments(capsys) -> None:
+    assert gate.main(["--scenario", "v0", "--seeds", "2", "--no-sweeps", "--workers", "1",
                       "--best", "iknap", *TINY]) == 0
     text = capsys.readouterr().out
-    assert "world v0" in text and "| iknap @ B/4 |" in text
+    assert "scenario v0" in text and "| iknap @ B/4 |" in text
     with pytest.raises(SystemExit):
         gate.main(["--sweep-seeds", "1"])
     assert "--sweep-seeds must be >= 2 (got 1)" in capsys.readouterr().err
