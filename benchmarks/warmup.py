@@ -14,7 +14,9 @@ waiting for all of it.
 in separate processes at the same time, each writing the shared cache (after compiling what
 they all share, the reset's layout search and sensing, once here), then runs one short
 episode here that loads those and compiles the few kernels left (message fusion, contacts).
-Wall time is then about the largest group instead of the sum -- on idle cores. Where the cores
+Wall time is then about the largest group instead of the sum -- on idle cores. Last, two short
+episodes through the PettingZoo API (dict and flat observations, actions of every common dtype)
+compile what only the env runs: observations, masks and the action scatter. Where the cores
 are busy, processes only contend (each also compiles numba's own numpy overloads again): on this
 2-core machine at load 7, 2 processes took 50 s and 1 process 41 s for the same kernels. So the
 default is one process per *idle* core (CPU count minus the 1-minute load average, at least 1).
@@ -55,7 +57,12 @@ def _reset_sim(**overrides: float):
 
 
 def _group_crowd() -> None:
-    _reset_sim()._crowd()
+    sim = _reset_sim()
+    sim._crowd()
+    # the FSM transitions (goal reached, dwell over, walk timeout) run only once a worker is
+    # due, which no 2-s episode sees: called once here as the crowd's step calls them
+    pos = np.ascontiguousarray(sim.world.human_pos, dtype=np.float64).reshape(-1, 2)
+    sim.crowd._fsm_transitions(pos, sim.t, sim.rng_crowd)
 
 
 def _group_control() -> None:
@@ -103,6 +110,32 @@ def _short_episode(selectors: Sequence[str]) -> None:
     run_selector(cfg, make_selector("unlimited"), 0, use_env=False, hooks=Hooks(until_done=False))
 
 
+#: dtypes of the actions an RL loop hands to ``step()``; each compiles a specialisation of the
+#: action-scatter kernel of its own: bool (masks, README's loop), int8 (``action_space.sample()``,
+#: ``iknap_policies.to_actions``), int64 and float32/64 (SB3, TorchRL and other libraries)
+ACTION_DTYPES: tuple[type, ...] = (np.bool_, np.int8, np.int64, np.float32, np.float64)
+
+
+def _api_episodes() -> None:
+    """The PettingZoo API's own kernels, which the episode loop's simulation path never
+    runs: observations and action masks (dict and flat mode, with the belief sigmas and their
+    ``pos_sigma`` variant), the action scatter for every dtype of ``ACTION_DTYPES`` and the
+    selection-to-actions gather of a centralized selector (``iknap_policies.to_actions``)."""
+    import iknap_env
+
+    for flat in (False, True):
+        env = iknap_env.parallel_env(max_time_s=2.0, flat_observation=flat)
+        env.reset(seed=0)
+        rng = np.random.default_rng(0)
+        n, m, slots = env.unwrapped.n, env.unwrapped.m, env.unwrapped.n_slots
+        env.step(iknap_env.requests_to_actions(rng.random((n, n, m)) < 0.1, env.possible_agents))
+        cycle = 0
+        while env.agents:
+            dtype = ACTION_DTYPES[cycle % len(ACTION_DTYPES)]
+            env.step({a: rng.integers(0, 2, slots).astype(dtype) for a in env.agents})
+            cycle += 1
+
+
 def idle_cpus() -> int:
     """CPUs this process may use minus the 1-minute load average, rounded, at least 1."""
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
@@ -131,6 +164,7 @@ def warm_up(selectors: Sequence[str] = DEFAULT_SELECTORS, processes: int | None 
         results = [_run_group(name, arg) for name, arg in jobs]
     t1 = time.perf_counter()
     _short_episode(selectors)
+    _api_episodes()
     for sel in selectors:  # load (or compile) each selector's kernels here too
         _run_group("selector", sel)
     if verbose:
