@@ -120,7 +120,8 @@ def _api_episodes() -> None:
     """The PettingZoo API's own kernels, which the episode loop's simulation path never
     runs: observations and action masks (dict and flat mode, with the belief sigmas and their
     ``pos_sigma`` variant), the action scatter for every dtype of ``ACTION_DTYPES`` and the
-    selection-to-actions gather of a centralized selector (``iknap_policies.to_actions``)."""
+    selection-to-actions gather of a centralized selector (``iknap_policies.to_actions``) and
+    the request counts of an empty actions dict."""
     import iknap_env
 
     for flat in (False, True):
@@ -129,6 +130,7 @@ def _api_episodes() -> None:
         rng = np.random.default_rng(0)
         n, m, slots = env.unwrapped.n, env.unwrapped.m, env.unwrapped.n_slots
         env.step(iknap_env.requests_to_actions(rng.random((n, n, m)) < 0.1, env.possible_agents))
+        env.step({})  # no actions: the per-agent path's request counts
         cycle = 0
         while env.agents:
             dtype = ACTION_DTYPES[cycle % len(ACTION_DTYPES)]
