@@ -12,6 +12,8 @@ Policy strings (:func:`parse_policy`):
 * a registry name: ``iknap``, ``ocbc``, ``none``, ... (``iknap_policies.available()``);
 * a name with keyword arguments: ``random_pairwise:p=0.3``, ``iknap:p1=1,p2=0.5``
   (values are Python literals -- numbers, ``True``/``False``, ``None`` -- else strings);
+* ``NAME:tuned``: the selector's committed tuned setting (``iknap_policies.tuned(NAME)``,
+  written by ``python -m iknap_bench.tune``; ``iknap:tuned`` may build ``iknap_mc``);
 * a learned checkpoint: ``ppo:PATH`` / ``ppo_knapsack:PATH`` (= ``iknap_policies.make("ppo",
   path=PATH)``); further arguments after a comma: ``ppo:path=PATH,deterministic=False``.
 
@@ -91,6 +93,8 @@ def parse_policy(spec: str) -> tuple[str, dict[str, Any]]:
     kwargs: dict[str, Any] = {}
     if not rest:
         return name, kwargs
+    if rest.strip() == "tuned":  # the committed tuned setting (iknap_policies.tuned)
+        return iknap_policies.tuned(name)
     if name in _PATH_POLICIES and "=" not in rest.split(",", 1)[0]:
         path, _, rest = rest.partition(",")
         kwargs["path"] = path

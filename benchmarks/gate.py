@@ -241,7 +241,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log", type=Path, default=None,
                     help="JSON-lines log of finished episodes (resumable)")
     ap.add_argument("--markdown", default=None, help="also write the tables to this file")
+    ap.add_argument("--panel", nargs="?", const="benchmarks/presets/panel.json", default=None,
+                    metavar="FILE", help="run the gate over a pre-registered panel instead "
+                    "(iknap_bench.panel run; default file benchmarks/presets/panel.json): per "
+                    "point the checks, pooled estimates, the heat map and bandwidth curves")
+    ap.add_argument("--panel-out", default="docs/panel",
+                    help="the panel's results folder (default docs/panel)")
     args = ap.parse_args(argv)
+    if args.panel is not None:
+        from iknap_bench import panel
+
+        return panel.main(["run", "--panel", args.panel, "--out", args.panel_out,
+                           "--workers", str(args.workers)])
     if args.seeds < 2:
         ap.error(f"--seeds must be >= 2 (got {args.seeds}) to give a confidence interval")
     if args.sweep_seeds < 2:

@@ -89,7 +89,10 @@ class Sweep:
         return "+".join(str(v) for v in self.values[i])
 
     def x(self, i: int) -> float:
-        """The plotted abscissa: the value, or the sum of the values (``n + m``)."""
+        """The plotted abscissa: the value, or the sum of the values (``n + m``); a categorical
+        sweep (a string value, e.g. ``scenario``) is plotted at its position in the sweep."""
+        if any(isinstance(v, str) for v in self.values[i]):
+            return float(i)
         return float(sum(float(v) for v in self.values[i]))
 
     def point(self, i: int) -> str:
@@ -133,7 +136,10 @@ class Task:
 
 
 def available_presets() -> list[str]:
-    return sorted(p.stem for p in PRESET_DIR.glob("*.json"))
+    """The study presets of ``presets/`` (panel files, which hold ``points``, are run by
+    ``iknap_bench.panel`` instead)."""
+    return sorted(p.stem for p in PRESET_DIR.glob("*.json")
+                  if "points" not in json.loads(p.read_text(encoding="utf-8")))
 
 
 def _need(cond: bool, where: str, msg: str) -> None:

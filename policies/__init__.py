@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import json
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import iknap_env  # noqa: F401 - first: it sets numba's cache directory (iknap_env._numba_cache)
@@ -49,6 +51,8 @@ if __name__ != "iknap_policies":
                       f"name (import iknap_policies), not as {__name__!r}")
 
 __all__ = [
+    "TUNED_DIR",
+    "tuned",
     "AoI",
     "AgentPolicy",
     "AgentPolicySelector",
@@ -98,6 +102,32 @@ def register(name: str, factory: Callable[..., Any], *, overwrite: bool = False)
     if name in _REGISTRY and not overwrite and _REGISTRY[name] is not factory:
         raise ValueError(f"policy {name!r} is already registered (pass overwrite=True)")
     _REGISTRY[name] = factory
+
+
+#: The folder of the tuned settings: ``<name>.json`` per parameterised selector
+#: (written by ``python -m iknap_bench.tune``; read by :func:`tuned`, i.e. ``NAME:tuned``).
+TUNED_DIR = Path(__file__).resolve().parent / "tuned"
+
+
+def tuned(name: str) -> tuple[str, dict[str, Any]]:
+    """The tuned setting of selector ``name`` (``iknap``, ``aoi``, ``ocbc``): the registry name it
+    builds (``iknap`` may tune into ``iknap_mc``) and its keyword arguments. ValueError naming
+    the file when there is none or it is malformed."""
+    path = TUNED_DIR / f"{name}.json"
+    if not path.is_file():
+        have = sorted(p.stem for p in TUNED_DIR.glob("*.json")) if TUNED_DIR.is_dir() else []
+        raise ValueError(f"policy {name + ':tuned'!r}: no tuned setting {path}; allowed: "
+                         f"{[h + ':tuned' for h in have]} (python -m iknap_bench.tune writes them)")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        policy, kwargs = data["policy"], data["kwargs"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"tuned setting {path} is malformed ({e}); allowed: a JSON object with "
+                         f"'policy' (a registry name) and 'kwargs' (a dict)") from None
+    if policy not in available() or not isinstance(kwargs, dict):
+        raise ValueError(f"tuned setting {path}: policy = {policy!r}, kwargs = {kwargs!r}; "
+                         f"allowed: a name of {available()} and a dict")
+    return policy, dict(kwargs)
 
 
 def available() -> list[str]:

@@ -247,6 +247,8 @@ class IKnap:
         (default False; module docstring).
     unseen_only: θ = 0 where the receiver has its own fresh observation of the worker
         (default False).
+    horizon_s: prediction horizon t_H [s] of τ (default None: the robots' own
+        ``nav.horizon_s``, as read from the uplink).
     """
 
     name = "iKnap"
@@ -263,6 +265,7 @@ class IKnap:
         prune: bool = True,
         latency_aware: bool = False,
         unseen_only: bool = False,
+        horizon_s: float | None = None,
         seed: int | None = None,
     ) -> None:
         for key, val in (("p1", p1), ("p2", p2)):
@@ -274,6 +277,10 @@ class IKnap:
             raise ValueError(f"receiver_speed must be 'v_max' or 'current', got {receiver_speed!r}")
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt!r}")
+        if horizon_s is not None and not (isinstance(horizon_s, int | float)
+                                          and math.isfinite(horizon_s) and 0 < horizon_s <= 30):
+            raise ValueError(f"horizon_s must be None (the robots' nav.horizon_s) or a number in "
+                             f"(0, 30], got {horizon_s!r}")
         for key, flag in (("latency_aware", latency_aware), ("unseen_only", unseen_only)):
             if not isinstance(flag, (bool, np.bool_)):
                 raise ValueError(f"{key} must be True or False, got {flag!r}")
@@ -285,6 +292,7 @@ class IKnap:
         self.prune = bool(prune)
         self.latency_aware = bool(latency_aware)
         self.unseen_only = bool(unseen_only)
+        self.horizon_s = None if horizon_s is None else float(horizon_s)
         self.last_ms = 0.0
         self.last_info: dict[str, Any] = {}
 
@@ -294,7 +302,8 @@ class IKnap:
     def utilities(self, uplink: Uplink) -> dict[str, np.ndarray]:
         """Candidates and their terms: keys ``a, b, h, kappa, tau, theta, cost``."""
         r0 = float(uplink.robot_radius + uplink.human_radius)
-        times = time_grid(float(uplink.horizon_s), self.dt)
+        horizon = uplink.horizon_s if self.horizon_s is None else self.horizon_s
+        times = time_grid(float(horizon), self.dt)
         latency = float(uplink.latency_s)
         if not (self.latency_aware and latency > 0.0):
             # the common case in one kernel call: the functions below, composed

@@ -1,0 +1,164 @@
+"""The panel and the tuning: statistics against their definitions, a tiny panel end to end."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+
+import numpy as np
+import pytest
+import scipy.stats
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from iknap_bench import panel, tune
+
+TINY = {"n_robots": 2, "n_humans": 2, "max_time_s": 6.0}
+
+
+@given(st.lists(st.floats(1e-6, 1.0), min_size=1, max_size=7))
+@settings(max_examples=60, deadline=None)
+def test_holm_equals_its_definition(ps: list[float]) -> None:
+    """Holm: p_(i) adjusted = max_{j <= i} min(1, (k - j) p_(j)), by brute force over ranks."""
+    k = len(ps)
+    order = sorted(range(k), key=lambda i: ps[i])
+    want = [0.0] * k
+    for rank, i in enumerate(order):
+        want[i] = max(min(1.0, (k - j) * ps[order[j]]) for j in range(rank + 1))
+    assert panel.holm(ps) == pytest.approx(want)
+
+
+def test_holm_keeps_nan_out_of_the_family() -> None:
+    assert panel.holm([0.01, math.nan, 0.02])[0] == pytest.approx(0.02)
+    assert math.isnan(panel.holm([0.01, math.nan])[1])
+
+
+def test_paired_test_is_scipys_paired_t_test() -> None:
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(10, 2, 25), rng.normal(9.5, 2, 25)
+    mean, half, sd, p, n = panel.paired_test((a - b).tolist())
+    ref = scipy.stats.ttest_rel(a, b)
+    assert p == pytest.approx(ref.pvalue) and n == 25
+    assert mean == pytest.approx(float(np.mean(a - b)))
+    assert half == pytest.approx(scipy.stats.t.ppf(0.975, 24) * sd / 5)
+
+
+def test_power_and_mde_are_inverse() -> None:
+    n = panel.seeds_for_power(2.0, 0.8)
+    assert panel.mde(2.0, n) <= 0.8 < panel.mde(2.0, n - 1)
+    # simulated power of the paired test at that n is about 80%
+    rng = np.random.default_rng(0)
+    hits = sum(scipy.stats.ttest_1samp(rng.normal(0.8, 2.0, n), 0).pvalue < 0.05
+               for _ in range(400))
+    assert 0.70 < hits / 400 < 0.90
+    assert panel.seeds_for_power(1.0, 0.0) == math.inf
+
+
+def test_the_bootstrap_share_brackets_the_share() -> None:
+    rng = np.random.default_rng(1)
+    a = rng.normal(30, 3, 40)
+    b = a - rng.normal(3, 1, 40)
+    share, lo, hi = panel.bootstrap_share(a, b, np.random.default_rng(0))
+    assert lo < share < hi and share == pytest.approx((a.mean() - b.mean()) / a.mean())
+
+
+def test_every_selector_gets_the_same_tuning_budget_starting_at_its_default() -> None:
+    budgets = {s: tune.settings(s, 5, 0) for s in tune.SPACES}
+    assert {len(v) for v in budgets.values()} == {5}
+    assert all(v[0] == {} for v in budgets.values())
+    assert tune.settings("iknap", 5, 0) == tune.settings("iknap", 5, 0)  # seeded
+    for s, v in budgets.items():
+        for params in v[1:]:
+            assert set(params) == set(tune.SPACES[s])
+    assert tune.policy_string("iknap", {"mc": True, "p1": 2.0}) == "iknap_mc:p1=2.0"
+    assert tune.policy_string("iknap", {"mc": False}) == "iknap"
+
+
+def test_the_tuning_objective_is_relative_to_none_and_weighs_points_equally() -> None:
+    none = {("v1", 0): {"mean_travel_time": 20.0}, ("v1", 1): {"mean_travel_time": 10.0},
+            ("lifelong", 0): {"throughput": 50.0}}
+    rows = {("v1", 0): {"mean_travel_time": 18.0}, ("v1", 1): {"mean_travel_time": 10.0},
+            ("lifelong", 0): {"throughput": 100.0}}
+    assert tune.objective(rows, none) == pytest.approx(((0.9 + 1.0) / 2 + 0.5) / 2)
+
+
+def test_the_shipped_tuned_settings_load_and_name_their_tuning() -> None:
+    import iknap_policies
+    from iknap_bench.episode import make_selector, parse_policy
+
+    for name in ("aoi", "iknap", "ocbc"):
+        record = json.loads((iknap_policies.TUNED_DIR / f"{name}.json").read_text())
+        assert record["budget"] == json.loads(
+            (iknap_policies.TUNED_DIR / "aoi.json").read_text())["budget"]
+        assert all(s < 1_000_000 for s in record["seeds"])  # training seeds only
+        pol, kwargs = parse_policy(f"{name}:tuned")
+        assert (pol, kwargs) == (record["policy"], record["kwargs"])
+        make_selector(f"{name}:tuned")
+    with pytest.raises(ValueError, match="no tuned setting"):
+        parse_policy("random_pairwise:tuned")
+
+
+def _tiny_panel(tmp_path, seeds: int = 2) -> panel.Panel:
+    data = json.loads(panel.DEFAULT_PANEL.read_text())
+    data["arms"] = {k: data["arms"][k] for k in ("none", "unlimited", "random_pairwise", "aoi")}
+    data["contrasts"] = [["none", "unlimited"], ["random_pairwise", "best"],
+                         ["random_pairwise", "aoi"]]
+    data["power"].update(pilot_seeds=3, pilot_arms=["none", "unlimited", "random_pairwise",
+                                                    "aoi"], best_candidates=["aoi"],
+                         min_seeds=seeds, max_seeds=seeds)
+    data["points"] = [
+        {"name": "a", "config": {"scenario": "v1", **TINY},
+         "axes": {"nav.corner_stop_s": 4.0, "humans.avoid_robots": "none", "scenario": "v1",
+                  "density": "default", "comm.latency_s": 0.0, "comm.comm_hz": 5.0}},
+        {"name": "life", "config": {"scenario": "lifelong", **TINY}, "axes": {}},
+    ]
+    data["curves"] = {"points": ["a"], "arms": ["aoi"], "factors": [0.5, 1, math.inf],
+                      "seeds": 2}
+    path = tmp_path / "panel.json"
+    path.write_text(json.dumps(data))
+    return panel.load_panel(path)
+
+
+def test_a_tiny_panel_pilots_registers_runs_and_reports(tmp_path, capsys) -> None:
+    p = _tiny_panel(tmp_path)
+    reg = tmp_path / "registered.json"
+    panel.pilot(p, 1, tmp_path / "pilot.jsonl", reg)
+    registered = panel.load_panel(reg)
+    assert [q.best for q in registered.points] == ["aoi", "aoi"]
+    assert [q.seeds for q in registered.points] == [2, 2]
+    code = panel.run(registered, tmp_path / "out", 1, "test")
+    assert code in (0, 1)
+    out = tmp_path / "out"
+    text = (out / "report.md").read_text()
+    for needle in ("## Per point", "### life", "throughput", "## Pooled over the points",
+                   "## Seeds for 80% power", "random pairwise − aoi", "p(Holm)",
+                   "heatmap.png", "bandwidth_a.png", "## Gate"):
+        assert needle in text, needle
+    assert (out / "heatmap.png").stat().st_size > 0 and (out / "contrasts.csv").exists()
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    # 2 points x 4 arms x 2 seeds, plus the curve's B/2 and B = inf levels (B at factor 1 is
+    # the panel's own aoi arm)
+    assert len(lines) == 2 * 4 * 2 + 2 * 2
+    capsys.readouterr()
+    panel.run(registered, out, 1, "test")  # resumed: nothing to run again
+    assert "0 of" in capsys.readouterr().out
+    keys = [json.loads(x)["key"] for x in lines]
+    assert len(set(keys)) == len(keys)
+
+
+def test_the_registered_panel_spans_what_it_promises() -> None:
+    p = panel.load_panel()
+    axes = {k: {q.axes.get(k) for q in p.points} for k in
+            ("density", "humans.avoid_robots", "nav.corner_stop_s", "comm.latency_s",
+             "comm.comm_hz", "scenario")}
+    assert {"small", "default", "dense"} <= axes["density"]
+    assert {"none", "seen", "all"} <= axes["humans.avoid_robots"]
+    assert {0.0, 2.0, 4.0} <= axes["nav.corner_stop_s"]
+    assert {0.0, 0.5} <= axes["comm.latency_s"] and {2.5, 5.0, 10.0} <= axes["comm.comm_hz"]
+    assert {"paper", "lifelong"} <= axes["scenario"]
+    assert len(p.points) >= 8
+    for a, b in itertools.product(("aoi", "iknap", "ocbc"), ("", ":tuned")):
+        assert a + b in p.arms
+    assert all(q.best is not None and q.seeds >= p.data["power"]["min_seeds"]
+               for q in p.points)
