@@ -127,12 +127,12 @@ def _coerce_numbers(section: Any) -> None:
         v = getattr(section, f.name)
         if isinstance(v, bool) or not isinstance(v, numbers.Real):
             continue
-        if f.type == "float" and type(v) is not float:
+        if f.type in ("float", float) and type(v) is not float:
             try:
                 object.__setattr__(section, f.name, float(v))
             except OverflowError:  # an int too large for a float: validate refuses it
                 pass
-        elif f.type == "int" and type(v) is not int and isinstance(v, numbers.Integral):
+        elif f.type in ("int", int) and type(v) is not int and isinstance(v, numbers.Integral):
             object.__setattr__(section, f.name, int(v))
 
 
