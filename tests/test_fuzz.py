@@ -26,7 +26,10 @@ from iknap_env.config import EnvConfig
 from iknap_env.sim.layout import PlacementError
 
 EPISODES = 40
-EPISODE_LIMIT_S = 20.0  # wall seconds per episode (a warm one takes well under 1 s)
+#: [s] wall limit per episode: a warm one takes well under 1 s; the margin is for the few
+#: kernels of a mode the warm-up does not run (humans avoiding robots, oracle beliefs, the
+#: paper noise model), compiled in the first episode that uses it when the cache is cold
+EPISODE_LIMIT_S = 60.0
 PERTURBED = 4  # random numeric fields per config scaled by a factor in [0.7, 1.4]
 #: fields kept at their defaults by the perturbation (switches, sizes drawn below, and fields
 #: whose valid range a relative change can leave: probabilities and fractions)
@@ -149,6 +152,9 @@ def run_fuzz_episode(index: int, seed: int = 0) -> dict[str, int]:
 
 
 def test_fuzz_episodes() -> None:
+    from iknap_bench.warmup import warm_up
+
+    warm_up(selectors=(), processes=1)  # compiling is not what the time limit is about
     totals = {"episodes": 0, "rejected": 0, "invalid": 0}
     old = signal.signal(signal.SIGALRM, _alarm)
     t_all = time.perf_counter()
