@@ -454,6 +454,12 @@ def write_report(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]],
             body.append([p.name, m, *cells])
     lines += _table(["point", "metric", "random pairwise − best", "random pairwise − aoi"], body)
     lines.append("")
+    # ---- the compact table (README)
+    summary = _summary(panel, recs, seeds_of)
+    (out / "summary.md").write_text("\n".join(summary + ["", *_table(
+        ["contrast", "points", "pooled difference", "95% interval", ""], pooled_rows)])
+        + "\n", encoding="utf-8")
+    lines += ["## At a glance", ""] + summary + [""]
     # ---- figures
     figs = _figures(panel, log, seeds_of, recs, curve, out)
     lines += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs] + [""]
@@ -464,12 +470,46 @@ def write_report(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]],
     return lines, ok
 
 
+#: The contrasts of the compact table, by column title.
+SUMMARY_COLUMNS = (("none − unlimited", "none", "unlimited"),
+                   ("random pairwise − best", "random_pairwise", "best"),
+                   ("random pairwise − aoi", "random_pairwise", "aoi"),
+                   ("iknap − aoi", "iknap", "aoi"),
+                   ("iknap:tuned − aoi:tuned", "iknap:tuned", "aoi:tuned"),
+                   ("iknap:tuned − iknap", "iknap:tuned", "iknap"))
+
+
+def _summary(panel: Panel, recs: Sequence[Mapping[str, Any]],
+             seeds_of: Mapping[str, list[int]]) -> list[str]:
+    """Per point, the first primary metric's key contrasts (difference ± 95% interval; *:
+    apart after Holm)."""
+    body = []
+    for p in panel.points:
+        m = panel.primary(p)[0]
+        cells = []
+        for _, a, b in SUMMARY_COLUMNS:
+            b = p.best if b == "best" else b
+            r = next((r for r in recs if r["point"] == p.name and r["a"] == a and r["b"] == b
+                      and r["metric"] == m), None)
+            cells.append("–" if r is None else _fmt(r["mean"], r["ci"], 1)
+                         + (" *" if r["p_holm"] < 0.05 else ""))
+        body.append([p.name, m.replace("_", " "), str(len(seeds_of[p.name])), f"`{p.best}`",
+                     *cells])
+    return _table(["point", "metric", "seeds", "best (training)",
+                   *(c for c, _, _ in SUMMARY_COLUMNS)], body)
+
+
 def _pooled(panel: Panel, recs: Sequence[Mapping[str, Any]]
             ) -> tuple[list[list[str]], dict[str, bool]]:
     rows, verdicts = [], {}
     for a, b in panel.contrasts:
         cells = [r for r in recs if r["a"] == a and (r["b"] == b or b == "best")
                  and r["metric"] == panel.primary(_point(panel, r["point"]))[0]]
+        if not cells:
+            continue
+        # a cell without two finite pairs or a reference of 0 has no relative difference
+        cells = [r for r in cells if r["n"] >= 2 and math.isfinite(r["sd"]) and r["none"]
+                 and math.isfinite(r["none"])]
         if not cells:
             continue
         rel, se = [], []

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from iknap_bench import panel, tune
 
-TINY = {"n_robots": 2, "n_humans": 2, "max_time_s": 6.0}
+TINY = {"n_robots": 2, "n_humans": 2, "max_time_s": 40.0}
 
 
 @given(st.lists(st.floats(1e-6, 1.0), min_size=1, max_size=7))

@@ -1,5 +1,6 @@
 """A guard in CI: information, and *which* information is sent, must keep mattering at the
-default config (the fast cousin of ``python -m iknap_bench.gate``).
+default config (scenario v1), and information in the lifelong scenario (the fast cousin of
+``python -m iknap_bench.gate`` and the panel).
 
 24 paired training seeds (never evaluation seeds), mean travel time (less fragile than the
 makespan of the slowest of 12 robots), loose thresholds (on these seeds, at the commit that
@@ -59,3 +60,29 @@ def test_the_budget_binds_and_the_selection_matters(travel) -> None:
 
 def test_bandwidth_matters_to_a_good_selector(travel) -> None:
     assert _gap(travel, "aoi@B/4", "aoi@2B") > 0.5
+
+
+#: The lifelong scenario's guard: 12 paired training seeds of 120 s, throughput (tasks per
+#: robot-hour). On these seeds, at the commit that added it: none 69.6, unlimited 80.8,
+#: unlimited − none +11.3 (sd 10.7; 9 of 12 seeds gain); the bound is loose (about 2.7
+#: standard errors below that), so it fails only if continuous operation stops rewarding
+#: knowledge.
+LIFELONG_SEEDS = range(600, 612)
+LIFELONG_MIN_GAIN = 3.0
+
+
+@pytest.fixture(scope="module")
+def throughput() -> dict[str, np.ndarray]:
+    out = {}
+    for arm in ("none", "unlimited"):
+        policy, overrides = ARMS[arm]
+        rows = [run_episode({"scenario": "lifelong", **overrides}, policy, s)
+                for s in LIFELONG_SEEDS]
+        assert all(r["error"] == "" for r in rows), [r["error"] for r in rows]
+        assert all(r["tasks_completed"] > 0 and not r["timeout"] for r in rows)
+        out[arm] = np.array([r["throughput"] for r in rows])
+    return out
+
+
+def test_sharing_pays_in_continuous_operation(throughput) -> None:
+    assert _gap(throughput, "unlimited", "none") > LIFELONG_MIN_GAIN
