@@ -425,6 +425,12 @@ def _held_values(rows: Sequence[Mapping[str, str]], study: str) -> list[list[str
         names = param.split("+") if param == "n+m" else [param]
         keys = ["robots.n_robots", "humans.n_humans"] if param == "n+m" else [
             ".".join(FLAT_KEYS[n]) if n in FLAT_KEYS else n for n in names]
+        if any(math.isnan(_float(part)) for r in tested  # categorical (scenario)
+               for part in r["value"].split("+")):
+            held_cat = Counter(r.get("config." + keys[0], "") for r in others).most_common(1)
+            out.append([param, held_cat[0][0] if held_cat else "–", "–",
+                        "n/a (categorical sweep)"])
+            continue
         values = sorted({r["value"] for r in tested}, key=lambda v: sum(map(_float,
                                                                            v.split("+"))))
         maxima = [max(_float(v.split("+")[i]) for v in values) for i in range(len(keys))]

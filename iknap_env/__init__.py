@@ -61,7 +61,7 @@ __all__ = [
     "cv_predict",
 ]
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 
 def parallel_env(config: EnvConfig | Mapping[str, Any] | None = None, *,

@@ -133,7 +133,8 @@ class WarehouseEnv(ParallelEnv):
     ``infos[agent]["reward_components"]`` (:mod:`iknap_env.rewards`): ``time`` (reward.time ·
     cycle_s · share of robots still driving), ``collision`` (reward.collision per collision:
     a contact while the robot moves), ``goal`` (reward.goal · share of robots that arrived this
-    cycle), ``comm`` (reward.comm per bandwidth unit admitted by the channel this cycle).
+    cycle; lifelong: per task completed), ``comm`` (reward.comm per bandwidth unit admitted
+    by the channel this cycle).
 
     ## Starting State
     A random layout (shelf rows, cross-aisles, ``n_walls`` interior walls), robots with reachable
@@ -141,7 +142,10 @@ class WarehouseEnv(ParallelEnv):
     the env's generator ``np_random`` (seeded by ``reset(seed=...)``).
 
     ## Episode End
-    Termination (all agents) when every robot is at its goal; truncation (all agents) after
+    One-shot scenarios (``v0``, ``v1``, ``paper``): termination (all agents) when every robot
+    is at its goal. Lifelong scenarios (``lifelong``): a robot that completes a task gets the
+    next one, so the episode never terminates and always runs its full duration. Truncation
+    (all agents) after
     ``max_cycles = ceil(max_time_s / cycle_s)`` cycles (``parallel_env(max_cycles=N)`` sets
     ``max_time_s = N * cycle_s``: PettingZoo's name for the same cap). At the last step
     ``infos[agent]["episode"]`` holds the episode metrics (makespan, collisions, messages, ...).
@@ -154,12 +158,16 @@ class WarehouseEnv(ParallelEnv):
 
     ## Arguments
     ``parallel_env(config=None, *, render_mode=None, **overrides)``: ``config`` an
-    :class:`EnvConfig`, a dict or None; overrides are flat names (``n_robots, n_humans, n_walls,
+    :class:`EnvConfig`, a dict or None; ``scenario="paper"`` (a name of
+    ``iknap_env.scenarios.available()``) starts from that scenario's config, the other
+    overrides change it; overrides are flat names (``n_robots, n_humans, n_walls,
     noise_alpha, latency_s, comm_hz, bandwidth, horizon_s, max_time_s`` or ``max_cycles``,
     ``flat_observation, debug``) or dotted ones (``"comm.beta_dist"``). ``debug=True`` checks
     invariants every cycle. ``render_mode`` is ``None``, ``"rgb_array"`` or ``"human"``.
 
     ## Version History
+    * 0.3.0: scenarios (``scenario=``: v0, v1, paper, lifelong); task metrics (throughput,
+      mean task time, collisions per hour) in the episode infos.
     * v0: initial release.
     """
 
