@@ -263,8 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg = EnvConfig.from_dict(base)  # validate early, with the config's own error messages
     budget = float(cfg.comm.bandwidth)
     seeds = [args.seed0 + k for k in range(args.seeds)]
-    lines: list[str] = [f"Gate: scenario {args.scenario}, n = {cfg.n_robots} robots, m = {cfg.n_humans} "
-                        f"workers, B = {budget:g} per cycle"
+    lines: list[str] = [f"Gate: scenario {args.scenario}, n = {cfg.n_robots} robots, "
+                        f"m = {cfg.n_humans} workers, B = {budget:g} per cycle"
                         + (f", overrides {args.set}" if args.set else "")]
     t0 = time.perf_counter()
     log = _Log(args.log)

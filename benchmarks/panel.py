@@ -351,8 +351,8 @@ def _contrast_rows(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]]
         seeds = seeds_of[p.name]
         vals = {a: {m: _values(_rows(log, *_arm_config(panel, p, a), seeds), m)
                     for m in panel.primary(p) + panel.secondary(p)} for a in panel.arms}
-        for a, b in panel.contrasts:
-            b = p.best if b == "best" else b
+        for a, spec in panel.contrasts:
+            b = p.best if spec == "best" else spec
             if b is None:
                 continue
             for m in panel.primary(p) + panel.secondary(p):
@@ -360,14 +360,21 @@ def _contrast_rows(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]]
                 d = d[np.isfinite(d)]
                 mean, half, sd, pv, n = paired_test(d.tolist())
                 ref = float(np.nanmean(vals["none"][m]))
-                recs.append({"point": p.name, "a": a, "b": b, "metric": m,
+                recs.append({"point": p.name, "a": a, "b": b, "contrast": f"{a} − {spec}",
+                             "metric": m,
                              "primary": m in panel.primary(p), "mean": mean, "ci": half,
                              "sd": sd, "p": pv, "n": n, "mde": mde(sd, n),
                              "none": ref, "rel": mean / ref if ref else math.nan,
                              "seeds80": seeds_for_power(sd, mean)})
-    primary = [r for r in recs if r["primary"]]
-    for r, adj in zip(primary, holm([r["p"] for r in primary]), strict=True):
-        r["p_holm"] = adj
+    # the Holm family: every distinct primary cell once ("best" repeats a named selector)
+    cells: dict[tuple[str, str, str, str], list[dict[str, Any]]] = {}
+    for r in recs:
+        if r["primary"]:
+            cells.setdefault((r["point"], r["a"], r["b"], r["metric"]), []).append(r)
+    family = list(cells.values())
+    for same, adj in zip(family, holm([c[0]["p"] for c in family]), strict=True):
+        for r in same:
+            r["p_holm"] = adj
     for r in recs:
         r.setdefault("p_holm", math.nan)
     return recs
@@ -381,8 +388,8 @@ def write_report(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]],
     lines += [panel.data.get("description", ""), "",
               "Paired differences a − b over the same evaluation seeds (same warehouse, "
               "crowd and sensor noise), 95% t-intervals; MDE: the minimum detectable effect "
-              "with 80% power at the seeds used; p(Holm): Holm-adjusted over every primary "
-              "cell of the panel (point × contrast × primary metric); **apart**: p(Holm) "
+              "with 80% power at the seeds used; p(Holm): Holm-adjusted over every distinct "
+              "primary cell of the panel (point × contrast × primary metric); **apart**: p(Holm) "
               "< 0.05. Throughput is higher-better (a negative difference means a is worse); "
               "every other metric is lower-better.", ""]
     # ---- per-point tables
@@ -503,7 +510,7 @@ def _pooled(panel: Panel, recs: Sequence[Mapping[str, Any]]
             ) -> tuple[list[list[str]], dict[str, bool]]:
     rows, verdicts = [], {}
     for a, b in panel.contrasts:
-        cells = [r for r in recs if r["a"] == a and (r["b"] == b or b == "best")
+        cells = [r for r in recs if r["contrast"] == f"{a} − {b}"
                  and r["metric"] == panel.primary(_point(panel, r["point"]))[0]]
         if not cells:
             continue
@@ -535,8 +542,8 @@ def _point(panel: Panel, name: str) -> Point:
 def _write_csv(recs: Sequence[Mapping[str, Any]], path: Path) -> None:
     import csv
 
-    keys = ["point", "a", "b", "metric", "primary", "mean", "ci", "sd", "n", "mde", "p",
-            "p_holm", "none", "rel", "seeds80"]
+    keys = ["point", "contrast", "a", "b", "metric", "primary", "mean", "ci", "sd", "n", "mde",
+            "p", "p_holm", "none", "rel", "seeds80"]
     with path.open("w", newline="", encoding="utf-8") as f:
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         w.writeheader()

@@ -22,8 +22,8 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 import iknap_env._numba_cache  # noqa: F401 - first: numba's cache keyed by the sources
-from iknap_env.comm.uplink import Uplink, candidates_kernel, to_other_robots
 from iknap_env import scenarios
+from iknap_env.comm.uplink import Uplink, candidates_kernel, to_other_robots
 from iknap_env.config import EVAL_SEED_BASE, EnvConfig
 from iknap_env.env import WarehouseEnv, action_to_requests, agent_name, requests_to_actions
 from iknap_env.observations import observation_layout, state_layout

@@ -1,4 +1,4 @@
-"""Scenarios: a registry of worlds, each one file; configs re-based on them; the lifelong task loop."""
+"""Scenarios: a registry of worlds, one file each; configs re-based on them; lifelong tasks."""
 
 from __future__ import annotations
 
@@ -179,3 +179,13 @@ def test_one_shot_tasks_are_the_arrivals() -> None:
     assert r["tasks_completed"] == r["robots_arrived"] == 3
     assert r["mean_task_time"] == pytest.approx(r["mean_travel_time"])
     assert r["throughput"] == pytest.approx(3 / (3 * r["sim_time"] / 3600.0))
+
+
+def test_the_paper_scenario_has_no_blind_corner_caution_where_v1_stops() -> None:
+    from iknap_bench import run_episode
+
+    cfg = {"n_robots": 6, "n_humans": 9, "max_time_s": 40.0}
+    v1 = run_episode({"scenario": "v1", **cfg}, "none", 1_000_002)
+    paper = run_episode({"scenario": "paper", **cfg}, "none", 1_000_002)
+    assert v1["corner_stops"] > 0 and v1["slowdown_corner"] > 0
+    assert paper["corner_stops"] == 0 and paper["slowdown_corner"] == 0.0

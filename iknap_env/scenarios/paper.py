@@ -2,9 +2,10 @@
 
 * Humans react to robots: ORCA among all agents (Sec. V-F: "respond dynamically to both the
   environment and other agents"), ``humans.avoid_robots = "all"``. Robots never rely on it.
-* No blind-corner caution: the paper's robots have no rule for aisle mouths, so there is no stop
-  (``nav.corner_stop_s = 0``) and no creep (``nav.corner_speed`` = cruise speed: the blind-spot
-  rule can never cap below it).
+* No blind-corner caution: the paper's robots have no rule for aisle mouths, so the blind-spot
+  rule checks no path at all (``nav.corner_lookahead = 0``: no sample is probed, so there is
+  neither a stop nor a creep; ``nav.corner_stop_s = 0`` alone would only drop the wait after
+  the stop, not the stop).
 * The paper's predicted-collision deceleration (Sec. V-E: "if a collision is predicted, the
   robot decelerates linearly or stops until its confidence threshold path is clear"): conflicts
   predicted anywhere within the horizon slow the robot (``nav.anticipation = 0.5``: never below
@@ -29,7 +30,7 @@ class Paper(Scenario):
     overrides = {
         "humans.avoid_robots": "all",
         "nav.corner_stop_s": 0.0,
-        "nav.corner_speed": 1.5,
+        "nav.corner_lookahead": 0.0,
         "nav.anticipation": 0.5,
         "horizon_s": 7.0,
     }
