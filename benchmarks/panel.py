@@ -23,13 +23,16 @@ performance-bandwidth curves per scenario) with the per-episode log it was compu
 
     python -m iknap_bench.panel run --out docs/panel          # = iknap-gate --panel
 
-The log (``episodes.jsonl``) is resumable: a rerun skips finished episodes. The run exits 1
+The log (``episodes.jsonl``) is resumable: a rerun skips finished episodes whose digest (the
+resolved config and policy, :func:`episode_digest`) still matches, and runs stale ones again
+(a scenario, a default or a tuned setting changed since). The run exits 1
 when a pooled gate check fails (headroom, or the selection matters), 0 otherwise.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -181,12 +184,25 @@ def load_panel(path: Path | str = DEFAULT_PANEL) -> Panel:
 
 
 # ---------------------------------------------------------------------------- running
+def episode_digest(policy: str, config: Mapping[str, Any]) -> str:
+    """sha256 (16 hex digits) of what an episode runs: the resolved config (its scenario's
+    overrides applied) and the resolved policy (``NAME:tuned`` read from its file). A logged
+    row whose digest differs is stale — a scenario, a default or a tuned setting changed since
+    it ran — and is run again."""
+    from iknap_bench.episode import make_config, parse_policy
+
+    text = json.dumps([make_config(dict(config)).flat_dict(), parse_policy(policy)],
+                      sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def _job(job: tuple[str, dict[str, Any], int]) -> dict[str, Any]:
     policy, config, seed = job
     row = run_episode(config, policy, seed)
     out: dict[str, Any] = {k: row.get(k, math.nan) for k in RECORD}
     out["timeout"] = bool(out["timeout"]) if out["timeout"] == out["timeout"] else False
     out["error"] = row.get("error", "")
+    out["digest"] = episode_digest(policy, config)
     return out
 
 
@@ -195,15 +211,25 @@ def _key(policy: str, config: Mapping[str, Any], seed: int) -> str:
 
 
 def run_jobs(jobs: Sequence[tuple[str, dict[str, Any], int]], log: _Log, workers: int,
-             label: str) -> None:
-    """Run the jobs not in ``log`` yet (appending each as it finishes), printing progress."""
+             label: str) -> int:
+    """Run the jobs not in ``log`` yet or stale there (appending each as it finishes),
+    printing progress; returns how many ran."""
     todo = [j for j in dict.fromkeys((p, json.dumps(c, sort_keys=True), s) for p, c, s in jobs)]
     todo_jobs = [(p, json.loads(c), s) for p, c, s in todo]
-    todo_jobs = [j for j in todo_jobs if _key(*j) not in log.done]
-    print(f"{label}: {len(todo_jobs)} of {len(jobs)} episodes to run ({workers} workers)",
+    digests: dict[tuple[str, str], str] = {}
+    for p, c, _ in todo:
+        if (p, c) not in digests:
+            digests[(p, c)] = episode_digest(p, json.loads(c))
+    fresh = [j for j, (p, c, _) in zip(todo_jobs, todo, strict=True)
+             if log.done.get(_key(*j), {}).get("digest") == digests[(p, c)]]
+    stale = sum(_key(*j) in log.done for j in todo_jobs) - len(fresh)
+    done = {_key(*j) for j in fresh}
+    todo_jobs = [j for j in todo_jobs if _key(*j) not in done]
+    print(f"{label}: {len(todo_jobs)} of {len(jobs)} episodes to run ({workers} workers"
+          + (f"; {stale} logged episodes are stale and run again" if stale else "") + ")",
           flush=True)
     if not todo_jobs:
-        return
+        return 0
     from iknap_bench.tune import warm
 
     print(f"  warm-up {warm([j[0] for j in todo_jobs], [j[1] for j in todo_jobs]):.0f} s",
@@ -223,6 +249,7 @@ def run_jobs(jobs: Sequence[tuple[str, dict[str, Any], int]], log: _Log, workers
     finally:
         if ex is not None:
             ex.shutdown()
+    return len(todo_jobs)
 
 
 def _rows(log: _Log, policy: str, config: Mapping[str, Any],
@@ -331,13 +358,16 @@ def run(panel: Panel, out: Path, workers: int, command: str) -> int:
             for s in seeds_of[p.name]]
     curve = _curve_jobs(panel, seeds_of)
     t0 = time.perf_counter()
-    run_jobs(jobs + [(pol, c, s) for _, _, _, pol, c, s in curve], log, workers, "panel")
+    ran = run_jobs(jobs + [(pol, c, s) for _, _, _, pol, c, s in curve], log, workers,
+                   "panel")
     wall = time.perf_counter() - t0
     log.close()
     report, ok = write_report(panel, log, seeds_of, curve, out)
-    report.insert(1, f"\n`{command}` — {len(jobs) + len(curve)} episodes, {wall:.0f} s of "
-                     f"running in this call, {workers} workers; per-episode log "
-                     f"`episodes.jsonl` (keyed by policy, config and seed).\n")
+    report.insert(1, f"\n`{command}` — {len(jobs) + len(curve)} episodes ({len(log.done)} "
+                     f"distinct), {ran} of them run by this call in {wall:.0f} s with "
+                     f"{workers} workers, the rest read from the per-episode log "
+                     f"`episodes.jsonl` (keyed by policy, config and seed; each row carries "
+                     f"the digest of the config and policy it ran).\n")
     (out / "report.md").write_text("\n".join(report) + "\n", encoding="utf-8")
     print(f"wrote {out / 'report.md'}; pooled gate {'PASSED' if ok else 'FAILED'}")
     return 0 if ok else 1

@@ -239,7 +239,7 @@ def test_config_forms_and_version() -> None:
     c = iknap_env.parallel_env(n_robots=2, n_humans=1, **{"comm.bandwidth": 7.0})
     assert a.config == b.config == c.config
     assert a.config.comm.bandwidth == 7.0
-    assert iknap_env.__version__ == "0.2.0"
+    assert iknap_env.__version__ == "0.3.0"
     for name in ("gaussian_fuse", "gaussian_kl", "fusion_kl_batch", "cv_predict", "Uplink"):
         assert name in iknap_env.__all__ and hasattr(iknap_env, name)
 

@@ -20,7 +20,7 @@ def test_bench_speed_prints_rates_memory_profile_and_env_rate(capsys) -> None:
                          rf"(not )?reached\), \d+ env steps", out)
     assert re.search(r"PettingZoo parallel_env \(default config.*: \d+ env steps per wall s "
                      r"\(goal 2000: (not )?reached\)", out)
-    assert re.search(r"PettingZoo parallel_env \(world v0.*: \d+ env steps per wall s", out)
+    assert re.search(r"PettingZoo parallel_env \(scenario v0.*: \d+ env steps per wall s", out)
 
 
 def test_bench_speed_writes_its_output_as_the_readme_block(tmp_path, capsys) -> None:

@@ -142,9 +142,29 @@ def test_a_tiny_panel_pilots_registers_runs_and_reports(tmp_path, capsys) -> Non
     assert len(lines) == 2 * 4 * 2 + 2 * 2
     capsys.readouterr()
     panel.run(registered, out, 1, "test")  # resumed: nothing to run again
-    assert "0 of" in capsys.readouterr().out
+    assert "panel: 0 of" in capsys.readouterr().out
     keys = [json.loads(x)["key"] for x in lines]
     assert len(set(keys)) == len(keys)
+    # a row whose config or policy no longer resolves the same (a scenario or a tuned setting
+    # changed) is stale: it runs again, and its new row wins
+    rec = json.loads(lines[0])
+    rec["row"]["digest"] = "0" * 16
+    (out / "episodes.jsonl").write_text("\n".join([json.dumps(rec), *lines[1:]]) + "\n")
+    panel.run(registered, out, 1, "test")
+    printed = capsys.readouterr().out
+    assert "panel: 1 of" in printed and "1 logged episodes are stale" in printed
+    again = (out / "episodes.jsonl").read_text().splitlines()
+    assert len(again) == len(lines) + 1
+    assert json.loads(again[-1])["key"] == rec["key"]
+    assert json.loads(again[-1])["row"]["digest"] == json.loads(lines[0])["row"]["digest"]
+
+
+def test_the_episode_digest_sees_a_scenario_and_a_tuned_setting() -> None:
+    base = panel.episode_digest("aoi", {"scenario": "v1"})
+    assert base == panel.episode_digest("aoi", {"scenario": "v1", "n_robots": 12})
+    assert base != panel.episode_digest("aoi", {"scenario": "v0"})
+    assert base != panel.episode_digest("aoi:tuned", {"scenario": "v1"})
+    assert base != panel.episode_digest("aoi", {"scenario": "v1", "bandwidth": 16.0})
 
 
 def test_the_registered_panel_spans_what_it_promises() -> None:
