@@ -182,3 +182,41 @@ def test_the_registered_panel_spans_what_it_promises() -> None:
         assert a + b in p.arms
     assert all(q.best is not None and q.seeds >= p.data["power"]["min_seeds"]
                for q in p.points)
+
+
+def test_the_tuning_command_writes_one_file_per_selector_with_its_record(tmp_path,
+                                                                         monkeypatch) -> None:
+    monkeypatch.setattr(tune, "POINTS", {"v1": {"scenario": "v1", **TINY},
+                                         "lifelong": {"scenario": "lifelong", **TINY}})
+    out, write = tmp_path / "out", tmp_path / "tuned"
+    args = ["--selectors", "aoi", "iknap", "--budget", "2", "--seeds", "2", "--workers", "1",
+            "--out", str(out), "--write", str(write)]
+    assert tune.main(args) == 0
+    for name in ("aoi", "iknap"):
+        record = json.loads((write / f"{name}.json").read_text())
+        assert record["budget"] == 2 and len(record["tried"]) == 2
+        assert record["objective"] == min(t["objective"] for t in record["tried"])
+        assert record["tried"][0]["policy"] == name  # the default comes first
+    assert "## aoi" in (out / "tuning.md").read_text()
+    n = len((out / "tuning.jsonl").read_text().splitlines())
+    assert n == (1 + 2 + 2) * 2 * 2  # none + 2 settings each, 2 points, 2 seeds
+    assert tune.main(args) == 0  # resumed from the log: nothing runs twice
+    assert len((out / "tuning.jsonl").read_text().splitlines()) == n
+    with pytest.raises(SystemExit):
+        tune.main(["--seed0", "999999", "--seeds", "5"])  # would reach evaluation seeds
+
+
+def test_the_gate_runs_a_panel_and_its_exit_code_is_the_pooled_verdict(tmp_path) -> None:
+    from iknap_bench import gate
+
+    p = _tiny_panel(tmp_path)
+    data = dict(p.data)
+    for spec in data["points"]:
+        spec.update(best="aoi", seeds=2)
+    (tmp_path / "reg.json").write_text(json.dumps(data))
+    code = gate.main(["--panel", str(tmp_path / "reg.json"), "--panel-out",
+                      str(tmp_path / "g"), "--workers", "1"])
+    text = (tmp_path / "g" / "report.md").read_text()
+    verdicts = [line for line in text.splitlines() if line.startswith("- pooled")]
+    assert len(verdicts) == 2
+    assert code == (0 if all(v.endswith("passed") for v in verdicts) else 1)
