@@ -448,6 +448,10 @@ class RewardConfig:
     # per bandwidth unit *admitted* by the channel this cycle (the cost of the messages sent,
     # whether or not they are delivered yet; 0: the budget is the constraint)
     comm: float = 0.0
+    # "team": every robot gets the team reward (the components above, time and goal averaged
+    # over the team); "individual": each robot gets its own time, collision and goal terms and
+    # the comm term of the messages it sent (iknap_env.rewards)
+    mode: str = "team"
 
     def __post_init__(self) -> None:
         _coerce_numbers(self)
@@ -455,6 +459,7 @@ class RewardConfig:
     def validate(self) -> None:
         for name in ("time", "collision", "goal", "comm"):
             _number(f"reward.{name}", getattr(self, name), -1e6, 1e6)
+        _choice("reward.mode", self.mode, ("team", "individual"))
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,12 @@ from iknap_env.observations import (
     requests_to_actions,
     state_bounds,
 )
-from iknap_env.rewards import REWARD_COMPONENTS, reward_components, total_reward
+from iknap_env.rewards import (
+    REWARD_COMPONENTS,
+    individual_components,
+    reward_components,
+    total_reward,
+)
 from iknap_env.sim.layout import PlacementError
 from iknap_env.simulation import Simulation
 
@@ -129,7 +134,9 @@ class WarehouseEnv(ParallelEnv):
     :func:`iknap_env.observations.state_layout`).
 
     ## Rewards
-    A team reward, the same for every agent: the sum of the weighted components in
+    ``reward.mode = "individual"``: each robot gets its own time, collision, goal and comm
+    terms (:func:`iknap_env.rewards.individual_components`). By default (``"team"``) a team
+    reward, the same for every agent: the sum of the weighted components in
     ``infos[agent]["reward_components"]`` (:mod:`iknap_env.rewards`): ``time`` (reward.time ·
     cycle_s · share of robots still driving), ``collision`` (reward.collision per collision:
     a contact while the robot moves), ``goal`` (reward.goal · share of robots that arrived this
@@ -292,13 +299,20 @@ class WarehouseEnv(ParallelEnv):
             agent: {"comm": {**comm, "own_requested": req, "own_masked": masked},
                     "reward_components": components.copy()}
             for agent, req, masked in zip(agents, own_requested, own_masked, strict=True)}
+        if cfg.reward.mode == "individual":
+            own = individual_components(cycle, cfg)
+            for agent, parts in zip(agents, own, strict=True):
+                infos[agent]["reward_components"] = parts
+            rewards = {agent: total_reward(parts) for agent, parts in zip(agents, own,
+                                                                          strict=True)}
+        else:
+            rewards = dict.fromkeys(agents, reward)
         if cfg.debug:
             self._check_invariants(cycle, reward)
         if terminated or truncated:
             metrics = {k: _plain(v) for k, v in self.sim.metrics(truncated).items()}
             for agent in agents:
                 infos[agent]["episode"] = dict(metrics)
-        rewards = dict.fromkeys(agents, reward)
         terminations = dict.fromkeys(agents, terminated)
         truncations = dict.fromkeys(agents, truncated)
         if terminated or truncated:

@@ -163,6 +163,8 @@ class Simulation:
         self.layout: Layout | None = None
         self.scenario = scenarios.get(c.scenario)  # start state and task hooks
         self._lifelong = self.scenario.lifelong
+        self._per_robot = c.reward.mode == "individual"  # cycle() adds per-robot stats
+        self._tasks_by_robot = np.zeros(self.n, dtype=np.int64)
         self._control_dt = dt * self.every_control
         self._admit = Channel.admit
         self._control_tick = control_tick
@@ -279,6 +281,11 @@ class Simulation:
         self._cycle_collisions = 0
         self._cycle_tasks = 0
         arrived_before = int(np.count_nonzero(self.at_goal))
+        per_robot = self._per_robot
+        if per_robot:  # individual rewards: what each robot did this cycle
+            at_goal_before = self.at_goal.copy()
+            collisions_before = self.stats.collisions.copy()
+            self._tasks_by_robot[:] = 0
         self.cycle_start = self.t
         delivered = 0
         dt = c.world.dt
@@ -297,7 +304,7 @@ class Simulation:
             if sense:
                 self._sense()
         self._snapshot()
-        return {
+        out = {
             "requested": adm.requested,
             "masked": adm.masked,
             "admitted": int(adm.index[0].size),
@@ -312,6 +319,16 @@ class Simulation:
             "active_robots": self.n - arrived_before,
             "admitted_mask": adm.admitted,
         }
+        if per_robot:
+            # int [n] collisions and arrivals (lifelong: completed tasks), bool [n] driving at
+            # the start of the cycle, [n] the cost of each sender's admitted messages
+            out["collisions_by_robot"] = self.stats.collisions - collisions_before
+            out["arrivals_by_robot"] = (self._tasks_by_robot.copy() if self._lifelong else
+                                        (self.at_goal & ~at_goal_before).astype(np.int64))
+            out["active_by_robot"] = (np.ones(self.n, dtype=bool) if self._lifelong
+                                      else ~at_goal_before)
+            out["sent_cost_by_robot"] = np.einsum("abh,ab->a", adm.admitted, up.costs)
+        return out
 
     def _schedule(self, k: int) -> tuple[tuple[bool, bool, int, bool], ...]:
         """The cycle that starts at physics step ``k``, as chunks (control tick?, crowd tick?,
@@ -395,6 +412,7 @@ class Simulation:
                                                           self.rng_task, self._tasks)
             if completed:
                 s.tasks += 1
+                self._tasks_by_robot[i] += 1
                 s.task_time += self.t - self._task_since[i]
                 self._task_since[i] = self.t
                 self._cycle_tasks += 1
