@@ -50,7 +50,7 @@ def test_individual_terms_add_up_to_the_team_terms_every_cycle(scenario: str) ->
 def test_only_the_robot_that_arrives_gets_the_goal_reward() -> None:
     env, steps = _episode("individual")
     arrivals = 0
-    for rewards, infos, _, before, after in steps:
+    for _, infos, _, before, after in steps:
         for i, a in enumerate(env.possible_agents):
             arrived = bool(after[i] and not before[i])
             goal = infos[a]["reward_components"]["goal"]
