@@ -264,7 +264,15 @@ def _rows(log: _Log, policy: str, config: Mapping[str, Any],
 
 
 def _arm_config(panel: Panel, point: Point, arm: str) -> tuple[str, dict[str, Any]]:
+    """(policy, config) of ``arm`` at ``point``; an arm's ``bandwidth_factor`` is a multiple
+    of the point's own budget B."""
     pol, over = panel.arms[arm]
+    over = dict(over)
+    if "bandwidth_factor" in over:
+        from iknap_bench.episode import make_config
+
+        factor = float(over.pop("bandwidth_factor"))
+        over["bandwidth"] = make_config(point.config).comm.bandwidth * factor
     return pol, {**point.config, **over}
 
 
@@ -513,7 +521,8 @@ SUMMARY_COLUMNS = (("none − unlimited", "none", "unlimited"),
                    ("random pairwise − aoi", "random_pairwise", "aoi"),
                    ("iknap − aoi", "iknap", "aoi"),
                    ("iknap:tuned − aoi:tuned", "iknap:tuned", "aoi:tuned"),
-                   ("iknap:tuned − iknap", "iknap:tuned", "iknap"))
+                   ("iknap:tuned − iknap", "iknap:tuned", "iknap"),
+                   ("aoi:tuned at B/4 − at 2B", "aoi:tuned @ B/4", "aoi:tuned @ 2B"))
 
 
 def _summary(panel: Panel, recs: Sequence[Mapping[str, Any]],
@@ -521,10 +530,12 @@ def _summary(panel: Panel, recs: Sequence[Mapping[str, Any]],
     """Per point, the first primary metric's key contrasts (difference ± 95% interval; *:
     apart after Holm)."""
     body = []
+    columns = [c for c in SUMMARY_COLUMNS if c[1] in panel.arms
+               and (c[2] == "best" or c[2] in panel.arms)]
     for p in panel.points:
         m = panel.primary(p)[0]
         cells = []
-        for _, a, b in SUMMARY_COLUMNS:
+        for _, a, b in columns:
             b = p.best if b == "best" else b
             r = next((r for r in recs if r["point"] == p.name and r["a"] == a and r["b"] == b
                       and r["metric"] == m), None)
@@ -533,7 +544,7 @@ def _summary(panel: Panel, recs: Sequence[Mapping[str, Any]],
         body.append([p.name, m.replace("_", " "), str(len(seeds_of[p.name])), f"`{p.best}`",
                      *cells])
     return _table(["point", "metric", "seeds", "best (training)",
-                   *(c for c, _, _ in SUMMARY_COLUMNS)], body)
+                   *(c for c, _, _ in columns)], body)
 
 
 def _pooled(panel: Panel, recs: Sequence[Mapping[str, Any]]
