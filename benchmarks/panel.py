@@ -678,7 +678,12 @@ def _figures(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]],
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m iknap_bench.panel", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("command", choices=["pilot", "run"])
+    ap.add_argument("command", choices=["pilot", "run", "redigest"],
+                    help="pilot: training seeds, registers seeds and best selectors; run: the "
+                    "evaluation; redigest: record the current digest in every logged row that "
+                    "the panel would run (only after the golden episode tests show that a "
+                    "code change left every episode as it was, e.g. a new config field whose "
+                    "default changes nothing)")
     ap.add_argument("--panel", type=Path, default=DEFAULT_PANEL,
                     help=f"the panel file (default {DEFAULT_PANEL.relative_to(HERE.parent)})")
     ap.add_argument("--out", type=Path, default=Path("docs/panel"),
@@ -696,7 +701,38 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.log.parent.mkdir(parents=True, exist_ok=True)
         pilot(panel, args.workers, args.log, args.write)
         return 0
+    if args.command == "redigest":
+        n = redigest(panel, args.out / "episodes.jsonl")
+        print(f"{n} logged rows now carry the current digest")
+        return 0
     return run(panel, args.out, args.workers, command)
+
+
+def redigest(panel: Panel, path: Path) -> int:
+    """Write the current :func:`episode_digest` into every row of the log at ``path`` that a
+    job of ``panel`` (its arms and curves) names; returns how many rows were updated."""
+    seeds_of = {p.name: list(range(panel.seed0, panel.seed0 + p.seeds)) for p in panel.points}
+    jobs = [(*_arm_config(panel, p, a), s) for p in panel.points for a in panel.arms
+            for s in seeds_of[p.name]]
+    jobs += [(pol, c, s) for _, _, _, pol, c, s in _curve_jobs(panel, seeds_of)]
+    digests: dict[str, str] = {}
+    want: dict[str, str] = {}
+    for pol, cfg, s in jobs:
+        ck = json.dumps([pol, cfg], sort_keys=True, default=str)
+        if ck not in digests:
+            digests[ck] = episode_digest(pol, cfg)
+        want[_key(pol, cfg, s)] = digests[ck]
+    out, n = [], 0
+    for line in path.read_text(encoding="utf-8").splitlines():
+        rec = json.loads(line)
+        if rec["key"] in want:
+            rec["row"]["digest"] = want[rec["key"]]
+            n += 1
+        out.append(json.dumps(rec))
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("\n".join(out) + "\n", encoding="utf-8")
+    tmp.replace(path)
+    return n
 
 
 if __name__ == "__main__":

@@ -157,6 +157,14 @@ def test_a_tiny_panel_pilots_registers_runs_and_reports(tmp_path, capsys) -> Non
     assert len(again) == len(lines) + 1
     assert json.loads(again[-1])["key"] == rec["key"]
     assert json.loads(again[-1])["row"]["digest"] == json.loads(lines[0])["row"]["digest"]
+    # redigest: record the current digest (after the goldens showed a change to be inert)
+    rec = json.loads(again[1])
+    rec["row"]["digest"] = "f" * 16
+    (out / "episodes.jsonl").write_text("\n".join([again[0], json.dumps(rec), *again[2:]])
+                                        + "\n")
+    assert panel.redigest(registered, out / "episodes.jsonl") == len(again)
+    panel.run(registered, out, 1, "test")
+    assert "panel: 0 of" in capsys.readouterr().out
 
 
 def test_the_episode_digest_sees_a_scenario_and_a_tuned_setting() -> None:
