@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import importlib
+import importlib.util
 import re
 import shlex
 import subprocess
@@ -99,6 +100,9 @@ def _parse_only(argv: list[str]) -> None:
             f"README runs {argv[0]} with {argv[1:]}: write it as python -m MODULE ... (only "
             f"parsed here) or as {argv[0]} --help")
         module, func = CONSOLE_SCRIPTS[argv[0]].split(":")
+        if module.startswith("iknap_policies.learned") and importlib.util.find_spec(
+                "stable_baselines3") is None:
+            return  # needs the train extra (not installed): the other commands still run
         with pytest.raises(SystemExit) as e:
             getattr(importlib.import_module(module), func)(argv[1:])
         assert e.value.code == 0, argv
