@@ -23,7 +23,8 @@ performance-bandwidth curves per scenario) with the per-episode log it was compu
 
     python -m iknap_bench.panel run --out docs/panel          # = iknap-gate --panel
 
-The log (``episodes.jsonl``) is resumable: a rerun skips finished episodes whose digest (the
+The log (``episodes.jsonl``; the repo keeps it as ``episodes.jsonl.gz``, unpacked by the next
+run) is resumable: a rerun skips finished episodes whose digest (the
 resolved config and policy, :func:`episode_digest`) still matches, and runs stale ones again
 (a scenario, a default or a tuned setting changed since). The run exits 1
 when a pooled gate check fails (headroom, or the selection matters), 0 otherwise.
@@ -32,6 +33,7 @@ when a pooled gate check fails (headroom, or the selection matters), 0 otherwise
 from __future__ import annotations
 
 import argparse
+import gzip
 import hashlib
 import json
 import math
@@ -50,7 +52,7 @@ import scipy.stats
 
 from iknap_bench.episode import EVAL_SEED_BASE, run_episode
 from iknap_bench.gate import _Log
-from iknap_bench.report import describe
+from iknap_bench.report import Stats, _pm, _table, describe
 from iknap_env import scenarios
 
 __all__ = ["Panel", "load_panel", "holm", "seeds_for_power", "mde", "main"]
@@ -214,17 +216,10 @@ def run_jobs(jobs: Sequence[tuple[str, dict[str, Any], int]], log: _Log, workers
              label: str) -> int:
     """Run the jobs not in ``log`` yet or stale there (appending each as it finishes),
     printing progress; returns how many ran."""
-    todo = [j for j in dict.fromkeys((p, json.dumps(c, sort_keys=True), s) for p, c, s in jobs)]
-    todo_jobs = [(p, json.loads(c), s) for p, c, s in todo]
-    digests: dict[tuple[str, str], str] = {}
-    for p, c, _ in todo:
-        if (p, c) not in digests:
-            digests[(p, c)] = episode_digest(p, json.loads(c))
-    fresh = [j for j, (p, c, _) in zip(todo_jobs, todo, strict=True)
-             if log.done.get(_key(*j), {}).get("digest") == digests[(p, c)]]
-    stale = sum(_key(*j) in log.done for j in todo_jobs) - len(fresh)
-    done = {_key(*j) for j in fresh}
-    todo_jobs = [j for j in todo_jobs if _key(*j) not in done]
+    want = _wanted_digests(jobs)
+    distinct = {_key(*j): j for j in jobs}
+    todo_jobs = [j for k, j in distinct.items() if log.done.get(k, {}).get("digest") != want[k]]
+    stale = sum(k in log.done for k in (_key(*j) for j in todo_jobs))
     print(f"{label}: {len(todo_jobs)} of {len(jobs)} episodes to run ({workers} workers"
           + (f"; {stale} logged episodes are stale and run again" if stale else "") + ")",
           flush=True)
@@ -250,6 +245,49 @@ def run_jobs(jobs: Sequence[tuple[str, dict[str, Any], int]], log: _Log, workers
         if ex is not None:
             ex.shutdown()
     return len(todo_jobs)
+
+
+def unpack_log(path: Path) -> None:
+    """``path`` from its committed ``path.gz`` copy when only that exists (the repo keeps the
+    logs compressed; a run appends to the plain file)."""
+    packed = path.with_name(path.name + ".gz")
+    if not path.exists() and packed.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(gzip.decompress(packed.read_bytes()))
+
+
+def pack_log(path: Path) -> None:
+    """Write ``path.gz`` beside ``path`` (byte-stable: no name or time in the header)."""
+    packed = path.with_name(path.name + ".gz")
+    tmp = packed.with_suffix(".tmp")
+    with open(tmp, "wb") as raw, gzip.GzipFile(filename="", mode="wb", fileobj=raw,
+                                                mtime=0) as f:
+        f.write(path.read_bytes())
+    tmp.replace(packed)
+
+
+def _wanted_digests(jobs: Sequence[tuple[str, dict[str, Any], int]]) -> dict[str, str]:
+    """Log key -> the current :func:`episode_digest` of each job (once per policy and config)."""
+    cache: dict[str, str] = {}
+    out = {}
+    for pol, cfg, seed in jobs:
+        ck = json.dumps([pol, cfg], sort_keys=True, default=str)
+        if ck not in cache:
+            cache[ck] = episode_digest(pol, cfg)
+        out[_key(pol, cfg, seed)] = cache[ck]
+    return out
+
+
+def _seeds_of(panel: Panel) -> dict[str, list[int]]:
+    """Each point's registered evaluation seeds."""
+    return {p.name: list(range(panel.seed0, panel.seed0 + p.seeds)) for p in panel.points}
+
+
+def _panel_jobs(panel: Panel, seeds_of: Mapping[str, list[int]]
+                ) -> list[tuple[str, dict[str, Any], int]]:
+    """(policy, config, seed) of every arm at every point."""
+    return [(*_arm_config(panel, p, a), s) for p in panel.points for a in panel.arms
+            for s in seeds_of[p.name]]
 
 
 def _rows(log: _Log, policy: str, config: Mapping[str, Any],
@@ -287,6 +325,7 @@ def pilot(panel: Panel, workers: int, log_path: Path, write: Path | None) -> dic
     seeds = list(range(int(pw["pilot_seed0"]), int(pw["pilot_seed0"]) + int(pw["pilot_seeds"])))
     _need(seeds[-1] < EVAL_SEED_BASE, panel.path, "pilot seeds must be training seeds")
     arms = list(pw["pilot_arms"])
+    unpack_log(log_path)
     log = _Log(log_path)
     jobs = [(*_arm_config(panel, p, a), s) for p in panel.points for a in arms for s in seeds]
     run_jobs(jobs, log, workers, "pilot")
@@ -316,6 +355,7 @@ def pilot(panel: Panel, workers: int, log_path: Path, write: Path | None) -> dic
         print(f"  {p.name:<18s} best {best:<12s} sd {max(sds.values()):6.2f} effect "
               f"{effect:5.2f} -> {need} seeds for 80% power, registered {n}", flush=True)
     log.close()
+    pack_log(log_path)
     if write is not None:
         data = {**panel.data, "points": points}
         write.write_text(json.dumps(data, indent=2, allow_nan=True) + "\n", encoding="utf-8")
@@ -324,15 +364,9 @@ def pilot(panel: Panel, workers: int, log_path: Path, write: Path | None) -> dic
 
 
 # ---------------------------------------------------------------------------- run + report
-def _fmt(m: float, h: float, digits: int = 2) -> str:
-    if not math.isfinite(m):
-        return "–"
-    return f"{m:.{digits}f} ± {h:.{digits}f}" if math.isfinite(h) else f"{m:.{digits}f}"
-
-
-def _table(header: Sequence[str], lines: Sequence[Sequence[str]]) -> list[str]:
-    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header),
-            *("| " + " | ".join(line) + " |" for line in lines)]
+def _fmt(mean: float, half: float, digits: int = 2) -> str:
+    """``mean ± half`` as the report writes it (``–`` for no value, no ± without an interval)."""
+    return _pm(Stats(mean, math.nan, half, 0 if not math.isfinite(mean) else 2), digits)
 
 
 def _curve_jobs(panel: Panel, seeds_of: Mapping[str, list[int]]
@@ -360,21 +394,22 @@ def _curve_jobs(panel: Panel, seeds_of: Mapping[str, list[int]]
 
 def run(panel: Panel, out: Path, workers: int, command: str) -> int:
     out.mkdir(parents=True, exist_ok=True)
+    unpack_log(out / "episodes.jsonl")
     log = _Log(out / "episodes.jsonl")
-    seeds_of = {p.name: list(range(panel.seed0, panel.seed0 + p.seeds)) for p in panel.points}
-    jobs = [(*_arm_config(panel, p, a), s) for p in panel.points for a in panel.arms
-            for s in seeds_of[p.name]]
+    seeds_of = _seeds_of(panel)
+    jobs = _panel_jobs(panel, seeds_of)
     curve = _curve_jobs(panel, seeds_of)
     t0 = time.perf_counter()
     ran = run_jobs(jobs + [(pol, c, s) for _, _, _, pol, c, s in curve], log, workers,
                    "panel")
     wall = time.perf_counter() - t0
     log.close()
+    pack_log(out / "episodes.jsonl")
     report, ok = write_report(panel, log, seeds_of, curve, out)
     report.insert(1, f"\n`{command}` — {len(jobs) + len(curve)} episodes ({len(log.done)} "
                      f"distinct), {ran} of them run by this call in {wall:.0f} s with "
                      f"{workers} workers, the rest read from the per-episode log "
-                     f"`episodes.jsonl` (keyed by policy, config and seed; each row carries "
+                     f"`episodes.jsonl.gz` (keyed by policy, config and seed; each row carries "
                      f"the digest of the config and policy it ran).\n")
     (out / "report.md").write_text("\n".join(report) + "\n", encoding="utf-8")
     print(f"wrote {out / 'report.md'}; pooled gate {'PASSED' if ok else 'FAILED'}")
@@ -443,8 +478,8 @@ def write_report(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]],
             rows = _rows(log, *_arm_config(panel, p, a), seeds)
             cells = []
             for m in metrics + ["corner_stops", "bandwidth_used"]:
-                s = describe(_values(rows, m).tolist())
-                cells.append(_fmt(s.mean, s.ci95, 1 if m != "collisions" else 2))
+                cells.append(_pm(describe(_values(rows, m).tolist()),
+                                 1 if m != "collisions" else 2))
             timeouts = sum(bool(r["timeout"]) for r in rows)
             body.append([f"`{a}`", *cells, str(timeouts)])
         lines += _table(["arm", *metrics, "corner stops", "bandwidth used", "timeouts"], body)
@@ -702,7 +737,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         pilot(panel, args.workers, args.log, args.write)
         return 0
     if args.command == "redigest":
+        unpack_log(args.out / "episodes.jsonl")
         n = redigest(panel, args.out / "episodes.jsonl")
+        pack_log(args.out / "episodes.jsonl")
         print(f"{n} logged rows now carry the current digest")
         return 0
     return run(panel, args.out, args.workers, command)
@@ -711,17 +748,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 def redigest(panel: Panel, path: Path) -> int:
     """Write the current :func:`episode_digest` into every row of the log at ``path`` that a
     job of ``panel`` (its arms and curves) names; returns how many rows were updated."""
-    seeds_of = {p.name: list(range(panel.seed0, panel.seed0 + p.seeds)) for p in panel.points}
-    jobs = [(*_arm_config(panel, p, a), s) for p in panel.points for a in panel.arms
-            for s in seeds_of[p.name]]
+    seeds_of = _seeds_of(panel)
+    jobs = _panel_jobs(panel, seeds_of)
     jobs += [(pol, c, s) for _, _, _, pol, c, s in _curve_jobs(panel, seeds_of)]
-    digests: dict[str, str] = {}
-    want: dict[str, str] = {}
-    for pol, cfg, s in jobs:
-        ck = json.dumps([pol, cfg], sort_keys=True, default=str)
-        if ck not in digests:
-            digests[ck] = episode_digest(pol, cfg)
-        want[_key(pol, cfg, s)] = digests[ck]
+    want = _wanted_digests(jobs)
     out, n = [], 0
     for line in path.read_text(encoding="utf-8").splitlines():
         rec = json.loads(line)

@@ -197,7 +197,8 @@ class Simulation:
         self.rng_crowd, self.rng_sense, self.rng_comm = rng.spawn(3)
         for _attempt in range(20):
             layout = generate_layout(c.world, rng)
-            placed = self.scenario.place(layout, rng, c)
+            tasks = self.scenario.reset_tasks(layout, c)
+            placed = self.scenario.place(layout, rng, c, tasks)
             if placed is not None:
                 break
         else:
@@ -247,7 +248,7 @@ class Simulation:
         self.stats = EpisodeStats(self.n)
         if self._lifelong:  # tasks draw from their own child stream (common random numbers)
             self.rng_task = rng.spawn(1)[0]
-            self._tasks = self.scenario.reset_tasks(layout, self.rng_task, c, goals)
+            self._tasks = tasks
             self._task_since = np.zeros(self.n)  # [s] when each robot's current task began
         self._cycle_collisions = 0  # collisions of the running cycle (its "new_collisions")
         st = self.stats

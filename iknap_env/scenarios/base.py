@@ -36,8 +36,10 @@ class Scenario:
     Hooks (override what the scenario changes; every draw from the generator passed in):
 
     * :meth:`place` — the start state: robot starts, headings, goals, first paths, human starts;
-    * :meth:`reset_tasks`, :meth:`advance` — lifelong only: the episode's task state, and robot
-      i's next goal and path once it reached its goal (and whether that completed a task).
+      its part :meth:`first_goals` is what a scenario with other tasks usually replaces;
+    * :meth:`reset_tasks`, :meth:`advance` — lifelong only: the episode's task state (built
+      before the placement), and robot i's next goal and path once it reached its goal (and
+      whether that completed a task).
     """
 
     name: ClassVar[str] = ""
@@ -56,20 +58,37 @@ class Scenario:
             raise ValueError(f"scenario {cls.name!r}: overrides may not set 'scenario'")
 
     # ------------------------------------------------------------------ hooks
-    def place(self, layout: Layout, rng: np.random.Generator, cfg: EnvConfig
-              ) -> Placement | None:
-        """One-shot placement: starts and goals in free space (``start_separation`` apart, goals
-        at least ``min_goal_distance`` from their starts, each goal reachable), humans in free
-        space away from the robots; None if this layout cannot hold them (the simulation draws
-        another layout)."""
-        n = cfg.n_robots
+    def reset_tasks(self, layout: Layout, cfg: EnvConfig) -> Any:
+        """The episode's task state on ``layout`` (lifelong scenarios; None for one-shot ones),
+        built before :meth:`place`, which receives it."""
+        return None
+
+    def place(self, layout: Layout, rng: np.random.Generator, cfg: EnvConfig,
+              tasks: Any = None) -> Placement | None:
+        """The start state: robot starts in free space (``start_separation`` apart), their
+        first goals and paths (:meth:`first_goals`), humans in free space away from the robots;
+        None if this layout cannot hold them (the simulation draws another layout)."""
+        rr = cfg.robots.radius + cfg.robots.start_clearance
+        # sample_free raises ValueError when the layout cannot hold the bodies
+        starts = layout.sample_free(cfg.n_robots, rng, rr, min_sep=cfg.robots.start_separation)
+        first = self.first_goals(layout, rng, cfg, starts, tasks)
+        if first is None:
+            return None
+        goals, paths = first
+        humans = self.place_humans(layout, rng, cfg, starts)
+        if humans is None:
+            return None
+        return starts, self.headings(paths), goals, paths, humans
+
+    def first_goals(self, layout: Layout, rng: np.random.Generator, cfg: EnvConfig,
+                    starts: np.ndarray, tasks: Any) -> tuple[np.ndarray, list[np.ndarray]] | None:
+        """One-shot goals: in free space, ``start_separation`` apart, at least
+        ``min_goal_distance`` from their starts, each reachable; (goals [n, 2], paths) or None."""
         rr = cfg.robots.radius + cfg.robots.start_clearance
         sep = cfg.robots.start_separation
-        # sample_free raises ValueError when the layout cannot hold the bodies
-        starts = layout.sample_free(n, rng, rr, min_sep=sep)
         goals = np.zeros_like(starts)
         paths = []
-        for i in range(n):
+        for i in range(len(starts)):
             for _ in range(200):
                 g = layout.sample_free(1, rng, rr, min_sep=sep,
                                        avoid=goals[:i] if i else None)[0]
@@ -82,15 +101,7 @@ class Scenario:
                     break
             else:
                 return None
-        humans = self.place_humans(layout, rng, cfg, starts)
-        if humans is None:
-            return None
-        return starts, self.headings(paths), goals, paths, humans
-
-    def reset_tasks(self, layout: Layout, rng: np.random.Generator, cfg: EnvConfig,
-                    goals: np.ndarray) -> Any:
-        """Lifelong scenarios: the per-episode task state (called once after :meth:`place`)."""
-        return None
+        return goals, paths
 
     def advance(self, i: int, at: np.ndarray, layout: Layout, rng: np.random.Generator,
                 state: Any) -> tuple[np.ndarray, np.ndarray, bool]:

@@ -87,31 +87,31 @@ class Lifelong(Scenario):
     overrides = {"max_time_s": 120.0}
     lifelong = True
 
-    def place(self, layout: Layout, rng: np.random.Generator, cfg: EnvConfig
-              ) -> Placement | None:
-        """Starts in free space, each robot's first goal a reachable pick point."""
-        n = cfg.n_robots
-        rr = cfg.robots.radius + cfg.robots.start_clearance
+    def reset_tasks(self, layout: Layout, cfg: EnvConfig) -> TaskState | None:
+        """The layout's pick and drop sites (None if it has none: another layout is drawn)."""
         sites = TaskSites(layout, cfg)
         if len(sites.pick) == 0 or len(sites.drop) == 0:
             return None
-        starts = layout.sample_free(n, rng, rr, min_sep=cfg.robots.start_separation)
+        return TaskState(sites, cfg.n_robots)
+
+    def place(self, layout: Layout, rng: np.random.Generator, cfg: EnvConfig,
+              tasks: Any = None) -> Placement | None:
+        if tasks is None:  # no pick or drop sites on this layout
+            return None
+        return super().place(layout, rng, cfg, tasks)
+
+    def first_goals(self, layout: Layout, rng: np.random.Generator, cfg: EnvConfig,
+                    starts: np.ndarray, tasks: Any) -> tuple[np.ndarray, list[np.ndarray]] | None:
+        """Each robot's first goal: a reachable pick point."""
         goals = np.zeros_like(starts)
         paths = []
-        for i in range(n):
-            got = _reachable(layout, rng, starts[i], sites.pick, rr)
+        for i, start in enumerate(starts):
+            got = _reachable(layout, rng, start, tasks.sites.pick, tasks.sites.inflate)
             if got is None:
                 return None
             goals[i], p = got
             paths.append(p)
-        humans = self.place_humans(layout, rng, cfg, starts)
-        if humans is None:
-            return None
-        return starts, self.headings(paths), goals, paths, humans
-
-    def reset_tasks(self, layout: Layout, rng: np.random.Generator, cfg: EnvConfig,
-                    goals: np.ndarray) -> TaskState:
-        return TaskState(TaskSites(layout, cfg), cfg.n_robots)
+        return goals, paths
 
     def advance(self, i: int, at: np.ndarray, layout: Layout, rng: np.random.Generator,
                 state: Any) -> tuple[np.ndarray, np.ndarray, bool]:

@@ -165,6 +165,12 @@ def test_a_tiny_panel_pilots_registers_runs_and_reports(tmp_path, capsys) -> Non
     assert panel.redigest(registered, out / "episodes.jsonl") == len(again)
     panel.run(registered, out, 1, "test")
     assert "panel: 0 of" in capsys.readouterr().out
+    # the log travels compressed: a run from the .gz alone resumes from it
+    plain = (out / "episodes.jsonl").read_bytes()
+    (out / "episodes.jsonl").unlink()
+    panel.run(registered, out, 1, "test")
+    assert "panel: 0 of" in capsys.readouterr().out
+    assert (out / "episodes.jsonl").read_bytes() == plain
 
 
 def test_the_episode_digest_sees_a_scenario_and_a_tuned_setting() -> None:
