@@ -124,8 +124,13 @@ class Point:
     name: str
     config: dict[str, Any]
     axes: dict[str, Any]
+    #: seeds of the confirmatory arms (from the power analysis)
     seeds: int
     best: str | None
+    #: seeds of every other arm (descriptive; at most ``seeds``)
+    base_seeds: int
+    #: the power analysis asked for more seeds than ``max_seeds``
+    underpowered: bool = False
 
     @property
     def lifelong(self) -> bool:
@@ -153,6 +158,26 @@ class Panel:
     def seed0(self) -> int:
         return int(self.data["seed0"])
 
+    def confirmatory(self, p: Point) -> set[str]:
+        """The arms that run the point's power-analysed seed count: ``power.confirmatory_arms``
+        (``"best"`` is the point's best tuned selector), every arm when the file names none."""
+        names = self.data["power"].get("confirmatory_arms")
+        if names is None:
+            return set(self.arms)
+        return {p.best if a == "best" else a for a in names} - {None}
+
+    def n_seeds(self, p: Point, arm: str) -> int:
+        """How many of the point's evaluation seeds ``arm`` runs there."""
+        return p.seeds if arm in self.confirmatory(p) else min(p.base_seeds, p.seeds)
+
+    def power_contrasts(self) -> list[tuple[str, str]]:
+        """The contrasts whose pilot standard deviation sets a point's seed count (the
+        largest need wins): ``power.power_contrasts``, by default random pairwise − best and
+        none − unlimited."""
+        spec = self.data["power"].get("power_contrasts",
+                                      [["random_pairwise", "best"], ["none", "unlimited"]])
+        return [(a, b) for a, b in spec]
+
 
 def _need(ok: bool, path: Path, msg: str) -> None:
     if not ok:
@@ -176,10 +201,15 @@ def load_panel(path: Path | str = DEFAULT_PANEL) -> Panel:
         make_config(p["config"])
         best = p.get("best")
         _need(best is None or best in arms, path, f"point {p['name']}: best {best!r} not an arm")
-        points.append(Point(p["name"], dict(p["config"]), dict(p.get("axes", {})),
-                            int(p.get("seeds", data["power"]["min_seeds"])), best))
-    for a, b in data["contrasts"]:
+        seeds = int(p.get("seeds", data["power"]["min_seeds"]))
+        base = int(p.get("base_seeds", data["power"].get("base_seeds", seeds)))
+        _need(base >= 2, path, f"point {p['name']}: base_seeds must be >= 2, got {base}")
+        points.append(Point(p["name"], dict(p["config"]), dict(p.get("axes", {})), seeds, best,
+                            base, bool(p.get("underpowered", False))))
+    for a, b in [*data["contrasts"], *data["power"].get("power_contrasts", [])]:
         _need(a in arms and (b in arms or b == "best"), path, f"contrast {a} − {b}: unknown arm")
+    for a in data["power"].get("confirmatory_arms", []):
+        _need(a in arms or a == "best", path, f"confirmatory arm {a!r}: unknown arm")
     _need(len({p.name for p in points}) == len(points), path, "point names must be unique")
     _need(int(data["seed0"]) >= EVAL_SEED_BASE, path, "seed0 must be an evaluation seed")
     return Panel(path, data, tuple(points), arms)
@@ -200,8 +230,10 @@ def episode_digest(policy: str, config: Mapping[str, Any]) -> str:
 
 def _job(job: tuple[str, dict[str, Any], int]) -> dict[str, Any]:
     policy, config, seed = job
+    t0 = time.perf_counter()
     row = run_episode(config, policy, seed)
     out: dict[str, Any] = {k: row.get(k, math.nan) for k in RECORD}
+    out["wall_s"] = round(time.perf_counter() - t0, 3)
     out["timeout"] = bool(out["timeout"]) if out["timeout"] == out["timeout"] else False
     out["error"] = row.get("error", "")
     out["digest"] = episode_digest(policy, config)
@@ -279,7 +311,8 @@ def _wanted_digests(jobs: Sequence[tuple[str, dict[str, Any], int]]) -> dict[str
 
 
 def _seeds_of(panel: Panel) -> dict[str, list[int]]:
-    """Each point's registered evaluation seeds."""
+    """Each point's registered evaluation seeds (an arm runs the first
+    :meth:`Panel.n_seeds` of them)."""
     return {p.name: list(range(panel.seed0, panel.seed0 + p.seeds)) for p in panel.points}
 
 
@@ -287,7 +320,7 @@ def _panel_jobs(panel: Panel, seeds_of: Mapping[str, list[int]]
                 ) -> list[tuple[str, dict[str, Any], int]]:
     """(policy, config, seed) of every arm at every point."""
     return [(*_arm_config(panel, p, a), s) for p in panel.points for a in panel.arms
-            for s in seeds_of[p.name]]
+            for s in seeds_of[p.name][: panel.n_seeds(p, a)]]
 
 
 def _rows(log: _Log, policy: str, config: Mapping[str, Any],
@@ -319,6 +352,36 @@ def _values(rows: Sequence[Mapping[str, Any]], metric: str) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- pilot
+def load_panel_data(path: Path, data: Mapping[str, Any]) -> Panel:
+    """A :class:`Panel` from ``data`` as if read from ``path`` (the pilot's draft)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        draft = Path(tmp) / path.name
+        draft.write_text(json.dumps(data, allow_nan=True), encoding="utf-8")
+        out = load_panel(draft)
+    return Panel(path, out.data, out.points, out.arms)
+
+
+def _estimate_wall(panel: Panel, workers: int) -> float | None:
+    """Seconds the evaluation run would take: every job at its point's mean pilot episode
+    time (``pilot.episode_wall_s``), spread over ``workers``; None without pilot times."""
+    specs = {s["name"]: s for s in panel.data["points"]}
+    walls = {n: (s.get("pilot") or {}).get("episode_wall_s") for n, s in specs.items()}
+    if any(w is None for w in walls.values()):
+        return None
+    seeds_of = _seeds_of(panel)
+    point_of: dict[str, str] = {}  # distinct job -> its point (curves repeat factor-1 jobs)
+    for p in panel.points:
+        for a in panel.arms:
+            for s in seeds_of[p.name][: panel.n_seeds(p, a)]:
+                point_of[_key(*_arm_config(panel, p, a), s)] = p.name
+    for pname, _, _, pol, c, s in _curve_jobs(panel, seeds_of):
+        point_of.setdefault(_key(pol, c, s), pname)
+    total = sum(float(walls[pname]) for pname in point_of.values())
+    return total / max(1, workers)
+
+
 def pilot(panel: Panel, workers: int, log_path: Path, write: Path | None) -> dict[str, Any]:
     """Pilot arms on training seeds -> per point: sds, best tuned selector, seeds to register."""
     pw = panel.data["power"]
@@ -334,30 +397,50 @@ def pilot(panel: Panel, workers: int, log_path: Path, write: Path | None) -> dic
     for p, spec in zip(panel.points, panel.data["points"], strict=True):
         m = panel.primary(p)[0]
         sign = -1.0 if m in HIGHER_BETTER else 1.0
-        vals = {a: _values(_rows(log, *_arm_config(panel, p, a), seeds), m) for a in arms}
+        rows = {a: _rows(log, *_arm_config(panel, p, a), seeds) for a in arms}
+        vals = {a: _values(r, m) for a, r in rows.items()}
         cands = [a for a in pw["best_candidates"]]
         best = min(cands, key=lambda a: sign * float(np.nanmean(vals[a])))
         none_mean = float(np.nanmean(vals["none"]))
-        sds = {f"random_pairwise − {best}": float(np.nanstd(vals["random_pairwise"]
-                                                            - vals[best], ddof=1)),
-               "none − unlimited": float(np.nanstd(vals["none"] - vals["unlimited"], ddof=1))}
+        sds = {}
+        for a, b in panel.power_contrasts():
+            b = best if b == "best" else b
+            sds[f"{a} − {b}"] = float(np.nanstd(vals[a] - vals[b], ddof=1))
         effect = float(pw["target_effect"]) * abs(none_mean)
         need = max(seeds_for_power(sd, effect) for sd in sds.values())
         n = int(min(max(need, int(pw["min_seeds"])), int(pw["max_seeds"])))
+        walls = [float(r.get("wall_s", math.nan)) for rs in rows.values() for r in rs]
         spec = {**spec, "best": best, "seeds": n,
                 "pilot": {"metric": m, "none_mean": round(none_mean, 4),
                           "target_effect": round(effect, 4),
                           "sd": {k: round(v, 4) for k, v in sds.items()},
                           "seeds_for_power": need,
-                          "means": {a: round(float(np.nanmean(v)), 4) for a, v in vals.items()}}}
+                          "means": {a: round(float(np.nanmean(v)), 4) for a, v in vals.items()},
+                          "episode_wall_s": round(float(np.nanmean(walls)), 3)
+                          if np.isfinite(walls).any() else None}}
+        if "base_seeds" in pw:
+            spec["base_seeds"] = int(pw["base_seeds"])
+        spec.pop("underpowered", None)
+        if need > int(pw["max_seeds"]):
+            spec["underpowered"] = True
         points.append(spec)
         out[p.name] = spec
         print(f"  {p.name:<18s} best {best:<12s} sd {max(sds.values()):6.2f} effect "
-              f"{effect:5.2f} -> {need} seeds for 80% power, registered {n}", flush=True)
+              f"{effect:5.2f} -> {need} seeds for 80% power, registered {n}"
+              + (" (UNDERPOWERED: max_seeds)" if need > int(pw["max_seeds"]) else ""),
+              flush=True)
+    est = _estimate_wall(load_panel_data(panel.path, {**panel.data, "points": points}),
+                         workers)
+    if est is not None:
+        print(f"estimated run: {est / 60:.1f} min with {workers} workers (pilot episode "
+              f"times per point)", flush=True)
     log.close()
     pack_log(log_path)
     if write is not None:
         data = {**panel.data, "points": points}
+        if est is not None:
+            data["power"] = {**data["power"], "estimated_run_min": round(est / 60, 1),
+                             "estimated_workers": workers}
         write.write_text(json.dumps(data, indent=2, allow_nan=True) + "\n", encoding="utf-8")
         print(f"wrote {write}")
     return out
@@ -422,17 +505,20 @@ def _contrast_rows(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]]
     recs = []
     for p in panel.points:
         seeds = seeds_of[p.name]
-        vals = {a: {m: _values(_rows(log, *_arm_config(panel, p, a), seeds), m)
+        vals = {a: {m: _values(_rows(log, *_arm_config(panel, p, a),
+                                     seeds[: panel.n_seeds(p, a)]), m)
                     for m in panel.primary(p) + panel.secondary(p)} for a in panel.arms}
         for a, spec in panel.contrasts:
             b = p.best if spec == "best" else spec
             if b is None:
                 continue
+            # paired over the seeds both arms ran (the first n of the point's range)
+            k = min(panel.n_seeds(p, a), panel.n_seeds(p, b))
             for m in panel.primary(p) + panel.secondary(p):
-                d = vals[a][m] - vals[b][m]
+                d = vals[a][m][:k] - vals[b][m][:k]
                 d = d[np.isfinite(d)]
                 mean, half, sd, pv, n = paired_test(d.tolist())
-                ref = float(np.nanmean(vals["none"][m]))
+                ref = float(np.nanmean(vals["none"][m][:k]))
                 recs.append({"point": p.name, "a": a, "b": b, "contrast": f"{a} − {spec}",
                              "metric": m,
                              "primary": m in panel.primary(p), "mean": mean, "ci": half,
@@ -470,25 +556,34 @@ def write_report(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]],
     for p in panel.points:
         seeds = seeds_of[p.name]
         metrics = panel.primary(p) + panel.secondary(p)
+        tiers = (f"{len(seeds)} seeds from {seeds[0]} for "
+                 f"{', '.join(f'`{a}`' for a in panel.arms if a in panel.confirmatory(p))}, "
+                 f"the first {min(p.base_seeds, p.seeds)} for the other arms"
+                 if panel.confirmatory(p) != set(panel.arms) else
+                 f"{len(seeds)} seeds from {seeds[0]}")
         lines += [f"### {p.name}", "",
-                  f"config `{json.dumps(p.config)}`; {len(seeds)} seeds from {seeds[0]}; "
-                  f"best tuned selector on training seeds: `{p.best}`", ""]
+                  f"config `{json.dumps(p.config)}`; {tiers}; best tuned selector on training "
+                  f"seeds: `{p.best}`"
+                  + ("; **underpowered**: the power analysis asked for more than max_seeds"
+                     if p.underpowered else ""), ""]
         body = []
         for a in panel.arms:
-            rows = _rows(log, *_arm_config(panel, p, a), seeds)
+            rows = _rows(log, *_arm_config(panel, p, a), seeds[: panel.n_seeds(p, a)])
             cells = []
             for m in metrics + ["corner_stops", "bandwidth_used"]:
                 cells.append(_pm(describe(_values(rows, m).tolist()),
                                  1 if m != "collisions" else 2))
             timeouts = sum(bool(r["timeout"]) for r in rows)
-            body.append([f"`{a}`", *cells, str(timeouts)])
-        lines += _table(["arm", *metrics, "corner stops", "bandwidth used", "timeouts"], body)
+            body.append([f"`{a}`", str(len(rows)), *cells, str(timeouts)])
+        lines += _table(["arm", "seeds", *metrics, "corner stops", "bandwidth used",
+                         "timeouts"], body)
         lines.append("")
-        body = [[f"{r['a']} − {r['b']}", r["metric"], _fmt(r["mean"], r["ci"]),
+        body = [[f"{r['a']} − {r['b']}", r["metric"], str(r["n"]), _fmt(r["mean"], r["ci"]),
                  f"{r['mde']:.2f}", f"{r['p_holm']:.3g}" if r["primary"] else "–",
                  "**apart**" if r["primary"] and r["p_holm"] < 0.05 else ""]
                 for r in recs if r["point"] == p.name]
-        lines += _table(["contrast", "metric", "difference", "MDE", "p(Holm)", ""], body)
+        lines += _table(["contrast", "metric", "seeds", "difference", "MDE", "p(Holm)", ""],
+                        body)
         lines.append("")
     # ---- headroom
     lines += ["## Headroom (none vs unlimited, first primary metric)", "",
@@ -498,8 +593,9 @@ def write_report(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]],
     body = []
     for p in panel.points:
         m = panel.primary(p)[0]
-        a = _values(_rows(log, *_arm_config(panel, p, "none"), seeds_of[p.name]), m)
-        b = _values(_rows(log, *_arm_config(panel, p, "unlimited"), seeds_of[p.name]), m)
+        k = min(panel.n_seeds(p, "none"), panel.n_seeds(p, "unlimited"))
+        a = _values(_rows(log, *_arm_config(panel, p, "none"), seeds_of[p.name][:k]), m)
+        b = _values(_rows(log, *_arm_config(panel, p, "unlimited"), seeds_of[p.name][:k]), m)
         ok = np.isfinite(a) & np.isfinite(b)
         share, lo, hi = bootstrap_share(a[ok], b[ok], rng)
         if m in HIGHER_BETTER:

@@ -145,10 +145,12 @@ def warm(policies: Sequence[str], configs: Sequence[Mapping[str, Any]]) -> float
 
 
 def _job(job: tuple[str, dict[str, Any], int]) -> dict[str, Any]:
+    from iknap_bench.panel import episode_digest
+
     policy, config, seed = job
     row = run_episode(config, policy, seed)
     keep = ("mean_travel_time", "throughput", "collisions", "makespan", "timeout", "error")
-    return {k: row.get(k) for k in keep}
+    return {**{k: row.get(k) for k in keep}, "digest": episode_digest(policy, config)}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -180,7 +182,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             arms.append((sel, policy_string(sel, params), params))
     jobs = [(pol, dict(cfg), s) for _, pol, _ in arms for cfg in POINTS.values() for s in seeds]
     keys = [json.dumps([pol, cfg, s], sort_keys=True) for pol, cfg, s in jobs]
-    todo = [(j, k) for j, k in zip(jobs, keys, strict=True) if k not in log.done]
+    # a logged row is reused only while its digest (resolved config and policy) still matches
+    from iknap_bench.panel import episode_digest
+
+    digests = {json.dumps([pol, cfg], sort_keys=True): episode_digest(pol, cfg)
+               for pol, cfg, _ in jobs}
+    todo = [(j, k) for j, k in zip(jobs, keys, strict=True)
+            if log.done.get(k, {}).get("digest")
+            != digests[json.dumps([j[0], j[1]], sort_keys=True)]]
     print(f"warm-up {warm([pol for _, pol, _ in arms], list(POINTS.values())):.0f} s", flush=True)
     t0 = time.perf_counter()
     print(f"tuning {args.selectors}: {args.budget} settings each, {len(POINTS)} points x "

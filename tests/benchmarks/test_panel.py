@@ -234,3 +234,52 @@ def test_the_gate_runs_a_panel_and_its_exit_code_is_the_pooled_verdict(tmp_path)
     verdicts = [line for line in text.splitlines() if line.startswith("- pooled")]
     assert len(verdicts) == 2
     assert code == (0 if all(v.endswith("passed") for v in verdicts) else 1)
+
+
+def test_seed_tiers_confirmatory_arms_run_the_power_seeds_the_others_base_seeds(
+        tmp_path) -> None:
+    """Two tiers: none, unlimited, random pairwise and the point's best run ``seeds``; any other
+    arm runs the first ``base_seeds``; a contrast pairs the seeds both arms ran; the pilot
+    marks a point whose power analysis asks for more than ``max_seeds`` and estimates the run
+    from its own episode times."""
+    data = json.loads(panel.DEFAULT_PANEL.read_text())
+    data["arms"] = {k: data["arms"][k] for k in ("none", "unlimited", "random_pairwise", "aoi",
+                                                 "iknap")}
+    data["contrasts"] = [["none", "unlimited"], ["random_pairwise", "best"],
+                         ["random_pairwise", "iknap"]]
+    data["power"].update(pilot_seeds=3, pilot_arms=["none", "unlimited", "random_pairwise",
+                                                    "aoi"], best_candidates=["aoi"],
+                         min_seeds=3, max_seeds=3, base_seeds=2, target_effect=1e-6,
+                         confirmatory_arms=["none", "unlimited", "random_pairwise", "best"],
+                         power_contrasts=[["random_pairwise", "best"]])
+    small = {"scenario": "v1", "n_robots": 4, "n_humans": 8, "max_time_s": 30.0}
+    data["points"] = [{"name": "a", "config": small, "axes": {}}]
+    data.pop("curves")
+    data.pop("heatmap")
+    path = tmp_path / "panel.json"
+    path.write_text(json.dumps(data))
+    reg = tmp_path / "registered.json"
+    panel.pilot(panel.load_panel(path), 1, tmp_path / "pilot.jsonl", reg)
+    registered = panel.load_panel(reg)
+    (pt,) = registered.points
+    assert (pt.best, pt.seeds, pt.base_seeds, pt.underpowered) == ("aoi", 3, 2, True)
+    assert registered.confirmatory(pt) == {"none", "unlimited", "random_pairwise", "aoi"}
+    assert [registered.n_seeds(pt, a) for a in registered.arms] == [3, 3, 3, 3, 2]
+    spec = json.loads(reg.read_text())
+    walls = spec["points"][0]["pilot"]["episode_wall_s"]
+    assert spec["power"]["estimated_run_min"] == pytest.approx(round(walls * 14 / 60, 1))
+    panel.run(registered, tmp_path / "out", 1, "test")
+    rows = [json.loads(x) for x in (tmp_path / "out" / "episodes.jsonl").read_text()
+            .splitlines()]
+    per_policy = {}
+    for r in rows:
+        pol = json.loads(r["key"])[0]
+        per_policy[pol] = per_policy.get(pol, 0) + 1
+    assert per_policy == {"none": 3, "unlimited": 3, "random_pairwise": 3, "aoi": 3, "iknap": 2}
+    csv_rows = (tmp_path / "out" / "contrasts.csv").read_text().splitlines()
+    import csv
+    recs = list(csv.DictReader(csv_rows))
+    n_of = {(r["contrast"], r["metric"]): int(r["n"]) for r in recs}
+    assert n_of[("random_pairwise − best", "mean_travel_time")] == 3
+    assert n_of[("random_pairwise − iknap", "mean_travel_time")] == 2
+    assert "**underpowered**" in (tmp_path / "out" / "report.md").read_text()
