@@ -5,7 +5,7 @@ caps, protective field, pure pursuit, drive limits). Timing it inside an episode
 everything else, so this script records its arguments at random ticks of a few default-config
 episodes (random actions), then replays deep copies of them: every replay runs the same work,
 and the minimum over repeats is comparable between two versions of the code run one after the
-other (the figure the README quotes for the control tick). Parameter knock-outs (no blind-spot
+other (the control tick's time). Parameter knock-outs (no blind-spot
 rule, a zero prediction horizon) show what each rule costs; geodesic rows (``dijkstra_row``,
 computed when a robot's blind-corner probe reaches a cell without one) are counted per tick and
 timed on the default map.

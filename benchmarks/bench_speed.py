@@ -9,15 +9,15 @@ its own; the throughput figure is measured on a separate, untimed run.
 
     python -m iknap_bench.bench_speed                # both sizes, 60 simulated seconds each
     python -m iknap_bench.bench_speed --sizes 10 --sim-seconds 20
-    python -m iknap_bench.bench_speed --markdown docs/speed.md   # README's Speed block
+    python -m iknap_bench.bench_speed --markdown docs/speed.md   # docs/performance.md's block
 
 Then the RL loop through the public API (``env.step`` + ``env.unwrapped.uplink()`` + a
 selector's ``select`` + ``iknap_policies.to_actions``) at 10 + 10, ``comm_hz`` 10, with iKnap and
 with the cheap ``random_pairwise`` (which isolates the env's cost from the selector's), and the
 PettingZoo env at the default config (and at world v0's) with random actions; the env
-figures are the best of two runs, each line says whether the issue's goal is reached.
+figures are the best of two runs, each line says whether its goal is reached.
 
-Goals (DESIGN.md): >= 200 sim-s/s at 10+10, >= 10 at 50+50 (one core); through the public API
+Goals (docs/design.md, "Speed goals"): >= 200 sim-s/s at 10+10, >= 10 at 50+50 (one core); through the public API
 >= 200 sim-s/s at 10+10 and >= 2,000 env steps per wall s at the default config.
 """
 
@@ -172,7 +172,7 @@ def main(argv: list[str] | None = None) -> None:
                     help="episodes of the PettingZoo env at the default config (0: skip)")
     ap.add_argument("--markdown", type=Path, default=None,
                     help="also write the output, as an indented block headed by the command, "
-                         "to this file (docs/speed.md, which README's Speed section includes)")
+                         "to this file (docs/speed.md, which docs/performance.md includes)")
     args = ap.parse_args(argv)
     if args.markdown is None:
         _run(args)
@@ -243,7 +243,7 @@ def _run(args: argparse.Namespace) -> None:
                   + f" = {sim_rate:.0f} sim-s per wall s")
 
 
-#: The issue's goals for the RL loop (issue 11 item 10): simulated s per wall s through the
+#: The goals for the RL loop (docs/design.md, "Speed goals"): simulated s per wall s through the
 #: public API at 10 + 10 with iKnap, and env steps per wall s at the default config.
 RL_LOOP_GOAL, ENV_STEPS_GOAL = 200.0, 2000.0
 

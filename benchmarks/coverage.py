@@ -6,7 +6,7 @@ Over every cycle of ``--seeds`` evaluation episodes (``EVAL_SEED_BASE + k``, no 
 sensing does not depend on what is shared), the mean over robots of the share of workers in
 each robot's line of sight and range (``Simulation.tracks.visible``), and the share of
 workers that at least one robot sees. A low first and high second figure is what makes
-sharing worth something (README "Making information matter", item 1). Runs through the one
+sharing worth something (docs/design.md, "How information matters", item 1). Runs through the one
 episode loop
 (``run_selector``, an ``on_cycle`` hook).
 """

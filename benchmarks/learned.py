@@ -7,17 +7,17 @@ learning curves of the training runs.
    or ``--policies`` to name others) against ``aoi``, ``iknap``, ``random_pairwise`` and
    ``none`` at the default config on evaluation seeds ``EVAL_SEED_BASE + i``, ``i < --seeds``,
    every policy on the same seeds; means with 95% t-intervals and paired differences (the
-   goals of the learned-policies issue: beat random pairwise with the interval apart, not be
+   learned selectors' goals: beat random pairwise with the interval apart, not be
    worse than iKnap, beat iKnap, beat AoI). Episodes go to ``OUT/episodes.jsonl`` one line at a
    time (fsync'd), so an interrupted run keeps every finished episode and a rerun skips them.
 2. **Learning curves.** Every training folder under ``--runs`` (default ``OUT/runs``; each a
-   copy of a training run's ``eval.csv`` + ``config.json``, see the README) gives one curve of
+   copy of a training run's ``eval.csv`` + ``config.json``, see docs/learned.md) gives one curve of
    the deterministic policy's mean makespan / travel time over the 10 curve seeds against
    timesteps; per method the curves of the training seeds are averaged (mean ± 95% t-interval
    over training seeds) and plotted (``OUT/curves.png``); the table gives the first (warm start)
    and the last point and their paired difference over training seeds.
 
-Writes ``OUT/report.md`` (the README's learned table is copied from it by
+Writes ``OUT/report.md`` (docs/learned.md's tables are copied from it by
 ``python -m iknap_bench.readme``).
 """
 

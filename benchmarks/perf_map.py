@@ -15,8 +15,8 @@ keeps no LLVM module to list. Run with an empty cache directory::
     perf record -F 2000 -p <pid> -- sleep 8            # while the script runs its loop
     perf report --no-children --sort sym
 
-How the speed work of issue 11 found numba's reference counting of array arguments
-(``NRT_incref``) in the hot loops (README "Speed").
+This is how numba's reference counting of array arguments (``NRT_incref``) shows up in the
+hot loops (docs/performance.md, "What makes it fast").
 """
 
 from __future__ import annotations

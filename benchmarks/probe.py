@@ -1,6 +1,6 @@
 """Paired probes: any arms (policy + config overrides) on the same seeds, with paired differences.
 
-The tool behind the design decisions in README ("World versions"): each arm is
+The tool behind the design decisions in docs/scenarios.md ("World versions"): each arm is
 ``NAME=POLICY`` or ``NAME=POLICY@key=value;key=value`` (config overrides in flat or dotted
 names, values as JSON or ``inf``), all arms run on the same seeds (training seeds by default:
 decisions are tuned there, never on evaluation seeds), and ``--diff A-B`` prints the paired

@@ -1,5 +1,6 @@
-"""The README's "Your own selector" example works as written: the module registers, the
-selector honours the budget, and the benchmark runs it with ``--import``."""
+"""The README and the docs pages work as written: every code block runs (Python blocks as
+written, shell commands parsed by their own CLIs, the selector and TorchRL recipes end to end),
+the generated result blocks equal their files, and the README stays short."""
 
 from __future__ import annotations
 
@@ -18,59 +19,71 @@ import pytest
 
 import iknap_env
 import iknap_policies
+from iknap_bench.readme import PAGES
 from iknap_bench.run import main
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+#: blocks that show text, not code (a directory tree, a citation)
+NOT_CODE = ("text", "bibtex")
+#: (page, section title) of the "your own selector" recipes: a module, then the benchmark on it
+SELECTOR_RECIPES = (("README.md", "Your own selector in ten lines"),
+                    ("docs/selectors.md", "Your own selector"))
 
 
-def _section(title: str) -> str:
-    text = README.read_text()
-    start = text.index(title)
-    end = text.index("\n### ", start + len(title))
-    return text[start:end]
+def _section(page: str, title: str) -> str:
+    text = (ROOT / page).read_text()
+    start = re.search(rf"(?m)^#+ {re.escape(title)}$", text).end()
+    end = re.search(r"(?m)^#+ ", text[start:])
+    return text[start:start + end.start()] if end else text[start:]
 
 
-def test_your_own_selector_example(tmp_path: Path, monkeypatch) -> None:
-    section = _section("### Your own selector")
+@pytest.mark.parametrize(("page", "title"), SELECTOR_RECIPES)
+def test_your_own_selector_example(page: str, title: str, tmp_path: Path, monkeypatch) -> None:
+    section = _section(page, title)
     code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     cmd = re.search(r"```bash\n(.*?)```", section, re.S).group(1).replace("\\\n", " ")
+    name = re.search(r"register\(\"(\w+)\"", code).group(1)
     (tmp_path / "my_selectors.py").write_text(code)
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.chdir(tmp_path)
     # undone afterwards
     monkeypatch.setattr(iknap_policies, "_REGISTRY", dict(iknap_policies._REGISTRY))
     monkeypatch.delitem(sys.modules, "my_selectors", raising=False)
-    importlib.import_module("my_selectors")  # registers "nearest"
+    importlib.import_module("my_selectors")  # registers the example's name
 
     # the selector never exceeds the budget and sends only sendable messages
     env = iknap_env.parallel_env(bandwidth=8.0)
     env.reset(seed=3)
-    sel = iknap_policies.make("nearest")
+    sel = iknap_policies.make(name)
     sel.reset(seed=0)
+    sent = 0
     for _ in range(30):
         up = env.unwrapped.uplink()
         s = sel.select(up)
         assert not (s & ~up.fresh[:, None, :]).any()
         assert up.costs[np.nonzero(s)[:2]].sum() <= up.budget + 1e-9
+        sent += int(s.sum())
         env.step(iknap_policies.to_actions(s, env))
+    assert sent > 0
     # the benchmark command, on one seed and one worker to stay quick
     args = shlex.split(cmd)[3:]  # drop "python -m iknap_bench.run"
-    out = tmp_path / "results" / "nearest"
+    out = Path(args[args.index("--out") + 1])
     assert main(args + ["--seeds", "0:1", "--workers", "1", "--no-progress"]) == 0
     with (out / "episodes.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
-    assert {r["policy"] for r in rows} == {"nearest", "iknap", "none"}
+    assert {r["policy"] for r in rows} == {name, "iknap", "none"}
     assert all(r["error"] == "" for r in rows)
-    assert "| nearest |" in (out / "report.md").read_text()
+    assert f"| {name} |" in (out / "report.md").read_text()
     sys.modules.pop("my_selectors", None)
 
 
 # ---------------------------------------------------------------------------- every block
-def _blocks() -> list[tuple[str, str, str]]:
-    """(section title, language, code) of every fenced block in the README."""
+def _blocks(page: str = "README.md") -> list[tuple[str, str, str]]:
+    """(section title, language, code) of every fenced block of a page (README or docs)."""
     out = []
-    text = README.read_text()
-    for match in re.finditer(r"```(\w+)\n(.*?)```", text, re.S):
+    text = (ROOT / page).read_text()
+    for match in re.finditer(r"(?m)^```(\w*)\n(.*?)^```$", text, re.S):
         title = re.findall(r"(?m)^#+ (.*)$", text[:match.start()])[-1]
         out.append((title, match.group(1), match.group(2)))
     return out
@@ -87,7 +100,7 @@ def _parse_only(argv: list[str]) -> None:
     (``...`` in the README stands for more of the same and is dropped)."""
     argv = [a for a in argv if a != "..."]
     if argv[:2] == ["bash", argv[1]] and argv[1].endswith(".sh"):
-        script = README.parent / argv[1]
+        script = ROOT / argv[1]
         assert script.is_file(), argv
         assert subprocess.run(["bash", "-n", str(script)]).returncode == 0
         return
@@ -123,29 +136,35 @@ def _parse_only(argv: list[str]) -> None:
 
 
 CONSOLE_SCRIPTS: dict[str, str] = tomllib.loads(
-    (README.parent / "pyproject.toml").read_text())["project"]["scripts"]
+    (ROOT / "pyproject.toml").read_text())["project"]["scripts"]
 
 
-def test_every_code_block_is_run_by_a_test(tmp_path: Path, monkeypatch) -> None:
+@pytest.mark.parametrize("page", PAGES)
+def test_every_code_block_is_run_by_a_test(page: str, tmp_path: Path, monkeypatch) -> None:
     """Python blocks run as written (in a temporary folder); shell commands are parsed by
     their own CLIs; the selector and TorchRL blocks are run by the tests for them."""
     monkeypatch.chdir(tmp_path)
-    seen = 0
-    for title, lang, code in _blocks():
-        if title in ("Your own selector",):  # test_your_own_selector_example
+    skip = {t for p, t in SELECTOR_RECIPES if p == page}  # test_your_own_selector_example
+    for title, lang, code in _blocks(page):
+        if title in skip or lang in NOT_CODE:
             continue
         if lang == "python":
             if "torchrl" in code:
                 pytest.importorskip("torchrl")
-            exec(compile(code, f"README.md ({title})", "exec"), {"__name__": "__readme__"})
+            exec(compile(code, f"{page} ({title})", "exec"), {"__name__": "__docs__"})
         elif lang == "bash":
             for argv in _commands(code):
                 _parse_only(argv)
         else:
-            raise AssertionError(f"README block in {title!r} has language {lang!r}")
-        seen += 1
-    assert seen >= 6
-    assert (tmp_path / "episode.gif").is_file()
+            raise AssertionError(f"{page}: a block in {title!r} has language {lang!r}; allowed: "
+                                 f"python, bash, or {NOT_CODE} for text that is not code")
+    if page == "docs/environment.md":
+        assert (tmp_path / "episode.gif").is_file()
+
+
+def test_the_docs_hold_code_blocks_in_the_expected_languages() -> None:
+    langs = [lang for page in PAGES for _, lang, _ in _blocks(page)]
+    assert langs.count("python") >= 8 and langs.count("bash") >= 6
 
 
 def test_torchrl_training_commands_run(tmp_path: Path, monkeypatch) -> None:
@@ -156,7 +175,7 @@ def test_torchrl_training_commands_run(tmp_path: Path, monkeypatch) -> None:
     from iknap_env.wrappers.torchrl_ppo import main as train_main
 
     monkeypatch.chdir(tmp_path)
-    code = [c for t, lang, c in _blocks() if t == "TorchRL / BenchMARL" and lang == "bash"]
+    code = [c for t, lang, c in _blocks("docs/torchrl.md") if lang == "bash"]
     commands = _commands(code[0])
     assert [c[2] for c in commands] == ["iknap_env.wrappers.torchrl_ppo"] * 2 + ["iknap_bench.run"]
     for argv in commands[:2]:
@@ -172,14 +191,41 @@ def test_torchrl_training_commands_run(tmp_path: Path, monkeypatch) -> None:
     assert len({r["policy"] for r in rows}) == 4
 
 
-def test_generated_result_blocks_match_the_files_the_scripts_wrote() -> None:
-    """README tables between ``<!-- BEGIN generated: FILE -->`` markers are the scripts' own
-    output (``python -m iknap_bench.readme`` copies them in); nothing there is typed by hand."""
+def test_generated_result_blocks_match_the_files_the_scripts_wrote(capsys) -> None:
+    """Tables between ``<!-- BEGIN generated: FILE -->`` markers, in the README and the docs
+    pages, are the scripts' own output (``python -m iknap_bench.readme`` copies them in), and a
+    figure "x ± y" quoted outside them matches a committed result file."""
     from iknap_bench import readme
 
+    assert README.read_text().count("<!-- BEGIN generated:") >= 2
+    assert readme.main(["--check"]) == 0, capsys.readouterr().err
+
+
+def test_a_stale_figure_outside_the_blocks_is_caught(tmp_path: Path) -> None:
+    from iknap_bench import readme
+
+    (tmp_path / "docs" / "study").mkdir(parents=True)
+    (tmp_path / "docs" / "study" / "r.md").write_text("| a | 12.34 ± 1.56 |\n")
+    (tmp_path / "README.md").write_text("ahead by 12.3 ± 1.6 s, and 12.34 ± 1.56; but 9.9 ± 1.0\n")
+    assert readme.stale_figures("README.md", tmp_path) == ["9.9 ± 1.0"]
+    (tmp_path / "README.md").write_text("-12.3 ± 1.6 (the sign is free), 12.4 ± 1.6 is stale\n")
+    assert readme.stale_figures("README.md", tmp_path) == ["12.4 ± 1.6"]
+
+
+def test_readme_is_short_and_links_the_docs_licence_and_citation() -> None:
+    import iknap_env
+
     text = README.read_text()
-    assert text.count("<!-- BEGIN generated:") >= 2
-    assert readme.render(text, README.parent) == text, "run: python -m iknap_bench.readme"
+    assert len(text.splitlines()) <= 300
+    assert "bash scripts/quick.sh" in text and "bash scripts/test.sh" in text
+    assert text.index("bash scripts/test.sh") < 2000  # near the top
+    for heading in ("How to cite", "Licence", "Where things are", "Headline results"):
+        assert re.search(rf"(?m)^## {heading}$", text), heading
+    assert f"version = {{{iknap_env.__version__}}}" in text  # the citation's version is current
+    assert (ROOT / "LICENSE").read_text().startswith("MIT License")
+    assert tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["license"] == "MIT"
+    for link in re.findall(r"\]\(((?:docs/)?[\w/.-]+\.md)(?:#[\w-]+)?\)", text):
+        assert (ROOT / link).is_file(), link
 
 
 def test_generated_blocks_take_a_file_or_one_section_of_it(tmp_path: Path) -> None:
