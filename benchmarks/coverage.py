@@ -17,6 +17,7 @@ import argparse
 import statistics
 from typing import Any
 
+from iknap_bench.cli import add_set, add_version, parse_set, prog
 from iknap_bench.episode import Hooks, Step, make_config, make_selector, run_selector
 from iknap_env import scenarios
 from iknap_env.config import EVAL_SEED_BASE
@@ -44,20 +45,22 @@ def coverage(config: dict[str, Any], seeds: int) -> tuple[float, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m iknap_bench.coverage",
+    ap = argparse.ArgumentParser(prog=prog("iknap_bench.coverage"),
                                  description=__doc__.split("\n\n")[0])
+    add_version(ap)
     ap.add_argument("--seeds", type=int, default=20, help="evaluation episodes (default 20)")
     ap.add_argument("--scenario", choices=scenarios.available(), default=None,
                     help="a scenario (default: v1, the installed defaults)")
-    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="config overrides, e.g. sensors.max_range=inf")
+    add_set(ap, "every episode (e.g. sensors.max_range=inf)")
     args = ap.parse_args(argv)
-    from iknap_bench.run import parse_set
-
-    config = {**({"scenario": args.scenario} if args.scenario else {}), **parse_set(args.set)}
+    try:
+        config = {**({"scenario": args.scenario} if args.scenario else {}),
+                  **parse_set(args.sets)}
+    except ValueError as exc:
+        ap.error(str(exc))
     own, team = coverage(config, args.seeds)
     label = f"scenario {args.scenario}" if args.scenario else "the defaults"
-    label += f" with {' '.join(args.set)}" if args.set else ""
+    label += f" with {' '.join(args.sets)}" if args.sets else ""
     print(f"{label}: a robot sees {100 * own:.0f}% of the workers, "
           f"the team {100 * team:.0f}% ({args.seeds} episodes, every cycle)")
     return 0

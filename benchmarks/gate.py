@@ -24,12 +24,17 @@ default config (or ``--scenario v0`` / ``--set``), on evaluation seeds. Three pa
 Timeouts: makespan is NaN on a timeout (``timeout`` counted per arm); paired differences use
 the seeds where both arms finished, and the count is printed.
 
-Usage::
+Usage (``iknap-gate`` = ``python -m iknap_bench.gate``)::
 
-    python -m iknap_bench.gate                          # ≈ 5 min on 2 cores
-    python -m iknap_bench.gate --seeds 10 --no-sweeps
-    python -m iknap_bench.gate --scenario v0 --markdown docs/gate_v0.md
-    python -m iknap_bench.gate --log gate.jsonl         # resumable: finished episodes are kept
+    iknap-gate                                  # ≈ 10-16 min on 2 cores
+    iknap-gate --seeds 10 --no-sweeps
+    iknap-gate --set n_robots=4 --set n_humans=6
+    iknap-gate --scenario v0 --markdown docs/gate_v0.md
+    iknap-gate --log gate.jsonl                 # resumable: finished episodes are kept
+
+A progress bar per part goes to stderr (``--quiet``: none); the tables go to stdout at the
+end. Exit status: 0 when the selection gate passes (or ``--no-selection``), 1 when it fails,
+2 on bad arguments.
 
 Seeds are the evaluation seeds ``EVAL_SEED_BASE + k`` (``--seed0 0`` for training seeds).
 """
@@ -49,7 +54,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
+from iknap_bench.cli import add_quiet, add_set, add_version, parse_set, prog
 from iknap_bench.episode import EVAL_SEED_BASE, run_episode
 from iknap_bench.report import describe
 from iknap_env import metrics as metric_table
@@ -132,13 +139,20 @@ def _key(arm: str, config: Mapping[str, Any], seed: int) -> str:
 
 def run_arms(arms: Mapping[str, tuple[str, dict[str, Any]]], base: Mapping[str, Any],
              seeds: Sequence[int], ex: ProcessPoolExecutor | None,
-             log: _Log) -> dict[str, list[dict[str, Any]]]:
-    """Run every arm on every seed (skipping logged ones) -> arm -> rows in seed order."""
+             log: _Log, desc: str | None = None) -> dict[str, list[dict[str, Any]]]:
+    """Run every arm on every seed (skipping logged ones) -> arm -> rows in seed order.
+    ``desc``: show a progress bar (on stderr) of that name; None: silent."""
     jobs = [(arm, pol, {**base, **ov}, s) for arm, (pol, ov) in arms.items() for s in seeds]
     todo = [j for j in jobs if _key(j[0], j[2], j[3]) not in log.done]
-    results = ex.map(_job, todo, chunksize=2) if ex is not None else map(_job, todo)
-    for job, row in zip(todo, results, strict=True):
-        log.append(_key(job[0], job[2], job[3]), row)
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="ep", desc=desc,
+               disable=desc is None, dynamic_ncols=True, smoothing=0.05, file=sys.stderr)
+    try:
+        results = ex.map(_job, todo, chunksize=2) if ex is not None else map(_job, todo)
+        for job, row in zip(todo, results, strict=True):
+            log.append(_key(job[0], job[2], job[3]), row)
+            bar.update(1)
+    finally:
+        bar.close()
     out: dict[str, list[dict[str, Any]]] = {arm: [] for arm in arms}
     for job in jobs:
         row = log.done[_key(job[0], job[2], job[3])]
@@ -203,22 +217,13 @@ def _table(header: Sequence[str], lines: Sequence[Sequence[str]]) -> list[str]:
             *("| " + " | ".join(line) + " |" for line in lines)]
 
 
-def _parse_sets(items: Sequence[str], ap: argparse.ArgumentParser) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for item in items:
-        if "=" not in item:
-            ap.error(f"--set expects KEY=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        try:
-            val: Any = json.loads(v)
-        except json.JSONDecodeError:
-            val = {"inf": math.inf}.get(v, v)
-        out[k] = val
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    """The gate's command line; returns the exit status: 0 when the selection gate passed
+    (or was not run), 1 when it failed, 2 on bad arguments (``SystemExit``)."""
+    name = prog("iknap_bench.gate")
+    ap = argparse.ArgumentParser(prog=name, description=__doc__,
+                                 formatter_class=argparse.RawTextHelpFormatter)
+    add_version(ap)
     ap.add_argument("--seeds", type=int, default=40, help="paired seeds per arm (default 40)")
     ap.add_argument("--sweep-seeds", type=int, default=100,
                     help="paired seeds of each sweep level (default 100)")
@@ -236,8 +241,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--oracle", action="store_true", help="also run the oracle reference arm")
     ap.add_argument("--no-selection", action="store_true", help="skip the selection part")
     ap.add_argument("--no-sweeps", action="store_true", help="skip the alpha and wall sweeps")
-    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="config overrides for all arms (flat or dotted names)")
+    add_set(ap, "every arm")
     ap.add_argument("--log", type=Path, default=None,
                     help="JSON-lines log of finished episodes (resumable)")
     ap.add_argument("--markdown", default=None, help="also write the tables to this file")
@@ -247,6 +251,7 @@ def main(argv: list[str] | None = None) -> int:
                     "point the checks, pooled estimates, the heat map and bandwidth curves")
     ap.add_argument("--panel-out", default="docs/panel",
                     help="the panel's results folder (default docs/panel)")
+    add_quiet(ap)
     args = ap.parse_args(argv)
     if args.panel is not None:
         from iknap_bench import panel
@@ -258,21 +263,28 @@ def main(argv: list[str] | None = None) -> int:
     if args.sweep_seeds < 2:
         ap.error(f"--sweep-seeds must be >= 2 (got {args.sweep_seeds}) to give a confidence "
                  "interval")
-    base: dict[str, Any] = {"scenario": args.scenario}
-    base.update(_parse_sets(args.set, ap))
-    cfg = EnvConfig.from_dict(base)  # validate early, with the config's own error messages
+    try:
+        base: dict[str, Any] = {"scenario": args.scenario, **parse_set(args.sets)}
+        cfg = EnvConfig.from_dict(base)  # validate early, with the config's own messages
+    except ValueError as exc:
+        ap.error(str(exc))
     budget = float(cfg.comm.bandwidth)
     seeds = [args.seed0 + k for k in range(args.seeds)]
     lines: list[str] = [f"Gate: scenario {args.scenario}, n = {cfg.n_robots} robots, "
                         f"m = {cfg.n_humans} workers, B = {budget:g} per cycle"
-                        + (f", overrides {args.set}" if args.set else "")]
+                        + (f", overrides {args.sets}" if args.sets else "")]
     t0 = time.perf_counter()
     log = _Log(args.log)
+    verdict: bool | None = None
+
+    def part(text: str) -> str | None:  # a progress bar's name, or None with --quiet
+        return None if args.quiet else text
     ex = ProcessPoolExecutor(args.workers) if args.workers > 1 else None
     try:
         if not args.no_selection:
             arms = plan_arms(budget, args.best, args.iknap_curve, args.oracle)
-            rows = run_arms(arms, base, seeds, ex, log)
+            rows = run_arms(arms, base, seeds, ex, log,
+                            part(f"selection ({len(arms)} arms × {args.seeds} seeds)"))
             lines += ["", f"Selection: {args.seeds} paired evaluation seeds from {args.seed0} "
                       "(mean ± 95% CI per arm)", ""]
             body = []
@@ -287,7 +299,8 @@ def main(argv: list[str] | None = None) -> int:
                             [[c, d, t, "—" if ok is None else ("PASS" if ok else "FAIL")]
                              for c, d, t, ok in res])
             judged = [ok for *_, ok in res if ok is not None]
-            lines += ["", f"selection gate: {'PASS' if all(judged) else 'FAIL'} "
+            verdict = all(judged)
+            lines += ["", f"selection gate: {'PASS' if verdict else 'FAIL'} "
                       f"({sum(judged)}/{len(judged)} checks)"]
         if not args.no_sweeps:
             sweep_seeds = [args.seed0 + k for k in range(args.sweep_seeds)]
@@ -297,7 +310,9 @@ def main(argv: list[str] | None = None) -> int:
             for key, values in sweeps:
                 values = sorted(set(values))
                 arms = {f"{key}={v}": ("none", {key: v}) for v in values}
-                rows = run_arms(arms, base, sweep_seeds, ex, log)
+                rows = run_arms(arms, base, sweep_seeds, ex, log,
+                                part(f"sweep {key} ({len(arms)} levels × "
+                                     f"{args.sweep_seeds} seeds)"))
                 lines += ["", f"No communication, makespan vs {key} ({args.sweep_seeds} paired "
                           f"seeds each; Δ = paired difference to {key} = {values[0]}, step = "
                           "to the previous level)", ""]
@@ -325,12 +340,15 @@ def main(argv: list[str] | None = None) -> int:
         if ex is not None:
             ex.shutdown()
         log.close()
-    lines += ["", f"wall time {time.perf_counter() - t0:.0f} s "
-              f"(command: python -m iknap_bench.gate {shlex.join(argv or sys.argv[1:])})".rstrip()]
+    command = f"{name} {shlex.join(sys.argv[1:] if argv is None else argv)}".rstrip()
+    lines += ["", f"wall time {time.perf_counter() - t0:.0f} s (command: {command})"]
     text = "\n".join(lines)
     print(text)
     if args.markdown:
         Path(args.markdown).write_text(text + "\n")
+    if verdict is False:
+        print("selection gate: FAIL (exit status 1)", file=sys.stderr)
+        return 1
     return 0
 
 

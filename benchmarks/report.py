@@ -21,6 +21,7 @@ intervals hide.
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 import sys
@@ -32,6 +33,7 @@ from typing import Any
 
 import scipy.stats
 
+from iknap_bench.studies import DEFAULT_STUDY
 from iknap_env import metrics as metric_table
 
 __all__ = [
@@ -45,6 +47,13 @@ __all__ = [
     "paired_differences",
     "write_paired",
     "plot_study",
+    "study_figure",
+    "policy_color",
+    "policy_colors",
+    "hidden_lines",
+    "is_apart",
+    "MIN_PAIRED_N",
+    "CI_LABEL",
     "write_report",
     "main",
 ]
@@ -54,7 +63,16 @@ __all__ = [
 SUMMARY_METRICS: tuple[str, ...] = metric_table.names("summary")
 PAIRED_METRICS: tuple[str, ...] = metric_table.names("paired")
 
-#: Display name and colour per policy (the paper's figure colours); others get defaults.
+#: Paired differences over fewer seeds than this are shown but never marked as apart (bold
+#: in report.md, ``apart`` in paired.csv): with 2-4 seeds the t interval is unreliable, and
+#: two identical differences give a zero-width interval around a "significant" mean.
+MIN_PAIRED_N = 5
+#: How the report names its intervals (every interval here is Student's t, :func:`describe`).
+CI_LABEL = "95% CI (t)"
+
+#: Display name, colour and line style per registered policy (the paper's figure colours).
+#: Any other name (a variant such as ``random_pairwise:p=0.3``, a custom selector) gets a
+#: colour of :data:`EXTRA_COLORS` chosen by a hash of its name (:func:`policy_colors`).
 POLICY_STYLE: dict[str, tuple[str, str, str]] = {
     "iknap": ("iKnap", "tab:blue", "-"),
     "aoi": ("AoI (age of information)", "tab:cyan", "-"),
@@ -67,6 +85,12 @@ POLICY_STYLE: dict[str, tuple[str, str, str]] = {
     "unlimited": ("Unlimited (B = inf)", "tab:gray", "--"),
 }
 POLICY_ORDER = tuple(POLICY_STYLE)
+#: Colours for the policies POLICY_STYLE does not name: none of its colours, distinct from
+#: each other, dark enough for a line (tab20b's darker shades, tab:pink and black).
+EXTRA_COLORS: tuple[str, ...] = (
+    "#e377c2", "#393b79", "#5254a3", "#6b6ecf", "#637939", "#8ca252", "#8c6d31", "#bd9e39",
+    "#843c39", "#ad494a", "#d6616b", "#7b4173", "#a55194", "#ce6dbd", "#000000",
+)
 
 #: Axis labels of the swept parameters.
 PARAM_LABEL: dict[str, str] = {
@@ -225,9 +249,26 @@ class Paired:
 
     @property
     def apart(self) -> bool:
-        """The 95% interval of the mean difference excludes 0."""
-        s = self.stats
-        return s.n >= 2 and math.isfinite(s.ci95) and abs(s.mean) > s.ci95
+        """The 95% interval of the mean difference excludes 0, over at least
+        :data:`MIN_PAIRED_N` seeds (:func:`is_apart`)."""
+        return is_apart(self.stats)
+
+
+def is_apart(s: Stats) -> bool:
+    """A paired difference is marked as apart from 0: at least :data:`MIN_PAIRED_N` seeds
+    and a finite 95% interval that excludes 0."""
+    return s.n >= MIN_PAIRED_N and math.isfinite(s.ci95) and abs(s.mean) > s.ci95
+
+
+def _diff_cell(s: Stats, digits: int) -> str:
+    """A paired difference in report.md: ``+1.2 ± 0.8``, bold when :func:`is_apart`; under
+    :data:`MIN_PAIRED_N` seeds never bold, with its n (``+1.00 ± 0.00 (n = 2)``)."""
+    if s.n == 0:
+        return "–"
+    txt = f"{s.mean:+.{digits}f}" + (f" ± {s.ci95:.{digits}f}" if math.isfinite(s.ci95) else "")
+    if s.n < MIN_PAIRED_N:
+        return f"{txt} (n = {s.n})"
+    return f"**{txt}**" if is_apart(s) else txt
 
 
 def _reference(policies: Iterable[str]) -> str:
@@ -314,25 +355,91 @@ def write_paired(pairs: Sequence[Paired], path: Path) -> None:
 
 
 def _paired_cell(p: Paired, digits: int) -> str:
-    s = p.stats
-    if s.n == 0:
-        return "–"
-    txt = f"{s.mean:+.{digits}f}" + (f" ± {s.ci95:.{digits}f}" if math.isfinite(s.ci95) else "")
-    return f"**{txt}**" if p.apart else txt
+    return _diff_cell(p.stats, digits)
 
 
 # ---------------------------------------------------------------------------- plots
-def _style(policy: str) -> tuple[str, str | None, str]:
-    """(label, colour, line style); a variant such as ``random_pairwise:p=0.3`` is labelled
-    by its string and gets the next default colour."""
+def _style(policy: str) -> tuple[str, str, str]:
+    """(label, colour, line style): a registered name its POLICY_STYLE entry; any other
+    string is labelled by itself, drawn in its base name's line style (``-`` for a name
+    POLICY_STYLE lacks) and in :func:`policy_color`'s colour."""
     if policy in POLICY_STYLE:
         return POLICY_STYLE[policy]
-    return policy, None, POLICY_STYLE.get(policy.split(":", 1)[0], ("", None, "-"))[2]
+    return policy, policy_color(policy), POLICY_STYLE.get(policy.split(":", 1)[0],
+                                                          ("", "", "-"))[2]
 
 
-def plot_study(groups: Sequence[Group], study: str, path: Path) -> Path:
-    """The paper-style figure of one study: a column per swept parameter, a line per policy,
-    the 95% CI as a band. Runtime: optimizer ms (log y); others: makespan and travel time."""
+def _hashed(policy: str) -> int:
+    """A number from ``policy``'s name that is the same in every process and on every
+    machine (Python's ``hash`` of a string is salted per process)."""
+    return int.from_bytes(hashlib.sha256(policy.encode("utf-8")).digest()[:8], "big")
+
+
+def policy_color(policy: str) -> str:
+    """The colour of ``policy`` in every figure: POLICY_STYLE's for a registered name, else
+    the entry of :data:`EXTRA_COLORS` that a hash of the name picks (never a registered
+    policy's colour)."""
+    if policy in POLICY_STYLE:
+        return POLICY_STYLE[policy][1]
+    return EXTRA_COLORS[_hashed(policy) % len(EXTRA_COLORS)]
+
+
+def policy_colors(policies: Iterable[str]) -> dict[str, str]:
+    """Colours for the policies of one figure, each its own: :func:`policy_color`, except
+    that an unregistered name whose hashed colour another policy of the figure already has
+    takes the next free entry of :data:`EXTRA_COLORS` (names in sorted order, so the result
+    depends only on the set of names)."""
+    pols = list(dict.fromkeys(policies))
+    out = {p: POLICY_STYLE[p][1] for p in pols if p in POLICY_STYLE}
+    used = set(out.values())
+    for p in sorted(p for p in pols if p not in POLICY_STYLE):
+        start = _hashed(p) % len(EXTRA_COLORS)
+        for k in range(len(EXTRA_COLORS)):
+            color = EXTRA_COLORS[(start + k) % len(EXTRA_COLORS)]
+            if color not in used:
+                break
+        else:  # more unregistered policies than colours: share the hashed one
+            color = EXTRA_COLORS[start]
+        out[p] = color
+        used.add(color)
+    return out
+
+
+def hidden_lines(groups: Sequence[Group], study: str, metric: str
+                 ) -> list[tuple[str, str, str]]:
+    """The lines of ``study``'s figure that another line covers: per swept parameter,
+    (param, hidden policy, covering policy) where both have the same points and equal means
+    of ``metric`` at each of them (e.g. OCBC when it sends nothing it differs from no
+    communication in nothing). Of policies drawn in the figure's order, the one drawn later
+    covers; the hidden one is named once, with the first policy drawn over it."""
+    out = []
+    mine = [g for g in groups if g.study == study]
+    for param in dict.fromkeys(g.param for g in mine):
+        series: dict[str, dict[float, float]] = {}
+        for g in mine:
+            if g.param == param:
+                series.setdefault(g.policy, {})[g.x] = g.stats[metric].mean
+        pols = sorted(series, key=_policy_rank)
+        for i, low in enumerate(pols):
+            a = series[low]
+            if not any(math.isfinite(v) for v in a.values()):
+                continue
+            for high in pols[i + 1:]:
+                b = series[high]
+                if set(a) == set(b) and all(
+                        (math.isnan(a[x]) and math.isnan(b[x]))
+                        or math.isclose(a[x], b[x], rel_tol=1e-9, abs_tol=1e-12) for x in a):
+                    out.append((param, low, high))
+                    break
+    return out
+
+
+def study_figure(groups: Sequence[Group], study: str) -> Any:
+    """The paper-style figure of one study (a matplotlib Figure, not saved): a column per
+    swept parameter, a line per policy in its own colour (:func:`policy_colors`), the 95% CI
+    (t) as a band, or as error bars where the sweep has one point; a note under an axes
+    whose lines hide others (:func:`hidden_lines`). Runtime: optimizer ms (log y); others:
+    makespan and travel time."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -341,24 +448,38 @@ def plot_study(groups: Sequence[Group], study: str, path: Path) -> Path:
     mine = [g for g in groups if g.study == study]
     params = list(dict.fromkeys(g.param for g in mine))
     metrics = ["optimizer_ms"] if study == "runtime" else ["makespan", "mean_travel_time"]
+    colors = policy_colors(sorted(dict.fromkeys(g.policy for g in mine), key=_policy_rank))
     fig, axes = plt.subplots(len(metrics), len(params), squeeze=False,
-                             figsize=(max(4.0 * len(params), 6.0), 3.2 * len(metrics) + 0.6))
-    for col, param in enumerate(params):
-        pg = [g for g in mine if g.param == param]
-        pols = sorted(dict.fromkeys(g.policy for g in pg), key=_policy_rank)
-        for row, metric in enumerate(metrics):
+                             figsize=(max(4.0 * len(params), 6.0), 3.2 * len(metrics) + 0.9))
+    for row, metric in enumerate(metrics):
+        hidden = {(param, low): high for param, low, high in hidden_lines(mine, study, metric)}
+        for col, param in enumerate(params):
+            pg = [g for g in mine if g.param == param]
+            pols = sorted(dict.fromkeys(g.policy for g in pg), key=_policy_rank)
             ax = axes[row][col]
-            for pol in pols:
+            one_point = len({g.x for g in pg}) == 1
+            for k, pol in enumerate(pols):
                 pts = sorted((g for g in pg if g.policy == pol), key=lambda g: g.x)
                 xs = [g.x for g in pts]
+                if one_point:  # side by side, so that no bar covers another
+                    xs = [x + (k - (len(pols) - 1) / 2) * 0.1 for x in xs]
                 mean = [g.stats[metric].mean for g in pts]
                 ci = [g.stats[metric].ci95 if math.isfinite(g.stats[metric].ci95) else 0.0
                       for g in pts]
-                label, color, ls = _style(pol)
-                line, = ax.plot(xs, mean, ls, marker="o", ms=3, label=label, color=color)
+                label, _, ls = _style(pol)
+                if one_point:  # a band over one point is invisible: error bars instead
+                    ax.errorbar(xs, mean, yerr=ci, fmt="o", ms=4, capsize=4,
+                                color=colors[pol], label=label)
+                    continue
+                ax.plot(xs, mean, ls, marker="o", ms=3, label=label, color=colors[pol])
                 ax.fill_between(xs, [m - c for m, c in zip(mean, ci, strict=True)],
                                 [m + c for m, c in zip(mean, ci, strict=True)],
-                                color=line.get_color(), alpha=0.18, lw=0)
+                                color=colors[pol], alpha=0.18, lw=0)
+            notes = [f"{_style(low)[0]} = {_style(high)[0]} (hidden under it)"
+                     for (p, low), high in hidden.items() if p == param]
+            if notes:
+                ax.text(0.01, 0.01, "\n".join(notes), transform=ax.transAxes, fontsize=6.5,
+                        va="bottom", ha="left", color="0.25")
             means = [g.stats[metric].mean for g in pg if math.isfinite(g.stats[metric].mean)]
             if metric == "optimizer_ms" and any(m > 0 for m in means):
                 ax.set_yscale("log")
@@ -368,18 +489,32 @@ def plot_study(groups: Sequence[Group], study: str, path: Path) -> Path:
                 lo, hi = min(means), max(means)
                 pad = max(hi - lo, 0.1 * abs(hi), 1e-9)
                 ax.set_ylim(max(lo - pad, 0.0) if lo >= 0 else lo - pad, hi + pad)
+            if one_point:  # no sweep axis to read: the point's value, the bars around it
+                ax.set_xticks([pg[0].x], [pg[0].value])
+                ax.set_xlim(pg[0].x - 0.1 * len(pols), pg[0].x + 0.1 * len(pols))
             ax.set_xlabel(PARAM_LABEL.get(param, param))
             ax.set_ylabel(METRIC_LABEL.get(metric, metric))
             ax.grid(alpha=0.3)
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8,
-               frameon=False)
+    by_label: dict[str, Any] = {}
+    for ax in axes.flat:  # every policy of the figure, once, in the order drawn
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            by_label.setdefault(label, handle)
+    fig.legend(list(by_label.values()), list(by_label), loc="lower center",
+               ncol=min(len(by_label), 6) or 1, fontsize=8, frameon=False)
     caption = ("median select() time per episode, short episodes cut on purpose"
                if study == "runtime" else
                "timed-out episodes are not in the makespan mean (see report.md)")
-    fig.suptitle(f"{study}: mean and 95% CI band (t, clipped to the axes)\n{caption}",
+    fig.suptitle(f"{study}: mean and {CI_LABEL} band (clipped to the axes)\n{caption}",
                  fontsize=9)
-    fig.tight_layout(rect=(0, 0.07, 1, 0.92))
+    fig.tight_layout(rect=(0, 0.09, 1, 0.92))
+    return fig
+
+
+def plot_study(groups: Sequence[Group], study: str, path: Path) -> Path:
+    """:func:`study_figure`, saved to ``path``."""
+    fig = study_figure(groups, study)
+    import matplotlib.pyplot as plt
+
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
@@ -484,7 +619,8 @@ def write_report(out: Path) -> list[Path]:
            + (f", overrides `{info['set']}`" if info.get("set") else "")
            + (f", wall time {info['wall_s']:.0f} s on {info.get('workers')} "
               f"{info.get('backend')} workers" if "wall_s" in info else ""), ""]
-    md += ["Cells: mean ± 95% CI half-width (t-distribution) over the episodes with a finite "
+    md += [f"Cells: mean ± the half-width of its {CI_LABEL}, Student's t, over the episodes "
+           "with a finite "
            "value. **Makespan is NaN for a timed-out episode**: its mean is over finished "
            "episodes only and the timeouts are counted beside it (`n/N, k to`: n finished of "
            "N, k timeouts). "
@@ -493,32 +629,42 @@ def write_report(out: Path) -> list[Path]:
               if any(r["policy"].split(":", 1)[0] == "unlimited" for r in rows) else "")
            + f"A point where every episode of a policy failed reads `{FAILED_CELL}`. "
            "**Paired** tables: mean "
-           "difference policy − iKnap over the same seeds, ± its 95% CI; **bold** where the "
-           "interval excludes 0 (negative = lower than iKnap's: faster, fewer collisions); "
-           "with this many cells, about one in twenty is bold by chance alone.",
+           f"difference policy − iKnap over the same seeds, ± its {CI_LABEL}; **bold** where "
+           f"the interval excludes 0 and at least {MIN_PAIRED_N} seeds pair up (negative = "
+           "lower than iKnap's: faster, fewer collisions); with this many cells, about one "
+           f"in twenty is bold by chance alone. A difference over fewer than {MIN_PAIRED_N} "
+           "seeds is never bold and shows its count, `(n = 2)`: so few seeds give no usable "
+           "interval (two equal differences give a zero-width one).",
            ""]
     ends = sweep_endpoints(rows)
     if ends:
         md += ["## Does each sweep act?", "",
-               "Paired by seed, last − first point of each sweep (mean ± 95% CI; **bold** "
-               "where the interval excludes 0): a sweep acts on a policy when its end points "
-               "are apart.", ""]
+               f"Paired by seed, last − first point of each sweep (mean ± {CI_LABEL}; "
+               f"**bold** where the interval excludes 0 over at least {MIN_PAIRED_N} seeds): "
+               "a sweep acts on a policy when its end points are apart.", ""]
         lines = []
         for _study, param, pol, lo, hi, st in ends:
-            cells = []
-            for met, digits in (("makespan", 1), ("collisions", 2)):
-                d = st[met]
-                txt = (f"{d.mean:+.{digits}f} ± {d.ci95:.{digits}f}" if math.isfinite(d.ci95)
-                       else "–")
-                apart = math.isfinite(d.ci95) and abs(d.mean) > d.ci95
-                cells.append(f"**{txt}**" if apart else txt)
-            lines.append([param, f"{lo} → {hi}", _style(pol)[0], *cells, str(st["makespan"].n)])
+            n = st["makespan"].n
+            cells = [_diff_cell(st[met], digits) if st[met].n >= MIN_PAIRED_N else
+                     _diff_cell(st[met], digits).rsplit(" (n = ", 1)[0]
+                     for met, digits in (("makespan", 1), ("collisions", 2))]
+            seeds = str(n) if n >= MIN_PAIRED_N else f"{n} (< {MIN_PAIRED_N}: not judged)"
+            lines.append([param, f"{lo} → {hi}", _style(pol)[0], *cells, seeds])
         md += _table(["sweep", "first → last", "policy", "Δ makespan (s)", "Δ collisions",
                       "seeds"], lines) + [""]
     for study in studies:
         sg = [g for g in groups if g.study == study]
         md += [f"## {study}", "", f"![{study}]({study}.png)", ""]
-        if study != "runtime":
+        for metric in (["optimizer_ms"] if study == "runtime" else
+                       ["makespan", "mean_travel_time"]):
+            for param, low, high in hidden_lines(sg, study, metric):
+                md += [f"In the figure, {_style(low)[0]}'s {METRIC_LABEL.get(metric, metric)} "
+                       f"line vs {param} lies under {_style(high)[0]}'s: the same mean at "
+                       "every point.", ""]
+        if study == DEFAULT_STUDY:
+            md += ["One point, no sweep: every policy at the held config (the defaults, the "
+                   "preset's base and `--set`).", ""]
+        elif study != "runtime":
             md += ["Protocol: one parameter swept, the others at the config defaults. The "
                    "paper holds them at half of the largest tested value; does the held value "
                    "equal that?", ""]
@@ -535,7 +681,8 @@ def write_report(out: Path) -> list[Path]:
             pols = sorted(dict.fromkeys(g.policy for g in pg), key=_policy_rank)
             points = sorted(dict.fromkeys((g.x, g.value) for g in pg))
             cellmap = {(g.value, g.policy): g for g in pg}
-            md += [f"### {param}: {METRIC_LABEL.get(metric, metric)}", ""]
+            md += [f"### {param}: {METRIC_LABEL.get(metric, metric)}, mean ± {CI_LABEL} "
+                   "(finished/episodes)", ""]
             lines = []
             for _, value in points:
                 line = [value]
@@ -562,8 +709,8 @@ def write_report(out: Path) -> list[Path]:
                 ref = pp[0].reference
                 others = sorted(dict.fromkeys(p.policy for p in pp), key=_policy_rank)
                 pmap = {(p.value, p.policy, p.metric): p for p in pp}
-                md += [f"Paired by seed, policy − {_style(ref)[0]}: makespan (s) / travel (s) / "
-                       "collisions / hard stops", ""]
+                md += [f"Paired by seed, policy − {_style(ref)[0]}, mean ± {CI_LABEL}: "
+                       "makespan (s) / travel (s) / collisions / hard stops", ""]
                 lines = []
                 for _, value in points:
                     line = [value]

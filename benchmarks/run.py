@@ -1,6 +1,6 @@
 """The benchmark CLI: the paper's studies in one command, on local processes or on Ray.
 
-Run ``python -m iknap_bench.run --help`` for the usage. Module layout:
+Run ``iknap-bench --help`` (= ``python -m iknap_bench.run --help``) for the usage. Module layout:
 
 * :func:`main` parses the arguments, plans the episodes (``iknap_bench.studies``), skips those
   already in ``episodes.csv`` (``--resume``), runs the rest on a backend and writes the report
@@ -37,7 +37,7 @@ import sys
 import textwrap
 import threading
 import time
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -46,6 +46,7 @@ from typing import Any
 from tqdm import tqdm
 
 import iknap_env
+from iknap_bench.cli import add_quiet, add_set, add_version, parse_set, parse_value, prog
 from iknap_bench.episode import (
     EVAL_SEED_BASE,
     format_error,
@@ -63,12 +64,13 @@ from iknap_bench.studies import (
     load_preset,
     parse_seed_range,
     plan_tasks,
+    preset_studies,
 )
 from iknap_env.config import EnvConfig
 from iknap_env.metrics import SIMULATION_METRICS
 
 __all__ = ["main", "execute", "EpisodeLog", "OutLock", "metric_names", "git_commit",
-           "parse_set", "check_policies", "policy_problem"]
+           "parse_set", "parse_value", "check_policies", "policy_problem"]
 
 #: Columns that place a row in its study (then the metrics, timing, provenance and config).
 META_COLUMNS = ("study", "point", "param", "value", "x", "policy", "seed", "seed_offset", "error")
@@ -93,37 +95,6 @@ def git_commit() -> str:
 def metric_names() -> list[str]:
     """The names of ``Simulation.metrics``, in its order (declared in ``iknap_env.metrics``)."""
     return list(SIMULATION_METRICS)
-
-
-def parse_value(text: str) -> Any:
-    """A ``--set`` value: JSON (numbers, true/false/null, Infinity), ``inf``/``nan``, else a
-    string (``--set sensors.noise_model=paper``)."""
-    low = text.strip().lower()
-    if low in ("inf", "+inf", "infinity"):
-        return math.inf
-    if low == "-inf":
-        return -math.inf
-    if low in ("none", "null"):
-        return None
-    if low in ("true", "false"):
-        return low == "true"
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
-def parse_set(items: Sequence[str]) -> dict[str, Any]:
-    """``["bandwidth=30", "comm.beta_dist=0.1"]`` -> overrides (validated by EnvConfig)."""
-    out: dict[str, Any] = {}
-    for item in items:
-        key, eq, value = item.partition("=")
-        if not eq or not key.strip():
-            raise ValueError(f"--set {item!r} is malformed; allowed: KEY=VALUE, e.g. "
-                             "bandwidth=30 or comm.beta_dist=0.1")
-        out[key.strip()] = parse_value(value)
-    make_config(out)  # raises ValueError naming an unknown key or a bad value
-    return out
 
 
 def cell(value: Any) -> str:
@@ -334,9 +305,13 @@ def _worker_init(parent: int, imports: Sequence[str]) -> None:
 
 
 # ---------------------------------------------------------------------------- backends
-def run_local(tasks: Sequence[Task], workers: int,
-              imports: Sequence[str]) -> Iterator[tuple[Task, dict[str, Any]]]:
-    """Yield (task, row) as episodes finish, on ``workers`` processes (1: in this process)."""
+def run_local(tasks: Sequence[Task], workers: int, imports: Sequence[str],
+              say: Callable[[str], None] | None = None
+              ) -> Iterator[tuple[Task, dict[str, Any]]]:
+    """Yield (task, row) as episodes finish, on ``workers`` processes (1: in this process).
+    ``say`` receives a line before and after the numba warm-up of a pool (None: silent)."""
+    if not tasks:
+        return
     if workers == 1:
         for task in tasks:
             yield task, execute(task, imports)
@@ -347,7 +322,12 @@ def run_local(tasks: Sequence[Task], workers: int,
     # compile in all workers at the same time, ~20 s each on a fresh clone.
     from iknap_bench.warmup import warm_up
 
-    warm_up(list(dict.fromkeys(t.policy for t in tasks)))
+    if say is not None:
+        say("compiling or loading the numba kernels before the workers start (about a "
+            "minute after an install or an edit of the sources, seconds otherwise) ...")
+    wall = warm_up(list(dict.fromkeys(t.policy for t in tasks)))
+    if say is not None:
+        say(f"numba kernels ready in {wall:.1f} s; starting {workers} workers")
     ctx = multiprocessing.get_context("spawn")  # no fork of a process holding threads
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
                                initargs=(os.getpid(), tuple(imports)))
@@ -496,11 +476,18 @@ def _preset_help(width: int = 88) -> str:
     return "\n".join(lines)
 
 
-_EPILOG = f"""\
-studies:
-{chr(10).join(f"  {name:<11} {text}" for name, text in STUDY_HELP.items())}
-  all         every study the preset defines (quick and paper: the three above), into
-              one output folder
+def _epilog(name: str) -> str:
+    """The end of ``--help``: studies, presets, protocol, seeds, outputs and examples, with
+    the program called ``name``."""
+    from iknap_bench.report import MIN_PAIRED_N
+
+    studies = "\n".join(f"  {study:<11} " + f"\n{' ' * 14}".join(textwrap.wrap(text, 74))
+                        for study, text in STUDY_HELP.items())
+    return f"""\
+studies (--study; default: all):
+{studies}
+  all         every study the preset defines (quick and paper: capability, robustness,
+              runtime), into one output folder; default is not among them
 
 presets (benchmarks/presets/*.json; sweep values, seeds per point, policies):
 {_preset_help()}
@@ -523,12 +510,12 @@ outputs (in --out, default results/<study>-<preset>):
                 messages_dropped, optimizer_ms; episodes, timeouts, errors. Makespan is NaN
                 for a timed-out episode: means are over finished episodes, timeouts counted
   paired.csv    per study point and policy: the mean difference policy − iKnap over the
-                seeds both finished (same scenarios), its std, 95% CI, n and whether the
-                interval excludes 0, for makespan, mean_travel_time, collisions,
-                hard_stops, slowdown_time
+                seeds both finished (same scenarios), its std, 95% CI (t), n and whether the
+                interval excludes 0 (judged from {MIN_PAIRED_N} seeds on), for makespan,
+                mean_travel_time, collisions, hard_stops, slowdown_time
   <study>.png   the paper's figure: makespan (and mean travel time) vs each swept
-                parameter, one line per policy, 95% CI bands; runtime.png: optimizer ms vs
-                n+m, log scale
+                parameter, one line per policy, 95% CI (t) bands (error bars where a sweep
+                has one point); runtime.png: optimizer ms vs n+m, log scale
   report.md     the tables and the plots
   run.json      how the run was invoked (arguments, version, commit, wall time)
 
@@ -539,25 +526,30 @@ one is refused. Exit status: 0 all episodes ran, 1 some failed (see the error co
 2 bad arguments or --out in use, 130 interrupted.
 
 examples:
-  python -m iknap_bench.run --study all --preset quick
-  python -m iknap_bench.run --study capability --preset paper --workers 16
-  python -m iknap_bench.run --study robustness --preset paper --policies iknap ocbc \\
-      --seeds 0:5 --set max_time_s=120 --out results/rob-small
-  python -m iknap_bench.run --study all --preset paper --backend ray --address auto
+  {name}                     # = --study all --preset quick
+  {name} --study default --preset paper --seeds 0:20
+  {name} --study capability --preset paper --workers 16
+  {name} --study robustness --preset paper --policies iknap ocbc \\
+      --seeds 0:5 --set max_time_s=120 --set bandwidth=30 --out results/rob-small
+  {name} --study all --preset paper --backend ray --address auto
       (every Ray node needs iknap-env installed, same version)
-  python -m iknap_bench.run --study runtime --preset quick --policies iknap "ppo:ckpt/ppo.zip"
+  {name} --study default --policies iknap aoi ppo:policies/learned/checkpoints/ppo
+      (a learned checkpoint is a folder, ppo:PATH: e.g. one written by
+      iknap-train --method ppo --out PATH)
 """
 
 
 def build_parser() -> argparse.ArgumentParser:
+    name = prog("iknap_bench.run")
     parser = argparse.ArgumentParser(
-        prog="python -m iknap_bench.run",
+        prog=name,
         description="Run the iKnap paper's benchmark studies (capability, robustness, "
                     "optimizer runtime) over seeded warehouse scenarios and write CSV rows, "
                     "summary tables with 95% confidence intervals, plots and a report.",
-        epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--study", required=True, choices=[*STUDIES, "all"],
-                        help="which study to run (see below)")
+        epilog=_epilog(name), formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(parser)
+    parser.add_argument("--study", default="all", choices=[*STUDIES, "all"],
+                        help="which study to run (see below; default: all)")
     parser.add_argument("--preset", default="quick", metavar="{" + ",".join(
         available_presets()) + "} or FILE.json",
                         help="sweep values, seeds and policies (default: quick)")
@@ -570,10 +562,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seeds", metavar="A:B",
                         help=f"evaluation seed offsets A..B-1 (seeds {EVAL_SEED_BASE}+A ...); "
                              "default: 0:<preset seeds>")
-    parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                        help="config override for every episode (repeatable), flat "
-                             "(bandwidth=30) or dotted (comm.beta_dist=0.1); a swept key "
-                             "is still swept")
+    add_set(parser, "every episode (a swept key is still swept)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                         help="parallel episodes (local processes, or local Ray CPUs); "
                              "default: the number of CPUs")
@@ -593,7 +582,7 @@ def build_parser() -> argparse.ArgumentParser:
                         metavar="MODULE",
                         help="import MODULE in every worker first (e.g. one that calls "
                              "iknap_policies.register for a custom selector); repeatable")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_quiet(parser)
     return parser
 
 
@@ -615,8 +604,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         overrides = parse_set(args.sets)
         preset = load_preset(args.preset, overrides)
-        studies = ([s for s in STUDIES if s in preset.studies] if args.study == "all"
-                   else [args.study])
+        studies = preset_studies(preset, args.study)
         seeds = parse_seed_range(args.seeds) if args.seeds else None
         tasks = plan_tasks(preset, studies, policies=args.policies, seeds=seeds,
                            overrides=overrides)
@@ -668,12 +656,13 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace,
     t0 = time.perf_counter()
     errors = 0
     progress = tqdm(total=len(todo), unit="ep", desc=f"{args.study} ({preset.name})",
-                    disable=args.no_progress, dynamic_ncols=True, smoothing=0.05)
+                    disable=args.quiet, dynamic_ncols=True, smoothing=0.05)
     if len(todo) < len(tasks):
         progress.write(f"resuming: {len(tasks) - len(todo)} of {len(tasks)} episodes already "
                        f"in {log_path}")
+    say = None if args.quiet else progress.write
     results = (run_ray(todo, args.workers, args.address, args.imports)
-               if args.backend == "ray" else run_local(todo, args.workers, args.imports))
+               if args.backend == "ray" else run_local(todo, args.workers, args.imports, say))
     try:
         for task, result in results:
             log.append(builder.row(task, result))

@@ -14,7 +14,10 @@ Studies:
   ``noise_alpha``, ``latency_s`` and ``n_walls``; all policies;
 * ``robustness`` (Sec. V-H, Fig. 5): makespan vs ``comm_hz``, ``bandwidth`` and ``horizon_s``;
 * ``runtime`` (Sec. V-G, Fig. 4): the selectors' ``select()`` time (``optimizer_ms``) vs
-  ``n + m`` for iKnap and OCBC, on short episodes (the study's ``base`` sets ``max_time_s``).
+  ``n + m`` for iKnap and OCBC, on short episodes (the study's ``base`` sets ``max_time_s``);
+* ``ablation``: iKnap's terms and variants under latency and budget;
+* ``default``: every policy of the preset's studies at one point, the held config (no sweep);
+  every preset has it without defining it (:func:`default_study`).
 
 A preset (``presets/<name>.json``) holds ``seeds`` (evaluation seeds per point), an optional
 ``scenario`` (a name of ``iknap_env.scenarios.available()``, e.g. ``"v0"`` for the first
@@ -46,6 +49,7 @@ from iknap_env.config import FLAT_KEYS
 __all__ = [
     "STUDIES",
     "STUDY_HELP",
+    "DEFAULT_STUDY",
     "PRESET_DIR",
     "Sweep",
     "Study",
@@ -54,6 +58,8 @@ __all__ = [
     "available_presets",
     "load_preset",
     "plan_tasks",
+    "default_study",
+    "preset_studies",
     "parse_seed_range",
 ]
 
@@ -70,8 +76,15 @@ STUDY_HELP: dict[str, str] = {
     "ablation": "iKnap's terms and variants (kappa / tau only, unseen only, multiple choice, "
                 "latency-aware, greedy) beside aoi, random pairwise and none, under latency "
                 "and budget (beyond the paper)",
+    "default": "the default point only: every policy of the preset's studies at the held "
+               "config (defaults + the preset's base + --set), no sweep; the quickest "
+               "comparison",
 }
 STUDIES: tuple[str, ...] = tuple(STUDY_HELP)
+#: The study every preset has without defining it: one point, no sweep (:func:`default_study`).
+DEFAULT_STUDY = "default"
+#: The name of its one point (``point``, ``param`` and ``value`` of its rows).
+DEFAULT_POINT = "default"
 
 
 @dataclass(frozen=True)
@@ -86,6 +99,8 @@ class Sweep:
         return dict(zip(self.keys, self.values[i], strict=True))
 
     def value_label(self, i: int) -> str:
+        if not self.keys:  # the default study's one point: nothing is changed
+            return DEFAULT_POINT
         return "+".join(str(v) for v in self.values[i])
 
     def x(self, i: int) -> float:
@@ -96,6 +111,8 @@ class Sweep:
         return float(sum(float(v) for v in self.values[i]))
 
     def point(self, i: int) -> str:
+        if not self.keys:
+            return DEFAULT_POINT
         return f"{self.name}={self.value_label(i)}"
 
 
@@ -212,7 +229,10 @@ def _preset_from(name: str, data: Mapping[str, Any],
     studies: dict[str, Study] = {}
     for sname, sdata in dict(data.get("studies", {})).items():
         where = f"{name}/{sname}"
-        _need(sname in STUDIES, where, f"unknown study; allowed: {list(STUDIES)}")
+        _need(sname != DEFAULT_STUDY, where, "the default study is not defined in a preset: "
+              "it is every policy of the other studies at the held config; remove it")
+        _need(sname in STUDIES, where, "unknown study; allowed: "
+              f"{[s for s in STUDIES if s != DEFAULT_STUDY]}")
         unknown = set(sdata) - {"policies", "sweeps", "base"}
         _need(not unknown, where, f"unknown fields {sorted(unknown)}")
         pols = tuple(sdata.get("policies", ()))
@@ -248,6 +268,22 @@ def load_preset(name_or_path: str, overrides: Mapping[str, Any] | None = None) -
     return _preset_from(path.stem, data, dict(overrides or {}))
 
 
+def default_study(preset: Preset) -> Study:
+    """The ``default`` study of ``preset``: every policy its studies name (in their order,
+    the runtime study's included), at one point -- the held config, the preset's ``base``
+    (no study's ``base``) and ``--set`` -- with no sweep."""
+    pols = tuple(dict.fromkeys(p for study in preset.studies.values() for p in study.policies))
+    return Study(DEFAULT_STUDY, pols, (Sweep(name=DEFAULT_POINT, keys=(), values=((),)),))
+
+
+def preset_studies(preset: Preset, study: str) -> list[str]:
+    """The studies ``--study`` names: ``all`` -> every study the preset defines (in
+    ``STUDIES`` order; not ``default``), else ``[study]``."""
+    if study == "all":
+        return [s for s in STUDIES if s in preset.studies]
+    return [study]
+
+
 def parse_seed_range(text: str) -> tuple[int, int]:
     """``"A:B"`` -> (A, B): evaluation seed offsets A ... B-1 (0 <= A < B)."""
     a, sep, b = str(text).partition(":")
@@ -278,7 +314,7 @@ def plan_tasks(preset: Preset, studies: Sequence[str], *,
     for s in studies:
         if s not in STUDIES:
             raise ValueError(f"unknown study {s!r}; allowed: {list(STUDIES)} or 'all'")
-        if s not in preset.studies:
+        if s not in preset.studies and s != DEFAULT_STUDY:
             raise ValueError(f"preset {preset.name!r} defines no study {s!r}; it has "
                              f"{sorted(preset.studies)}")
     for p in policies or ():
@@ -289,7 +325,7 @@ def plan_tasks(preset: Preset, studies: Sequence[str], *,
     make_config(overrides)  # a bad --set key fails here, naming the key
     tasks: list[Task] = []
     for sname in studies:
-        study = preset.studies[sname]
+        study = default_study(preset) if sname == DEFAULT_STUDY else preset.studies[sname]
         pols = tuple(policies) if policies else study.policies
         for p in sorted(set(pols) - checked):
             make_selector(p)  # builds it once: bad arguments or checkpoints fail here

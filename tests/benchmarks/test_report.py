@@ -65,7 +65,8 @@ def test_no_ceiling_claim_without_unlimited(tmp_path: Path, capability_rows) -> 
 def test_failed_point_reads_failed_not_empty(tmp_path: Path, capability_rows) -> None:
     md = _write(tmp_path, capability_rows)
     lines = md.splitlines()
-    makespan = lines.index("### latency_s: makespan (s)")
+    makespan = next(i for i, ln in enumerate(lines)
+                    if ln.startswith("### latency_s: makespan (s), mean ± 95% CI (t)"))
     table = [ln for ln in lines[makespan + 2:makespan + 6] if ln.startswith("| 1.0 |")]
     assert table and report.FAILED_CELL in table[0]  # the main table
     paired = [ln for ln in lines if ln.startswith("| 1.0 |") and " / " not in ln.split("|")[2]]
@@ -122,3 +123,133 @@ def test_sweep_endpoints_pair_the_last_and_first_points_by_seed() -> None:
     assert (study, param, pol, first, last) == ("robustness", "bandwidth", "aoi", "0.0", "2.0")
     assert st["makespan"].n == 3 and st["makespan"].mean == 3.0
     assert st["collisions"].mean == 0.0
+
+
+# ---------------------------------------------------------------------------- small n
+def _sweep_rows(n_seeds: int, policies=("iknap", "none"), makespan=None) -> list[dict[str, str]]:
+    """Two latency points; ``none`` is slower than iKnap by exactly 1 s on every seed (a
+    zero-width interval), and both are 1 s slower at the last point."""
+    makespan = makespan or {"iknap": 30.0, "none": 31.0}
+    return [_row("capability", v, p, 1_000_000 + s, makespan=makespan[p] + s + v)
+            for v in (0.0, 1.0) for p in policies for s in range(n_seeds)]
+
+
+def test_no_significance_mark_below_the_minimum_seeds(tmp_path: Path) -> None:
+    md = _write(tmp_path / "two", _sweep_rows(2))
+    assert "**+1.0 ± 0.0**" not in md and "**+1.00 ± 0.00**" not in md
+    assert "+1.0 ± 0.0 (n = 2)" in md  # the paired table names its count instead
+    sweep = [ln for ln in md.splitlines() if ln.startswith("| latency_s | 0.0 → 1.0 |")]
+    assert sweep and all(ln.endswith("| 2 (< 5: not judged) |") and "**" not in ln
+                         for ln in sweep)
+    pairs = report.paired_differences(_sweep_rows(2))
+    assert not any(p.apart for p in pairs)
+
+
+def test_significance_is_marked_from_the_minimum_seeds_on(tmp_path: Path) -> None:
+    n = report.MIN_PAIRED_N
+    md = _write(tmp_path, _sweep_rows(n))
+    assert "**+1.0 ± 0.0**" in md
+    assert not any("(n = " in ln for ln in md.splitlines() if ln.startswith("| "))
+    assert any(ln.startswith("| latency_s | 0.0 → 1.0 |") and ln.endswith(f"| {n} |")
+               for ln in md.splitlines())
+    assert any(p.apart for p in report.paired_differences(_sweep_rows(n)))
+
+
+def test_intervals_are_labelled(tmp_path: Path) -> None:
+    md = _write(tmp_path, _sweep_rows(3))
+    assert report.CI_LABEL == "95% CI (t)"
+    assert "### latency_s: makespan (s), mean ± 95% CI (t)" in md
+    assert "Paired by seed, policy − iKnap, mean ± 95% CI (t)" in md
+    assert "last − first point of each sweep (mean ± 95% CI (t)" in md
+
+
+# ---------------------------------------------------------------------------- colours
+def _hex(color: str) -> str:
+    from matplotlib.colors import to_hex
+
+    return to_hex(color)
+
+
+def test_every_policy_colour_is_its_own() -> None:
+    colors = [_hex(report.policy_color(p)) for p in report.POLICY_STYLE]
+    extra = [_hex(c) for c in report.EXTRA_COLORS]
+    assert len(set(colors + extra)) == len(colors) + len(extra)
+
+
+def test_an_unknown_policy_gets_a_stable_colour_of_its_own() -> None:
+    registered = {_hex(style[1]) for style in report.POLICY_STYLE.values()}
+    for name in ("my_selector", "random_pairwise:p=0.3", "iknap:tuned", "x"):
+        color = report.policy_color(name)
+        assert color in report.EXTRA_COLORS and _hex(color) not in registered
+        assert report.policy_color(name) == color  # a hash of the name: the same every time
+    # the same in another process (Python's own str hash is salted per process)
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", "from iknap_bench.report import policy_color;"
+                          "print(policy_color('my_selector'))"], capture_output=True,
+                         text=True, check=True, env={"PYTHONHASHSEED": "123",
+                                                     **__import__("os").environ})
+    assert out.stdout.strip() == report.policy_color("my_selector")
+
+
+def test_one_figure_never_gives_two_policies_one_colour() -> None:
+    names = [f"custom_{k}" for k in range(len(report.EXTRA_COLORS))] + ["iknap", "none"]
+    colors = report.policy_colors(names)
+    assert len(set(colors.values())) == len(names)
+    assert colors["iknap"] == "tab:blue" and colors["none"] == "tab:purple"
+    assert report.policy_colors(reversed(names)) == colors  # the set decides, not the order
+
+
+def _figure(rows):
+    groups = report.summarize(rows)
+    return report.study_figure(groups, "capability")
+
+
+def test_the_figure_draws_each_policy_in_its_colour() -> None:
+    import matplotlib.pyplot as plt
+
+    rows = _sweep_rows(3, ("iknap", "my_selector"), {"iknap": 30.0, "my_selector": 35.0})
+    fig = _figure(rows)
+    lines = {ln.get_label(): ln.get_color() for ln in fig.axes[0].get_lines()}
+    assert lines["iKnap"] == "tab:blue"
+    assert lines["my_selector"] == report.policy_color("my_selector") != "tab:blue"
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------- hidden lines
+def test_a_line_hidden_under_another_is_noted(tmp_path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    rows = _sweep_rows(3, ("iknap", "ocbc", "none"),
+                       {"iknap": 30.0, "ocbc": 33.0, "none": 33.0})
+    assert ("latency_s", "ocbc", "none") in report.hidden_lines(report.summarize(rows),
+                                                                "capability", "makespan")
+    fig = _figure(rows)
+    texts = [t.get_text() for t in fig.axes[0].texts]
+    assert "OCBC (reconstructed) = No communication (hidden under it)" in texts
+    plt.close(fig)
+    md = _write(tmp_path, rows)
+    assert ("In the figure, OCBC (reconstructed)'s makespan (s) line vs latency_s lies under "
+            "No communication's: the same mean at every point.") in md
+
+
+def test_distinct_lines_get_no_note() -> None:
+    rows = _sweep_rows(3, ("iknap", "none"))
+    assert report.hidden_lines(report.summarize(rows), "capability", "makespan") == []
+
+
+# ---------------------------------------------------------------------------- one point
+def test_a_one_point_sweep_gets_error_bars() -> None:
+    import matplotlib.pyplot as plt
+    from matplotlib.container import ErrorbarContainer
+
+    rows = [r for r in _sweep_rows(3) if r["value"] == "0.0"]
+    fig = _figure(rows)
+    bars = [c for c in fig.axes[0].containers if isinstance(c, ErrorbarContainer)]
+    assert len(bars) == 2  # iKnap and no communication
+    (segments,) = [c.lines[2][0].get_segments() for c in bars][:1]
+    (low, high) = segments[0][:, 1]
+    assert high - low > 0  # the interval, drawn
+    assert [c.get_label() for c in bars] == ["iKnap", "No communication"]
+    plt.close(fig)

@@ -362,7 +362,10 @@ def test_paired_differences_are_per_seed_against_iknap() -> None:
     assert mk.ci95 == pytest.approx(t_quantile(2) * 2.0 / math.sqrt(3))  # std of 2, 4, 6 = 2
     assert not pairs[("none", "makespan")].apart  # 4.0 < t(2)·2/√3 ≈ 4.97
     col = pairs[("none", "collisions")]  # differences 2, 2, 2, 1: seed 4 counts here
-    assert (col.stats.n, col.stats.mean) == (4, pytest.approx(1.75)) and col.apart
+    assert (col.stats.n, col.stats.mean) == (4, pytest.approx(1.75))
+    assert abs(col.stats.mean) > col.stats.ci95 and not col.apart  # 4 seeds: not judged
+    five = paired_differences(rows + [_row("iknap", 5, 30.0, 0), _row("none", 5, 33.0, 2)])
+    assert next(p for p in five if (p.policy, p.metric) == ("none", "collisions")).apart
     rp = pairs[("random_pairwise", "makespan")].stats  # only seed 1 ran without error
     assert (rp.n, rp.mean) == (1, 0.0) and not pairs[("random_pairwise", "makespan")].apart
 
