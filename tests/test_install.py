@@ -177,8 +177,8 @@ def test_no_example_uses_the_folder_names() -> None:
         if name == "tests/test_install.py" or not path.is_file():
             continue
         text = path.read_text(encoding="utf-8")
-        if name == "README.md":  # the paragraph that quotes the old, failing import
-            start = text.index("**Import names.**")
-            text = text[:start] + text[text.index("\n\n", start):]
+        if name == "docs/install.md":  # the section that quotes the old, failing import
+            start = text.index("## Import names")
+            text = text[:start] + text[text.index("\n## ", start + 1):]
         hits += [f"{name}: {line.strip()}" for line in text.splitlines() if OLD_NAME.search(line)]
-    assert not hits, "old import names (see README, Import names):\n" + "\n".join(hits)
+    assert not hits, "old import names (see docs/install.md, Import names):\n" + "\n".join(hits)

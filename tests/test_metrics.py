@@ -1,5 +1,5 @@
 """Each metric declared once (iknap_env.metrics): what the simulation returns, the benchmark's
-columns and tables, the gate and the README's table all follow the declaration."""
+columns and tables, the gate and the docs' metrics table all follow the declaration."""
 
 from __future__ import annotations
 
@@ -64,6 +64,7 @@ def test_benchmark_gate_and_report_read_the_declaration() -> None:
     assert report.METRIC_LABEL["makespan"] == "makespan (s)"
 
 
-def test_the_readme_table_is_generated_from_the_declaration() -> None:
+def test_the_docs_table_is_generated_from_the_declaration() -> None:
     assert (ROOT / "docs" / "metrics.md").read_text(encoding="utf-8") == metrics.markdown_table()
-    assert "<!-- BEGIN generated: docs/metrics.md -->" in (ROOT / "README.md").read_text()
+    page = (ROOT / "docs" / "environment.md").read_text()
+    assert "<!-- BEGIN generated: docs/metrics.md -->" in page

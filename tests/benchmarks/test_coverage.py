@@ -1,5 +1,5 @@
-"""The coverage script measures what a robot and the team see (README, item 1 of "Making
-information matter")."""
+"""The coverage script measures what a robot and the team see (docs/design.md, item 1 of "How
+information matters")."""
 
 from __future__ import annotations
 

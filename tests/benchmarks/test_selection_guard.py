@@ -7,7 +7,7 @@ makespan of the slowest of 12 robots), loose thresholds (on these seeds, at the 
 added the guard: none − unlimited +5.2 s, random pairwise − unlimited +3.8 s, random pairwise −
 aoi +1.2 s, aoi at B/4 − at 2B +3.3 s; re-measure with ``python -m iknap_bench.probe --seeds
 500:524 none=none unlimited=unlimited@bandwidth=inf ...``; the gate's evaluation seeds are in
-README "The gate on world v1"),
+docs/scenarios.md, "The gate on world v1"),
 so this fails only if a change flattens the world — e.g. sharing stops paying, the budget
 stops binding, or the age-of-information selector stops beating random pairwise. It is not a
 measurement: figures come from the gate.
