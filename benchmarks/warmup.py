@@ -6,9 +6,9 @@ cache (``.numba_cache/<digest of the sources>`` beside the packages, see
 clone that cache is empty and the first episode compiles everything: 25-40 CPU-seconds (more on
 a loaded machine) over about a hundred kernels -- the env's ~26 s (crowd and ORCA, avoidance
 and control, perception, fusion, layout search), iKnap's knapsack ~9 s, and numba's own numpy
-overloads ~7 s, which every compiling process compiles again. ``iknap_bench.run`` used to let every
-worker compile all of it at once — W workers, W times the work, the first episode of each
-waiting for all of it.
+overloads ~7 s, which every compiling process compiles again. Left to the workers of a run,
+every worker would compile all of it at once — W workers, W times the work, the first episode
+of each waiting for all of it.
 
 :func:`warm_up` instead compiles the independent groups (crowd; robot control; each selector)
 in separate processes at the same time, each writing the shared cache (after compiling what
@@ -24,6 +24,9 @@ It is best effort: a group that fails only means its kernels compile later, wher
 
     python -m iknap_bench.warmup                  # the env and the quick preset's selectors
     python -m iknap_bench.warmup iknap ocbc       # the env and these selectors
+
+It prints each stage when it starts and each group as it finishes (``--quiet``: only the
+total), so that a cold start of a minute or more is never silent.
 """
 
 from __future__ import annotations
@@ -33,9 +36,11 @@ import multiprocessing
 import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
+
+from iknap_bench.cli import add_quiet, add_version, prog
 
 __all__ = ["warm_up", "idle_cpus", "DEFAULT_SELECTORS"]
 
@@ -146,48 +151,71 @@ def idle_cpus() -> int:
 
 
 def warm_up(selectors: Sequence[str] = DEFAULT_SELECTORS, processes: int | None = None,
-            verbose: bool = False) -> float:
+            verbose: bool = False, say: Callable[[str], None] | None = None) -> float:
     """Fill the numba cache for the env and ``selectors`` (policy strings as in
     ``iknap_bench.run``); returns the wall seconds taken. ``processes`` defaults to one per
-    group, at most :func:`idle_cpus`; 1 compiles everything in this process."""
+    group, at most :func:`idle_cpus`; 1 compiles everything in this process. ``verbose``:
+    each stage is announced when it starts and timed when it ends, each group as it
+    finishes, through ``say`` (default: ``print``, flushed)."""
+    def log(text: str) -> None:
+        if verbose:
+            if say is None:
+                print(text, flush=True)
+            else:
+                say(text)
+
     t0 = time.perf_counter()
+    log("warm-up 1/3: the reset's kernels (layout search, sensing), here ...")
     _reset_sim()  # the kernels every group needs (layout search, sensing), compiled once here
     t_reset = time.perf_counter()
     jobs: list[tuple[str, str | None]] = [("crowd", None), ("control", None)]
     jobs += [("selector", s) for s in dict.fromkeys(selectors)]
     procs = min(len(jobs), processes or idle_cpus())
-    if t_reset - t0 < WARM_RESET_S:  # the reset's kernels came from the cache: so will the
-        procs = 1                     # rest, and starting processes would only cost time
+    cached = t_reset - t0 < WARM_RESET_S
+    if cached:  # the reset's kernels came from the cache: so will the rest, and starting
+        procs = 1  # processes would only cost time
+    log(f"  reset {t_reset - t0:.1f} s" + (" (from the cache)" if cached else " (compiled)"))
+    names = ", ".join(name if arg is None else f"{name} {arg}" for name, arg in jobs)
+    log(f"warm-up 2/3: {len(jobs)} groups ({names}) in {procs} process"
+        f"{'es' if procs > 1 else ''} ...")
+    results: list[tuple[str, float, str]] = []
+
+    def done(result: tuple[str, float, str]) -> None:
+        name, sec, err = result
+        results.append(result)
+        log(f"  {name:<20s} {sec:6.1f} s" + (f"  (failed: {err})" if err else ""))
+
     if procs > 1:
         ctx = multiprocessing.get_context("spawn")  # as iknap_bench.run: no fork of threads
         with ProcessPoolExecutor(max_workers=procs, mp_context=ctx) as pool:
-            results = list(pool.map(_run_group, *zip(*jobs, strict=True)))
+            for fut in as_completed([pool.submit(_run_group, name, arg) for name, arg in jobs]):
+                done(fut.result())
     else:
-        results = [_run_group(name, arg) for name, arg in jobs]
+        for name, arg in jobs:
+            done(_run_group(name, arg))
     t1 = time.perf_counter()
+    log(f"  groups {t1 - t_reset:.1f} s")
+    log("warm-up 3/3: a short episode, the PettingZoo API and the selectors, here ...")
     _short_episode(selectors)
     _api_episodes()
     for sel in selectors:  # load (or compile) each selector's kernels here too
         _run_group("selector", sel)
-    if verbose:
-        for name, sec, err in results:
-            print(f"  {name:<20s} {sec:6.1f} s" + (f"  (failed: {err})" if err else ""))
-        print(f"  reset {t_reset - t0:.1f} s, groups {t1 - t_reset:.1f} s ({procs} process"
-              f"{'es' if procs > 1 else ''}), "
-              f"short episode + rest "
-              f"{time.perf_counter() - t1:.1f} s")
+    log(f"  short episode + rest {time.perf_counter() - t1:.1f} s")
     return time.perf_counter() - t0
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=prog("iknap_bench.warmup"),
+                                 description=__doc__.split("\n\n")[0])
+    add_version(ap)
     ap.add_argument("selectors", nargs="*", default=list(DEFAULT_SELECTORS),
                     help="policy strings whose kernels to compile too (default: "
                          f"{' '.join(DEFAULT_SELECTORS)})")
     ap.add_argument("--processes", type=int, default=None,
                     help="worker processes (default: one per group, at most the idle cores)")
+    add_quiet(ap)
     args = ap.parse_args(argv)
-    wall = warm_up(args.selectors, args.processes, verbose=True)
+    wall = warm_up(args.selectors, args.processes, verbose=not args.quiet)
     print(f"numba kernels compiled or loaded in {wall:.1f} s")
 
 

@@ -43,3 +43,30 @@ def test_default_processes_are_the_idle_cpus(monkeypatch) -> None:
     assert warmup.idle_cpus() == 1
     monkeypatch.setattr(os, "getloadavg", lambda: (0.0, 0.0, 0.0))
     assert warmup.idle_cpus() == cpus
+
+
+def test_each_stage_is_announced_before_it_runs(monkeypatch, capsys) -> None:
+    """A cold warm-up takes a minute or more: every stage says what it does when it starts
+    (not only a summary at the end), each group its time as it finishes."""
+    seen: dict[str, str] = {}
+
+    def spy(name, original):
+        def wrapped(*args):
+            seen[name] = capsys.readouterr().out  # printed so far, before this stage ran
+            print(seen[name], end="")  # keep it for the final check
+            return original(*args)
+        return wrapped
+
+    monkeypatch.setattr(warmup, "_reset_sim", spy("reset", warmup._reset_sim))
+    monkeypatch.setattr(warmup, "_short_episode", spy("short", warmup._short_episode))
+    warmup.warm_up(["none"], processes=1, verbose=True)
+    assert "warm-up 1/3: the reset's kernels" in seen["reset"]
+    assert "warm-up 2/3: 3 groups (crowd, control, selector none) in 1 process" in seen["short"]
+    assert "  crowd " in seen["short"] and "  selector none " in seen["short"]
+    assert "warm-up 3/3: a short episode" in seen["short"]
+    assert "short episode + rest" in capsys.readouterr().out
+
+
+def test_quiet_prints_no_stage(capsys) -> None:
+    warmup.warm_up(["none"], processes=1, verbose=False)
+    assert capsys.readouterr().out == ""
