@@ -265,6 +265,9 @@ def load_preset(name_or_path: str, overrides: Mapping[str, Any] | None = None) -
             data = json.load(f)
         except json.JSONDecodeError as exc:
             raise ValueError(f"preset file {str(path)!r} is not valid JSON: {exc}") from exc
+    from iknap_bench.preset_schema import validate  # benchmarks/preset.schema.json
+
+    validate(data, path.stem)
     return _preset_from(path.stem, data, dict(overrides or {}))
 
 
