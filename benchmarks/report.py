@@ -411,10 +411,13 @@ def hidden_lines(groups: Sequence[Group], study: str, metric: str
     (param, hidden policy, covering policy) where both have the same points and equal means
     of ``metric`` at each of them (e.g. OCBC when it sends nothing it differs from no
     communication in nothing). Of policies drawn in the figure's order, the one drawn later
-    covers; the hidden one is named once, with the first policy drawn over it."""
+    covers; the hidden one is named once, with the first policy drawn over it. A sweep of
+    one point is left out: its error bars stand side by side."""
     out = []
     mine = [g for g in groups if g.study == study]
     for param in dict.fromkeys(g.param for g in mine):
+        if len({g.x for g in mine if g.param == param}) < 2:
+            continue
         series: dict[str, dict[float, float]] = {}
         for g in mine:
             if g.param == param:
@@ -757,9 +760,12 @@ def write_report(out: Path) -> list[Path]:
 def main(argv: Sequence[str] | None = None) -> int:
     import argparse
 
+    from iknap_bench.cli import add_version, prog
+
     parser = argparse.ArgumentParser(
-        prog="python -m iknap_bench.report",
+        prog=prog("iknap_bench.report"),
         description="Rebuild summary.csv, the study plots and report.md from DIR/episodes.csv")
+    add_version(parser)
     parser.add_argument("dir", type=Path, help="a benchmark output folder")
     args = parser.parse_args(argv)
     if not (args.dir / "episodes.csv").is_file():

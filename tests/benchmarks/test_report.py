@@ -252,4 +252,10 @@ def test_a_one_point_sweep_gets_error_bars() -> None:
     (low, high) = segments[0][:, 1]
     assert high - low > 0  # the interval, drawn
     assert [c.get_label() for c in bars] == ["iKnap", "No communication"]
+    xs = [c.lines[0].get_xdata()[0] for c in bars]
+    assert xs[0] < 0.0 < xs[1]  # side by side around the point, none covering another
     plt.close(fig)
+    same = [r for r in _sweep_rows(3, ("iknap", "ocbc", "none"),
+                                   {"iknap": 30.0, "ocbc": 33.0, "none": 33.0})
+            if r["value"] == "0.0"]
+    assert report.hidden_lines(report.summarize(same), "capability", "makespan") == []
