@@ -234,6 +234,7 @@ def _run(args: argparse.Namespace) -> None:
                   f"comm_hz 10, {eps} episodes, best of 2): {sim_rate:.0f} sim-s per wall s "
                   f"({_goal(sim_rate, RL_LOOP_GOAL)}), {rate:.0f} env steps per wall s, "
                   f"select {100 * share:.0f}% of the wall time")
+        ours = float("nan")
         for world, label in (("v1", "default config = scenario v1, 12 + 18"),
                              ("v0", "scenario v0, 8 + 12")):
             rate, sim_rate, steps = max(env_rate(eps, args.seed, world) for _ in range(2))
@@ -241,6 +242,63 @@ def _run(args: argparse.Namespace) -> None:
                   f"episodes, {steps} steps, best of 2): {rate:.0f} env steps per wall s"
                   + (f" ({_goal(rate, ENV_STEPS_GOAL)})" if world == "v1" else "")
                   + f" = {sim_rate:.0f} sim-s per wall s")
+            if world == "v1":
+                ours = rate
+        # peers in the same run: machines differ about 2x for the same code, ratios less
+        for name, peer in PEERS.items():
+            try:
+                peer_rate = max(peer(PEER_STEPS, args.seed) for _ in range(2))
+            except ImportError as err:
+                print(f"peer {name}: not installed ({err.name}; pip install -e '.[peers]')")
+                continue
+            print(f"peer {name} (random actions, {PEER_STEPS} steps, best of 2): "
+                  f"{peer_rate:.0f} env steps per wall s; iknap default / peer = "
+                  f"{ours / peer_rate:.2f}")
+
+
+#: env steps per peer measurement
+PEER_STEPS = 2000
+
+
+def rware_rate(steps: int, seed: int) -> float:
+    """rware's ``rware-small-12ag-v2`` (12 agents; Gymnasium API), seeded random actions:
+    env steps per wall s (resets included)."""
+    import gymnasium as gym
+    import rware  # noqa: F401  (registers the ids)
+
+    env = gym.make("rware-small-12ag-v2", disable_env_checker=True)
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(env.action_space.sample())
+        if np.all(term) or np.all(trunc):
+            env.reset()
+    rate = steps / (time.perf_counter() - t0)
+    env.close()
+    return rate
+
+
+def mpe2_rate(steps: int, seed: int) -> float:
+    """MPE2's ``simple_spread_v4`` with N = 12 (PettingZoo parallel API), seeded random
+    actions: env steps per wall s (resets included)."""
+    from mpe2 import simple_spread_v4
+
+    env = simple_spread_v4.parallel_env(N=12, max_cycles=25)
+    env.reset(seed=seed)
+    for i, a in enumerate(env.possible_agents):
+        env.action_space(a).seed(seed + i)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        env.step({a: env.action_space(a).sample() for a in env.agents})
+        if not env.agents:
+            env.reset()
+    rate = steps / (time.perf_counter() - t0)
+    env.close()
+    return rate
+
+
+PEERS = {"rware-small-12ag": rware_rate, "MPE2 simple_spread N = 12": mpe2_rate}
 
 
 #: The goals for the RL loop (docs/design.md, "Speed goals"): simulated s per wall s through the

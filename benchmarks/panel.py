@@ -9,11 +9,19 @@ ones (makespan; mean task time) and the **contrasts**, all fixed in the file bef
 evaluation run (git history shows the order). Two commands:
 
 ``pilot`` (training seeds only) runs the pilot arms at every point and writes into the panel
-file, per point, the standard deviations of the paired differences, the best tuned selector on
-training seeds, and the seed count that gives 80% power for the pre-registered effect (a
-``target_effect`` share of none's primary metric), bounded by ``min_seeds`` / ``max_seeds``::
+file, per point, the standard deviations of the paired differences of the power contrasts
+(``power.power_contrasts``), the best tuned selector on training seeds, the seed count that
+gives 80% power for the pre-registered effect (a ``target_effect`` share of none's primary
+metric), bounded by ``min_seeds`` / ``max_seeds`` (a point that needs more is marked
+``underpowered``), its mean episode time, and the run's estimated wall time::
 
     python -m iknap_bench.panel pilot --write benchmarks/presets/panel.json
+
+Seeds come in two tiers: the **confirmatory** arms (``power.confirmatory_arms``, e.g. none,
+unlimited, random pairwise and the point's best) run the point's registered seeds; every other
+arm runs the first ``base_seeds`` of them, and a contrast pairs the seeds both of its arms ran
+(its seed count and MDE are printed beside it). A file without ``confirmatory_arms`` runs every
+arm at the registered seeds.
 
 ``run`` (evaluation seeds) runs every arm at every point with its registered seeds and the
 bandwidth curves, and writes the report (per-point tables, the contrasts with 95% intervals,
