@@ -247,19 +247,19 @@ def _register() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m iknap_env.wrappers.torchrl_ppo",
+    from iknap_bench.cli import add_quiet, add_set, add_version, parse_set, prog
+
+    ap = argparse.ArgumentParser(prog=prog("iknap_env.wrappers.torchrl_ppo"),
                                  description=__doc__.split("\n\n")[0])
+    add_version(ap)
     ap.add_argument("--algo", choices=["mappo", "ippo"], default="mappo")
     ap.add_argument("--frames", type=int, default=20_000, help="env steps to train")
     ap.add_argument("--frames-per-batch", type=int, default=400)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                    help="env config override (repeatable), as in iknap_bench.run")
+    add_set(ap, "the training env, as in iknap_bench.run")
     ap.add_argument("--out", type=Path, required=True, help="output folder")
-    ap.add_argument("--quiet", action="store_true")
+    add_quiet(ap)
     args = ap.parse_args(argv)
-    from iknap_bench.run import parse_set
-
     try:
         config = parse_set(args.sets)
         train(args.algo, args.frames, args.out, config, seed=args.seed,

@@ -43,7 +43,6 @@ The same arguments give the same parameters (one torch thread; SB3 seeded with `
 from __future__ import annotations
 
 import argparse
-import ast
 import csv
 import json
 import math
@@ -62,6 +61,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
 import iknap_policies
+from iknap_bench.cli import add_quiet, add_set, add_version, parse_set, prog
 from iknap_env import EnvConfig
 from iknap_env import parallel_env as make_parallel_env
 from iknap_env.config import EVAL_SEED_BASE
@@ -112,20 +112,6 @@ class BCConfig:
     epochs: int = 40
     lr: float = 3e-3
     batch_size: int = 4096
-
-
-def parse_set(items: Sequence[str]) -> dict[str, Any]:
-    """``["n_robots=3", "comm.beta_dist=0.1"]`` -> ``{"n_robots": 3, "comm.beta_dist": 0.1}``."""
-    out: dict[str, Any] = {}
-    for item in items:
-        key, eq, value = item.partition("=")
-        if not eq or not key.strip():
-            raise ValueError(f"--set expects key=value, got {item!r}")
-        try:
-            out[key.strip()] = ast.literal_eval(value.strip())
-        except (ValueError, SyntaxError):
-            out[key.strip()] = value.strip()
-    return out
 
 
 # ------------------------------------------------------------------------------ teacher
@@ -417,14 +403,14 @@ def train(method: str, timesteps: int, out: str | Path,
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m iknap_policies.learned.train",
+    p = argparse.ArgumentParser(prog=prog("iknap_policies.learned.train"),
                                 description="Train a learned communication policy "
                                             "(AoI warm start, then SB3 PPO).")
+    add_version(p)
     p.add_argument("--method", required=True, choices=METHODS)
     p.add_argument("--timesteps", required=True, type=int,
                    help="PPO agent transitions (n per env step); 0 = warm start only")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="env config override (repeatable), e.g. --set n_robots=3")
+    add_set(p, "the training env (e.g. --set n_robots=3)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output folder (the checkpoint)")
     p.add_argument("--n-parallel", type=int, default=2, help="envs stepped side by side")
@@ -442,21 +428,22 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-seeds", type=int, default=10,
                    help="evaluation episodes per learning-curve point")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    add_quiet(p)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
     try:
         hyper = PPOHyper(n_steps=args.n_steps, batch_size=args.batch_size,
                          n_epochs=args.n_epochs, learning_rate=args.lr,
                          ent_coef=args.ent_coef, log_std_init=args.log_std_init)
         bc = BCConfig(episodes=args.bc_episodes, stride=args.bc_stride, epochs=args.bc_epochs)
-        train(args.method, args.timesteps, args.out, parse_set(args.set), seed=args.seed,
+        train(args.method, args.timesteps, args.out, parse_set(args.sets), seed=args.seed,
               hyper=hyper, bc=bc, n_parallel=args.n_parallel, eval_every=args.eval_every,
               eval_seeds=args.eval_seeds, threads=args.threads, progress=not args.quiet,
-              command="python -m iknap_policies.learned.train " + shlex.join(
+              command=f"{parser.prog} " + shlex.join(
                   list(argv) if argv is not None else sys.argv[1:]))
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -1,0 +1,29 @@
+"""The TorchRL trainer's command line follows the others' (iknap_bench.cli): repeated
+``--set`` adds up, a bad value is named, ``--quiet`` = ``--no-progress``, ``--version``. No
+training runs: ``train`` is replaced."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("torchrl")
+
+from iknap_env.wrappers import torchrl_ppo  # noqa: E402
+
+
+def test_repeated_set_adds_up_and_quiet_has_its_alias(monkeypatch, tmp_path) -> None:
+    seen = []
+    monkeypatch.setattr(torchrl_ppo, "train",
+                        lambda algo, frames, out, config, **kw: seen.append((config, kw)))
+    assert torchrl_ppo.main(["--set", "n_robots=3", "--set", "n_humans=5", "--no-progress",
+                             "--out", str(tmp_path)]) == 0
+    assert seen == [({"n_robots": 3, "n_humans": 5},
+                     {"seed": 0, "frames_per_batch": 400, "progress": False})]
+
+
+def test_a_bad_value_is_named_and_version_is_there(capsys, tmp_path) -> None:
+    assert torchrl_ppo.main(["--set", "n_humans=inf", "--out", str(tmp_path)]) == 2
+    assert "config field 'n_humans' = inf has the wrong type (float)" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        torchrl_ppo.main(["--version"])
+    assert "(iknap-env " in capsys.readouterr().out
