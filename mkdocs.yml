@@ -38,3 +38,6 @@ nav:
   - Design notes: design.md
   - Tests: testing.md
   - API: api.md
+validation:
+  links:
+    anchors: warn

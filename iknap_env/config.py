@@ -27,12 +27,17 @@ __all__ = [
     "EnvConfig",
     "FLAT_KEYS",
     "EVAL_SEED_BASE",
+    "ENV_NAME",
 ]
 
 #: The seed space of scenarios (``env.reset(seed)``): training uses seeds 0 ...
 #: EVAL_SEED_BASE - 1, evaluation (every benchmark, gate and study) EVAL_SEED_BASE and above,
 #: so a learned policy is never evaluated on a scenario it was trained on. The one copy.
 EVAL_SEED_BASE = 1_000_000
+
+#: The env's registered name (PettingZoo's ``metadata["name"]``, the window caption): its
+#: version is the default scenario's (``EnvConfig.scenario``), which a test checks.
+ENV_NAME = "iknap_warehouse_v1"
 
 
 #: Bounds that keep every episode finite in time and memory, checked at construction (each

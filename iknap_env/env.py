@@ -17,7 +17,7 @@ from pettingzoo import ParallelEnv
 
 from iknap_env.comm.channel import budget_ok
 from iknap_env.comm.uplink import Uplink
-from iknap_env.config import EnvConfig
+from iknap_env.config import ENV_NAME, EnvConfig
 from iknap_env.observations import (
     ObsScales,
     action_to_requests,
@@ -174,12 +174,13 @@ class WarehouseEnv(ParallelEnv):
 
     ## Version History
     * 0.3.0: scenarios (``scenario=``: v0, v1, paper, lifelong); task metrics (throughput,
-      mean task time, collisions per hour) in the episode infos.
+      mean task time, collisions per hour) in the episode infos; registered as
+      ``iknap_warehouse_v1``, after the default scenario v1.
     * v0: initial release.
     """
 
     metadata = {
-        "name": "iknap_warehouse_v0",
+        "name": ENV_NAME,
         "render_modes": ["human", "rgb_array"],
         "render_fps": 5,
         "is_parallelizable": True,

@@ -87,8 +87,11 @@ METRICS: tuple[Metric, ...] = (
            summary=5),
     Metric("bandwidth_offered", "units", "cost of the requested messages, summed over cycles"),
     Metric("budget_violations", "count", "cycles whose admitted cost exceeded B (always 0)"),
-    Metric("belief_rmse", "m", "RMS error of the believed worker positions, over all beliefs "
-           "held at perception ticks", gate=9, nan_when="no_belief"),
+    Metric("belief_rmse", "m", "RMS distance of believed from true worker positions, over every "
+           "belief any robot holds at each perception tick; a belief is never dropped and its "
+           "mean moves on at the last believed velocity, so beliefs of workers long out of "
+           "sight dominate: in the default world ~30 m without communication, ~4 m when "
+           "everything is shared (docs/world_v1/belief_rmse.md)", gate=9, nan_when="no_belief"),
     Metric("optimizer_ms", "ms", "median wall time of the selector's select() per cycle",
            measured_by="benchmark", summary=7, title="optimizer runtime"),
 )

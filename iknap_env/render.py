@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from iknap_env.config import EnvConfig
+from iknap_env.config import ENV_NAME, EnvConfig
 
 if TYPE_CHECKING:  # pragma: no cover
     from iknap_env.simulation import Simulation
@@ -313,7 +313,7 @@ class Renderer:
         if self._window is None:
             pygame.display.init()
             self._window = pygame.display.set_mode(surf.get_size())
-            pygame.display.set_caption("iknap_warehouse_v0")
+            pygame.display.set_caption(ENV_NAME)
             self._clock = pygame.time.Clock()
         pygame.event.pump()
         self._window.blit(surf, (0, 0))

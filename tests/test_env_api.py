@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -229,7 +230,18 @@ def test_aec_form_and_metadata_untouched() -> None:
         obs, rew, term, trunc, info = aec.last()
         aec.step(None if term or trunc else aec.action_space(agent).sample())
     assert iknap_env.WarehouseEnv.metadata == before
-    assert aec.unwrapped.metadata["name"] == "iknap_warehouse_v0"
+    assert aec.unwrapped.metadata["name"] == iknap_env.config.ENV_NAME
+
+
+def test_the_registered_name_carries_the_default_scenarios_version() -> None:
+    """``iknap_warehouse_v1`` while the default world is scenario v1: a new default world is a
+    new name (PettingZoo's convention: the suffix versions the env's behaviour)."""
+    from iknap_env.config import ENV_NAME
+
+    assert ENV_NAME == f"iknap_warehouse_{iknap_env.EnvConfig().scenario}"
+    assert iknap_env.WarehouseEnv.metadata["name"] == ENV_NAME
+    render = (Path(iknap_env.__file__).parent / "render.py").read_text()
+    assert "set_caption(ENV_NAME)" in render and "iknap_warehouse_v0" not in render
 
 
 def test_config_forms_and_version() -> None:

@@ -1,4 +1,4 @@
-"""The layers of DESIGN.md, checked on the source: config at the bottom, sim below perception
+"""The layers of docs/design.md, checked on the source: config at the bottom, sim below perception
 and nav, no private names across packages, a renderer that imports no env."""
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Belief-based collision avoidance: the speed limit of every robot from what it *believes*.
 
-This is the mechanism through which communication matters (DESIGN.md "Making information
-matter"); every rule reads the robot's own beliefs, never ground truth. Three speed caps, the
+This is the mechanism through which communication matters (docs/design.md, "How information
+matters"); every rule reads the robot's own beliefs, never ground truth. Three speed caps, the
 smallest wins (all are braking-distance caps, ``v <= sqrt(v_floor² + 2·a·d)``, so a robot
 decelerates linearly in distance towards the point it must be slow at):
 

@@ -1,11 +1,10 @@
 """One robot control tick as two numba kernels (belief view, then caps → safety → drive).
 
-``Simulation._control`` used to do this as ~60 small numpy operations per tick; at n = m = 10
-their Python overhead cost more than the arithmetic (DESIGN.md speed goal: 200 simulated s per
-wall s). The kernels do exactly the same floating-point operations in the same order as that
-numpy code did (elementwise IEEE arithmetic, two-term sums, libm ``cos``/``sin``/``hypot``), so
-episodes were bit-identical to the numpy version; ``tests/nav/test_control_kernel.py`` now
-guards the kernels with golden whole-episode digests (a rule is written once, here).
+As some sixty small numpy operations per tick, the Python overhead at n = m = 10 would cost more
+than the arithmetic (the speed goal: 200 simulated s per wall s, docs/design.md). The kernels do
+elementwise IEEE arithmetic, two-term sums and libm ``cos``/``sin``/``hypot`` in a fixed order;
+``tests/nav/test_control_kernel.py`` guards them with golden whole-episode digests (a rule is
+written once, here).
 
 The rules themselves are documented where they live: belief-based speed caps in
 ``nav.avoidance``, path following in ``nav.paths``, the drive limits in ``sim.robots``, the

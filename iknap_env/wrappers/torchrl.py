@@ -1,7 +1,7 @@
 """TorchRL adapter: ``torchrl_env(**config)`` is a TorchRL ``EnvBase`` over the iKnap env.
 
 TorchRL's ``PettingZooWrapper`` needs three things the PettingZoo env does not give as is
-(see ``docs``/DESIGN "Ecosystem traps"), so :class:`TorchRLView` presents the env in its terms:
+(docs/design.md, "Ecosystem traps"), so :class:`TorchRLView` presents the env in its terms:
 
 * **per-value action masks.** For a binary action TorchRL builds the mask per value, shape
   ``[k, 2]`` (``[i, 0]``: may send nothing on slot i — always; ``[i, 1]``: may send — iff the

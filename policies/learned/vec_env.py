@@ -14,7 +14,7 @@ per slot: a Bernoulli request (``ppo``: ``MultiBinary(K)``) or a score (``ppo_kn
 
 Why our own adapter and not SuperSuit: its SB3 wrapper crashes on ``PPO(seed=...)``, its
 multi-process variant hangs at exit without ``close()``, and its auto-reset draws no seeds of
-ours (DESIGN.md, "Ecosystem traps"); and the observation here is not the env's own. Episodes
+ours (docs/design.md, "Ecosystem traps"); and the observation here is not the env's own. Episodes
 end for all slots at once; their ``infos`` carry ``terminal_observation``,
 ``TimeLimit.truncated`` and, on the first slot, SB3's ``episode`` record plus the env's episode
 metrics. Each env is reset with the next seed of :class:`TrainingSeeds` (training seeds only).
