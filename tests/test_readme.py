@@ -106,6 +106,9 @@ def _parse_only(argv: list[str]) -> None:
         return
     if argv[:2] == ["source", ".venv/bin/activate"]:
         return
+    if argv[0] == "mkdocs":  # tests/test_docs.py runs the build
+        assert argv[1] in ("build", "serve") and (ROOT / "mkdocs.yml").is_file(), argv
+        return
     if argv[0].startswith("iknap-"):
         assert argv[0] in CONSOLE_SCRIPTS, argv
         # the console script's main() is called: anything but --help would run the job itself
