@@ -1,13 +1,13 @@
 """Time the README's two commands and write what they printed and how long they took.
 
-    python -m iknap_bench.timings --markdown docs/timings.md            # both commands
-    python -m iknap_bench.timings --markdown docs/timings.md quick      # one of them
+    python -m iknap_bench.timings --root CLONE --markdown docs/timings/commands.md         # both
+    python -m iknap_bench.timings quick --root CLONE --markdown docs/timings/commands.md   # one
 
-Run it in a fresh clone (``git clone``, then this command with the clone's system Python:
-the commands create ``.venv/`` themselves) to time what a new user meets; the README shows the
-file between its generated-block markers. Each command runs once, in the repository, with its
-output captured; the file keeps the last lines it printed, its wall time, the machine's cores
-and load, and the version it ran.
+``CLONE`` is a fresh ``git clone`` of the repository: the commands create its ``.venv/``
+themselves, so this times what a new user meets (the clone is left set up). The README shows
+the file between its generated-block markers. Each command runs once, with its output
+captured; a row keeps the last lines it printed, its wall time, exit status, the machine's
+cores and load; rows of commands not run this time are kept from the file.
 """
 
 from __future__ import annotations
@@ -46,18 +46,36 @@ def time_command(command: str, root: Path = ROOT) -> tuple[float, int, list[str]
     return wall, proc.returncode, lines[-TAIL_LINES:]
 
 
-def markdown(results: dict[str, tuple[float, int, list[str]]], root: Path = ROOT) -> str:
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+HEADER = ["| command | wall time | exit status | last lines printed | machine |",
+          "|---|---|---|---|---|"]
+
+
+def row(name: str, wall: float, rc: int, tail: list[str]) -> str:
     from iknap_env import __version__
 
-    out = [f"Measured with iknap-env {__version__} on {os.cpu_count()} cores "
-           f"({platform.system()}, Python {platform.python_version()}), load {load:.1f} at the "
-           "end; each command run once, in this order.", "",
-           "| command | wall time | exit status | last lines printed |", "|---|---|---|---|"]
-    for name, (wall, rc, tail) in results.items():
-        shown = "<br>".join(f"`{ln.strip()}`" for ln in tail) or "–"
-        out.append(f"| `{COMMANDS[name]}` | {_minutes(wall)} | {rc} | {shown} |")
-    return "\n".join(out) + "\n"
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    shown = "<br>".join(f"`{ln.strip().replace('|', '/')}`" for ln in tail) or "–"
+    machine = (f"{os.cpu_count()} cores, load {load:.1f} at the end, {platform.system()}, "
+               f"Python {platform.python_version()}, iknap-env {__version__}")
+    return f"| `{COMMANDS[name]}` | {_minutes(wall)} | {rc} | {shown} | {machine} |"
+
+
+def markdown(rows: dict[str, str]) -> str:
+    """The table, one row per command in ``COMMANDS`` order."""
+    body = [rows[name] for name in COMMANDS if name in rows]
+    return ("Each command run once in a fresh clone (`python -m iknap_bench.timings`).\n\n"
+            + "\n".join(HEADER + body) + "\n")
+
+
+def _old_rows(path: Path | None) -> dict[str, str]:
+    if path is None or not path.is_file():
+        return {}
+    out = {}
+    for line in path.read_text().splitlines():
+        for name, command in COMMANDS.items():
+            if line.startswith(f"| `{command}` |"):
+                out[name] = line
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,20 +84,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("commands", nargs="*", default=[], metavar="NAME",
                     help=f"which of {list(COMMANDS)} (default: all)")
     ap.add_argument("--markdown", type=Path, default=None, help="write the table here")
+    ap.add_argument("--root", type=Path, default=ROOT,
+                    help="the repository to run the commands in (default: this one)")
     args = ap.parse_args(argv)
     unknown = sorted(set(args.commands) - set(COMMANDS))
     if unknown:
         ap.error(f"unknown commands {unknown}; allowed: {list(COMMANDS)}")
-    results = {}
+    rows = _old_rows(args.markdown)
+    worst = 0
     for name in args.commands or COMMANDS:
-        print(f"timing {COMMANDS[name]} ...", flush=True)
-        results[name] = time_command(COMMANDS[name])
-        print(f"  {_minutes(results[name][0])}, exit status {results[name][1]}", flush=True)
-    text = markdown(results)
+        print(f"timing {COMMANDS[name]} in {args.root} ...", flush=True)
+        wall, rc, tail = time_command(COMMANDS[name], args.root)
+        print(f"  {_minutes(wall)}, exit status {rc}", flush=True)
+        rows[name] = row(name, wall, rc, tail)
+        worst = max(worst, rc)
+    text = markdown(rows)
     if args.markdown:
         args.markdown.write_text(text)
     print(text)
-    return max(rc for _, rc, _ in results.values())
+    return worst
 
 
 if __name__ == "__main__":
