@@ -23,6 +23,7 @@ from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 import iknap_env._numba_cache  # noqa: F401 - first: numba's cache keyed by the sources
 from iknap_env import scenarios
+from iknap_env._numba_cache import register_sources as register_kernel_sources
 from iknap_env.comm.uplink import Uplink, candidates_kernel, to_other_robots
 from iknap_env.config import EVAL_SEED_BASE, EnvConfig
 from iknap_env.env import WarehouseEnv, action_to_requests, agent_name, requests_to_actions
@@ -38,6 +39,7 @@ from iknap_env.perception.gaussian import (
 
 __all__ = [
     "EVAL_SEED_BASE",
+    "register_kernel_sources",
     "obs_cov",
     "scenarios",
     "__version__",

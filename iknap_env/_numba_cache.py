@@ -5,9 +5,13 @@ source file changes, but a kernel that calls kernels of other files compiles the
 machine code, and that code is not invalidated when only the callee's file changes: after an
 edit of ``nav/avoidance.py`` the cached ``nav/control.py`` tick kept running the old avoidance
 rules (it hid a broken golden episode once). So the cache lives in
-``<install root>/.numba_cache/<digest of every .py of iknap_env and iknap_policies>``: any edit
-of any source selects a fresh directory and everything is compiled from the current code;
-unchanged sources reuse the cache (``python -m iknap_bench.warmup`` fills it); the caches
+``<install root>/.numba_cache/<digest of every .py of the source roots>``: the source roots are
+iknap_env's own folder plus those a package above it registers (:func:`register_sources`,
+called by ``iknap_policies`` on import, before its kernels are defined); the kernels defined
+after a registration cache under the digest that covers it. Any edit of any source selects a
+fresh directory for every kernel that may have compiled it in, and everything is compiled
+from the current code; an edit above the env leaves the env's own kernels' cache in place.
+Unchanged sources reuse the cache (``python -m iknap_bench.warmup`` fills it); the caches
 of the three most recent earlier sources are kept, older ones removed. A ``NUMBA_CACHE_DIR``
 set by the user wins. Hand-written because numba offers no dependency-aware
 invalidation (numba issue 6845).
@@ -31,7 +35,6 @@ from __future__ import annotations
 import contextlib
 import glob
 import hashlib
-import importlib.util
 import os
 import stat
 import tempfile
@@ -39,8 +42,8 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-__all__ = ["source_digest", "cache_dir", "configure", "prune", "fallback_root",
-           "install_guards", "NumbaCacheWarning"]
+__all__ = ["source_digest", "source_roots", "register_sources", "cache_dir", "configure",
+           "prune", "fallback_root", "install_guards", "NumbaCacheWarning"]
 
 
 class NumbaCacheWarning(UserWarning):
@@ -49,19 +52,41 @@ class NumbaCacheWarning(UserWarning):
 _HERE = Path(__file__).resolve().parent
 
 
-def _source_roots() -> list[Path]:
-    roots = [_HERE]
-    spec = importlib.util.find_spec("iknap_policies")
-    if spec is not None and spec.submodule_search_locations:
-        roots += [Path(p).resolve() for p in spec.submodule_search_locations]
-    return roots
+#: source folders registered by the packages above the env (:func:`register_sources`)
+_registered: list[Path] = []
+
+
+def source_roots() -> list[Path]:
+    """The folders whose sources key the cache: iknap_env's own, then the registered ones."""
+    return [_HERE, *_registered]
+
+
+def register_sources(root: Path) -> None:
+    """Add ``root`` (a package folder whose numba kernels may compile in the env's) to the
+    source roots, and point numba at the cache of the sources so covered, for the kernels
+    defined from now on (call it before defining any). Idempotent."""
+    root = Path(root).resolve()
+    if root in source_roots():
+        return
+    _registered.append(root)
+    global _roots
+    _roots = None
+    configure()
+
+
+_digests: dict[tuple[Path, ...], str] = {}
 
 
 def source_digest(roots: list[Path] | None = None) -> str:
     """sha256 (16 hex digits) over the relative path and bytes of every ``.py`` under
-    ``roots`` (default: the iknap_env and iknap_policies packages)."""
+    ``roots`` (default: :func:`source_roots`, read once per process)."""
+    if roots is None:
+        key = tuple(source_roots())
+        if key not in _digests:
+            _digests[key] = source_digest(list(key))
+        return _digests[key]
     h = hashlib.sha256()
-    for root in roots if roots is not None else _source_roots():
+    for root in roots:
         for path in sorted(root.rglob("*.py")):
             if "__pycache__" in path.parts:
                 continue
@@ -70,22 +95,29 @@ def source_digest(roots: list[Path] | None = None) -> str:
     return h.hexdigest()[:16]
 
 
-def cache_dir() -> Path:
-    """The cache directory for the current sources (not created here)."""
-    return _HERE.parent / ".numba_cache" / source_digest()
+def cache_dir(roots: list[Path] | None = None) -> Path:
+    """The cache directory for the sources under ``roots`` (default: :func:`source_roots`;
+    not created here)."""
+    return _HERE.parent / ".numba_cache" / source_digest(roots)
 
 
 #: cache directories of earlier sources kept beside the current one (each is ~15 MB)
 KEEP_OLD = 3
 
 
+#: the cache directories this process has pointed numba at (never pruned by it)
+_in_use: set[Path] = set()
+
+
 def prune(root: Path, current: Path, keep: int = KEEP_OLD) -> None:
-    """Remove the cache directories under ``root`` other than ``current`` and the ``keep``
-    most recently modified ones (best effort: a directory in use elsewhere may stay)."""
+    """Remove the cache directories under ``root`` other than ``current``, those this process
+    uses and the ``keep`` most recently modified ones (best effort: a directory in use
+    elsewhere may stay)."""
     import shutil
 
     try:
-        old = sorted((p for p in root.iterdir() if p.is_dir() and p != current),
+        old = sorted((p for p in root.iterdir()
+                      if p.is_dir() and p != current and p not in _in_use),
                      key=lambda p: p.stat().st_mtime, reverse=True)
     except OSError:
         return
@@ -114,7 +146,8 @@ def _private_dir(path: Path) -> bool:
             and not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH))
 
 
-_fallback: Path | None = None
+_fallback_top: Path | None = None
+_fallback_shared = False
 
 
 def fallback_root() -> Path:
@@ -122,15 +155,17 @@ def fallback_root() -> Path:
     ``<tempfile.gettempdir()>/iknap-numba-<uid>/<digest>`` (outside the source tree). Its top
     folder must belong to this user and be writable by nobody else (a cache is unpickled
     when loaded); if not, a fresh private ``mkdtemp`` folder is used for this process."""
-    global _fallback
-    if _fallback is None:
+    global _fallback_top, _fallback_shared
+    if _fallback_top is None:
         top = Path(tempfile.gettempdir()) / f"iknap-numba-{os.getuid()}"
-        if _private_dir(top):
-            _fallback = top / source_digest()
-            prune(top, _fallback)
-        else:
-            _fallback = Path(tempfile.mkdtemp(prefix=f"iknap-numba-{os.getuid()}-"))
-    return _fallback
+        _fallback_shared = _private_dir(top)
+        _fallback_top = top if _fallback_shared else Path(
+            tempfile.mkdtemp(prefix=f"iknap-numba-{os.getuid()}-"))
+    current = _fallback_top / source_digest()
+    if _fallback_shared and current not in _in_use:
+        _in_use.add(current)
+        prune(_fallback_top, current)
+    return current
 
 
 _warned: set[str] = set()
@@ -142,23 +177,38 @@ def _warn_once(kind: str, message: str) -> None:
         warnings.warn(message, NumbaCacheWarning, stacklevel=3)
 
 
+def _numba_config() -> Any:
+    """``numba.config`` (its settings are set at run time, unknown to a type checker)."""
+    import numba
+
+    return numba.config
+
+
+#: the cache directory chosen by the user (``NUMBA_CACHE_DIR``), read at the first configure
+_chosen: str | None = None
+_configured = False
+
+
 def configure() -> None:
     """Point numba's cache at :func:`cache_dir` unless the user chose one (``NUMBA_CACHE_DIR``),
     and at :func:`fallback_root` if that directory is unwritable; install the guards. Runs
     when this module is imported (the first thing ``iknap_env`` imports), before any kernel
-    is defined (numba reads the setting when a cached function is created)."""
-    import numba
-
+    is defined (numba reads the setting when a cached function is created), and again on
+    each :func:`register_sources`."""
+    global _chosen, _configured
     install_guards()
-    chosen = os.environ.get("NUMBA_CACHE_DIR") or numba.config.CACHE_DIR
-    current = Path(chosen) if chosen else cache_dir()
+    if not _configured:
+        _configured = True
+        _chosen = os.environ.get("NUMBA_CACHE_DIR") or _numba_config().CACHE_DIR or None
+    current = Path(_chosen) if _chosen else cache_dir()
     if not _writable(current):
         fallback = fallback_root()
         _warn_once("unwritable", f"the numba cache {str(current)!r} is not writable; using "
                                  f"{str(fallback)!r} instead (kernels compile once there)")
         current = fallback
-    numba.config.CACHE_DIR = str(current)
-    if not chosen and current.parent.is_dir():
+    _numba_config().CACHE_DIR = str(current)
+    _in_use.add(current)
+    if not _chosen and current.parent.is_dir():
         prune(current.parent, current)
 
 
@@ -169,12 +219,12 @@ _HEADER = len(_MAGIC) + 32
 
 
 def _in_project(py_file: str) -> bool:
-    """``py_file`` is a source of iknap_env or iknap_policies (their cached kernels carry the
+    """``py_file`` is a source under :func:`source_roots` (their cached kernels carry the
     checksum header; other packages' caches keep numba's own format, readable without
     these guards)."""
     global _roots
     if _roots is None:
-        _roots = tuple(str(root) + os.sep for root in _source_roots())
+        _roots = tuple(str(root) + os.sep for root in source_roots())
     return os.path.realpath(py_file).startswith(_roots)
 
 
@@ -260,10 +310,8 @@ def install_guards() -> None:
 
         @classmethod
         def from_function(cls, py_func: Any, py_file: str) -> Any:
-            import numba
-
             found = super().from_function(py_func, py_file)
-            if found is not None or not numba.config.CACHE_DIR or not os.path.exists(py_file):
+            if found is not None or not _numba_config().CACHE_DIR or not os.path.exists(py_file):
                 return found
             self = cls(py_func, py_file)
             configured = self._cache_path
@@ -281,11 +329,11 @@ def install_guards() -> None:
                                      f"using {self._cache_path!r} instead")
             return self
 
-    caching.Cache.__init__ = cache_init
-    caching.Cache.load_overload = load_overload
-    caching.Cache.save_overload = save_overload
-    caching.IndexDataCacheFile._load_data = _load_data
-    caching.IndexDataCacheFile._save_data = _save_data
+    setattr(caching.Cache, "__init__", cache_init)  # noqa: B010 - the guards wrap numba's
+    setattr(caching.Cache, "load_overload", load_overload)  # noqa: B010
+    setattr(caching.Cache, "save_overload", save_overload)  # noqa: B010
+    setattr(caching.IndexDataCacheFile, "_load_data", _load_data)  # noqa: B010
+    setattr(caching.IndexDataCacheFile, "_save_data", _save_data)  # noqa: B010
     caching.CacheImpl._locator_classes = [
         Locator if c is caching.UserProvidedCacheLocator else c
         for c in caching.CacheImpl._locator_classes]

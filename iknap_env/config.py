@@ -8,10 +8,13 @@ Variants are made with ``EnvConfig.replace(**flat_or_nested)``.
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import functools
+import json
 import math
 import numbers
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -26,6 +29,8 @@ __all__ = [
     "RewardConfig",
     "EnvConfig",
     "FLAT_KEYS",
+    "parse_override_value",
+    "parse_overrides",
     "EVAL_SEED_BASE",
     "ENV_NAME",
 ]
@@ -171,7 +176,7 @@ class WorldConfig:
         is_str = isinstance(self.ascii_map, str)
         _check("world.ascii_map", self.ascii_map, self.ascii_map is None or is_str,
                "None or a string", type_ok=self.ascii_map is None or is_str)
-        if is_str:
+        if isinstance(self.ascii_map, str):
             _check("world.ascii_map", f"<{len(self.ascii_map)} characters>",
                    len(self.ascii_map) <= MAX_ASCII_CHARS,
                    f"at most {MAX_ASCII_CHARS} characters", type_ok=True)
@@ -655,3 +660,66 @@ FLAT_KEYS: dict[str, tuple[str, str]] = {
     "ascii_map": ("world", "ascii_map"),
 }
 
+
+
+# ------------------------------------------------------------------- KEY=VALUE overrides
+_OVERRIDE_EXAMPLE = "e.g. --set bandwidth=30 --set comm.beta_dist=0.1"
+
+
+def parse_override_value(text: str) -> Any:
+    """An override value (``--set KEY=VALUE``): ``inf`` / ``-inf`` / ``nan`` (any case, also
+    JSON's ``Infinity`` and ``NaN``), ``none`` / ``null``, ``true`` / ``false``, JSON, a Python
+    literal (``(64, 64)``), else the string itself."""
+    low = text.strip().lower()
+    if low in ("inf", "+inf", "infinity", "+infinity"):
+        return math.inf
+    if low in ("-inf", "-infinity"):
+        return -math.inf
+    if low in ("nan", "+nan", "-nan"):
+        return math.nan
+    if low in ("none", "null"):
+        return None
+    if low in ("true", "false"):
+        return low == "true"
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        pass
+    try:
+        return ast.literal_eval(text.strip())
+    except (ValueError, SyntaxError, MemoryError, RecursionError):
+        return text.strip()
+
+
+def _same_override(a: Any, b: Any) -> bool:
+    return _same(a, b) and type(a) is type(b)
+
+
+def parse_overrides(items: Sequence[str], validate: bool = True) -> dict[str, Any]:
+    """``["bandwidth=30", "comm.beta_dist=0.1"]`` -> ``{"bandwidth": 30, "comm.beta_dist":
+    0.1}`` (the items of ``--set``). ValueError for an item without ``=``, a key given twice
+    with different values (``bandwidth`` and ``comm.bandwidth`` are one key) and, with
+    ``validate``, a key or value :meth:`EnvConfig.from_dict` refuses (its message names the
+    field, the value and what is allowed)."""
+    out: dict[str, Any] = {}
+    seen: dict[str, tuple[str, str]] = {}
+    for item in items:
+        key, eq, text = str(item).partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise ValueError(f"--set {item!r} is malformed; allowed: KEY=VALUE, "
+                             f"{_OVERRIDE_EXAMPLE}")
+        value = parse_override_value(text)
+        canon = ".".join(FLAT_KEYS[key]) if key in FLAT_KEYS else key
+        if canon in seen and not _same_override(out[seen[canon][0]], value):
+            first, first_text = seen[canon]
+            raise ValueError(f"--set gives {canon!r} twice: {first}={first_text} and "
+                             f"{key}={text.strip()}; allowed: one value per key")
+        seen.setdefault(canon, (key, text.strip()))
+        out[key] = value
+    if validate:
+        try:
+            EnvConfig.from_dict(dict(out))
+        except ValueError as exc:
+            raise ValueError(f"--set: {exc}") from None
+    return out

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import iknap_env  # noqa: F401 - first: it sets numba's cache directory (iknap_env._numba_cache)
+import iknap_policies._kernel_sources  # noqa: F401 - next: this package's kernels' cache key
 from iknap_policies.aoi import AoI
 from iknap_policies.base import (
     AgentPolicy,

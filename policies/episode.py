@@ -1,4 +1,5 @@
-"""One benchmark episode: a config, a policy string and a seed in, one row of metrics out.
+"""One episode of a selector: a config, a policy string and a seed in, one row of metrics out
+(the benchmark's unit of work, ``iknap_bench.episode``; the trainers evaluate through it).
 
 ``run_episode(config, policy, seed)`` is the unit of work of every study and the public entry
 point for users who want single episodes::

@@ -16,18 +16,36 @@ import numpy as np
 import pytest
 
 import iknap_env  # noqa: F401
-from iknap_env._numba_cache import cache_dir, prune, source_digest
+from iknap_env._numba_cache import cache_dir, prune, source_digest, source_roots
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def test_the_project_kernels_cache_under_the_source_keyed_directory() -> None:
+    """The env's kernels under the digest of the env's sources; the policies' (which compile
+    the env's in) under the digest of both, registered by iknap_policies."""
     from iknap_env.nav import control
     from iknap_policies import knapsack
 
+    env_root, policies_root = REPO / "iknap_env", REPO / "policies"
+    assert source_roots() == [env_root, policies_root]
     if os.environ.get("NUMBA_CACHE_DIR"):  # the user's choice wins (tested below)
         return
     assert numba.config.CACHE_DIR == str(cache_dir())
-    for kernel in (control.control_tick, knapsack._solve01_kernel):
-        assert Path(kernel._cache._cache_path).is_relative_to(cache_dir())
+    assert cache_dir() == cache_dir([env_root, policies_root]) != cache_dir([env_root])
+    assert Path(control.control_tick._cache._cache_path).is_relative_to(cache_dir([env_root]))
+    assert Path(knapsack._solve01_kernel._cache._cache_path).is_relative_to(cache_dir())
+
+
+def test_the_env_alone_keys_its_cache_by_its_own_sources() -> None:
+    code = ("import numba, iknap_env; from iknap_env._numba_cache import cache_dir, source_roots; "
+            "print(source_roots()); print(numba.config.CACHE_DIR); print(cache_dir())")
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    roots, configured, current = subprocess.run(
+        [sys.executable, "-c", code], env=env, text=True, capture_output=True, timeout=300,
+        check=True).stdout.splitlines()[-3:]
+    assert roots == repr([REPO / "iknap_env"])
+    assert configured == current == str(cache_dir([REPO / "iknap_env"]))
 
 
 def test_the_digest_changes_with_any_source_byte(tmp_path: Path) -> None:
@@ -77,7 +95,6 @@ def test_old_cache_directories_are_pruned_to_the_most_recent(tmp_path: Path) -> 
 
 
 # ---------------------------------------------------------------------------- cache faults
-REPO = Path(__file__).resolve().parents[1]
 #: one real kernel of the env, small enough to compile in about a second
 KERNEL_SCRIPT = ("import numpy as np, iknap_env; from iknap_env.numeric import pairwise_sum; "
                  "print(repr(pairwise_sum(np.arange(1000.0) / 7.0)))")

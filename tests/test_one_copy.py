@@ -52,7 +52,7 @@ def test_one_episode_loop() -> None:
     """Only the episode loop (and the env adapter it drives) steps a simulation; nothing
     patches a class to time it."""
     cycling = _defining(r"\bsim\.cycle\(|\bself\.sim\.cycle\(")
-    assert sorted(cycling) == ["benchmarks/episode.py", "iknap_env/env.py"], cycling
+    assert sorted(cycling) == ["iknap_env/env.py", "policies/episode.py"], cycling
     assert not _defining(r"^\s*Channel\.admit\s*=")
     assert not _defining(r"simulation_module\.\w+\s*=")
 

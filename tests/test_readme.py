@@ -175,12 +175,13 @@ def test_torchrl_training_commands_run(tmp_path: Path, monkeypatch) -> None:
     frames, one seed and short episodes."""
     pytest.importorskip("torchrl")
     from iknap_bench.run import main as bench
-    from iknap_env.wrappers.torchrl_ppo import main as train_main
+    from iknap_policies.learned.torchrl_ppo import main as train_main
 
     monkeypatch.chdir(tmp_path)
     code = [c for t, lang, c in _blocks("docs/torchrl.md") if lang == "bash"]
     commands = _commands(code[0])
-    assert [c[2] for c in commands] == ["iknap_env.wrappers.torchrl_ppo"] * 2 + ["iknap_bench.run"]
+    trainer = "iknap_policies.learned.torchrl_ppo"
+    assert [c[2] for c in commands] == [trainer] * 2 + ["iknap_bench.run"]
     for argv in commands[:2]:
         args = argv[3:]
         args[args.index("--frames") + 1] = "40"

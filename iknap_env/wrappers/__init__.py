@@ -1,8 +1,8 @@
 """Adapters to RL libraries. Each imports its library only when called.
 
 * :func:`torchrl_env` — a TorchRL ``EnvBase`` (``pip install -e ".[torchrl]"``);
-* :mod:`iknap_env.wrappers.torchrl_ppo` — a small MAPPO / IPPO trainer on it, and the
-  ``torchrl_ppo`` benchmark selector for the trained actor.
+* a small MAPPO / IPPO trainer on it, and the ``torchrl_ppo`` benchmark selector for the
+  trained actor, live above the env: :mod:`iknap_policies.learned.torchrl_ppo`.
 """
 
 from __future__ import annotations

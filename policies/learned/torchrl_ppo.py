@@ -10,11 +10,11 @@ gives the same two algorithms with TorchRL's own parts:
   each robot's own (IPPO);
 * ``ClipPPOLoss`` + ``GAE`` on batches from ``env.rollout`` (auto-reset between episodes).
 
-Run: ``python -m iknap_env.wrappers.torchrl_ppo --algo mappo --frames 20000 --out runs/mappo``
+Run: ``python -m iknap_policies.learned.torchrl_ppo --algo mappo --frames 20000 --out runs/mappo``
 (``--set KEY=VALUE`` for the env, as the benchmark). The output folder holds ``policy.pt``
 (actor weights and the env config) and ``progress.csv``. Evaluate it with the benchmark:
 ``python -m iknap_bench.run --study robustness --preset quick --import
-iknap_env.wrappers.torchrl_ppo --policies torchrl_ppo:path=runs/mappo iknap none`` (this
+iknap_policies.learned.torchrl_ppo --policies torchrl_ppo:path=runs/mappo iknap none`` (this
 module registers the ``torchrl_ppo`` selector when imported).
 """
 
@@ -30,6 +30,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+import iknap_policies
+from iknap_env.config import parse_overrides
+from iknap_policies.cli import add_quiet, add_set, add_version, prog
 
 __all__ = ["train", "main", "TorchRLPPOSelector", "build_actor"]
 
@@ -55,7 +59,9 @@ def build_actor(n: int, obs_dim: int, k: int, cells: int = 64) -> Any:
     from torch import distributions as D
     from torchrl.modules import MaskedCategorical, MultiAgentMLP, ProbabilisticActor
 
-    class SlotLogits(torch.nn.Module):
+    module: Any = torch.nn.Module  # torch is imported on call (an optional extra)
+
+    class SlotLogits(module):
         def __init__(self) -> None:
             super().__init__()
             self.mlp = MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=2 * k, n_agents=n,
@@ -194,7 +200,7 @@ class TorchRLPPOSelector:
         file = p / POLICY_FILE if p.is_dir() else p
         if not file.is_file():
             raise ValueError(f"TorchRL policy {str(path)!r} not found (expected {POLICY_FILE} "
-                             f"written by python -m iknap_env.wrappers.torchrl_ppo, or its "
+                             f"written by python -m iknap_policies.learned.torchrl_ppo, or its "
                              f"output folder)")
         data = torch.load(file, map_location="cpu", weights_only=False)
         self.path = str(file)
@@ -238,18 +244,12 @@ class TorchRLPPOSelector:
 
 def _register() -> None:
     """Make ``iknap_policies.make("torchrl_ppo", path=...)`` available (for ``--import``)."""
-    try:
-        import iknap_policies
-    except ImportError:  # the benchmark package is not installed: nothing to register
-        return
     if "torchrl_ppo" not in iknap_policies.available():
         iknap_policies.register("torchrl_ppo", TorchRLPPOSelector)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from iknap_bench.cli import add_quiet, add_set, add_version, parse_set, prog
-
-    ap = argparse.ArgumentParser(prog=prog("iknap_env.wrappers.torchrl_ppo"),
+    ap = argparse.ArgumentParser(prog=prog("iknap_policies.learned.torchrl_ppo"),
                                  description=__doc__.split("\n\n")[0])
     add_version(ap)
     ap.add_argument("--algo", choices=["mappo", "ippo"], default="mappo")
@@ -261,7 +261,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_quiet(ap)
     args = ap.parse_args(argv)
     try:
-        config = parse_set(args.sets)
+        config = parse_overrides(args.sets)
         train(args.algo, args.frames, args.out, config, seed=args.seed,
               frames_per_batch=args.frames_per_batch, progress=not args.quiet)
     except ValueError as exc:

@@ -61,11 +61,12 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
 import iknap_policies
-from iknap_bench.cli import add_quiet, add_set, add_version, parse_set, prog
 from iknap_env import EnvConfig
 from iknap_env import parallel_env as make_parallel_env
 from iknap_env.config import EVAL_SEED_BASE
+from iknap_env.config import parse_overrides as parse_set
 from iknap_policies.base import to_actions
+from iknap_policies.cli import add_quiet, add_set, add_version, prog
 from iknap_policies.learned.checkpoint import METHODS, save_checkpoint, scorer_from_torch
 from iknap_policies.learned.features import N_FEATURES, VALUE_FLOOR, candidate_features
 from iknap_policies.learned.ppo import PPOSelector
@@ -210,7 +211,7 @@ def _selector(policy: SlotActorCritic, method: str) -> Any:
 def evaluate(policy: SlotActorCritic, method: str, cfg: EnvConfig,
              seeds: Sequence[int]) -> list[dict[str, Any]]:
     """The deterministic policy on ``seeds``: one metrics dict per episode."""
-    from iknap_bench.episode import run_selector  # the benchmark's episode loop
+    from iknap_policies.episode import run_selector  # the benchmark's episode loop
 
     selector = _selector(policy, method)
     rows = []
@@ -247,7 +248,9 @@ class _Recorder(BaseCallback):
         if not self.eval_seeds:
             return
         t = time.perf_counter()
-        rows = evaluate(self.model.policy, self.method, self.cfg, self.eval_seeds)
+        policy = self.model.policy
+        assert isinstance(policy, SlotActorCritic)
+        rows = evaluate(policy, self.method, self.cfg, self.eval_seeds)
         self._sim_wall += time.perf_counter() - t
         ts = int(self.model.num_timesteps)
         ep = self._writer("eval_episodes.csv", ("timesteps", "seed", *EVAL_METRICS))
@@ -257,7 +260,7 @@ class _Recorder(BaseCallback):
         for k in EVAL_METRICS:
             vals = [float(r[k]) for r in rows if math.isfinite(float(r[k]))]
             summary[k] = round(float(np.mean(vals)), 4) if vals else ""
-        self._writer("eval.csv", summary.keys()).writerow(summary)
+        self._writer("eval.csv", list(summary)).writerow(summary)
         self.eval_rows.append(summary)
         for f in self._files.values():
             f.flush()
@@ -354,6 +357,7 @@ def train(method: str, timesteps: int, out: str | Path,
         data = collect_teacher(cfg, bc.episodes, bc.stride, hyper.gamma,
                                TrainingSeeds(np.random.SeedSequence([seed, 1]).entropy))
         t_fit = time.perf_counter()
+        assert isinstance(model.policy, SlotActorCritic)
         losses = warm_start(model.policy, data, method, bc, seed) if bc.episodes else {}
         save_checkpoint(out / "warm_start", scorer_from_torch(
             model.policy.scorer, hyper.activation, float(model.policy.log_std.detach())),

@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("torchrl")
 
 from iknap_bench.run import main as bench  # noqa: E402
-from iknap_env.wrappers.torchrl_ppo import TorchRLPPOSelector, main, train  # noqa: E402
+from iknap_policies.learned.torchrl_ppo import TorchRLPPOSelector, main, train  # noqa: E402
 
 TINY = {"n_robots": 3, "n_humans": 2, "max_time_s": 3.0}
 SETS = [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]
@@ -37,7 +37,7 @@ def test_cli_then_benchmark_evaluation(tmp_path: Path) -> None:
     assert (sel.n, sel.m) == (3, 2)
     out = tmp_path / "eval"
     rc = bench(["--study", "robustness", "--preset", "quick", "--import",
-                "iknap_env.wrappers.torchrl_ppo", "--policies", f"torchrl_ppo:path={ckpt}",
+                "iknap_policies.learned.torchrl_ppo", "--policies", f"torchrl_ppo:path={ckpt}",
                 "none", "--seeds", "0:1", "--workers", "1", "--no-progress", *SETS,
                 "--out", str(out)])
     assert rc == 0
@@ -49,7 +49,7 @@ def test_cli_then_benchmark_evaluation(tmp_path: Path) -> None:
     # trained for 3 + 2: a study point of other sizes is rejected before any episode
     with pytest.raises(SystemExit):
         bench(["--study", "capability", "--preset", "quick", "--import",
-               "iknap_env.wrappers.torchrl_ppo", "--policies", f"torchrl_ppo:path={ckpt}",
+               "iknap_policies.learned.torchrl_ppo", "--policies", f"torchrl_ppo:path={ckpt}",
                "--seeds", "0:1", "--workers", "1", "--out", str(tmp_path / "cap")])
     assert not (tmp_path / "cap" / "episodes.csv").exists()
 

@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("torchrl")
 
-from iknap_env.wrappers import torchrl_ppo  # noqa: E402
+from iknap_policies.learned import torchrl_ppo  # noqa: E402
 
 
 def test_repeated_set_adds_up_and_quiet_has_its_alias(monkeypatch, tmp_path) -> None:
