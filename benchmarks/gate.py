@@ -95,7 +95,7 @@ def plan_arms(budget: float, best: str, iknap_curve: bool,
 def _job(args: tuple[str, str, dict[str, Any], int]) -> dict[str, Any]:
     arm, policy, config, seed = args
     row = run_episode(config, policy, seed)
-    out = {k: (float(row[k]) if k in row else math.nan) for k in METRICS}
+    out: dict[str, Any] = {k: (float(row[k]) if k in row else math.nan) for k in METRICS}
     out.update(arm=arm, seed=seed, timeout=bool(row.get("timeout", False)),
                error=row.get("error", ""))
     return out
@@ -257,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
         from iknap_bench import panel
 
         return panel.main(["run", "--panel", args.panel, "--out", args.panel_out,
-                           "--workers", str(args.workers)])
+                           "--workers", str(args.workers), *(["--quiet"] if args.quiet else [])])
     if args.seeds < 2:
         ap.error(f"--seeds must be >= 2 (got {args.seeds}) to give a confidence interval")
     if args.sweep_seeds < 2:

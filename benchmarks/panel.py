@@ -253,9 +253,9 @@ def _key(policy: str, config: Mapping[str, Any], seed: int) -> str:
 
 
 def run_jobs(jobs: Sequence[tuple[str, dict[str, Any], int]], log: _Log, workers: int,
-             label: str) -> int:
+             label: str, quiet: bool = False) -> int:
     """Run the jobs not in ``log`` yet or stale there (appending each as it finishes),
-    printing progress; returns how many ran."""
+    printing progress (``quiet``: only the count to run); returns how many ran."""
     want = _wanted_digests(jobs)
     distinct = {_key(*j): j for j in jobs}
     todo_jobs = [j for k, j in distinct.items() if log.done.get(k, {}).get("digest") != want[k]]
@@ -267,8 +267,9 @@ def run_jobs(jobs: Sequence[tuple[str, dict[str, Any], int]], log: _Log, workers
         return 0
     from iknap_bench.tune import warm
 
-    print(f"  warm-up {warm([j[0] for j in todo_jobs], [j[1] for j in todo_jobs]):.0f} s",
-          flush=True)
+    secs = warm([j[0] for j in todo_jobs], [j[1] for j in todo_jobs])
+    if not quiet:
+        print(f"  warm-up {secs:.0f} s", flush=True)
     t0 = time.perf_counter()
     ex = ProcessPoolExecutor(workers) if workers > 1 else None
     try:
@@ -277,7 +278,7 @@ def run_jobs(jobs: Sequence[tuple[str, dict[str, Any], int]], log: _Log, workers
         step = max(1, len(todo_jobs) // 20)
         for i, (job, row) in enumerate(zip(todo_jobs, results, strict=True), 1):
             log.append(_key(*job), row)
-            if i % step == 0 or i == len(todo_jobs):
+            if not quiet and (i % step == 0 or i == len(todo_jobs)):
                 el = time.perf_counter() - t0
                 print(f"  {i}/{len(todo_jobs)} episodes, {el:.0f} s elapsed, "
                       f"≈ {el / i * (len(todo_jobs) - i):.0f} s left", flush=True)
@@ -390,7 +391,8 @@ def _estimate_wall(panel: Panel, workers: int) -> float | None:
     return total / max(1, workers)
 
 
-def pilot(panel: Panel, workers: int, log_path: Path, write: Path | None) -> dict[str, Any]:
+def pilot(panel: Panel, workers: int, log_path: Path, write: Path | None,
+          quiet: bool = False) -> dict[str, Any]:
     """Pilot arms on training seeds -> per point: sds, best tuned selector, seeds to register."""
     pw = panel.data["power"]
     seeds = list(range(int(pw["pilot_seed0"]), int(pw["pilot_seed0"]) + int(pw["pilot_seeds"])))
@@ -399,7 +401,7 @@ def pilot(panel: Panel, workers: int, log_path: Path, write: Path | None) -> dic
     unpack_log(log_path)
     log = _Log(log_path)
     jobs = [(*_arm_config(panel, p, a), s) for p in panel.points for a in arms for s in seeds]
-    run_jobs(jobs, log, workers, "pilot")
+    run_jobs(jobs, log, workers, "pilot", quiet)
     out: dict[str, Any] = {}
     points = []
     for p, spec in zip(panel.points, panel.data["points"], strict=True):
@@ -483,7 +485,7 @@ def _curve_jobs(panel: Panel, seeds_of: Mapping[str, list[int]]
     return out
 
 
-def run(panel: Panel, out: Path, workers: int, command: str) -> int:
+def run(panel: Panel, out: Path, workers: int, command: str, quiet: bool = False) -> int:
     out.mkdir(parents=True, exist_ok=True)
     unpack_log(out / "episodes.jsonl")
     log = _Log(out / "episodes.jsonl")
@@ -492,7 +494,7 @@ def run(panel: Panel, out: Path, workers: int, command: str) -> int:
     curve = _curve_jobs(panel, seeds_of)
     t0 = time.perf_counter()
     ran = run_jobs(jobs + [(pol, c, s) for _, _, _, pol, c, s in curve], log, workers,
-                   "panel")
+                   "panel", quiet)
     wall = time.perf_counter() - t0
     log.close()
     pack_log(out / "episodes.jsonl")
@@ -815,8 +817,11 @@ def _figures(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]],
 
 # ---------------------------------------------------------------------------- CLI
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m iknap_bench.panel", description=__doc__,
+    from iknap_bench.cli import add_quiet, add_version, prog
+
+    ap = argparse.ArgumentParser(prog=prog("iknap_bench.panel"), description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(ap)
     ap.add_argument("command", choices=["pilot", "run", "redigest"],
                     help="pilot: training seeds, registers seeds and best selectors; run: the "
                     "evaluation; redigest: record the current digest in every logged row that "
@@ -832,13 +837,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--write", type=Path, default=None,
                     help="pilot: write the registered seeds and best selectors into this file")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    add_quiet(ap)
     args = ap.parse_args(argv)
     panel = load_panel(args.panel)
     command = "python -m iknap_bench.panel " + shlex.join(
         list(argv) if argv is not None else sys.argv[1:])
     if args.command == "pilot":
         args.log.parent.mkdir(parents=True, exist_ok=True)
-        pilot(panel, args.workers, args.log, args.write)
+        pilot(panel, args.workers, args.log, args.write, args.quiet)
         return 0
     if args.command == "redigest":
         unpack_log(args.out / "episodes.jsonl")
@@ -846,7 +852,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         pack_log(args.out / "episodes.jsonl")
         print(f"{n} logged rows now carry the current digest")
         return 0
-    return run(panel, args.out, args.workers, command)
+    return run(panel, args.out, args.workers, command, args.quiet)
 
 
 def redigest(panel: Panel, path: Path) -> int:

@@ -283,3 +283,20 @@ def test_seed_tiers_confirmatory_arms_run_the_power_seeds_the_others_base_seeds(
     assert n_of[("random_pairwise − best", "mean_travel_time")] == 3
     assert n_of[("random_pairwise − iknap", "mean_travel_time")] == 2
     assert "**underpowered**" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_the_panel_cli_is_quiet_on_request_and_names_its_version(tmp_path, capsys) -> None:
+    p = _tiny_panel(tmp_path)
+    reg = tmp_path / "registered.json"
+    panel.pilot(p, 1, tmp_path / "pilot.jsonl", reg, quiet=True)
+    printed = capsys.readouterr().out
+    assert "episodes," not in printed and "warm-up" not in printed
+    assert "pilot: " in printed  # the count to run is still said
+    code = panel.main(["run", "--panel", str(reg), "--out", str(tmp_path / "out"),
+                       "--workers", "1", "--quiet"])
+    printed = capsys.readouterr().out
+    assert code in (0, 1) and "episodes," not in printed and "report.md" in printed
+    with pytest.raises(SystemExit) as exc:
+        panel.main(["--version"])
+    assert exc.value.code == 0
+    assert "iknap_bench.panel (iknap-env " in capsys.readouterr().out
