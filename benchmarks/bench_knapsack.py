@@ -25,6 +25,7 @@ Then iKnap's and iknap_mc's ``select()`` median ms (utilities included) at 10 + 
 from __future__ import annotations
 
 import argparse
+import functools
 import statistics
 import sys
 import time
@@ -124,7 +125,7 @@ def compare(name: str, instances: list[Instance], limit: float, repeats: int) ->
     ratios, ours_all, or_all, limited, mism = [], [], [], 0, 0
     for values, costs, budget in instances:
         keep = (values > 0) & (costs <= budget)
-        t_ours = _median_ms(lambda v=values, c=costs, b=budget: solve(v, c, b), repeats)
+        t_ours = _median_ms(functools.partial(solve, values, costs, budget), repeats)
         sel = solve(values, costs, budget)
         vi = _to_int(values[keep], 1e-9)
         ci = _to_int(costs[keep], 1e-6)
@@ -196,8 +197,8 @@ def main(argv: list[str] | None = None) -> None:
         mc.select(ups[0])
         t_ik, t_mc, ratio = [], [], []
         for up in ups:
-            t_ik.append(_median_ms(lambda up=up, ik=ik: ik.select(up), 3))
-            t_mc.append(_median_ms(lambda up=up, mc=mc: mc.select(up), 3))
+            t_ik.append(_median_ms(functools.partial(ik.select, up), 3))
+            t_mc.append(_median_ms(functools.partial(mc.select, up), 3))
             if ik.last_info["value"] > 0:
                 ratio.append(mc.last_info["value"] / ik.last_info["value"])
         print(f"{f'{n}+{n} {label}':<28} {statistics.median(t_ik):>8.3f} "

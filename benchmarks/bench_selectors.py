@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import math
 import statistics
 import time
@@ -86,13 +87,13 @@ def main(argv: list[str] | None = None) -> None:
         up = realistic_uplink(n, n, budget)
         ik = IKnap()
         oc = OCBC(seed=0)
-        t_ik = _median_ms(lambda ik=ik, up=up: ik.select(up), args.repeats)
+        t_ik = _median_ms(functools.partial(ik.select, up), args.repeats)
         info = dict(ik.last_info)
-        t_oc = _median_ms(lambda oc=oc, up=up: oc.select(up), max(5, args.repeats // 3))
+        t_oc = _median_ms(functools.partial(oc.select, up), max(5, args.repeats // 3))
         oinfo = dict(oc.last_info)
         u = ik.utilities(up)
         theta, cost = u["theta"], u["cost"]
-        t_ks = _median_ms(lambda t=theta, c=cost, b=budget: ks.solve(t, c, b), args.repeats)
+        t_ks = _median_ms(functools.partial(ks.solve, theta, cost, budget), args.repeats)
         t_or = statistics.median(
             _ortools_dp(theta, cost, budget, ks.DEFAULT_UNITS) for _ in range(5))
         rows.append((n, budget, info, t_ik, oinfo, t_oc, t_ks, t_or))

@@ -114,6 +114,7 @@ class FixedRandomActions:
 
     name = "fixed random actions"
     last_ms = 0.0
+    requests: np.ndarray | None = None
 
     def reset(self, seed: int | None = None) -> None:
         self.rng, self.requests = np.random.default_rng(seed), None
@@ -314,7 +315,8 @@ class _Tee:
     """stdout that also keeps what was written (``--markdown``)."""
 
     def __init__(self, stream: Any) -> None:
-        self.stream, self.parts = stream, []
+        self.stream = stream
+        self.parts: list[str] = []
 
     def write(self, text: str) -> int:
         self.parts.append(text)

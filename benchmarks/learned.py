@@ -63,7 +63,7 @@ def _job(args: tuple[str, int, str]) -> dict[str, Any]:
         n, m = (int(v) for v in size.split("x"))
         config = {"n_robots": n, "n_humans": m}
     row = run_episode(config, policy, seed)
-    out = {k: float(row[k]) if k in row else math.nan for k in METRICS}
+    out: dict[str, Any] = {k: float(row[k]) if k in row else math.nan for k in METRICS}
     out.update(policy=policy, seed=seed, size=size, timeout=bool(row.get("timeout", False)),
                error=row.get("error", ""))
     return out

@@ -43,7 +43,8 @@ def jit_functions(prefixes: tuple[str, ...] = PREFIXES) -> dict[int, str]:
         for value in list(vars(module).values()):
             if isinstance(value, CPUDispatcher):
                 for result in value.overloads.values():
-                    libraries[id(result.library)] = result.library
+                    library = result.library  # type: ignore[attr-defined]  # set by numba
+                    libraries[id(library)] = library
     found: dict[int, str] = {}
     for library in libraries.values():
         try:

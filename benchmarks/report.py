@@ -718,9 +718,9 @@ def write_report(out: Path) -> list[Path]:
                 for _, value in points:
                     line = [value]
                     for pol in others:
-                        cells = [pmap.get((value, pol, met)) for met in
+                        paired: list[Any] = [pmap.get((value, pol, met)) for met in
                                  ("makespan", "mean_travel_time", "collisions", "hard_stops")]
-                        if all(c is None for c in cells):
+                        if all(c is None for c in paired):
                             failed_ref = _all_failed(cellmap.get((value, ref)))
                             line.append(f"{_style(ref)[0]} {FAILED_CELL}" if failed_ref else
                                         FAILED_CELL if _all_failed(cellmap.get((value, pol)))
@@ -728,7 +728,7 @@ def write_report(out: Path) -> list[Path]:
                             continue
                         line.append(" / ".join(
                             "" if c is None else _paired_cell(c, 2 if i >= 2 else 1)
-                            for i, c in enumerate(cells)))
+                            for i, c in enumerate(paired)))
                     lines.append(line)
                 md += _table([param] + [_style(p)[0] for p in others], lines) + [""]
             md += [f"<details><summary>{param}: all metrics</summary>", ""]

@@ -27,6 +27,7 @@ import errno
 import importlib
 import io
 import json
+import logging
 import math
 import multiprocessing
 import os
@@ -37,7 +38,7 @@ import sys
 import textwrap
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Generator, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -307,7 +308,7 @@ def _worker_init(parent: int, imports: Sequence[str]) -> None:
 # ---------------------------------------------------------------------------- backends
 def run_local(tasks: Sequence[Task], workers: int, imports: Sequence[str],
               say: Callable[[str], None] | None = None
-              ) -> Iterator[tuple[Task, dict[str, Any]]]:
+              ) -> Generator[tuple[Task, dict[str, Any]], None, None]:
     """Yield (task, row) as episodes finish, on ``workers`` processes (1: in this process).
     ``say`` receives a line before and after the numba warm-up of a pool (None: silent)."""
     if not tasks:
@@ -360,7 +361,7 @@ def run_local(tasks: Sequence[Task], workers: int, imports: Sequence[str],
 
 
 def run_ray(tasks: Sequence[Task], workers: int, address: str | None,
-            imports: Sequence[str]) -> Iterator[tuple[Task, dict[str, Any]]]:
+            imports: Sequence[str]) -> Generator[tuple[Task, dict[str, Any]], None, None]:
     """Yield (task, row) as Ray tasks finish (one task per episode, 1 CPU each).
 
     ``address``: an existing cluster (``ray.init(address=...)``, e.g. ``auto``); its nodes
@@ -375,10 +376,10 @@ def run_ray(tasks: Sequence[Task], workers: int, address: str | None,
     started = False
     if not ray.is_initialized():
         if address:
-            ray.init(address=address, logging_level="warning")
+            ray.init(address=address, logging_level=logging.WARNING)
         else:  # local: workers import this checkout's packages like the driver does
             path = os.pathsep.join([os.getcwd(), *[p for p in sys.path if p]])
-            ray.init(num_cpus=workers, include_dashboard=False, logging_level="warning",
+            ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING,
                      runtime_env={"env_vars": {"PYTHONPATH": path}})
         started = True
     remote = ray.remote(num_cpus=1, max_retries=0)(execute)

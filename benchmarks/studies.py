@@ -242,6 +242,7 @@ def _preset_from(name: str, data: Mapping[str, Any],
                        enumerate(sdata.get("sweeps", ())))
         _need(len(sweeps) > 0, where, "'sweeps' must be a non-empty list")
         studies[sname] = Study(sname, pols, sweeps, dict(sdata.get("base", {})))
+    assert isinstance(seeds, int)  # checked above
     return Preset(name=name, description=str(data.get("description", "")), seeds=seeds,
                   base=dict(data.get("base", {})),
                   policy_overrides={k: dict(v) for k, v in

@@ -179,7 +179,7 @@ class WarehouseEnv(ParallelEnv):
     * v0: initial release.
     """
 
-    metadata = {
+    metadata: dict[str, Any] = {
         "name": ENV_NAME,
         "render_modes": ["human", "rgb_array"],
         "render_fps": 5,

@@ -294,7 +294,7 @@ def requests_and_counts(actions: Mapping[str, Any] | None, n: int, m: int,
         if stacked is not None:
             rows, vec = stacked
             requests, ok, req, masked = _scatter_actions(
-                vec, rows, receivers_of(n), m, fresh if count else _NO_FRESH, count)
+                vec, rows, receivers_of(n), m, _NO_FRESH if fresh is None else fresh, count)
             if ok:
                 return requests, req.tolist(), masked.tolist()
     # the per-agent path: any input it accepts, and the error messages
@@ -306,6 +306,7 @@ def requests_and_counts(actions: Mapping[str, Any] | None, n: int, m: int,
         requests[a, recv[a], :] = vec.reshape(n - 1, m)
     if not count:
         return requests, [], []
+    assert fresh is not None  # count
     req, masked = own_request_counts(requests, fresh)
     return requests, req.tolist(), masked.tolist()
 

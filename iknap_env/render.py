@@ -347,6 +347,6 @@ def save_episode_gif(frames: Sequence[np.ndarray] | np.ndarray, path: str | os.P
         raise ValueError("no frames to write; allowed: a non-empty sequence of H x W x 3 frames")
     if not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
         raise ValueError(f"fps = {fps!r} is not allowed; allowed: a number > 0 [frames/s]")
-    arr = [np.asarray(f, dtype=np.uint8) for f in frames]
+    arr: list[Any] = [np.asarray(f, dtype=np.uint8) for f in frames]
     imageio.mimsave(os.fspath(path), arr, duration=1000.0 / fps, loop=0)
     return os.fspath(path)

@@ -82,7 +82,7 @@ import math
 import warnings
 from fractions import Fraction
 from numbers import Integral
-from typing import Any
+from typing import Any, Literal, overload
 
 import numba as nb
 import numpy as np
@@ -178,7 +178,7 @@ def _mant_exp(x: float) -> tuple[int, int]:
     while (mi & 1) == 0:
         mi >>= 1
         e += 1
-    return mi, e
+    return mi, e  # type: ignore[return-value]  # numba: mi is an int64 scalar
 
 
 @nb.njit(cache=True, inline="always")
@@ -268,9 +268,9 @@ def _core(
     nh = 0
     for g in range(n_groups):
         h_start[g] = nh
-        base = nh
+        first = nh
         for j in range(g_start[g], g_start[g + 1]):
-            while nh - base >= 2:
+            while nh - first >= 2:
                 a = hull[nh - 2]
                 b = hull[nh - 1]
                 # pop b if it is on or below the segment a -> j
@@ -382,7 +382,7 @@ def _core(
     # A state then has to promise at least z + q to be worth keeping; fathoming at
     # ub < z + q / 2 leaves a margin for the round-off of the value sums.
     dz = 0.0
-    q = np.inf
+    q = np.inf  # type: ignore[assignment]  # numba: one name, two SSA versions
     vtot = v_free
     for j in range(n_alt):
         if alt_v[j] > 0.0:
@@ -396,7 +396,7 @@ def _core(
                 grid = False
                 break
         if v_free != 0.0:
-            r = v_free / q
+            r = v_free / q  # type: ignore[assignment]  # numba: one name, two SSA versions
             if abs(r - np.round(r)) > 1e-12 * max(1.0, r):
                 grid = False
         if grid:
@@ -1009,6 +1009,12 @@ def _info(v: np.ndarray, c: np.ndarray, sel: np.ndarray, stats: np.ndarray,
 # ---------------------------------------------------------------------------
 
 
+@overload
+def solve(values: np.ndarray, costs: np.ndarray, budget: float, *, units: int | None = ...,
+          return_info: Literal[False] = ...) -> np.ndarray: ...
+@overload
+def solve(values: np.ndarray, costs: np.ndarray, budget: float, *, units: int | None = ...,
+          return_info: Literal[True]) -> tuple[np.ndarray, dict[str, Any]]: ...
 def solve(
     values: np.ndarray,
     costs: np.ndarray,
@@ -1055,6 +1061,12 @@ def solve(
     return sel, _info(v, c, sel, stats, method)
 
 
+@overload
+def solve_mc(values: np.ndarray, costs: np.ndarray, groups: np.ndarray, budget: float, *,
+             return_info: Literal[False] = ...) -> np.ndarray: ...
+@overload
+def solve_mc(values: np.ndarray, costs: np.ndarray, groups: np.ndarray, budget: float, *,
+             return_info: Literal[True]) -> tuple[np.ndarray, dict[str, Any]]: ...
 def solve_mc(
     values: np.ndarray,
     costs: np.ndarray,

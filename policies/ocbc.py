@@ -399,8 +399,9 @@ def _naive_sampling(cost: np.ndarray, budget: float, iterations: int, eps0: floa
                         best = mj
                         g = j
             combo[:] = arms[g]
-        r = _combo_value(arms[g], item_a, h_start, h_items, memo, omean, osig, bmean, bcov,
-                         active, traj, times, wts, z, p_ref, err_wo, r_conf, w_miss, w_fa)
+        r = _combo_value(  # type: ignore[assignment]  # numba: one name, two SSA versions
+            arms[g], item_a, h_start, h_items, memo, omean, osig, bmean, bcov,
+            active, traj, times, wts, z, p_ref, err_wo, r_conf, w_miss, w_fa)
         g_n[g] += 1.0
         g_sum[g] += r
         for i in range(N):

@@ -127,7 +127,7 @@ class PathView(NamedTuple):
 
     points: np.ndarray  # [n, w, 2]
     arc: np.ndarray  # [n, w]
-    count: np.ndarray  # int [n]
+    count: np.ndarray  # type: ignore[assignment]  # int [n]; the field shadows tuple.count
     progress: np.ndarray  # [n] arc length of the closest point
 
 

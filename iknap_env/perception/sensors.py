@@ -386,7 +386,8 @@ def observe(
         raise ValueError(f"unknown noise model {params.model!r}; allowed values: {NOISE_MODELS}")
     max_range, *noise_model = params.kernel_args()
     vis, mean, sigma, true_sigma = _observe_kernel(
-        rp, hp, hv, _as_boxes(boxes), max_range, draw_noise(rng, n, m), *noise_model)
+        rp, hp, hv, _as_boxes(boxes), max_range, draw_noise(rng, n, m),
+        *noise_model)  # type: ignore[arg-type]  # the model's (paper, sigma0, ...) unpacked
     return Observation(visible=vis, mean=mean, sigma=sigma, true_sigma=true_sigma)
 
 

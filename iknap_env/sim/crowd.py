@@ -686,7 +686,8 @@ class Crowd:
             idx = np.flatnonzero(stalled)
             again = self._stall_count[idx] >= 1
             n_again = int(again.sum())
-            new = self._pick_other(rng, self._goal_idx[idx[again]]) if n_again else []
+            new = (self._pick_other(rng, self._goal_idx[idx[again]]) if n_again
+                   else np.empty(0, dtype=np.int64))
             for i in idx[~again]:  # re-route to the same goal from here
                 self._stall_count[i] += 1
                 self._assign(int(i), pos[i], int(self._goal_idx[i]), t, None, False)

@@ -141,7 +141,8 @@ class World:
         self.space.damping = 1.0
         for box in layout.boxes:
             x0, y0, x1, y1 = (float(v) for v in box)
-            shape = pymunk.Poly(self.space.static_body, [(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+            corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+            shape: pymunk.Shape = pymunk.Poly(self.space.static_body, corners)
             shape.filter = pymunk.ShapeFilter(categories=CAT_STATIC)
             shape.friction = 0.0
             shape.elasticity = 0.0
@@ -209,7 +210,7 @@ class World:
     # -- contacts
     def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
         a, b = arbiter.shapes
-        ia, ib = self._index[a.body.id], self._index[b.body.id]
+        ia, ib = self._index[a.body.id], self._index[b.body.id]  # type: ignore[union-attr]
         r, h = (ia, ib) if ia < self.n else (ib, ia)
         self.contacts.append((r, h - self.n))
         arbiter.process_collision = False

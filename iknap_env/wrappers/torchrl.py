@@ -82,7 +82,7 @@ class TorchRLView(ParallelEnv):
         self.render_mode = env.render_mode
         self.possible_agents = list(env.possible_agents)
         k = env.n_slots
-        first = env.observation_space(self.possible_agents[0])
+        first: Any = env.observation_space(self.possible_agents[0])
         obs_space = first if env.config.flat_observation else first["observation"]
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
         action_space = gymnasium.spaces.MultiDiscrete(np.full(k, 2, dtype=np.int64))
@@ -94,7 +94,7 @@ class TorchRLView(ParallelEnv):
 
     # -- PettingZoo API
     @property
-    def agents(self) -> list[str]:  # type: ignore[override]
+    def agents(self) -> list[str]:
         return self.env.agents
 
     @agents.setter
@@ -102,7 +102,7 @@ class TorchRLView(ParallelEnv):
         pass
 
     @property
-    def unwrapped(self) -> WarehouseEnv:  # type: ignore[override]
+    def unwrapped(self) -> WarehouseEnv:
         return self.env
 
     def observation_space(self, agent: str) -> gymnasium.Space:

@@ -184,6 +184,13 @@ class _SlotActor:
     BenchMARL algorithm): the model computes [n, 2k] logits, reshaped to [n, k, 2], and the
     action is drawn from :class:`SlotCategorical`. Continuous actions are refused."""
 
+    # set by the BenchMARL algorithm this is mixed into
+    action_spec: Any
+    group_map: Any
+    observation_spec: Any
+    device: Any
+    experiment_config: Any
+
     def _get_policy_for_loss(self, group: str, model_config: ModelConfig,
                              continuous: bool) -> TensorDictModule:
         if continuous:

@@ -30,7 +30,7 @@ import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -120,7 +120,7 @@ def save_checkpoint(folder: str | os.PathLike[str], scorer: Scorer, method: str,
     for k, (w, b) in enumerate(zip(scorer.weights, scorer.biases, strict=True)):
         arrays[f"w{k}"] = np.asarray(w, dtype=np.float64)
         arrays[f"b{k}"] = np.asarray(b, dtype=np.float64)
-    np.savez(out / "weights.npz", **arrays)
+    np.savez(out / "weights.npz", **arrays)  # type: ignore[arg-type]  # names are weights
     meta = {"format": CHECKPOINT_FORMAT, "method": method, "features": list(FEATURES),
             "hidden": list(scorer.hidden), "activation": scorer.activation,
             "log_std": float(scorer.log_std), "training": dict(training or {})}
@@ -291,7 +291,7 @@ def _read_data(zf: zipfile.ZipFile, info: zipfile.ZipInfo, offset: int,
         data = f.read(nbytes)
         if len(data) != nbytes or f.read(1):  # the read to the end checks the CRC too
             raise bad(f"{info.filename} is truncated ({len(data)} of {nbytes} data bytes)")
-    order = "F" if fortran else "C"
+    order: Literal["F", "C"] = "F" if fortran else "C"
     return np.frombuffer(data, dtype=dtype).reshape(shape, order=order).astype(np.float64)
 
 

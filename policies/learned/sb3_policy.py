@@ -28,6 +28,7 @@ from typing import Any
 import torch
 import torch.nn as nn
 from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.type_aliases import PyTorchObs
 
 from iknap_policies.learned.checkpoint import torch_mlp
 
@@ -52,7 +53,9 @@ class SlotActorCritic(ActorCriticPolicy):
 
     def _build(self, lr_schedule: Any) -> None:
         self.scorer = torch_mlp(self.hidden, self.activation)
-        state_dim = int(self.observation_space.shape[0]) - self.n_slots * (self.n_features + 1)
+        shape = self.observation_space.shape
+        assert shape is not None  # a Box
+        state_dim = int(shape[0]) - self.n_slots * (self.n_features + 1)
         layers: list[nn.Module] = []
         width = state_dim
         for h in self.critic_hidden:
@@ -62,12 +65,13 @@ class SlotActorCritic(ActorCriticPolicy):
         self.critic = nn.Sequential(*layers)
         self.log_std = nn.Parameter(torch.tensor(self.log_std_init),
                                     requires_grad=self.method == "ppo_knapsack")
-        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1),
-                                              **self.optimizer_kwargs)
+        self.optimizer = self.optimizer_class(  # type: ignore[call-arg]  # as SB3's own _build
+            self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
 
     # -- pieces
-    def _split(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _split(self, obs: PyTorchObs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         K, F = self.n_slots, self.n_features
+        assert isinstance(obs, torch.Tensor)  # a Box observation, never a dict
         obs = obs.float()
         x = obs[:, :K * F].reshape(-1, K, F)
         valid = obs[:, K * F:K * F + K]
@@ -84,6 +88,7 @@ class SlotActorCritic(ActorCriticPolicy):
 
     def _logp_entropy(self, scores: torch.Tensor, valid: torch.Tensor,
                       actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        dist: torch.distributions.Distribution
         if self.method == "ppo":
             dist = torch.distributions.Bernoulli(logits=scores)
         else:
@@ -102,7 +107,7 @@ class SlotActorCritic(ActorCriticPolicy):
         return scores + self.log_std.exp() * torch.randn_like(scores)
 
     # -- SB3 API
-    def forward(self, obs: torch.Tensor,
+    def forward(self, obs: PyTorchObs,
                 deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         x, valid, state = self._split(obs)
         scores = self._scores(x, valid)
@@ -110,19 +115,19 @@ class SlotActorCritic(ActorCriticPolicy):
         logp, _ = self._logp_entropy(scores, valid, actions)
         return actions, self.critic(state), logp
 
-    def evaluate_actions(self, obs: torch.Tensor, actions: torch.Tensor
+    def evaluate_actions(self, obs: PyTorchObs, actions: torch.Tensor
                          ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         x, valid, state = self._split(obs)
         logp, ent = self._logp_entropy(self._scores(x, valid), valid, actions)
         return self.critic(state), logp, ent
 
-    def predict_values(self, obs: torch.Tensor) -> torch.Tensor:
+    def predict_values(self, obs: PyTorchObs) -> torch.Tensor:
         return self.critic(self._split(obs)[2])
 
-    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> torch.Tensor:
         x, valid, _ = self._split(observation)
         return self._act(self._scores(x, valid), deterministic)
 
-    def get_distribution(self, obs: torch.Tensor) -> Any:
+    def get_distribution(self, obs: PyTorchObs) -> Any:
         raise NotImplementedError("SlotActorCritic has no SB3 Distribution; use forward(), "
                                   "evaluate_actions() or predict()")

@@ -50,7 +50,7 @@ METHODS = ("ppo", "ppo_knapsack")
 class TrainingSeeds:
     """A deterministic stream of episode seeds in ``[0, EVAL_SEED_BASE)`` drawn from ``seed``."""
 
-    def __init__(self, seed: int | None) -> None:
+    def __init__(self, seed: int | Sequence[int] | None) -> None:
         self.rng = np.random.default_rng(seed)
 
     def next(self) -> int:
