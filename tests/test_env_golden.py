@@ -1,15 +1,19 @@
 """Golden env episodes: everything the PettingZoo env and the uplink hand out, hashed step by step.
 
 ``tests/nav/test_control_kernel.py`` guards the simulation's own state; this file guards the
-layer above it, which speed work (issue 11 item 10) rewrites: the observations (dict and flat
+layer above it, which speed work rewrites: the observations (dict and flat
 mode), action masks, rewards, terminations, truncations, every info value (``comm`` counters,
 reward components, the final ``episode`` metrics), the centralized state and every field of the
 uplink selectors read. The actions come from reference selectors reading that uplink (iKnap,
 AoI, random pairwise) and from fixed random actions, so a change in the uplink also changes the
 episode.
 
-A change that alters one of these -- on purpose or not -- fails here. If it is on purpose, rerun
-``python tests/test_env_golden.py`` and paste the digests it prints, saying in the commit why.
+A change that alters one of these -- on purpose or not -- fails here, and says where: each case's
+per-step trace (``tests/golden/env_<case>.npz``, see :mod:`tests.traces`) names the first
+divergent step, the field (``uplink.pos``, ``obs.mask``, ``infos.comm.sent``, ...) and its
+recorded and new values; the digest stays as the bit-exactness smoke test. If the change is on
+purpose, rerun ``python -m tests.test_env_golden --record`` and paste the digests it prints,
+saying in the commit why.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import pytest
 import iknap_env
 import iknap_policies
 from iknap_env.observations import requests_to_actions
+from tests import traces
 
 CASES: list[tuple[dict, str, int]] = [
     ({}, "iknap", 11),
@@ -55,13 +60,32 @@ def _update(h, value) -> None:
         h.update(repr(value).encode())
 
 
-def episode_digest(overrides: dict, policy: str, seed: int) -> tuple[str, int]:
-    """(sha256 over every step's outputs and uplink, the number of steps)."""
+def by_agent(prefix: str, per_agent: dict) -> dict[str, np.ndarray]:
+    """{agent: nested values} -> {"prefix.path": values of every agent stacked} (a path whose
+    values differ in shape across agents is kept per agent)."""
+    flat = {a: traces.flatten(v) for a, v in per_agent.items()}
+    out: dict[str, np.ndarray] = {}
+    for path in sorted({p for f in flat.values() for p in f}):
+        vals = [flat[a].get(path) for a in sorted(flat)]
+        if all(v is not None for v in vals) and len({(v.shape, v.dtype) for v in vals}) == 1:
+            out[f"{prefix}.{path}" if path else prefix] = np.stack(vals)
+        else:
+            for a, v in zip(sorted(flat), vals, strict=True):
+                if v is not None:
+                    out[f"{prefix}.{a}.{path}" if path else f"{prefix}.{a}"] = v
+    return out
+
+
+def episode_trace(overrides: dict, policy: str, seed: int
+                  ) -> tuple[str, int, list[dict[str, np.ndarray]]]:
+    """(sha256 over the reset's and every step's outputs and uplink, the number of steps, the
+    per-step named fields: the step's uplink, state and outputs)."""
     env = iknap_env.parallel_env(**overrides)
     h = hashlib.sha256()
     obs, infos = env.reset(seed=seed)
     _update(h, obs)
     _update(h, infos)
+    cycles = []
     rng = np.random.default_rng(seed + 1)
     fixed = None
     sel = None if policy == "fixed_random" else iknap_policies.make(policy)
@@ -70,9 +94,13 @@ def episode_digest(overrides: dict, policy: str, seed: int) -> tuple[str, int]:
     steps = 0
     while env.agents:
         up = env.unwrapped.uplink()
+        fields: dict[str, np.ndarray] = {}
         for f in dataclasses.fields(up):
             _update(h, getattr(up, f.name))
-        _update(h, env.unwrapped.state())
+            fields.update(traces.flatten(getattr(up, f.name), f"uplink.{f.name}"))
+        state = env.unwrapped.state()
+        _update(h, state)
+        fields["state"] = np.array(state, copy=True)
         if sel is None:
             if fixed is None:
                 fixed = {a: rng.integers(0, 2, env.action_space(a).shape).astype(np.int8)
@@ -84,23 +112,39 @@ def episode_digest(overrides: dict, policy: str, seed: int) -> tuple[str, int]:
         for out in (obs, rewards, terms, truncs):
             _update(h, out)
         h.update(json.dumps(infos, sort_keys=True).encode())
+        for name, out in (("obs", obs), ("reward", rewards), ("terminated", terms),
+                          ("truncated", truncs), ("infos", infos)):
+            fields.update(by_agent(name, out))
+        cycles.append({k: np.array(v, copy=True) for k, v in fields.items()})
         steps += 1
     env.close()
-    return h.hexdigest(), steps
+    return h.hexdigest(), steps, cycles
+
+
+def episode_digest(overrides: dict, policy: str, seed: int) -> tuple[str, int]:
+    """(sha256 over every step's outputs and uplink, the number of steps)."""
+    digest, steps, _ = episode_trace(overrides, policy, seed)
+    return digest, steps
 
 
 @pytest.mark.parametrize("case", range(len(CASES)))
 def test_golden_env_episode(case: int) -> None:
+    """The recorded trace names the first divergent step and field; the digest is the
+    bit-exactness smoke test over the same outputs."""
     overrides, policy, seed = CASES[case]
-    digest, steps = episode_digest(overrides, policy, seed)
+    digest, steps, cycles = episode_trace(overrides, policy, seed)
     assert steps > 5
-    assert digest == GOLDEN[case], (
-        f"env episode {overrides} {policy} seed {seed} changed: if on purpose, record the new "
-        f"digests (python tests/test_env_golden.py)")
+    diff = traces.compare(f"env_{case}", cycles)
+    assert diff is None, (
+        f"env episode {overrides} {policy} seed {seed} changed: {diff}. If on purpose, record "
+        f"the new traces and digests (python -m tests.test_env_golden --record)")
+    assert digest == GOLDEN[case], f"env episode {overrides} {policy} seed {seed}: digest changed"
 
 
-if __name__ == "__main__":  # print the digests to record
+if __name__ == "__main__":  # print the digests to record (--record: write the traces too)
     for i, (ov, pol, sd) in enumerate(CASES):
-        d, steps = episode_digest(ov, pol, sd)
+        d, steps, cyc = episode_trace(ov, pol, sd)
+        if "--record" in sys.argv:
+            traces.record(f"env_{i}", cyc)
         print(f"    {i}: \"{d}\",  # {steps} steps")
     sys.exit(0)
