@@ -152,8 +152,13 @@ def test_every_code_block_is_run_by_a_test(page: str, tmp_path: Path, monkeypatc
         if title in skip or lang in NOT_CODE:
             continue
         if lang == "python":
+            if "benchmarl" in code:  # the benchmarl extra: its own venv (scripts/test_benchmarl.sh)
+                pytest.importorskip("benchmarl")
             if "torchrl" in code:
                 pytest.importorskip("torchrl")
+            if "supersuit" in code:  # the train extra
+                pytest.importorskip("supersuit")
+                pytest.importorskip("stable_baselines3")
             exec(compile(code, f"{page} ({title})", "exec"), {"__name__": "__docs__"})
         elif lang == "bash":
             for argv in _commands(code):
