@@ -28,6 +28,7 @@ nav:
   - Installation: install.md
   - Environment: environment.md
   - TorchRL: torchrl.md
+  - BenchMARL: benchmarl.md
   - Scenarios and world versions: scenarios.md
   - Selectors: selectors.md
   - Benchmark: benchmark.md

@@ -33,9 +33,9 @@ ROOT = Path(__file__).resolve().parent.parent
 #: under docs/ is a script's output.
 PAGES: tuple[str, ...] = (
     "README.md", "docs/index.md", "docs/install.md", "docs/environment.md", "docs/torchrl.md",
-    "docs/scenarios.md", "docs/selectors.md", "docs/benchmark.md", "docs/reproducing.md",
-    "docs/learned.md", "docs/performance.md", "docs/limitations.md", "docs/design.md",
-    "docs/testing.md", "docs/api.md",
+    "docs/benchmarl.md", "docs/scenarios.md", "docs/selectors.md", "docs/benchmark.md",
+    "docs/reproducing.md", "docs/learned.md", "docs/performance.md", "docs/limitations.md",
+    "docs/design.md", "docs/testing.md", "docs/api.md",
 )
 #: "12.3 ± 4.5" (a sign, a unit or % may stand between the two numbers)
 FIGURE = re.compile(r"([-+−]?\d[\d,]*(?:\.\d+)?)\s*(?:%|s|m)?\s*±\s*(\d[\d,]*(?:\.\d+)?)")
