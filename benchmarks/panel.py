@@ -172,7 +172,8 @@ class Panel:
         names = self.data["power"].get("confirmatory_arms")
         if names is None:
             return set(self.arms)
-        return {p.best if a == "best" else a for a in names} - {None}
+        return {str(p.best) if a == "best" else str(a) for a in names
+                if a != "best" or p.best is not None}
 
     def n_seeds(self, p: Point, arm: str) -> int:
         """How many of the point's evaluation seeds ``arm`` runs there."""
@@ -387,7 +388,7 @@ def _estimate_wall(panel: Panel, workers: int) -> float | None:
                 point_of[_key(*_arm_config(panel, p, a), s)] = p.name
     for pname, _, _, pol, c, s in _curve_jobs(panel, seeds_of):
         point_of.setdefault(_key(pol, c, s), pname)
-    total = sum(float(walls[pname]) for pname in point_of.values())
+    total = sum(float(walls[pname] or 0.0) for pname in point_of.values())
     return total / max(1, workers)
 
 
@@ -539,7 +540,8 @@ def _contrast_rows(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]]
     cells: dict[tuple[str, str, str, str], list[dict[str, Any]]] = {}
     for r in recs:
         if r["primary"]:
-            cells.setdefault((r["point"], r["a"], r["b"], r["metric"]), []).append(r)
+            cells.setdefault((str(r["point"]), str(r["a"]), str(r["b"]), str(r["metric"])),
+                             []).append(r)
     family = list(cells.values())
     for same, adj in zip(family, holm([c[0]["p"] for c in family]), strict=True):
         for r in same:
@@ -604,10 +606,11 @@ def write_report(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]],
     for p in panel.points:
         m = panel.primary(p)[0]
         k = min(panel.n_seeds(p, "none"), panel.n_seeds(p, "unlimited"))
-        a = _values(_rows(log, *_arm_config(panel, p, "none"), seeds_of[p.name][:k]), m)
-        b = _values(_rows(log, *_arm_config(panel, p, "unlimited"), seeds_of[p.name][:k]), m)
-        ok = np.isfinite(a) & np.isfinite(b)
-        share, lo, hi = bootstrap_share(a[ok], b[ok], rng)
+        none_v = _values(_rows(log, *_arm_config(panel, p, "none"), seeds_of[p.name][:k]), m)
+        unl_v = _values(_rows(log, *_arm_config(panel, p, "unlimited"), seeds_of[p.name][:k]),
+                        m)
+        ok = np.isfinite(none_v) & np.isfinite(unl_v)
+        share, lo, hi = bootstrap_share(none_v[ok], unl_v[ok], rng)
         if m in HIGHER_BETTER:
             share, lo, hi = -share, -hi, -lo
         body.append([p.name, m, f"{100 * share:.1f}%", f"[{100 * lo:.1f}, {100 * hi:.1f}]"])
@@ -632,9 +635,9 @@ def write_report(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]],
     for p in panel.points:
         for m in panel.primary(p):
             cells = []
-            for b in (p.best, "aoi"):
+            for ref in (p.best, "aoi"):
                 r = next((r for r in recs if r["point"] == p.name and r["a"] ==
-                          "random_pairwise" and r["b"] == b and r["metric"] == m), None)
+                          "random_pairwise" and r["b"] == ref and r["metric"] == m), None)
                 cells.append("–" if r is None else
                              f"{r['seeds80']} (d = {r['mean']:.2f}, sd = {r['sd']:.2f})")
             body.append([p.name, m, *cells])
@@ -676,9 +679,9 @@ def _summary(panel: Panel, recs: Sequence[Mapping[str, Any]],
     for p in panel.points:
         m = panel.primary(p)[0]
         cells = []
-        for _, a, b in columns:
-            b = p.best if b == "best" else b
-            r = next((r for r in recs if r["point"] == p.name and r["a"] == a and r["b"] == b
+        for _, a, spec in columns:
+            ref = p.best if spec == "best" else spec
+            r = next((r for r in recs if r["point"] == p.name and r["a"] == a and r["b"] == ref
                       and r["metric"] == m), None)
             cells.append("–" if r is None else _fmt(r["mean"], r["ci"], 1)
                          + (" *" if r["p_holm"] < 0.05 else ""))
