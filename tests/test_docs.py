@@ -13,6 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.install
 def test_docs_build_strict(tmp_path: Path) -> None:
     pytest.importorskip("mkdocs", reason="the docs tools come with the dev extra")
     pytest.importorskip("mkdocstrings")

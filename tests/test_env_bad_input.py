@@ -105,6 +105,7 @@ def test_actions_not_a_dict(env) -> None:
 
 
 def test_renderer_bad_arguments() -> None:
+    pytest.importorskip("pygame")  # the render extra
     from iknap_env.render import Renderer
 
     cfg = iknap_env.EnvConfig.from_dict(**SMALL)

@@ -92,6 +92,7 @@ def test_packages_list_names_every_package_folder() -> None:
     assert not {"benchmarks", "policies"} & {p.split(".")[0] for p in listed}
 
 
+@pytest.mark.install
 def test_editable_install_imports_from_any_directory(tmp_path: Path) -> None:
     """This venv's install (editable in development, what ``scripts/setup.sh`` makes)."""
     work = tmp_path / "elsewhere"
@@ -102,6 +103,7 @@ def test_editable_install_imports_from_any_directory(tmp_path: Path) -> None:
     assert "iknap" in out["registry"]
 
 
+@pytest.mark.install
 def test_torchrl_stray_folder_does_not_shadow() -> None:
     """Where the TorchRL extra is installed, its top-level ``benchmarks`` is what
     ``import benchmarks`` finds; ours is ``iknap_bench``, untouched by it."""
@@ -119,6 +121,7 @@ def test_torchrl_stray_folder_does_not_shadow() -> None:
     assert Path(proc.stdout.splitlines()[-1]).resolve().is_relative_to(ROOT)
 
 
+@pytest.mark.install
 def test_wheel_install_imports_from_any_directory(tmp_path: Path) -> None:
     """A regular install: build the wheel from a copy of the sources, ``pip install --target``
     it, and import it from elsewhere (the target first on the path, ahead of the editable

@@ -38,6 +38,7 @@ def _section(page: str, title: str) -> str:
     return text[start:start + end.start()] if end else text[start:]
 
 
+@pytest.mark.statistical
 @pytest.mark.parametrize(("page", "title"), SELECTOR_RECIPES)
 def test_your_own_selector_example(page: str, title: str, tmp_path: Path, monkeypatch) -> None:
     section = _section(page, title)

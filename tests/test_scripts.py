@@ -25,6 +25,7 @@ def _episodes(out: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+@pytest.mark.install
 @pytest.mark.skipif(not (REPO / ".venv" / "bin" / "python").exists(),
                     reason="quick.sh runs .venv/bin/python (made by scripts/setup.sh)")
 def test_quick_runs_twice_in_a_row_and_says_what_it_does(tmp_path: Path) -> None:
@@ -47,6 +48,7 @@ def test_quick_runs_twice_in_a_row_and_says_what_it_does(tmp_path: Path) -> None
     assert len(_episodes(out)) == 1
 
 
+@pytest.mark.install
 def test_quick_refuses_resume_and_overwrite_together(tmp_path: Path) -> None:
     both = _quick(str(tmp_path), "--no-setup", "--resume", "--overwrite")
     assert both.returncode == 2

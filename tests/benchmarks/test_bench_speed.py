@@ -5,9 +5,12 @@ from __future__ import annotations
 
 import re
 
+import pytest
+
 from iknap_bench import bench_speed
 
 
+@pytest.mark.statistical
 def test_bench_speed_prints_rates_memory_profile_and_env_rate(capsys) -> None:
     bench_speed.main(["--sizes", "3", "--sim-seconds", "3", "--env-episodes", "1"])
     out = capsys.readouterr().out
@@ -23,6 +26,7 @@ def test_bench_speed_prints_rates_memory_profile_and_env_rate(capsys) -> None:
     assert re.search(r"PettingZoo parallel_env \(scenario v0.*: \d+ env steps per wall s", out)
 
 
+@pytest.mark.statistical
 def test_bench_speed_writes_its_output_as_the_readme_block(tmp_path, capsys) -> None:
     out = tmp_path / "speed.md"
     bench_speed.main(["--sizes", "3", "--sim-seconds", "2", "--env-episodes", "0",

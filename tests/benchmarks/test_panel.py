@@ -120,6 +120,7 @@ def _tiny_panel(tmp_path, seeds: int = 2) -> panel.Panel:
     return panel.load_panel(path)
 
 
+@pytest.mark.statistical
 def test_a_tiny_panel_pilots_registers_runs_and_reports(tmp_path, capsys) -> None:
     p = _tiny_panel(tmp_path)
     reg = tmp_path / "registered.json"
@@ -198,6 +199,7 @@ def test_the_registered_panel_spans_what_it_promises() -> None:
                for q in p.points)
 
 
+@pytest.mark.statistical
 def test_the_tuning_command_writes_one_file_per_selector_with_its_record(tmp_path,
                                                                          monkeypatch) -> None:
     monkeypatch.setattr(tune, "POINTS", {"v1": {"scenario": "v1", **TINY},
@@ -220,6 +222,7 @@ def test_the_tuning_command_writes_one_file_per_selector_with_its_record(tmp_pat
         tune.main(["--seed0", "999999", "--seeds", "5"])  # would reach evaluation seeds
 
 
+@pytest.mark.statistical
 def test_the_gate_runs_a_panel_and_its_exit_code_is_the_pooled_verdict(tmp_path) -> None:
     from iknap_bench import gate
 
@@ -236,6 +239,7 @@ def test_the_gate_runs_a_panel_and_its_exit_code_is_the_pooled_verdict(tmp_path)
     assert code == (0 if all(v.endswith("passed") for v in verdicts) else 1)
 
 
+@pytest.mark.statistical
 def test_seed_tiers_confirmatory_arms_run_the_power_seeds_the_others_base_seeds(
         tmp_path) -> None:
     """Two tiers: none, unlimited, random pairwise and the point's best run ``seeds``; any other

@@ -24,6 +24,7 @@ def _rows_by_key(out: Path) -> dict[tuple[str, str, str, str], dict[str, str]]:
     return {k: {c: v for c, v in r.items() if c not in VARYING} for k, r in by_key.items()}
 
 
+@pytest.mark.statistical
 def test_ray_backend_matches_local(tmp_path: Path) -> None:
     preset = str(_preset(tmp_path))
     common = ["--study", "runtime", "--preset", preset, "--policies", "iknap", "none",

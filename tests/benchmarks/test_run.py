@@ -229,6 +229,7 @@ def test_cli_writes_all_outputs(tmp_path: Path) -> None:
     assert "![capability](capability.png)" in report and "timed-out" in report
 
 
+@pytest.mark.statistical
 def test_interrupted_run_resumes_without_duplicates(tmp_path: Path) -> None:
     preset = str(_preset(tmp_path))
     out = tmp_path / "out"
@@ -249,6 +250,7 @@ def test_interrupted_run_resumes_without_duplicates(tmp_path: Path) -> None:
         main([*base, "--resume", "--set", "bandwidth=7"])
 
 
+@pytest.mark.statistical
 def test_killed_subprocess_loses_no_row(tmp_path: Path) -> None:
     preset = str(_preset(tmp_path))
     out = tmp_path / "out"
@@ -272,6 +274,7 @@ def test_killed_subprocess_loses_no_row(tmp_path: Path) -> None:
     assert len(rows) == 24 and len(set(_keys(rows))) == 24
 
 
+@pytest.mark.statistical
 def test_failing_policy_is_recorded_and_the_sweep_goes_on(tmp_path: Path) -> None:
     out = tmp_path / "out"
     code = main(["--study", "runtime", "--preset", str(_preset(tmp_path)), "--workers", "2",
@@ -413,6 +416,7 @@ def _wait_for_rows(proc: subprocess.Popen[bytes], out: Path, rows: int) -> None:
     raise AssertionError(f"the run wrote no {rows} rows in time (exit {proc.poll()})")
 
 
+@pytest.mark.statistical
 def test_a_second_run_on_the_same_out_is_refused(tmp_path: Path,
                                                  capsys: pytest.CaptureFixture[str]) -> None:
     preset = str(_preset(tmp_path))
@@ -487,6 +491,7 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+@pytest.mark.statistical
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
 def test_workers_exit_when_the_run_is_killed(tmp_path: Path) -> None:
     out = tmp_path / "out"

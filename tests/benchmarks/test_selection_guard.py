@@ -49,15 +49,18 @@ def _gap(travel: dict[str, np.ndarray], a: str, b: str) -> float:
     return float(np.mean(travel[a] - travel[b]))
 
 
+@pytest.mark.statistical
 def test_sharing_pays(travel) -> None:
     assert _gap(travel, "none", "unlimited") > 1.0
 
 
+@pytest.mark.statistical
 def test_the_budget_binds_and_the_selection_matters(travel) -> None:
     assert _gap(travel, "random_pairwise", "unlimited") > 0.5
     assert _gap(travel, "random_pairwise", "aoi") > 0.0
 
 
+@pytest.mark.statistical
 def test_bandwidth_matters_to_a_good_selector(travel) -> None:
     assert _gap(travel, "aoi@B/4", "aoi@2B") > 0.5
 
@@ -84,5 +87,6 @@ def throughput() -> dict[str, np.ndarray]:
     return out
 
 
+@pytest.mark.statistical
 def test_sharing_pays_in_continuous_operation(throughput) -> None:
     assert _gap(throughput, "unlimited", "none") > LIFELONG_MIN_GAIN

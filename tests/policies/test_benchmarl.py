@@ -65,6 +65,7 @@ def _config(tmp_path: Path) -> ExperimentConfig:
     return config
 
 
+@pytest.mark.statistical
 @pytest.mark.parametrize("algo", ["mappo", "ippo"])
 def test_trains_end_to_end_and_never_sends_a_masked_slot(algo: str, tmp_path: Path) -> None:
     check = MaskCheck()

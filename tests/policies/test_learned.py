@@ -55,6 +55,7 @@ def _rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
+@pytest.mark.statistical
 def test_training_writes_a_loadable_checkpoint_and_curves(trained: dict[str, Path]) -> None:
     for method, out in trained.items():
         for name in ("weights.npz", "meta.json", "progress.csv", "eval.csv",
@@ -78,6 +79,7 @@ def test_training_writes_a_loadable_checkpoint_and_curves(trained: dict[str, Pat
         assert selector.scorer.hidden == ((16,) if method == "ppo_knapsack" else (64, 64))
 
 
+@pytest.mark.statistical
 def test_same_seed_gives_identical_parameters(tmp_path: Path,
                                               trained: dict[str, Path]) -> None:
     train("ppo_knapsack", TIMESTEPS, tmp_path / "again", TINY, seed=3, hyper=HYPER, bc=BC,
@@ -94,6 +96,7 @@ def test_same_seed_gives_identical_parameters(tmp_path: Path,
         assert any(not np.array_equal(a[k], b[k]) for k in a.files)
 
 
+@pytest.mark.statistical
 def test_warm_start_imitates_the_teacher(tmp_path: Path) -> None:
     """After the warm start alone (0 PPO steps) ppo requests what AoI sends on most
     candidates, and ppo_knapsack's score tracks AoI's log value."""

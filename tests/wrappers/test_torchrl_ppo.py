@@ -18,6 +18,7 @@ TINY = {"n_robots": 3, "n_humans": 2, "max_time_s": 3.0}
 SETS = [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]
 
 
+@pytest.mark.statistical
 @pytest.mark.parametrize("algo", ["mappo", "ippo"])
 def test_train_a_few_frames(algo: str, tmp_path: Path) -> None:
     out = train(algo, 60, tmp_path / algo, TINY, frames_per_batch=30, epochs=1, minibatch=30,
@@ -29,6 +30,7 @@ def test_train_a_few_frames(algo: str, tmp_path: Path) -> None:
         assert len(list(csv.DictReader(f))) == 2
 
 
+@pytest.mark.statistical
 def test_cli_then_benchmark_evaluation(tmp_path: Path) -> None:
     ckpt = tmp_path / "mappo"
     assert main(["--algo", "mappo", "--frames", "40", "--frames-per-batch", "20", *SETS,
