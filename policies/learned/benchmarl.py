@@ -34,17 +34,23 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-import torch
-from benchmarl.algorithms import Ippo, IppoConfig, Mappo, MappoConfig
-from benchmarl.algorithms.common import AlgorithmConfig
-from benchmarl.environments.common import Task, TaskClass
-from benchmarl.models.common import ModelConfig
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictSequential
-from torch import distributions as D
-from torchrl.data import Composite, Unbounded
-from torchrl.envs import EnvBase
-from torchrl.modules import MaskedCategorical, ProbabilisticActor
+try:
+    import torch
+    from benchmarl.algorithms import Ippo, IppoConfig, Mappo, MappoConfig
+    from benchmarl.algorithms.common import AlgorithmConfig
+    from benchmarl.environments.common import Task, TaskClass
+    from benchmarl.models.common import ModelConfig
+    from tensordict import TensorDictBase
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+    from torch import distributions as D
+    from torchrl.data import Composite, Unbounded
+    from torchrl.envs import EnvBase
+    from torchrl.modules import MaskedCategorical, ProbabilisticActor
+except ImportError as e:
+    raise ImportError(
+        f"iknap_policies.learned.benchmarl needs BenchMARL 1.5.2 ({e}): pip install "
+        f'"torch==2.13.0", then pip install -e ".[benchmarl]", in a venv without the torchrl '
+        f"extra (bash scripts/test_benchmarl.sh makes one: .venv-benchmarl)") from e
 
 from iknap_env.config import ENV_NAME
 from iknap_env.env import coerce_config
