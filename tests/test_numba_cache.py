@@ -94,6 +94,23 @@ def test_old_cache_directories_are_pruned_to_the_most_recent(tmp_path: Path) -> 
     assert sorted(p.name for p in tmp_path.iterdir()) == ["digest0", "digest4", "digest5"]
 
 
+def test_a_directory_in_use_by_this_process_is_never_pruned(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The env's kernels and the policies' use two directories: pruning for one keeps the
+    other, however old."""
+    from iknap_env import _numba_cache
+
+    dirs = []
+    for k in range(5):
+        d = tmp_path / f"digest{k}"
+        d.mkdir()
+        os.utime(d, (1_000_000 + k, 1_000_000 + k))
+        dirs.append(d)
+    monkeypatch.setattr(_numba_cache, "_in_use", {dirs[0]})
+    prune(tmp_path, dirs[1], keep=1)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["digest0", "digest1", "digest4"]
+
+
 # ---------------------------------------------------------------------------- cache faults
 #: one real kernel of the env, small enough to compile in about a second
 KERNEL_SCRIPT = ("import numpy as np, iknap_env; from iknap_env.numeric import pairwise_sum; "
