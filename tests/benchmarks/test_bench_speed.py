@@ -11,7 +11,8 @@ from iknap_bench import bench_speed
 
 
 @pytest.mark.statistical
-def test_bench_speed_prints_rates_memory_profile_and_env_rate(capsys) -> None:
+def test_bench_speed_prints_rates_memory_profile_and_env_rate(capsys, monkeypatch) -> None:
+    monkeypatch.setattr(bench_speed, "PEER_STEPS", 50)
     bench_speed.main(["--sizes", "3", "--sim-seconds", "3", "--env-episodes", "1"])
     out = capsys.readouterr().out
     assert re.search(r"n = m = 3 .*\n\s+3\.0 simulated s in [\d.]+ wall s .* -> [\d.]+ sim-s", out)
@@ -24,6 +25,11 @@ def test_bench_speed_prints_rates_memory_profile_and_env_rate(capsys) -> None:
     assert re.search(r"PettingZoo parallel_env \(default config.*: \d+ env steps per wall s "
                      r"\(goal 2000: (not )?reached\)", out)
     assert re.search(r"PettingZoo parallel_env \(scenario v0.*: \d+ env steps per wall s", out)
+    # each peer env is timed in the same run, or said to be missing (the peers extra)
+    for peer in bench_speed.PEERS:
+        assert re.search(rf"peer {re.escape(peer)} \(random actions, 50 steps, best of 2\): \d+ "
+                         rf"env steps per wall s; iknap default / peer = [\d.]+|peer "
+                         rf"{re.escape(peer)}: not installed \(\w+; pip install", out), peer
 
 
 @pytest.mark.statistical
