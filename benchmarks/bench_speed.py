@@ -17,8 +17,10 @@ with the cheap ``random_pairwise`` (which isolates the env's cost from the selec
 PettingZoo env at the default config (and at world v0's) with random actions; the env
 figures are the best of two runs, each line says whether its goal is reached.
 
-Goals (docs/design.md, "Speed goals"): >= 200 sim-s/s at 10+10, >= 10 at 50+50 (one core); through the public API
->= 200 sim-s/s at 10+10 and >= 2,000 env steps per wall s at the default config.
+Goals (docs/design.md, "Speed goals"): >= 200 sim-s/s at 10+10, >= 10 at 50+50 (one core);
+through the public API >= 200 sim-s/s at 10+10 and >= 2,000 env steps per wall s at the default
+config. With the ``peers`` extra, two peer envs are timed in the same run (rware-small-12ag,
+MPE2 simple_spread with N = 12) and the default env's speed is printed over theirs.
 """
 
 from __future__ import annotations
