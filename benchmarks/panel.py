@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import argparse
 import gzip
-import hashlib
 import json
 import math
 import os
@@ -58,9 +57,16 @@ from typing import Any
 import numpy as np
 import scipy.stats
 
-from iknap_bench.episode import EVAL_SEED_BASE, run_episode
+from iknap_bench.episode import (
+    EVAL_SEED_BASE,
+    episode_digest,
+    make_config,
+    parse_policy,
+    run_episode,
+)
 from iknap_bench.gate import _Log
 from iknap_bench.report import Stats, _pm, _table, describe
+from iknap_bench.warmup import warm_for
 from iknap_env import scenarios
 
 __all__ = ["Panel", "load_panel", "holm", "seeds_for_power", "mde", "main"]
@@ -195,10 +201,13 @@ def _need(ok: bool, path: Path, msg: str) -> None:
 
 def load_panel(path: Path | str = DEFAULT_PANEL) -> Panel:
     """Read and check a panel file (every point's config is built, every arm's policy parsed)."""
-    from iknap_bench.episode import make_config, parse_policy
-
     path = Path(path)
-    data = json.loads(path.read_text(encoding="utf-8"))
+    return panel_from_data(path, json.loads(path.read_text(encoding="utf-8")))
+
+
+def panel_from_data(path: Path, data: Mapping[str, Any]) -> Panel:
+    """Check ``data`` as the contents of the panel file ``path`` (named in errors)."""
+    data = dict(data)
     for key in ("points", "arms", "primary", "secondary", "contrasts", "seed0", "power"):
         _need(key in data, path, f"missing field {key!r}")
     arms: dict[str, tuple[str, dict[str, Any]]] = {}
@@ -225,18 +234,6 @@ def load_panel(path: Path | str = DEFAULT_PANEL) -> Panel:
 
 
 # ---------------------------------------------------------------------------- running
-def episode_digest(policy: str, config: Mapping[str, Any]) -> str:
-    """sha256 (16 hex digits) of what an episode runs: the resolved config (its scenario's
-    overrides applied) and the resolved policy (``NAME:tuned`` read from its file). A logged
-    row whose digest differs is stale — a scenario, a default or a tuned setting changed since
-    it ran — and is run again."""
-    from iknap_bench.episode import make_config, parse_policy
-
-    text = json.dumps([make_config(dict(config)).flat_dict(), parse_policy(policy)],
-                      sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
 def _job(job: tuple[str, dict[str, Any], int]) -> dict[str, Any]:
     policy, config, seed = job
     t0 = time.perf_counter()
@@ -266,9 +263,7 @@ def run_jobs(jobs: Sequence[tuple[str, dict[str, Any], int]], log: _Log, workers
           flush=True)
     if not todo_jobs:
         return 0
-    from iknap_bench.tune import warm
-
-    secs = warm([j[0] for j in todo_jobs], [j[1] for j in todo_jobs])
+    secs = warm_for([j[0] for j in todo_jobs], [j[1] for j in todo_jobs])
     if not quiet:
         print(f"  warm-up {secs:.0f} s", flush=True)
     t0 = time.perf_counter()
@@ -326,11 +321,17 @@ def _seeds_of(panel: Panel) -> dict[str, list[int]]:
     return {p.name: list(range(panel.seed0, panel.seed0 + p.seeds)) for p in panel.points}
 
 
+def _point_jobs(panel: Panel, seeds_of: Mapping[str, list[int]]
+                ) -> list[tuple[str, tuple[str, dict[str, Any], int]]]:
+    """(point name, (policy, config, seed)) of every arm at every point."""
+    return [(p.name, (*_arm_config(panel, p, a), s)) for p in panel.points for a in panel.arms
+            for s in seeds_of[p.name][: panel.n_seeds(p, a)]]
+
+
 def _panel_jobs(panel: Panel, seeds_of: Mapping[str, list[int]]
                 ) -> list[tuple[str, dict[str, Any], int]]:
     """(policy, config, seed) of every arm at every point."""
-    return [(*_arm_config(panel, p, a), s) for p in panel.points for a in panel.arms
-            for s in seeds_of[p.name][: panel.n_seeds(p, a)]]
+    return [job for _, job in _point_jobs(panel, seeds_of)]
 
 
 def _rows(log: _Log, policy: str, config: Mapping[str, Any],
@@ -350,8 +351,6 @@ def _arm_config(panel: Panel, point: Point, arm: str) -> tuple[str, dict[str, An
     pol, over = panel.arms[arm]
     over = dict(over)
     if "bandwidth_factor" in over:
-        from iknap_bench.episode import make_config
-
         factor = float(over.pop("bandwidth_factor"))
         over["bandwidth"] = make_config(point.config).comm.bandwidth * factor
     return pol, {**point.config, **over}
@@ -362,17 +361,6 @@ def _values(rows: Sequence[Mapping[str, Any]], metric: str) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- pilot
-def load_panel_data(path: Path, data: Mapping[str, Any]) -> Panel:
-    """A :class:`Panel` from ``data`` as if read from ``path`` (the pilot's draft)."""
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp:
-        draft = Path(tmp) / path.name
-        draft.write_text(json.dumps(data, allow_nan=True), encoding="utf-8")
-        out = load_panel(draft)
-    return Panel(path, out.data, out.points, out.arms)
-
-
 def _estimate_wall(panel: Panel, workers: int) -> float | None:
     """Seconds the evaluation run would take: every job at its point's mean pilot episode
     time (``pilot.episode_wall_s``), spread over ``workers``; None without pilot times."""
@@ -381,11 +369,8 @@ def _estimate_wall(panel: Panel, workers: int) -> float | None:
     if any(w is None for w in walls.values()):
         return None
     seeds_of = _seeds_of(panel)
-    point_of: dict[str, str] = {}  # distinct job -> its point (curves repeat factor-1 jobs)
-    for p in panel.points:
-        for a in panel.arms:
-            for s in seeds_of[p.name][: panel.n_seeds(p, a)]:
-                point_of[_key(*_arm_config(panel, p, a), s)] = p.name
+    # distinct job -> its point (the curves repeat the factor-1 jobs)
+    point_of = {_key(*job): pname for pname, job in _point_jobs(panel, seeds_of)}
     for pname, _, _, pol, c, s in _curve_jobs(panel, seeds_of):
         point_of.setdefault(_key(pol, c, s), pname)
     total = sum(float(walls[pname] or 0.0) for pname in point_of.values())
@@ -440,7 +425,7 @@ def pilot(panel: Panel, workers: int, log_path: Path, write: Path | None,
               f"{effect:5.2f} -> {need} seeds for 80% power, registered {n}"
               + (" (UNDERPOWERED: max_seeds)" if need > int(pw["max_seeds"]) else ""),
               flush=True)
-    est = _estimate_wall(load_panel_data(panel.path, {**panel.data, "points": points}),
+    est = _estimate_wall(panel_from_data(panel.path, {**panel.data, "points": points}),
                          workers)
     if est is not None:
         print(f"estimated run: {est / 60:.1f} min with {workers} workers (pilot episode "
@@ -471,8 +456,6 @@ def _curve_jobs(panel: Panel, seeds_of: Mapping[str, list[int]]
         return []
     out = []
     by_name = {p.name: p for p in panel.points}
-    from iknap_bench.episode import make_config
-
     for pname in cv["points"]:
         p = by_name[pname]
         budget = make_config(p.config).comm.bandwidth

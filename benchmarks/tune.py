@@ -48,8 +48,9 @@ from typing import Any
 import numpy as np
 
 import iknap_policies
-from iknap_bench.episode import EVAL_SEED_BASE, run_episode
+from iknap_bench.episode import EVAL_SEED_BASE, episode_digest, run_episode
 from iknap_bench.gate import _Log
+from iknap_bench.warmup import warm_for
 from iknap_env import scenarios
 
 __all__ = ["SPACES", "POINTS", "settings", "objective", "main"]
@@ -130,23 +131,7 @@ def objective(rows: Mapping[tuple[str, int], Mapping[str, Any]],
     return float(np.mean([np.mean(v) for v in by_point.values()]))
 
 
-def warm(policies: Sequence[str], configs: Sequence[Mapping[str, Any]]) -> float:
-    """Fill the numba cache before workers start (``iknap_bench.warmup`` for the policies, then
-    one short episode per distinct scenario, which reaches its own kernel variants: the crowd
-    avoiding robots, the anticipation rule); returns the wall seconds."""
-    from iknap_bench.warmup import warm_up
-
-    t0 = time.perf_counter()
-    warm_up(list(dict.fromkeys(policies)))
-    for name in dict.fromkeys(str(c.get("scenario", "v1")) for c in configs):
-        run_episode({"scenario": name, "n_robots": 3, "n_humans": 4, "max_time_s": 3.0},
-                    "random_pairwise", 0)
-    return time.perf_counter() - t0
-
-
 def _job(job: tuple[str, dict[str, Any], int]) -> dict[str, Any]:
-    from iknap_bench.panel import episode_digest
-
     policy, config, seed = job
     row = run_episode(config, policy, seed)
     keep = ("mean_travel_time", "throughput", "collisions", "makespan", "timeout", "error")
@@ -183,14 +168,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     jobs = [(pol, dict(cfg), s) for _, pol, _ in arms for cfg in POINTS.values() for s in seeds]
     keys = [json.dumps([pol, cfg, s], sort_keys=True) for pol, cfg, s in jobs]
     # a logged row is reused only while its digest (resolved config and policy) still matches
-    from iknap_bench.panel import episode_digest
-
     digests = {json.dumps([pol, cfg], sort_keys=True): episode_digest(pol, cfg)
                for pol, cfg, _ in jobs}
     todo = [(j, k) for j, k in zip(jobs, keys, strict=True)
             if log.done.get(k, {}).get("digest")
             != digests[json.dumps([j[0], j[1]], sort_keys=True)]]
-    print(f"warm-up {warm([pol for _, pol, _ in arms], list(POINTS.values())):.0f} s", flush=True)
+    print(f"warm-up {warm_for([pol for _, pol, _ in arms], list(POINTS.values())):.0f} s",
+          flush=True)
     t0 = time.perf_counter()
     print(f"tuning {args.selectors}: {args.budget} settings each, {len(POINTS)} points x "
           f"{len(seeds)} training seeds; {len(todo)} of {len(jobs)} episodes to run", flush=True)

@@ -35,14 +35,15 @@ import argparse
 import multiprocessing
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any
 
 import numpy as np
 
 from iknap_bench.cli import add_quiet, add_version, prog
 
-__all__ = ["warm_up", "idle_cpus", "DEFAULT_SELECTORS"]
+__all__ = ["warm_up", "warm_for", "idle_cpus", "DEFAULT_SELECTORS"]
 
 #: [s] a reset faster than this loaded its kernels from the cache (a cold one compiles ~5-10 s).
 WARM_RESET_S = 2.0
@@ -201,6 +202,21 @@ def warm_up(selectors: Sequence[str] = DEFAULT_SELECTORS, processes: int | None 
     for sel in selectors:  # load (or compile) each selector's kernels here too
         _run_group("selector", sel)
     log(f"  short episode + rest {time.perf_counter() - t1:.1f} s")
+    return time.perf_counter() - t0
+
+
+def warm_for(policies: Sequence[str], configs: Sequence[Mapping[str, Any]]) -> float:
+    """Fill the numba cache before a run's workers start: :func:`warm_up` for the run's
+    policies, then one short episode per distinct scenario of its configs (each reaches its own
+    kernel variants: the crowd avoiding robots, the anticipation rule); returns the wall
+    seconds."""
+    from iknap_bench.episode import run_episode
+
+    t0 = time.perf_counter()
+    warm_up(list(dict.fromkeys(policies)))
+    for name in dict.fromkeys(str(c.get("scenario", "v1")) for c in configs):
+        run_episode({"scenario": name, "n_robots": 3, "n_humans": 4, "max_time_s": 3.0},
+                    "random_pairwise", 0)
     return time.perf_counter() - t0
 
 

@@ -1,4 +1,4 @@
-"""One copy of each fact (issue 13): a constant, a layout, a loop is defined in one place and
+"""One copy of each fact: a constant, a layout, a loop is defined in one place and
 imported everywhere else, so two copies can never disagree."""
 
 from __future__ import annotations
@@ -76,7 +76,7 @@ def test_every_config_field_is_read_outside_the_config() -> None:
 
 def test_subsystem_parameters_come_from_the_config() -> None:
     """One from_config per subsystem; the parameter objects have no defaults of their own
-    (two copies of the defaults disagreed before issue 13)."""
+    (two copies of the defaults once disagreed)."""
     import dataclasses
 
     from iknap_env.config import EnvConfig

@@ -232,34 +232,36 @@ class SlotIppo(_SlotActor, Ippo):
     """BenchMARL's IPPO (a critic per robot on its own observation) with the per-slot actor."""
 
 
-class SlotMappoConfig(MappoConfig):
+class _SlotConfig:
+    """An algorithm config whose algorithm is a ``Slot*`` class (``_algorithm``) and whose yaml
+    defaults are its parent's (``_yaml``; BenchMARL would look for ``slotmappo.yaml``)."""
+
+    _algorithm: type
+    _yaml: str
+
+    @classmethod
+    def associated_class(cls) -> type:
+        return cls._algorithm
+
+    @classmethod
+    def get_from_yaml(cls, path: str | None = None) -> Any:
+        if path is None:
+            return cls(**AlgorithmConfig._load_from_yaml(cls._yaml))
+        return super().get_from_yaml(path)  # type: ignore[misc]  # the BenchMARL config's
+
+
+class SlotMappoConfig(_SlotConfig, MappoConfig):
     """:class:`~benchmarl.algorithms.MappoConfig` for :class:`SlotMappo` (its yaml defaults are
     MAPPO's)."""
 
-    @staticmethod
-    def associated_class() -> type[Mappo]:
-        return SlotMappo
-
-    @classmethod
-    def get_from_yaml(cls, path: str | None = None) -> SlotMappoConfig:
-        if path is None:  # BenchMARL would look for slotmappo.yaml
-            return cls(**AlgorithmConfig._load_from_yaml("mappo"))
-        return super().get_from_yaml(path)
+    _algorithm, _yaml = SlotMappo, "mappo"
 
 
-class SlotIppoConfig(IppoConfig):
+class SlotIppoConfig(_SlotConfig, IppoConfig):
     """:class:`~benchmarl.algorithms.IppoConfig` for :class:`SlotIppo` (its yaml defaults are
     IPPO's)."""
 
-    @staticmethod
-    def associated_class() -> type[Ippo]:
-        return SlotIppo
-
-    @classmethod
-    def get_from_yaml(cls, path: str | None = None) -> SlotIppoConfig:
-        if path is None:
-            return cls(**AlgorithmConfig._load_from_yaml("ippo"))
-        return super().get_from_yaml(path)
+    _algorithm, _yaml = SlotIppo, "ippo"
 
 
 def mappo_config(**overrides: Any) -> SlotMappoConfig:

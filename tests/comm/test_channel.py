@@ -80,7 +80,7 @@ def test_admission_properties(case) -> None:
 
 
 def admit_reference(requests, fresh, costs, budget, rng):
-    """The numpy formulation of the admission (before its kernels, issue 11): the kernels must
+    """The admission written in plain numpy (a reference for its kernels): the kernels must
     give the same admitted set and the same figures, bit for bit, from the same rng state."""
     n = requests.shape[0]
     allowed = fresh[:, None, :] & ~np.eye(n, dtype=bool)[:, :, None]

@@ -11,7 +11,7 @@ from iknap_env.nav.avoidance import ray_hit_fraction
 
 
 def slab_reference(x0: float, y0: float, dx: float, dy: float, boxes: np.ndarray) -> float:
-    """The slab test over every box, without the prefilter (the kernel before issue 11)."""
+    """The slab test over every box, without the prefilter (the reference for the kernel)."""
     best = 1.0
     for k in range(boxes.shape[0]):
         t0, t1 = 0.0, best

@@ -262,7 +262,7 @@ def test_rng_draw_count_independent_of_visibility() -> None:
 
 
 def _segment_blocked_plain(p0x, p0y, p1x, p1y, boxes) -> bool:
-    """The slab test over every box, without the bounding-box prefilter (before issue 11)."""
+    """The slab test over every box, without the bounding-box prefilter (a reference)."""
     from iknap_env.perception.sensors import _segment_hits_box
 
     dx, dy = p1x - p0x, p1y - p0y

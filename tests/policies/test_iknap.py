@@ -86,7 +86,7 @@ def test_pruning_is_exact(values: list[float], data: st.DataObject) -> None:
 
 
 def _prune_reference(values: np.ndarray, costs: np.ndarray, budget: float) -> np.ndarray:
-    """prune_dominated as numpy wrote it (np.lexsort) before its kernel (issue 11)."""
+    """prune_dominated in plain numpy (np.lexsort), the reference for its kernel."""
     from iknap_policies.iknap import _dominated, _max_items
 
     v, c = np.asarray(values, dtype=np.float64), np.asarray(costs, dtype=np.float64)
