@@ -33,6 +33,7 @@ __all__ = [
     "parse_overrides",
     "EVAL_SEED_BASE",
     "ENV_NAME",
+    "REWARD_MODES",
 ]
 
 #: The seed space of scenarios (``env.reset(seed)``): training uses seeds 0 ...
@@ -43,6 +44,10 @@ EVAL_SEED_BASE = 1_000_000
 #: The env's registered name (PettingZoo's ``metadata["name"]``, the window caption): its
 #: version is the default scenario's (``EnvConfig.scenario``), which a test checks.
 ENV_NAME = "iknap_warehouse_v1"
+
+#: The values of ``reward.mode`` (iknap_env.rewards): one team reward, each robot's own
+#: terms, or its own terms plus the credit of the messages it sent.
+REWARD_MODES = ("team", "individual", "credit")
 
 
 #: Bounds that keep every episode finite in time and memory, checked at construction (each
@@ -460,16 +465,28 @@ class RewardConfig:
     comm: float = 0.0
     # "team": every robot gets the team reward (the components above, time and goal averaged
     # over the team); "individual": each robot gets its own time, collision and goal terms and
-    # the comm term of the messages it sent (iknap_env.rewards)
+    # the comm term of the messages it sent; "credit": the individual terms, the collision
+    # term times credit_collision_scale, plus the credit of the messages it sent
+    # (iknap_env.rewards)
     mode: str = "team"
+    # [1/m] credit mode: per metre of position error a delivered message removed from its
+    # receiver's belief about a worker near the receiver's next path
+    credit: float = 0.5
+    credit_radius_m: float = 5.0  # [m] "near the path", and the cap of a belief's error
+    credit_lookahead_m: float = 8.0  # [m] how much of the receiver's remaining path counts
+    # credit mode: factor on the collision term (1: the team's weight per collision)
+    credit_collision_scale: float = 0.25
 
     def __post_init__(self) -> None:
         _coerce_numbers(self)
 
     def validate(self) -> None:
-        for name in ("time", "collision", "goal", "comm"):
+        for name in ("time", "collision", "goal", "comm", "credit"):
             _number(f"reward.{name}", getattr(self, name), -1e6, 1e6)
-        _choice("reward.mode", self.mode, ("team", "individual"))
+        _number("reward.credit_radius_m", self.credit_radius_m, 0, 1e3, lo_open=True, unit="m")
+        _number("reward.credit_lookahead_m", self.credit_lookahead_m, 0, 1e3, unit="m")
+        _number("reward.credit_collision_scale", self.credit_collision_scale, 0, 1e3)
+        _choice("reward.mode", self.mode, REWARD_MODES)
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,8 @@ from iknap_env.observations import (
     state_bounds,
 )
 from iknap_env.rewards import (
-    REWARD_COMPONENTS,
+    component_names,
+    credit_components,
     individual_components,
     reward_components,
     total_reward,
@@ -135,7 +136,10 @@ class WarehouseEnv(ParallelEnv):
 
     ## Rewards
     ``reward.mode = "individual"``: each robot gets its own time, collision, goal and comm
-    terms (:func:`iknap_env.rewards.individual_components`). By default (``"team"``) a team
+    terms (:func:`iknap_env.rewards.individual_components`); ``"credit"``: those, the
+    collision term scaled by ``reward.credit_collision_scale``, plus a ``credit`` component
+    for the belief error its delivered messages removed near their receivers' paths
+    (:func:`iknap_env.rewards.credit_components`). By default (``"team"``) a team
     reward, the same for every agent: the sum of the weighted components in
     ``infos[agent]["reward_components"]`` (:mod:`iknap_env.rewards`): ``time`` (reward.time ·
     cycle_s · share of robots still driving), ``collision`` (reward.collision per collision:
@@ -270,7 +274,7 @@ class WarehouseEnv(ParallelEnv):
         comm: dict[str, Any] = dict.fromkeys(COMM_INFO_KEYS, 0)
         comm.update(bandwidth_used=0.0, bandwidth_budget=float(self.sim.uplink.budget))
         comm.update(own_requested=0, own_masked=0)
-        zeros = dict.fromkeys(REWARD_COMPONENTS, 0.0)
+        zeros = dict.fromkeys(component_names(self.config), 0.0)
         return {agent: {"comm": dict(comm), "reward_components": dict(zeros)}
                 for agent in self.agents}
 
@@ -300,8 +304,9 @@ class WarehouseEnv(ParallelEnv):
             agent: {"comm": {**comm, "own_requested": req, "own_masked": masked},
                     "reward_components": components.copy()}
             for agent, req, masked in zip(agents, own_requested, own_masked, strict=True)}
-        if cfg.reward.mode == "individual":
-            own = individual_components(cycle, cfg)
+        if cfg.reward.mode != "team":
+            own = (individual_components(cycle, cfg) if cfg.reward.mode == "individual"
+                   else credit_components(cycle, cfg))
             for agent, parts in zip(agents, own, strict=True):
                 infos[agent]["reward_components"] = parts
             rewards = {agent: total_reward(parts) for agent, parts in zip(agents, own,

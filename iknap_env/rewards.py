@@ -9,6 +9,26 @@ messages i sent that the channel admitted``. They add up to the team terms: summ
 robots, time and goal are n × the team's (which averages them over the team), collision and
 comm equal the team's.
 
+``reward.mode = "credit"``: each robot's individual terms, its collision term multiplied by
+``reward.credit_collision_scale``, plus ``credit_i`` — what the messages robot i sent did for
+their receivers (:class:`MessageCredit`). A message a → b about worker h, delivered while b is
+still driving and while h is within ``reward.credit_radius_m`` (R) of the next
+``reward.credit_lookahead_m`` metres of b's planned path (its position included), earns
+``reward.credit · (e_before − e_after)``: the drop of b's belief error about h at the delivery,
+``e = min(‖μ_bh − x_h‖, R)`` (μ the belief mean propagated to the delivery time at its
+velocity, x_h the worker's true position; a robot with no belief about h has e = R). When
+several messages of one delivery reach the same (b, h) the pair's drop is split equally
+between them, so the credit of all senders sums to ``reward.credit`` × the error drop of
+every relevant (receiver, worker) pair. A message to a robot at its goal, about a worker far
+from its path, or one that repeats what the receiver knows, earns (about) nothing; a message
+that corrects a wrong belief near where the receiver is going earns the most. The credit is a
+proxy for the time information buys: a robot stops at a blind corner when the believed chance
+of a hidden worker exceeds ``nav.corner_risk``, and each worker believed far away (or unknown)
+adds to it (``iknap_env.nav.avoidance``, rule 2), so correcting beliefs about workers near the
+path is what clears corners. It reads ground truth, like the collision term: a training
+signal, never an observation. The rescaled collision term keeps collisions (≈ 80% of the
+team return's seed-to-seed variance at the defaults) from swamping the time and credit terms.
+
 Each component is already weighted by its ``RewardConfig`` coefficient; the reward is their sum.
 From one cycle's stats (:meth:`iknap_env.simulation.Simulation.cycle`):
 
@@ -26,9 +46,12 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
+import numpy as np
+
 from iknap_env.config import EnvConfig
 
-__all__ = ["REWARD_COMPONENTS", "reward_components", "individual_components", "total_reward"]
+__all__ = ["REWARD_COMPONENTS", "CREDIT_COMPONENTS", "MessageCredit", "component_names",
+           "credit_components", "reward_components", "individual_components", "total_reward"]
 
 #: Each component declared once: name -> weighted value of one cycle (see the docstring).
 _COMPONENTS: dict[str, Callable[[Mapping[str, Any], EnvConfig], float]] = {
@@ -63,6 +86,107 @@ def individual_components(cycle: Mapping[str, Any], config: EnvConfig
              "goal": float(r.goal * arrivals[i]) + 0.0,
              "comm": float(r.comm * sent[i]) if r.comm else 0.0}
             for i in range(config.n_robots)]
+
+
+#: The component names of ``reward.mode = "credit"`` (the individual ones, then ``credit``).
+CREDIT_COMPONENTS: tuple[str, ...] = (*REWARD_COMPONENTS, "credit")
+
+
+def component_names(config: EnvConfig) -> tuple[str, ...]:
+    """The keys of ``infos[agent]["reward_components"]`` under ``config.reward.mode``."""
+    return CREDIT_COMPONENTS if config.reward.mode == "credit" else REWARD_COMPONENTS
+
+
+def credit_components(cycle: Mapping[str, Any], config: EnvConfig) -> list[dict[str, float]]:
+    """Each robot's weighted components of one cycle in ``reward.mode = "credit"``: its
+    individual terms with the collision term scaled by ``reward.credit_collision_scale``, and
+    ``credit`` = ``reward.credit`` × the error drop its delivered messages caused (the cycle
+    stats carry ``credit_by_robot``, [m], from :class:`MessageCredit`)."""
+    r = config.reward
+    credit = cycle["credit_by_robot"]
+    out = individual_components(cycle, config)
+    for i, parts in enumerate(out):
+        parts["collision"] = parts["collision"] * r.credit_collision_scale + 0.0
+        parts["credit"] = float(r.credit * credit[i]) + 0.0
+    return out
+
+
+def _belief_errors(mean: np.ndarray, has: np.ndarray, receivers: np.ndarray,
+                   subjects: np.ndarray, truth: np.ndarray, lag: float, cap: float
+                   ) -> np.ndarray:
+    """``min(‖μ + v·lag − x‖, cap)`` of the beliefs (receivers[c], subjects[c]); ``cap`` where
+    the receiver has no belief."""
+    b = mean[receivers, subjects]
+    dx = b[:, 0] + b[:, 2] * lag - truth[subjects, 0]
+    dy = b[:, 1] + b[:, 3] * lag - truth[subjects, 1]
+    err = np.minimum(np.hypot(dx, dy), cap)
+    return np.where(has[receivers, subjects], err, cap)
+
+
+class MessageCredit:
+    """The per-delivery record of ``reward.mode = "credit"`` (module docstring): the simulation
+    calls :meth:`before` and :meth:`after` around every delivery, and :meth:`take` once per
+    cycle; ``by_sender`` [n] accumulates each sender's error drop [m] of the running cycle.
+    Reads the simulation's arrays and never changes them (no random draws)."""
+
+    def __init__(self, config: EnvConfig) -> None:
+        r = config.reward
+        self.radius = float(r.credit_radius_m)
+        self.lookahead = float(r.credit_lookahead_m)
+        self.step = 0.25  # [m] spacing of the path samples that "near the path" checks
+        self.by_sender = np.zeros(config.n_robots)
+        self._before: np.ndarray | None = None
+
+    def take(self) -> np.ndarray:
+        """This cycle's error drop per sender [m] (a copy); starts the next cycle at zero."""
+        out = self.by_sender.copy()
+        self.by_sender[:] = 0.0
+        return out
+
+    def before(self, receivers: np.ndarray, subjects: np.ndarray, mean: np.ndarray,
+               has: np.ndarray, truth: np.ndarray, lag: float) -> None:
+        """Record the receivers' belief errors before a delivery is fused."""
+        self._before = _belief_errors(mean, has, receivers, subjects, truth, lag, self.radius)
+
+    def after(self, senders: np.ndarray, receivers: np.ndarray, subjects: np.ndarray,
+              mean: np.ndarray, has: np.ndarray, truth: np.ndarray, lag: float,
+              robot_pos: np.ndarray, at_goal: np.ndarray,
+              path: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]) -> None:
+        """Credit the senders of the delivery just fused (``path`` = the planned paths'
+        points, arc, count and progress)."""
+        before, self._before = self._before, None
+        if before is None:
+            raise RuntimeError("MessageCredit.after() called without before()")
+        if senders.size == 0:
+            return
+        after = _belief_errors(mean, has, receivers, subjects, truth, lag, self.radius)
+        relevant = ~at_goal[receivers] & self._near_path(receivers, subjects, truth, robot_pos,
+                                                         path)
+        drop = np.where(relevant, before - after, 0.0)
+        # every message to one (receiver, worker) pair sees the same errors (before the whole
+        # delivery, after it): the pair's drop, split equally between its messages
+        pair = receivers * truth.shape[0] + subjects
+        _, inverse, count = np.unique(pair, return_inverse=True, return_counts=True)
+        np.add.at(self.by_sender, senders, drop / count[inverse])
+
+    def _near_path(self, receivers: np.ndarray, subjects: np.ndarray, truth: np.ndarray,
+                   robot_pos: np.ndarray, path: tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                      np.ndarray]) -> np.ndarray:
+        """bool [k]: worker ``subjects[c]`` is within ``radius`` of robot ``receivers[c]`` or of
+        the next ``lookahead`` metres of its path (sampled every ``step``)."""
+        points, arc, count, progress = path
+        out = np.zeros(receivers.size, dtype=bool)
+        r2 = self.radius * self.radius
+        for b in np.unique(receivers).tolist():
+            k = int(count[b])
+            s = progress[b] + np.arange(0.0, self.lookahead + 1e-9, self.step)
+            xs = np.append(np.interp(s, arc[b, :k], points[b, :k, 0]), robot_pos[b, 0])
+            ys = np.append(np.interp(s, arc[b, :k], points[b, :k, 1]), robot_pos[b, 1])
+            sel = receivers == b
+            h = truth[subjects[sel]]
+            d2 = (h[:, 0, None] - xs[None, :]) ** 2 + (h[:, 1, None] - ys[None, :]) ** 2
+            out[sel] = d2.min(axis=1) <= r2
+        return out
 
 
 def total_reward(components: Mapping[str, float]) -> float:

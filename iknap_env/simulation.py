@@ -58,6 +58,7 @@ from iknap_env.perception.tick import (
     perceive_tick,
     squared_error_sum,
 )
+from iknap_env.rewards import MessageCredit
 from iknap_env.sim.crowd import Crowd, CrowdParams
 from iknap_env.sim.layout import COARSE, Layout, PlacementError, generate_layout
 from iknap_env.sim.robots import DriveParams
@@ -163,7 +164,9 @@ class Simulation:
         self.layout: Layout | None = None
         self.scenario = scenarios.get(c.scenario)  # start state and task hooks
         self._lifelong = self.scenario.lifelong
-        self._per_robot = c.reward.mode == "individual"  # cycle() adds per-robot stats
+        self._per_robot = c.reward.mode != "team"  # cycle() adds per-robot stats
+        # reward.mode = "credit": what each delivered message did for its receiver
+        self.credit = MessageCredit(c) if c.reward.mode == "credit" else None
         self._tasks_by_robot = np.zeros(self.n, dtype=np.int64)
         self._control_dt = dt * self.every_control
         self._admit = Channel.admit
@@ -329,6 +332,8 @@ class Simulation:
             out["active_by_robot"] = (np.ones(self.n, dtype=bool) if self._lifelong
                                       else ~at_goal_before)
             out["sent_cost_by_robot"] = np.einsum("abh,ab->a", adm.admitted, up.costs)
+            if self.credit is not None:  # [m] the belief error each sender's messages removed
+                out["credit_by_robot"] = self.credit.take()
         return out
 
     def _schedule(self, k: int) -> tuple[tuple[bool, bool, int, bool], ...]:
@@ -358,9 +363,18 @@ class Simulation:
         # fused at the belief time (observations are never newer than it); a pair whose
         # belief was absent or stale starts a new track (confirmation)
         b = self.beliefs
+        credit = self.credit
+        if credit is not None:
+            lag, truth = self.t - self.belief_time, self.world.human_pos
+            credit.before(msg.receivers, msg.subjects, b.mean, b.has, truth, lag)
         deliver_tick(msg.receivers, msg.subjects, msg.obs_mean, msg.obs_sigma, msg.obs_time,
                      self.belief_time, self._belief_fields,
                      self.tracks.track_since, self.t, self.cfg.nav.track_timeout_s, b.q)
+        if credit is not None:
+            p = self.paths
+            credit.after(msg.senders, msg.receivers, msg.subjects, b.mean, b.has, truth, lag,
+                         self.world.robot_pos, self.at_goal,
+                         (p.points, p.arc, p.count, p.progress))
         self.stats.delivered += int(msg.senders.size)
         self.last_delivered = (msg.senders, msg.receivers, msg.subjects)
         return int(msg.senders.size)
