@@ -321,7 +321,9 @@ class HumanConfig:
 class SensorConfig:
     sigma0: float = 0.02  # [m] noise floor
     noise_alpha: float = 0.02  # α: σ(d) = σ0 + α·d² [1/m] (quadratic) or α/d² [m^3] (paper)
-    noise_model: str = "quadratic"  # "quadratic" (default) or "paper" (literal α/d²)
+    # a registered noise model (iknap_env.perception.noise): "quadratic" (default), "paper"
+    # (the literal α/d²) or one a module registered
+    noise_model: str = "quadratic"
     vel_sigma_ratio: float = 2.0  # σ_vel = ratio · σ_pos [1/s] (velocity estimates are noisier)
     perceived_factor: float = 1.0  # robot's self-assigned σ = factor · true σ
     max_range: float = 5.0  # [m] reliable people-detection range (inf allowed) (v0: 6)
@@ -335,12 +337,15 @@ class SensorConfig:
     def validate(self) -> None:
         _number("sensors.sigma0", self.sigma0, 0, 100, lo_open=True, unit="m")
         _number("noise_alpha", self.noise_alpha, 0, 100)
-        _choice("sensors.noise_model", self.noise_model, ("quadratic", "paper"))
-        # the paper model's sigma is alpha / d**2 alone (no floor): alpha = 0 is no noise at all
-        _check("noise_alpha", self.noise_alpha,
-               self.noise_model != "paper" or self.noise_alpha > 0,
-               "a finite number in (0, 100] with noise_model = 'paper' (sigma = alpha / d^2)",
-               type_ok=True)
+        # the registered noise models (above the config: imported when first validated)
+        from iknap_env.perception import noise
+
+        _choice("sensors.noise_model", self.noise_model, noise.names())
+        model = noise.get(self.noise_model)
+        for name in model.positive:  # fields without which sigma is 0 somewhere
+            _check(f"sensors.{name}", getattr(self, name), getattr(self, name) > 0,
+                   f"a number > 0 with noise_model = {model.name!r} ({model.doc})",
+                   type_ok=True)
         _number("sensors.confirm_s", self.confirm_s, 0, 3600, unit="s")
         for name in ("vel_sigma_ratio", "perceived_factor"):
             _number(f"sensors.{name}", getattr(self, name), 0, 1000, lo_open=True)

@@ -35,9 +35,13 @@ def _package(module: str) -> str:
 
 def test_config_is_the_bottom_layer() -> None:
     """The config reads only the scenario registry (the scenarios' own overrides are the base
-    of every config), and the scenarios import nothing of the env at run time."""
-    assert [m for m, _ in _imports(PKG / "config.py")] == ["iknap_env"] * 2
-    assert all(names == ["scenarios"] for _, names in _imports(PKG / "config.py"))
+    of every config) and the noise-model registry (the names ``sensors.noise_model`` takes),
+    and neither imports anything of the env at run time."""
+    assert sorted(_imports(PKG / "config.py")) == [
+        ("iknap_env", ["scenarios"]), ("iknap_env", ["scenarios"]),
+        ("iknap_env.perception", ["noise"])]
+    assert not [m for m in _runtime_imports(PKG / "perception" / "noise.py")
+                if m.startswith("iknap_env")]
     for path in (PKG / "scenarios").glob("*.py"):
         for module in _runtime_imports(path):
             assert module.startswith("iknap_env.scenarios") or not module.startswith(

@@ -69,8 +69,12 @@ def test_every_config_field_is_read_outside_the_config() -> None:
 
     src = "\n".join(text for path, text in _sources().items()
                     if path.startswith("iknap_env/") and path != "iknap_env/config.py")
+    from iknap_env.perception import noise
+
+    by_name = {p for model in noise.names() for p in noise.get(model).params}  # the models'
     unread = [key for key in EnvConfig().flat_dict()
-              if not re.search(rf"\.{key.rpartition('.')[2]}\b", src)]
+              if not re.search(rf"\.{key.rpartition('.')[2]}\b", src)
+              and not (key.startswith("sensors.") and key.rpartition(".")[2] in by_name)]
     assert unread == []
 
 
@@ -100,7 +104,7 @@ def test_subsystem_parameters_come_from_the_config() -> None:
             assert all(f.default is dataclasses.MISSING for f in dataclasses.fields(cls)), cls
         else:  # a NamedTuple (what numba kernels take)
             assert cls._field_defaults == {}, cls.__name__
-    assert sim.sensor.alpha == 0.07 and sim.drive.emergency_decel == 2.5
+    assert sim.sensor.coef[1] == 0.07 and sim.drive.emergency_decel == 2.5
     assert sim.crowd_params.neighbor_dist == 4.0 and sim.avoid.speed_levels == 7
 
 

@@ -27,15 +27,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numba as nb
 import numpy as np
 
 from iknap_env.config import EnvConfig
+from iknap_env.perception import noise as noise_models
 
 __all__ = [
     "draw_noise",
-    "NOISE_MODELS",
+    "ObserveParams",
     "Observation",
     "SensorParams",
     "mutual_occlusion",
@@ -45,9 +47,6 @@ __all__ = [
     "visibility",
     "visible_points",
 ]
-
-NOISE_MODELS: tuple[str, ...] = ("quadratic", "paper")
-
 
 def _as_boxes(boxes: np.ndarray | None) -> np.ndarray:
     """Return ``boxes`` as a C-contiguous ``float64[K, 4]`` array (K may be 0)."""
@@ -209,43 +208,46 @@ def visible_points(
     return visibility(o, points, boxes, max_range)[0]
 
 
-def noise_sigma(
-    d: np.ndarray,
-    sigma0: float,
-    alpha: float,
-    model: str = "quadratic",
-    d_min: float = 0.5,
-) -> np.ndarray:
-    """Position-noise standard deviation [m] as a function of distance ``d`` [m].
-
-    Models
-    ------
-    ``"quadratic"`` (default)
-        ``sigma = sigma0 + alpha * d**2`` -- accuracy *falls* with distance, as
-        the iKnap paper describes in words.
-    ``"paper"``
-        The paper's literal formula ``sigma = alpha / d**2``, with ``d`` clamped
-        to ``max(d, d_min)`` to avoid the singularity at 0 (``sigma0`` unused).
-        **Discrepancy:** the paper states that accuracy decreases with
-        distance, but ``alpha / d**2`` *decreases* sigma with distance (far
-        humans are perceived more precisely). It is kept only for reproducing
-        the paper's formula verbatim.
+def noise_sigma(d: np.ndarray, model: str = "quadratic",
+                coef: tuple[float, ...] = (0.02, 0.02)) -> np.ndarray:
+    """Position-noise standard deviation [m] at distances ``d`` [m]: the registered noise
+    model ``model``'s compiled function (:mod:`iknap_env.perception.noise`, the one the
+    perception kernel calls) applied to every element. ``coef``: the model's parameters in
+    the order of its ``params`` (``quadratic``: sigma0, alpha; ``paper``: alpha, d_min).
 
     Raises
     ------
     ValueError
-        For an unknown ``model`` (message names the value and allowed values),
-        or ``d_min <= 0`` with the ``"paper"`` model.
+        For an unknown ``model`` (naming the value and the registered ones) or more
+        coefficients than the model reads.
     """
+    m = noise_models.get(model)
+    if len(coef) > len(m.params):
+        raise ValueError(f"noise model {model!r} reads {len(m.params)} coefficients "
+                         f"{m.params}, got {len(coef)}: {tuple(coef)!r}")
     d_arr = np.asarray(d, dtype=np.float64)
-    if model == "quadratic":
-        return sigma0 + alpha * d_arr * d_arr
-    if model == "paper":
-        if not d_min > 0.0:
-            raise ValueError(f"d_min must be > 0 for the 'paper' noise model, got {d_min!r}")
-        dc = np.maximum(d_arr, d_min)
-        return alpha / (dc * dc)
-    raise ValueError(f"unknown noise model {model!r}; allowed values: {NOISE_MODELS}")
+    padded = (*map(float, coef), *[0.0] * (noise_models.MAX_COEFS - len(coef)))
+    return _sigma_array(d_arr.ravel(), m.sigma,
+                        padded).reshape(d_arr.shape)  # type: ignore[arg-type]  # 4 by padding
+
+
+@nb.njit(cache=True)
+def _sigma_array(d: np.ndarray, sigma: Any, coef: tuple[float, float, float, float]
+                 ) -> np.ndarray:
+    out = np.empty_like(d)
+    for k in range(d.shape[0]):
+        out[k] = sigma(d[k], coef)
+    return out
+
+
+class ObserveParams(NamedTuple):
+    """What the observation kernel takes (:meth:`SensorParams.kernel_args`)."""
+
+    max_range: float  # [m]
+    vel_ratio: float  # sigma_vel / sigma_pos [1/s]
+    perceived: float  # the robot's sigma / the true sigma
+    sigma: Any  # the noise model's compiled sigma(d, coef) (a numba cfunc)
+    coef: tuple[float, float, float, float]  # its coefficients, padded with 0
 
 
 @dataclass(frozen=True)
@@ -254,11 +256,11 @@ class SensorParams:
 
     Attributes
     ----------
-    sigma0, alpha:
-        Coefficients of :func:`noise_sigma` (``sigma0`` [m], ``alpha`` [1/m] for
-        the quadratic model, [m^3] for the paper model).
     model:
-        ``"quadratic"`` or ``"paper"`` (see :func:`noise_sigma`).
+        The registered noise model (:mod:`iknap_env.perception.noise`; the config's
+        ``sensors.noise_model``).
+    coef:
+        Its coefficients: the ``SensorConfig`` fields it names, in its order, padded with 0.
     vel_sigma_ratio:
         Velocity noise ``sigma_vel = ratio * sigma_pos`` [(m/s)/m].
     perceived_factor:
@@ -266,42 +268,36 @@ class SensorParams:
         sigma* vs sigma): values < 1 model an over-confident perception stack.
     max_range:
         Sensing range [m]; targets farther away are not visible.
-    d_min:
-        Distance clamp [m] of the ``"paper"`` model.
 
-    No defaults: :meth:`from_config` is the one mapping from ``SensorConfig`` (its defaults).
+    No defaults and no range checks: :meth:`from_config` is the one mapping from a
+    ``SensorConfig``, which validates every field (``SensorConfig.validate``); the model
+    name is looked up in the registry here too, so a bad one fails at construction.
     """
 
-    sigma0: float
-    alpha: float
     model: str
+    coef: tuple[float, float, float, float]
     vel_sigma_ratio: float
     perceived_factor: float
     max_range: float
-    d_min: float
 
     @classmethod
     def from_config(cls, cfg: EnvConfig) -> SensorParams:
         s = cfg.sensors
-        return cls(sigma0=s.sigma0, alpha=s.noise_alpha, model=s.noise_model,
+        return cls(model=s.noise_model, coef=noise_models.get(s.noise_model).coef(s),
                    vel_sigma_ratio=s.vel_sigma_ratio, perceived_factor=s.perceived_factor,
-                   max_range=s.max_range, d_min=s.paper_d_min)
+                   max_range=s.max_range)
 
     def __post_init__(self) -> None:
-        if self.model not in NOISE_MODELS:
-            raise ValueError(f"unknown noise model {self.model!r}; allowed values: {NOISE_MODELS}")
-        for name in ("sigma0", "alpha", "vel_sigma_ratio", "perceived_factor", "max_range"):
-            v = getattr(self, name)
-            if not v >= 0.0:
-                raise ValueError(f"{name} must be >= 0, got {v!r}")
-        if not self.d_min > 0.0:
-            raise ValueError(f"d_min must be > 0, got {self.d_min!r}")
+        noise_models.get(self.model)  # ValueError naming the registered models
+        if len(self.coef) != noise_models.MAX_COEFS:
+            raise ValueError(f"coef must hold {noise_models.MAX_COEFS} numbers, got "
+                             f"{self.coef!r}")
 
-    def kernel_args(self) -> tuple[float, float, float, bool, float, float, float]:
-        """(max_range, sigma0, alpha, paper model?, d_min, vel_sigma_ratio, perceived_factor):
-        the scalars the observation kernel takes, in its order."""
-        return (float(self.max_range), self.sigma0, self.alpha, self.model == "paper",
-                self.d_min, self.vel_sigma_ratio, self.perceived_factor)
+    def kernel_args(self) -> ObserveParams:
+        """The parameters of the observation kernel, the model's compiled function included."""
+        return ObserveParams(float(self.max_range), float(self.vel_sigma_ratio),
+                             float(self.perceived_factor), noise_models.get(self.model).sigma,
+                             tuple(float(c) for c in self.coef))  # type: ignore[arg-type]
 
 
 @dataclass
@@ -326,12 +322,11 @@ class Observation:
 
 @nb.njit(cache=True)
 def _observe_kernel(rp: np.ndarray, hp: np.ndarray, hv: np.ndarray, boxes: np.ndarray,
-                    max_range: float, noise: np.ndarray, sigma0: float, alpha: float,
-                    paper: bool, d_min: float, vel_ratio: float, perceived: float
+                    noise: np.ndarray, p: ObserveParams
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Visibility and noisy observations in one pass (the arithmetic of ``noise_sigma``)."""
+    """Visibility and noisy observations in one pass (the noise model's ``p.sigma``)."""
     n, m = rp.shape[0], hp.shape[0]
-    vis = _visibility_kernel(rp, hp, boxes, max_range)
+    vis = _visibility_kernel(rp, hp, boxes, p.max_range)
     mean = np.zeros((n, m, 4))
     sigma = np.zeros((n, m, 2))
     true_sigma = np.zeros((n, m, 2))
@@ -341,21 +336,16 @@ def _observe_kernel(rp: np.ndarray, hp: np.ndarray, hv: np.ndarray, boxes: np.nd
                 continue
             dx = hp[j, 0] - rp[i, 0]
             dy = hp[j, 1] - rp[i, 1]
-            d = math.sqrt(dx * dx + dy * dy)
-            if paper:
-                dc = max(d, d_min)
-                sp = alpha / (dc * dc)
-            else:
-                sp = sigma0 + alpha * d * d
-            sv = vel_ratio * sp
+            sp = p.sigma(math.sqrt(dx * dx + dy * dy), p.coef)
+            sv = p.vel_ratio * sp
             true_sigma[i, j, 0] = sp
             true_sigma[i, j, 1] = sv
             mean[i, j, 0] = hp[j, 0] + sp * noise[i, j, 0]
             mean[i, j, 1] = hp[j, 1] + sp * noise[i, j, 1]
             mean[i, j, 2] = hv[j, 0] + sv * noise[i, j, 2]
             mean[i, j, 3] = hv[j, 1] + sv * noise[i, j, 3]
-            sigma[i, j, 0] = perceived * sp
-            sigma[i, j, 1] = perceived * sv
+            sigma[i, j, 0] = p.perceived * sp
+            sigma[i, j, 1] = p.perceived * sv
     return vis, mean, sigma, true_sigma
 
 
@@ -369,7 +359,7 @@ def observe(
 ) -> Observation:
     """Noisy observations of every human by every robot.
 
-    Noise is drawn with the *true* sigma (``noise_sigma`` of the robot-human
+    Noise is drawn with the *true* sigma (the noise model's sigma of the robot-human
     distance); the reported ``sigma`` is ``params.perceived_factor`` times it.
     Exactly ``n * m * 4`` standard normals are drawn from ``rng`` on every call
     (in one ``rng.standard_normal((n, m, 4))``), whatever is visible, so the
@@ -382,12 +372,8 @@ def observe(
         raise ValueError(f"human_vel shape {hv.shape} != human_pos shape {hp.shape}")
     n, m = rp.shape[0], hp.shape[0]
 
-    if params.model not in NOISE_MODELS:
-        raise ValueError(f"unknown noise model {params.model!r}; allowed values: {NOISE_MODELS}")
-    max_range, *noise_model = params.kernel_args()
-    vis, mean, sigma, true_sigma = _observe_kernel(
-        rp, hp, hv, _as_boxes(boxes), max_range, draw_noise(rng, n, m),
-        *noise_model)  # type: ignore[arg-type]  # the model's (paper, sigma0, ...) unpacked
+    vis, mean, sigma, true_sigma = _observe_kernel(rp, hp, hv, _as_boxes(boxes),
+                                                   draw_noise(rng, n, m), params.kernel_args())
     return Observation(visible=vis, mean=mean, sigma=sigma, true_sigma=true_sigma)
 
 

@@ -16,7 +16,7 @@ import numpy as np
 from iknap_env.config import EnvConfig
 from iknap_env.numeric import pairwise_sum
 from iknap_env.perception.belief import _fuse_delayed_all, _predict_all, _update_all
-from iknap_env.perception.sensors import _observe_kernel
+from iknap_env.perception.sensors import ObserveParams, _observe_kernel
 
 __all__ = ["SenseParams", "Tracks", "BeliefArrays", "sense_tick", "perceive_tick",
            "deliver_tick", "squared_errors", "squared_error_sum"]
@@ -181,17 +181,15 @@ def squared_error_sum(mean: np.ndarray, has: np.ndarray,
 
 @numba.njit(cache=True)
 def perceive_tick(robot_pos: np.ndarray, human_pos: np.ndarray, human_vel: np.ndarray,
-                  boxes: np.ndarray, noise: np.ndarray, sensor: tuple, speed: np.ndarray,
+                  boxes: np.ndarray, noise: np.ndarray, sensor: ObserveParams, speed: np.ndarray,
                   beliefs: BeliefArrays, tracks: Tracks, t: float, p: SenseParams,
                   predict: tuple[float, float, float]) -> tuple[int, float, int]:
     """One perception tick in one call: the readings of ``sensors.observe`` (``noise`` drawn by
     ``sensors.draw_noise``, ``sensor`` = ``SensorParams.kernel_args()``), then
     :func:`sense_tick` with them. Returns what ``sense_tick`` returns, then
     :func:`squared_error_sum` of the updated beliefs."""
-    max_range, sigma0, alpha, paper, d_min, vel_ratio, perceived = sensor
-    visible, mean, sigma, _ = _observe_kernel(robot_pos, human_pos, human_vel, boxes,
-                                              max_range, noise, sigma0, alpha, paper, d_min,
-                                              vel_ratio, perceived)
+    visible, mean, sigma, _ = _observe_kernel(robot_pos, human_pos, human_vel, boxes, noise,
+                                              sensor)
     surprises = sense_tick(robot_pos, human_pos, speed, visible, mean, sigma, beliefs, tracks,
                            t, p, predict)
     sq_sum, count = squared_error_sum(beliefs[0], beliefs[2], human_pos)

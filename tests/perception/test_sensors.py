@@ -9,6 +9,7 @@ import pymunk
 import pytest
 
 from iknap_env.config import EnvConfig
+from iknap_env.perception import noise as noise_models
 from iknap_env.perception.sensors import (
     Observation,
     SensorParams,
@@ -158,21 +159,57 @@ def test_matches_pymunk_on_random_scenes() -> None:
 
 def test_noise_sigma_models() -> None:
     d = np.array([0.0, 0.25, 1.0, 2.0, 10.0])
-    q = noise_sigma(d, 0.02, 0.01, "quadratic")
-    np.testing.assert_allclose(q, 0.02 + 0.01 * d**2)
+    q = noise_sigma(d, "quadratic", (0.02, 0.01))
+    assert q.tolist() == (0.02 + 0.01 * d * d).tolist()
     assert np.all(np.diff(q) > 0)  # accuracy falls with distance
-    p = noise_sigma(d, 0.02, 0.01, "paper", d_min=0.5)
-    np.testing.assert_allclose(p, 0.01 / np.maximum(d, 0.5) ** 2)
+    p = noise_sigma(d, "paper", (0.01, 0.5))
+    assert p.tolist() == (0.01 / np.maximum(d, 0.5) ** 2).tolist()
     assert p[0] == p[1] == pytest.approx(0.04)  # clamped below d_min
     assert np.all(np.diff(p[1:]) < 0)  # the literal formula improves with distance
-    assert noise_sigma(d, 0.02, 0.01).tolist() == q.tolist()  # default is quadratic
+    assert noise_sigma(d.reshape(5, 1)).shape == (5, 1)
+    assert noise_sigma(d).tolist() == noise_sigma(d, "quadratic", (0.02, 0.02)).tolist()
 
 
-def test_noise_sigma_unknown_model() -> None:
+def test_noise_sigma_unknown_model_or_too_many_coefficients() -> None:
     with pytest.raises(ValueError, match=r"'cubic'.*quadratic.*paper"):
-        noise_sigma(np.ones(3), 0.02, 0.01, "cubic")
+        noise_sigma(np.ones(3), "cubic", (0.02, 0.01))
+    with pytest.raises(ValueError, match=r"'paper' reads 2 coefficients"):
+        noise_sigma(np.ones(3), "paper", (0.02, 0.01, 0.5))
     with pytest.raises(ValueError, match="cubic"):
         sensor_params(model="cubic")
+    with pytest.raises(ValueError, match="coef must hold 4 numbers"):
+        sensor_params(coef=(0.02, 0.01))
+
+
+@pytest.mark.parametrize("model", ["quadratic", "paper"])
+def test_the_kernel_and_noise_sigma_share_the_model(model: str) -> None:
+    """The observation's true sigma is exactly the registered model's sigma at each
+    distance: one definition serves the kernel and the array function."""
+    cfg = EnvConfig().replace(noise_model=model, noise_alpha=0.3)
+    params = dataclasses.replace(SensorParams.from_config(cfg), max_range=np.inf)
+    robots = np.array([[0.0, 0.0], [1.0, 2.0]])
+    humans = np.array([[0.2, 0.1], [3.0, 0.0], [7.5, -4.0]])
+    obs = observe(robots, humans, np.zeros_like(humans), np.zeros((0, 4)), params,
+                  np.random.default_rng(1))
+    d = np.linalg.norm(humans[None] - robots[:, None], axis=-1)
+    n_coef = len(noise_models.get(model).params)
+    expected = noise_sigma(d, model, params.coef[:n_coef])
+    assert obs.visible.all()
+    assert obs.true_sigma[..., 0].tolist() == expected.tolist()
+    assert obs.true_sigma[..., 1].tolist() == (2.0 * expected).tolist()
+
+
+def test_sigma0_and_the_models_positive_fields_have_one_rule() -> None:
+    """sigma0 > 0 is the config's rule; the paper model adds noise_alpha > 0 (its
+    ``positive`` fields); SensorParams checks neither again."""
+    with pytest.raises(ValueError, match=r"'sensors.sigma0' = 0.0 is out of range"):
+        EnvConfig().replace(**{"sensors.sigma0": 0.0})
+    with pytest.raises(ValueError, match=r"'sensors.noise_alpha' = 0.0 .*> 0 with "
+                                         r"noise_model = 'paper'"):
+        EnvConfig().replace(noise_model="paper", noise_alpha=0.0)
+    assert EnvConfig().replace(noise_alpha=0.0).sensors.noise_alpha == 0.0  # quadratic: σ0
+    assert noise_models.get("paper").positive == ("noise_alpha",)
+    assert noise_models.get("quadratic").positive == ()
 
 
 # ---------------------------------------------------------------------------
@@ -189,7 +226,7 @@ def _scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def test_observe_shapes_and_masking() -> None:
     robots, humans, vel = _scene()
-    params = sensor_params(sigma0=0.05, alpha=0.01, vel_sigma_ratio=2.0)
+    params = sensor_params(coef=(0.05, 0.01, 0.0, 0.0), vel_sigma_ratio=2.0)
     obs = observe(robots, humans, vel, BOX, params, np.random.default_rng(0))
     assert isinstance(obs, Observation)
     assert obs.visible.shape == (2, 3)
@@ -209,7 +246,7 @@ def test_observe_empirical_std_matches_true_sigma() -> None:
     robots = np.array([[0.0, 0.0]])
     humans = np.array([[3.0, 0.0], [0.0, 8.0]])
     vel = np.array([[1.0, -1.0], [0.5, 0.2]])
-    params = sensor_params(sigma0=0.02, alpha=0.01, vel_sigma_ratio=1.5)
+    params = sensor_params(coef=(0.02, 0.01, 0.0, 0.0), vel_sigma_ratio=1.5)
     rng = np.random.default_rng(7)
     draws = np.stack(
         [observe(robots, humans, vel, np.zeros((0, 4)), params, rng).mean for _ in range(20000)]
