@@ -24,11 +24,9 @@ from typing import Any
 import numpy as np
 
 import iknap_env
-from iknap_env.nav import avoidance
 from iknap_env.sim.layout import dijkstra_row
 
-# AvoidanceParams fields the knock-outs zero (the first tuple of control_tick's arguments)
-_FIELDS = avoidance.AvoidanceParams._fields
+# AvoidanceParams fields the knock-outs zero (the first of control_tick's arguments)
 KNOCKOUTS = {
     "no blind-spot rule (corner_lookahead 0)": {"corner_lookahead": 0.0},
     "no prediction (horizon_s 0)": {"horizon_s": 0.0},
@@ -67,20 +65,18 @@ def replay(states: list[tuple[Any, ...]], repeats: int,
     """(min over ``repeats`` of the mean µs per call, new geodesic rows per call) of
     ``control_tick`` on fresh deep copies of ``states``, ``changes`` applied to its
     AvoidanceParams."""
-    from iknap_env.nav.control import control_tick
+    from iknap_env.nav.control import run_control_tick
 
     best, rows = float("inf"), 0
     for _ in range(repeats):
         calls = copy.deepcopy(states)
         if changes:
-            idx = {_FIELDS.index(k): v for k, v in changes.items()}
-            calls = [(tuple(idx.get(i, x) for i, x in enumerate(c[0])),) + c[1:]
-                     for c in calls]
+            calls = [(c[0]._replace(**changes),) + c[1:] for c in calls]
         used = [c[8][5] for c in calls]  # MapView's geo_used counter
         before = [int(u[0]) for u in used]
         t0 = time.perf_counter()
         for c in calls:
-            control_tick(*c)
+            run_control_tick(*c)
         best = min(best, time.perf_counter() - t0)
         rows = sum(int(u[0]) - b for u, b in zip(used, before, strict=True))
     return best / len(states) * 1e6, rows / len(states)

@@ -34,14 +34,27 @@ from iknap_env import scenarios
 from iknap_env.comm.channel import Channel, pair_costs_kernel
 from iknap_env.comm.uplink import Uplink
 from iknap_env.config import EnvConfig
-from iknap_env.metrics import SIMULATION_METRICS
+from iknap_env.metrics import EpisodeEnd, measure
 from iknap_env.nav.avoidance import AvoidanceParams
 from iknap_env.nav.control import (
+    EVENT_CORNER_STOP,
+    EVENT_PROTECTIVE_STOP,
+    EVENT_WATCHDOG,
+    N_EVENTS,
+    N_SLOWED,
+    SLOWED_CORNER,
+    SLOWED_HUMAN,
+    SLOWED_ROBOT,
+    BeliefState,
+    Bodies,
     ControlParams,
+    MapView,
     NavState,
+    PathView,
+    Robots,
     TickStats,
     belief_view,
-    control_tick,
+    run_control_tick,
 )
 from iknap_env.nav.paths import Paths
 from iknap_env.nav.planner import believed_blockers, changed_blockers, plan_around
@@ -104,9 +117,11 @@ class EpisodeStats:
     collisions: np.ndarray = field(init=False)
     contacts: int = 0
     slowdown: np.ndarray = field(init=False)
-    #: corner stops, watchdog releases, protective stops (int64 [3]; the control tick adds)
+    #: corner stops, watchdog releases, protective stops (int64 [N_EVENTS] at the
+    #: ``nav.control.EVENT_*`` positions; the control tick adds)
     events: np.ndarray = field(init=False)
-    #: robot·s slowed by a worker, a blind corner, a robot ([3]; the control tick adds)
+    #: robot·s slowed by a worker, a blind corner, a robot ([N_SLOWED] at the
+    #: ``nav.control.SLOWED_*`` positions; the control tick adds)
     slowed: np.ndarray = field(init=False)
     surprises: int = 0
     requested: int = 0
@@ -126,15 +141,15 @@ class EpisodeStats:
         self.arrival = np.full(self.n, np.nan)
         self.collisions = np.zeros(self.n, dtype=np.int64)
         self.slowdown = np.zeros(self.n)
-        self.events = np.zeros(3, dtype=np.int64)
-        self.slowed = np.zeros(3)
+        self.events = np.zeros(N_EVENTS, dtype=np.int64)
+        self.slowed = np.zeros(N_SLOWED)
 
-    corner_stops = property(lambda self: int(self.events[0]))
-    watchdog = property(lambda self: int(self.events[1]))
-    hard_stops = property(lambda self: int(self.events[2]))
-    slow_human = property(lambda self: float(self.slowed[0]))
-    slow_corner = property(lambda self: float(self.slowed[1]))
-    slow_robot = property(lambda self: float(self.slowed[2]))
+    corner_stops = property(lambda self: int(self.events[EVENT_CORNER_STOP]))
+    watchdog = property(lambda self: int(self.events[EVENT_WATCHDOG]))
+    hard_stops = property(lambda self: int(self.events[EVENT_PROTECTIVE_STOP]))
+    slow_human = property(lambda self: float(self.slowed[SLOWED_HUMAN]))
+    slow_corner = property(lambda self: float(self.slowed[SLOWED_CORNER]))
+    slow_robot = property(lambda self: float(self.slowed[SLOWED_ROBOT]))
 
 
 class Simulation:
@@ -152,8 +167,6 @@ class Simulation:
         self.crowd_params = CrowdParams.from_config(c)
         self.control_params = ControlParams.from_config(c)
         self.sense_params = SenseParams.from_config(c)
-        self._avoid_fields = tuple(self.avoid)  # what the kernels take (see _control)
-        self._control_fields = tuple(self.control_params)
         self._sense_fields = tuple(self.sense_params)
         self._sensor_fields = self.sensor.kernel_args()
         dt = c.world.dt
@@ -170,7 +183,7 @@ class Simulation:
         self._tasks_by_robot = np.zeros(self.n, dtype=np.int64)
         self._control_dt = dt * self.every_control
         self._admit = Channel.admit
-        self._control_tick = control_tick
+        self._control_tick = run_control_tick
         self._phase_totals: dict[str, float] | None = None
         self._schedules: dict[int, tuple[tuple[bool, bool, int, bool], ...]] = {}
         self._schedule_period = math.lcm(self.every_control, self.every_crowd,
@@ -228,7 +241,10 @@ class Simulation:
         self.speed = np.zeros(self.n)
         self.at_goal = np.zeros(self.n, dtype=bool)
         self.nav = NavState.new(self.n, c.robots.v_max)  # timers, holds, watchdog, cap
-        self._nav_fields = tuple(self.nav)  # the same arrays, as the kernel takes them
+        # the control tick's views of the robots and the bodies (the same arrays, updated in
+        # place for the whole episode)
+        self._robots = Robots(pose=self.pose, speed=self.speed, at_goal=self.at_goal,
+                              goal=self.goal)
         # believed blockers on each robot's remaining path at the last check (_replan)
         self._on_route = np.zeros((self.n, self.m), dtype=bool)
         self.human_cmd = np.zeros((self.m, 2))
@@ -255,8 +271,11 @@ class Simulation:
             self._task_since = np.zeros(self.n)  # [s] when each robot's current task began
         self._cycle_collisions = 0  # collisions of the running cycle (its "new_collisions")
         st = self.stats
-        self._tick_stats = TickStats(st.slowdown, st.arrival, st.events, st.slowed)
-        self._tick_fields = tuple(self._tick_stats)
+        self._tick_stats = TickStats(slowdown=st.slowdown, arrival=st.arrival,
+                                     events=st.events, slowed=st.slowed)
+        w = self.world
+        self._bodies = Bodies(robot_pos=w.robot_pos, robot_vel=w.robot_vel,
+                              human_pos=w.human_pos)
         self.last_delivered: tuple[np.ndarray, np.ndarray, np.ndarray] = (
             np.zeros(0, int), np.zeros(0, int), np.zeros(0, int))
         # geodesic rows shared with navigation (filled lazily)
@@ -400,17 +419,19 @@ class Simulation:
             self._replan(mean, sig_p, age)
         layout = self.layout
         assert layout is not None
-        w, paths = self.world, self.paths
-        # plain tuples of the NamedTuples' fields: numba types them in C (control_tick)
+        paths = self.paths
+        rows, slot, used = layout.geo_args()  # the row store may have grown
         vel = self._control_tick(
-            self._avoid_fields, self._control_fields, self.t, self._control_dt,
-            (self.pose, self.speed, self.at_goal, self.goal),  # Robots
-            (w.robot_pos, w.robot_vel, w.human_pos),  # Bodies
-            (paths.points, paths.arc, paths.count, paths.progress),  # PathView
-            (b.mean, b.cov, b.has, b.t_update, self.tracks.track_since, self.tracks.visible,
-             lag, c.sensors.confirm_s),  # BeliefState: the tick takes its belief_view
-            (layout.boxes, layout.coarse_free, COARSE, *layout.geo_args()),  # MapView
-            self._nav_fields, self._tick_fields)
+            self.avoid, self.control_params, self.t, self._control_dt, self._robots,
+            self._bodies,
+            PathView(points=paths.points, arc=paths.arc, count=paths.count,
+                     progress=paths.progress),
+            BeliefState(mean=b.mean, cov=b.cov, has=b.has, t_update=b.t_update,
+                        track_since=self.tracks.track_since, visible=self.tracks.visible,
+                        lag=lag, confirm_s=c.sensors.confirm_s),
+            MapView(boxes=layout.boxes, coarse_free=layout.coarse_free, cell=COARSE,
+                    geo_rows=rows, geo_slot=slot, geo_used=used),
+            self.nav, self._tick_stats)
         # the crowd tick that follows at the same step sets every body's velocity anyway
         # (the robots' from the same speed and heading), so only set them here otherwise
         if self.k % self.every_crowd != 0:
@@ -532,9 +553,9 @@ class Simulation:
         tr = self.tracks
         b = self.beliefs
         fresh, obs_mean, obs_sigma, belief_age, occl, costs = _uplink_arrays(
-            tr.last_obs_time, tr.last_obs_mean, tr.last_obs_sigma, tr.visible, b.has,
-            b.t_update, self.t, self.cycle_start - 1e-9, w.robot_pos, layout.boxes,
-            float(c.comm.beta_base), float(c.comm.beta_dist), float(c.comm.beta_occl))
+            tuple(tr), b.has, b.t_update, self.t, self.cycle_start - 1e-9, w.robot_pos,
+            layout.boxes, float(c.comm.beta_base), float(c.comm.beta_dist),
+            float(c.comm.beta_occl))
         ro = lambda a: _readonly(a.copy())  # noqa: E731 - state the sim mutates
         new = _readonly  # arrays built here and nowhere else referenced: no second copy
         points, arc, count = self.paths.frozen()  # copied again only after a replan
@@ -563,53 +584,11 @@ class Simulation:
 
     # ------------------------------------------------------------------ metrics
     def metrics(self, truncated: bool) -> dict:
-        """The episode's metrics, declared (name, unit, meaning, NaN rule) in
-        :mod:`iknap_env.metrics`, in its order."""
-        s = self.stats
-        arrival = s.arrival
-        # lifelong: the fixed duration is the design, not a timeout; there is no last arrival
-        timeout = bool(truncated and not self.done and not self._lifelong)
-        finished = arrival[~np.isnan(arrival)] if not self._lifelong else arrival[:0]
-        hours = self.t / 3600.0
-        collisions = int(s.collisions.sum())
-        if self._lifelong:
-            tasks, task_time = s.tasks, s.task_time
-        else:  # one-shot: a robot's one trip is its task
-            tasks, task_time = int(finished.size), float(finished.sum())
-        values = {
-            "makespan": float(np.nanmax(arrival)) if self.done else float("nan"),
-            "timeout": timeout,
-            "robots_arrived": int(finished.size),
-            "mean_travel_time": float(finished.mean()) if finished.size else float("nan"),
-            "tasks_completed": tasks,
-            "throughput": tasks / (self.n * hours) if hours > 0 else float("nan"),
-            "mean_task_time": float(task_time / tasks) if tasks else float("nan"),
-            "collisions_per_hour": collisions / hours if hours > 0 else float("nan"),
-            "sim_time": self.t,
-            "collisions": collisions,
-            "contacts": s.contacts,
-            "slowdown_time": float(s.slowdown.sum()),
-            "slowdown_human": s.slow_human,
-            "slowdown_corner": s.slow_corner,
-            "slowdown_robot": s.slow_robot,
-            "hard_stops": s.hard_stops,
-            "surprises": s.surprises,
-            "watchdog_releases": s.watchdog,
-            "replans": s.replans,
-            "corner_stops": s.corner_stops,
-            "messages_requested": s.requested,
-            "messages_masked": s.masked,
-            "messages_delivered": s.delivered,
-            "messages_dropped": s.dropped,
-            "bandwidth_used": s.bw_used,
-            "bandwidth_offered": s.bw_offered,
-            "budget_violations": s.budget_violations,
-            "belief_rmse": math.sqrt(s.rmse_sq / s.rmse_count) if s.rmse_count else float("nan"),
-        }
-        if len(values) != len(SIMULATION_METRICS):
-            raise RuntimeError(f"measured {sorted(values)} but iknap_env.metrics declares "
-                               f"{sorted(SIMULATION_METRICS)}: declare each metric there")
-        return {name: values[name] for name in SIMULATION_METRICS}
+        """The episode's metrics: every registered simulation metric (:mod:`iknap_env.metrics`,
+        each declared with its computation), in registration order."""
+        return measure(EpisodeEnd(stats=self.stats, sim_time=self.t, n_robots=self.n,
+                                  done=self.done, lifelong=self._lifelong,
+                                  truncated=truncated))
 
 
 def _route_on(layout: Layout, a: np.ndarray, b: np.ndarray, inflate: float) -> np.ndarray:
@@ -621,18 +600,20 @@ def _route_on(layout: Layout, a: np.ndarray, b: np.ndarray, inflate: float) -> n
 
 
 @numba.njit(cache=True)
-def _uplink_arrays(last_obs_time: np.ndarray, last_obs_mean: np.ndarray,
-                   last_obs_sigma: np.ndarray, visible: np.ndarray, has: np.ndarray,
-                   t_update: np.ndarray, t: float, since: float, robot_pos: np.ndarray,
-                   boxes: np.ndarray, beta_base: float, beta_dist: float, beta_occl: float
+def _uplink_arrays(tracks_fields: tuple, has: np.ndarray, t_update: np.ndarray, t: float,
+                   since: float, robot_pos: np.ndarray, boxes: np.ndarray, beta_base: float,
+                   beta_dist: float, beta_occl: float
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                               np.ndarray]:
     """The snapshot's derived arrays in one call: :func:`_fresh_arrays`, then the robots'
     mutual occlusion and the pair costs β_ab (``sensors.mutual_occlusion``,
-    ``channel.pair_costs``)."""
-    fresh, obs_mean, obs_sigma, age = _fresh_arrays(last_obs_time, last_obs_mean,
-                                                    last_obs_sigma, visible, has, t_update, t,
-                                                    since)
+    ``channel.pair_costs``). ``tracks_fields`` is ``tuple(tracks)`` of the
+    :class:`~iknap_env.perception.tick.Tracks` (rebuilt here by class: numba's dispatcher
+    types a plain tuple in C, a NamedTuple by its field names)."""
+    tr = Tracks(*tracks_fields)
+    fresh, obs_mean, obs_sigma, age = _fresh_arrays(tr.last_obs_time, tr.last_obs_mean,
+                                                    tr.last_obs_sigma, tr.visible, has,
+                                                    t_update, t, since)
     occl = mutual_occlusion_kernel(robot_pos, boxes)
     costs = pair_costs_kernel(robot_pos, occl, beta_base, beta_dist, beta_occl)
     return fresh, obs_mean, obs_sigma, age, occl, costs

@@ -59,8 +59,8 @@ from iknap_env.nav.paths import point_at, sample_path
 from iknap_env.perception.sensors import segment_blocked
 from iknap_env.sim.layout import dijkstra_row
 
-__all__ = ["AvoidanceParams", "speed_caps", "CAUSE_NONE", "CAUSE_HUMAN", "CAUSE_CORNER",
-           "CAUSE_ROBOT"]
+__all__ = ["AvoidanceParams", "PathView", "BeliefView", "MapView", "speed_caps", "CAUSE_NONE",
+           "CAUSE_HUMAN", "CAUSE_CORNER", "CAUSE_ROBOT"]
 
 CAUSE_NONE, CAUSE_HUMAN, CAUSE_CORNER, CAUSE_ROBOT = 0, 1, 2, 3
 
@@ -111,6 +111,90 @@ class AvoidanceParams(NamedTuple):
             protective_field=r.protective_field, picking_speed=nav.picking_speed,
             speed_levels=nav.speed_levels, behind_tolerance=nav.behind_tolerance,
             reach_margin=nav.reach_margin, robot_gap=nav.robot_gap)
+
+
+class PathView(NamedTuple):
+    """The planned paths (``nav.paths.Paths``); ``progress`` is written in place."""
+
+    points: np.ndarray  # [n, w, 2]
+    arc: np.ndarray  # [n, w]
+    count: np.ndarray  # type: ignore[assignment]  # int [n]; the field shadows tuple.count
+    progress: np.ndarray  # [n] arc length of the closest point
+
+
+class BeliefView(NamedTuple):
+    """What navigation reads from the beliefs now (``nav.control.belief_view``) and the own
+    sight: [n, m] rows per robot (``mean`` [n, m, 4]), or one robot's [m] rows."""
+
+    mean: np.ndarray  # [n, m, 4] extrapolated to now
+    sig_p: np.ndarray  # [n, m] worst-direction position σ [m]
+    sig_v: np.ndarray  # [n, m] velocity σ [m/s]
+    has: np.ndarray  # bool [n, m] a confirmed belief
+    age: np.ndarray  # [n, m] [s] (inf without a belief)
+    visible: np.ndarray  # bool [n, m] in the robot's own sight at its latest sensor reading
+
+
+class MapView(NamedTuple):
+    """The static map for the kernels (``sim.layout.Layout``)."""
+
+    boxes: np.ndarray  # [k, 4] shelves and walls
+    coarse_free: np.ndarray  # bool [ny, nx] free cells of the geodesic grid
+    cell: float  # [m] its cell size
+    geo_rows: np.ndarray  # lazily filled geodesic rows (``GeoRows.kernel_args``)
+    geo_slot: np.ndarray
+    geo_used: np.ndarray
+
+
+class PathAhead(NamedTuple):
+    """One robot's path and where it is on it."""
+
+    points: np.ndarray  # [w, 2]
+    arc: np.ndarray  # [w]
+    n_points: int  # points in use
+    s0: float  # [m] progress along the path
+    path_len: float  # [m]
+    x: float  # [m] the robot's position now
+    y: float
+
+
+class Predictions(NamedTuple):
+    """The workers one robot checks its motion against: CV predictions of its beliefs."""
+
+    mean: np.ndarray  # [m, 4]
+    sig_p: np.ndarray  # [m] [m]
+    sig_v: np.ndarray  # [m] [m/s]
+    usable: np.ndarray  # bool [m] recent and confident
+    t_block: np.ndarray  # [m] [s] the prediction ends where its line enters a shelf
+    extra: np.ndarray  # [m] [m] radius added for a picking worker
+
+
+class ConflictCheck(NamedTuple):
+    """How a predicted conflict is found (:func:`_first_conflict`)."""
+
+    n_t: int  # time steps
+    dt_pred: float  # [s] their spacing
+    R0: float  # [m] robot + worker radius + margin
+    k_sig: float  # safety radius per prediction σ
+    behind: float  # [m] a conflict this far behind the robot at a later step is skipped
+    behind_now: float  # [m] one this far behind it now ends the check of that worker
+
+
+class CornerWork(NamedTuple):
+    """Work space of the blind-spot rule (allocated once per tick)."""
+
+    row: np.ndarray  # [cells] a geodesic row
+    row32: np.ndarray  # float32 [cells] a row that found no room in the map's store
+    free_area: float  # [m²] free area of the coarse grid
+    free_frac: float  # its fraction of the map
+
+
+class CruiseSamples(NamedTuple):
+    """A robot's positions and path tangents at the check's time steps, driving on at v_max."""
+
+    rx: np.ndarray  # [n_t] [m]
+    ry: np.ndarray
+    tx: np.ndarray  # [n_t] unit tangent
+    ty: np.ndarray
 
 
 @numba.njit(cache=True)
@@ -185,12 +269,9 @@ def _profile_s(v0: float, v_c: float, accel: float, t: float) -> float:
 
 
 @numba.njit(cache=True)
-def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, path_len: float,
-                    x_now: float, y_now: float, v0: float, v_c: float, accel: float,
-                    mean: np.ndarray, sig_p: np.ndarray, sig_v: np.ndarray, usable: np.ndarray,
-                    t_block: np.ndarray, n_t: int, dt_pred: float, R0: float,
-                    extra: np.ndarray, k_sig: float, behind: float, behind_now: float,
-                    scratch: np.ndarray, sig_max: float = 1.0) -> tuple[float, float]:
+def _first_conflict(path: PathAhead, v0: float, v_c: float, accel: float, pred: Predictions,
+                    chk: ConflictCheck, scratch: np.ndarray, sig_max: float = 1.0
+                    ) -> tuple[float, float]:
     """Path distance [m] to the first predicted conflict of the robot driving its path with the
     speed profile v0 -> v_c against the CV predictions of the usable beliefs (``mean`` [m, 4]),
     and the prediction σ [m] of that conflict; (-1.0, 0.0) when there is none within the
@@ -203,6 +284,12 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
     interpolated distance of a conflict right after a skipped one (behind the robot) can come
     out negative, and a negative result reads as "none" (later workers overwrite it), so
     stopping at the first conflict would change the answer."""
+    points, arc, count, s0, path_len = path.points, path.arc, path.n_points, path.s0, path.path_len
+    x_now, y_now = path.x, path.y
+    mean, sig_p, sig_v, usable = pred.mean, pred.sig_p, pred.sig_v, pred.usable
+    t_block, extra = pred.t_block, pred.extra
+    n_t, dt_pred, R0, k_sig = chk.n_t, chk.dt_pred, chk.R0, chk.k_sig
+    behind, behind_now = chk.behind, chk.behind_now
     m = mean.shape[0]
     # the robot's trajectory does not depend on the worker: it is sampled once, when the
     # first usable worker is checked (one sample_path call: see its docstring)
@@ -253,16 +340,18 @@ def _first_conflict(points: np.ndarray, arc: np.ndarray, count: int, s0: float, 
 
 
 @numba.njit(cache=True)
-def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: float,
-                  points: np.ndarray, arc: np.ndarray, count: int, s0: float, path_len: float,
-                  b_mean: np.ndarray, b_sig_p: np.ndarray, b_sig_v: np.ndarray,
-                  b_has: np.ndarray, b_age: np.ndarray, boxes: np.ndarray, n_t: int,
-                  scratch: np.ndarray) -> float:
-    """Rule 1 (and 1b, anticipation) for one robot at (x, y) driving at v0 with the beliefs
-    ``b_*`` [m] about the workers: the cap, ``cap_i`` where the rule does not bind."""
-    (v_max, decel, emergency, r_r, r_h, pick_extra, horizon, k_sig, margin, sig_cap, track_to,
-     look, probe, reach, risk_max, anticip, anticip_sig, dt_pred, c_step, field, pick_speed,
-     n_levels, behind_now, reach_margin, robot_gap) = p
+def _rule_tracked(p: AvoidanceParams, cap_i: float, v0: float, path: PathAhead,
+                  bel: BeliefView, boxes: np.ndarray, n_t: int, scratch: np.ndarray) -> float:
+    """Rule 1 (and 1b, anticipation) for one robot on ``path`` driving at v0 with the beliefs
+    ``bel`` (its [m] rows) about the workers: the cap, ``cap_i`` where the rule does not
+    bind."""
+    v_max, decel, emergency = p.v_max, p.decel, p.emergency_decel
+    r_r, r_h, pick_extra = p.robot_radius, p.human_radius, p.picking_extra
+    horizon, k_sig, margin = p.horizon_s, p.k_sigma, p.safety_margin
+    sig_cap, track_to, pick_speed = p.conflict_sigma_cap, p.track_timeout_s, p.picking_speed
+    anticip, anticip_sig, dt_pred = p.anticipation, p.anticipation_sigma_cap, p.dt_pred
+    field, n_levels, behind_now = p.protective_field, p.speed_levels, p.behind_tolerance
+    b_mean, b_sig_p, b_has, b_age = bel.mean, bel.sig_p, bel.has, bel.age
     m = b_mean.shape[0]
     R0 = r_r + r_h + margin
     usable = np.zeros(m, dtype=np.bool_)
@@ -278,17 +367,15 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: floa
             t_block[j] = horizon * ray_hit_fraction(
                 b_mean[j, 0], b_mean[j, 1], b_mean[j, 2] * horizon,
                 b_mean[j, 3] * horizon, boxes)
-    d_max, _ = _first_conflict(points, arc, count, s0, path_len, x, y, v0, v_max, decel,
-                               b_mean, b_sig_p, b_sig_v, usable, t_block, n_t, dt_pred, R0,
-                               extra, k_sig, r_r + r_h, behind_now, scratch)
+    pred = Predictions(b_mean, b_sig_p, bel.sig_v, usable, t_block, extra)
+    chk = ConflictCheck(n_t, dt_pred, R0, k_sig, r_r + r_h, behind_now)
+    d_max, _ = _first_conflict(path, v0, v_max, decel, pred, chk, scratch)
     floor_c = _field_cap(decel, emergency, field, d_max) if d_max >= 0.0 else v_max
     if d_max >= 0.0 and floor_c < cap_i:  # tuning cannot matter beyond stopping distance
         chosen = -1.0
         for lev in range(n_levels - 1, -1, -1):
             v_c = v_max * lev / n_levels
-            d_c, _ = _first_conflict(points, arc, count, s0, path_len, x, y, v0, v_c, decel,
-                                     b_mean, b_sig_p, b_sig_v, usable, t_block, n_t, dt_pred,
-                                     R0, extra, k_sig, r_r + r_h, behind_now, scratch)
+            d_c, _ = _first_conflict(path, v0, v_c, decel, pred, chk, scratch)
             if d_c < 0.0:
                 chosen = v_c
                 break
@@ -309,9 +396,7 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: floa
             v_c = v_max * lev / n_levels
             if v_c < v_lo:
                 break
-            d_c, _ = _first_conflict(points, arc, count, s0, path_len, x, y, v0, v_c, decel,
-                                     b_mean, b_sig_p, b_sig_v, usable, t_block, n_t, dt_pred,
-                                     R0, extra, k_sig, r_r + r_h, behind_now, scratch, anticip_sig)
+            d_c, _ = _first_conflict(path, v0, v_c, decel, pred, chk, scratch, anticip_sig)
             if d_c < 0.0:
                 chosen = v_c
                 break
@@ -321,20 +406,20 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, x: float, y: float, v0: floa
 
 
 @numba.njit(cache=True)
-def _rule_blind_spots(p: AvoidanceParams, cap_i: float, floor_i: float, x: float, y: float,
-                      points: np.ndarray, arc: np.ndarray, count: int, s0: float,
-                      path_len: float, b_mean: np.ndarray, b_sig_p: np.ndarray,
-                      b_has: np.ndarray, b_age: np.ndarray, visible: np.ndarray,
-                      boxes: np.ndarray, coarse_free: np.ndarray, cell: float,
-                      geo_rows: np.ndarray, geo_slot: np.ndarray, geo_used: np.ndarray,
-                      row: np.ndarray, row32: np.ndarray, free_area: float,
-                      free_frac: float) -> float:
-    """Rule 2 for one robot at (x, y) with creep floor ``floor_i``: the braking cap before the
-    first blind intersection whose believed risk exceeds ``corner_risk``, ``cap_i`` where
-    there is none (or it would cap less)."""
-    (v_max, decel, emergency, r_r, r_h, pick_extra, horizon, k_sig, margin, sig_cap, track_to,
-     look, probe, reach, risk_max, anticip, anticip_sig, dt_pred, c_step, field, pick_speed,
-     n_levels, behind_now, reach_margin, robot_gap) = p
+def _rule_blind_spots(p: AvoidanceParams, cap_i: float, floor_i: float, path: PathAhead,
+                      bel: BeliefView, grid: MapView, work: CornerWork) -> float:
+    """Rule 2 for one robot on ``path`` with creep floor ``floor_i`` and the beliefs ``bel``
+    (its [m] rows): the braking cap before the first blind intersection whose believed risk
+    exceeds ``corner_risk``, ``cap_i`` where there is none (or it would cap less)."""
+    v_max, decel, k_sig = p.v_max, p.decel, p.k_sigma
+    look, probe, reach = p.corner_lookahead, p.corner_probe, p.reach_speed
+    risk_max, c_step, reach_margin = p.corner_risk, p.corner_step, p.reach_margin
+    points, arc, count, s0, path_len = path.points, path.arc, path.n_points, path.s0, path.path_len
+    x, y = path.x, path.y
+    b_mean, b_sig_p, b_has, b_age, visible = bel.mean, bel.sig_p, bel.has, bel.age, bel.visible
+    boxes, coarse_free, cell = grid.boxes, grid.coarse_free, grid.cell
+    geo_rows, geo_slot, geo_used = grid.geo_rows, grid.geo_slot, grid.geo_used
+    row, row32, free_area, free_frac = work.row, work.row32, work.free_area, work.free_frac
     m = b_mean.shape[0]
     ny, nx = coarse_free.shape
     zone = probe * 2.0  # [m²] the hidden approach a probe stands for
@@ -397,14 +482,13 @@ def _rule_blind_spots(p: AvoidanceParams, cap_i: float, floor_i: float, x: float
 
 @numba.njit(cache=True)
 def _rule_robots(p: AvoidanceParams, i: int, cap_i: float, active: np.ndarray,
-                 pose: np.ndarray, robot_vel: np.ndarray, rx: np.ndarray, ry: np.ndarray,
-                 tx_: np.ndarray, ty_: np.ndarray, s0: float, path_len: float,
-                 n_t: int) -> tuple[float, float]:
-    """Rule 3 for robot i, whose own cruise-speed samples are (rx, ry) with tangents (tx_,
-    ty_): (the cap the higher-priority robots impose, v_max if none; the new cap)."""
-    (v_max, decel, emergency, r_r, r_h, pick_extra, horizon, k_sig, margin, sig_cap, track_to,
-     look, probe, reach, risk_max, anticip, anticip_sig, dt_pred, c_step, field, pick_speed,
-     n_levels, behind_now, reach_margin, robot_gap) = p
+                 pose: np.ndarray, robot_vel: np.ndarray, cruise: CruiseSamples, s0: float,
+                 path_len: float, n_t: int) -> tuple[float, float]:
+    """Rule 3 for robot i, whose own cruise-speed samples are ``cruise``: (the cap the
+    higher-priority robots impose, v_max if none; the new cap)."""
+    v_max, decel, r_r, margin = p.v_max, p.decel, p.robot_radius, p.safety_margin
+    dt_pred, robot_gap = p.dt_pred, p.robot_gap
+    rx, ry, tx_, ty_ = cruise.rx, cruise.ry, cruise.tx, cruise.ty
     robot_cap = v_max
     for j in range(i):
         if not active[j]:
@@ -428,26 +512,23 @@ def _rule_robots(p: AvoidanceParams, i: int, cap_i: float, active: np.ndarray,
 
 
 @numba.njit(cache=True)
-def speed_caps(p: AvoidanceParams, pose: np.ndarray, speed: np.ndarray, active: np.ndarray,
-               points: np.ndarray, arc: np.ndarray, count: np.ndarray, progress: np.ndarray,
-               b_mean: np.ndarray, b_sig_p: np.ndarray, b_sig_v: np.ndarray, b_has: np.ndarray,
-               b_age: np.ndarray, visible: np.ndarray, robot_vel: np.ndarray,
-               ignore_robots: np.ndarray, boxes: np.ndarray, coarse_free: np.ndarray,
-               cell: float, geo_rows: np.ndarray, geo_slot: np.ndarray, geo_used: np.ndarray,
-               corner_floor: np.ndarray
+def speed_caps(p: AvoidanceParams, pose: np.ndarray, speed: np.ndarray, robot_vel: np.ndarray,
+               active: np.ndarray, ignore_robots: np.ndarray, corner_floor: np.ndarray,
+               paths: PathView, beliefs: BeliefView, grid: MapView
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Speed cap [n], binding cause [n] (CAUSE_*), and robot-caused cap [n] for the watchdog:
     the three rules of the module docstring, one function each, the smallest cap wins.
 
-    ``b_*`` are robot i's beliefs about human j ([n, m] or [n, m, 4]), already predicted to now;
-    ``visible[i, j]`` whether i sees j at its latest sensor reading; ``active`` robots still
-    driving. ``geo_rows``/``geo_slot``/``geo_used`` are the layout's lazily filled
-    geodesic-distance rows (``sim.layout.GeoRows``; a row a probe needs is computed here and
-    kept while there is room).
+    ``beliefs`` are robot i's beliefs about human j ([n, m] or [n, m, 4]), already predicted
+    to now, and whether i sees j at its latest sensor reading; ``active`` robots still
+    driving; ``corner_floor`` each robot's creep floor at blind intersections;
+    ``ignore_robots`` the watchdog's pass-through. ``grid.geo_rows``/``geo_slot``/``geo_used``
+    are the layout's lazily filled geodesic-distance rows (``sim.layout.GeoRows``; a row a
+    probe needs is computed here and kept while there is room).
     """
-    (v_max, decel, emergency, r_r, r_h, pick_extra, horizon, k_sig, margin, sig_cap, track_to,
-     look, probe, reach, risk_max, anticip, anticip_sig, dt_pred, c_step, field, pick_speed,
-     n_levels, behind_now, reach_margin, robot_gap) = p  # unpacked: p may be a plain tuple
+    v_max, horizon, dt_pred = p.v_max, p.horizon_s, p.dt_pred
+    points, arc, count, progress = paths.points, paths.arc, paths.count, paths.progress
+    coarse_free, cell, geo_rows = grid.coarse_free, grid.cell, grid.geo_rows
     n = pose.shape[0]
     ny, nx = coarse_free.shape
     cap = np.full(n, v_max)
@@ -468,6 +549,8 @@ def speed_caps(p: AvoidanceParams, pose: np.ndarray, speed: np.ndarray, active: 
             n_free += coarse_free[jj, ii]
     free_area = max(n_free * cell * cell, 1.0)
     free_frac = n_free / (nx * ny)
+    work = CornerWork(row, row32, free_area, free_frac)
+    cruise = CruiseSamples(rx, ry, tx_, ty_)
     for i in range(n):
         if not active[i]:
             continue
@@ -478,26 +561,24 @@ def speed_caps(p: AvoidanceParams, pose: np.ndarray, speed: np.ndarray, active: 
             s_cruise[k] = min(s0 + v_max * k * dt_pred, path_len)
         sample_path(pts, ar, count[i], s_cruise, n_t, rx, ry, tx_, ty_)
         rx[0], ry[0] = pose[i, 0], pose[i, 1]
+        path = PathAhead(pts, ar, count[i], s0, path_len, pose[i, 0], pose[i, 1])
+        bel = BeliefView(beliefs.mean[i], beliefs.sig_p[i], beliefs.sig_v[i], beliefs.has[i],
+                         beliefs.age[i], beliefs.visible[i])
         # 1. tracked workers: speed tuning against constant-velocity predictions
-        c = _rule_tracked(p, cap[i], pose[i, 0], pose[i, 1], speed[i], pts, ar, count[i], s0,
-                          path_len, b_mean[i], b_sig_p[i], b_sig_v[i], b_has[i], b_age[i],
-                          boxes, n_t, scratch)
+        c = _rule_tracked(p, cap[i], speed[i], path, bel, grid.boxes, n_t, scratch)
         if c < cap[i]:
             cap[i] = c
             cause[i] = CAUSE_HUMAN
         # 2. blind spots along the path ahead
-        c = _rule_blind_spots(p, cap[i], corner_floor[i], pose[i, 0], pose[i, 1], pts, ar,
-                              count[i], s0, path_len, b_mean[i], b_sig_p[i], b_has[i],
-                              b_age[i], visible[i], boxes, coarse_free, cell, geo_rows,
-                              geo_slot, geo_used, row, row32, free_area, free_frac)
+        c = _rule_blind_spots(p, cap[i], corner_floor[i], path, bel, grid, work)
         if c < cap[i]:
             cap[i] = c
             cause[i] = CAUSE_CORNER
         # 3. higher-priority robots
         if ignore_robots[i]:
             continue
-        robot_cap[i], c = _rule_robots(p, i, cap[i], active, pose, robot_vel, rx, ry, tx_, ty_,
-                                       s0, path_len, n_t)
+        robot_cap[i], c = _rule_robots(p, i, cap[i], active, pose, robot_vel, cruise, s0,
+                                       path_len, n_t)
         if c < cap[i]:
             cap[i] = c
             cause[i] = CAUSE_ROBOT

@@ -25,6 +25,9 @@ from iknap_env.nav.avoidance import (
     CAUSE_HUMAN,
     CAUSE_ROBOT,
     AvoidanceParams,
+    BeliefView,
+    MapView,
+    PathView,
     speed_caps,
 )
 from iknap_env.nav.paths import pure_pursuit
@@ -32,7 +35,16 @@ from iknap_env.perception.gaussian import pos_sigma
 from iknap_env.sim.robots import drive_step
 
 __all__ = ["ControlParams", "Robots", "Bodies", "PathView", "BeliefView", "BeliefState",
-           "MapView", "NavState", "TickStats", "belief_view", "control_tick"]
+           "MapView", "NavState", "TickStats", "belief_view", "control_tick", "run_control_tick",
+           "EVENT_CORNER_STOP", "EVENT_WATCHDOG", "EVENT_PROTECTIVE_STOP", "N_EVENTS",
+           "SLOWED_HUMAN", "SLOWED_CORNER", "SLOWED_ROBOT", "N_SLOWED"]
+
+#: positions in :attr:`TickStats.events` (int64 counts per episode)
+EVENT_CORNER_STOP, EVENT_WATCHDOG, EVENT_PROTECTIVE_STOP = 0, 1, 2
+N_EVENTS = 3
+#: positions in :attr:`TickStats.slowed` (robot·s slowed, by the binding cause)
+SLOWED_HUMAN, SLOWED_CORNER, SLOWED_ROBOT = 0, 1, 2
+N_SLOWED = 3
 
 
 class ControlParams(NamedTuple):
@@ -122,26 +134,6 @@ class Bodies(NamedTuple):
     human_pos: np.ndarray  # [m, 2] [m] (only for the protective field of visible workers)
 
 
-class PathView(NamedTuple):
-    """The planned paths (``nav.paths.Paths``); ``progress`` is written in place."""
-
-    points: np.ndarray  # [n, w, 2]
-    arc: np.ndarray  # [n, w]
-    count: np.ndarray  # type: ignore[assignment]  # int [n]; the field shadows tuple.count
-    progress: np.ndarray  # [n] arc length of the closest point
-
-
-class BeliefView(NamedTuple):
-    """What navigation reads from the beliefs now (:func:`belief_view`) and the own sight."""
-
-    mean: np.ndarray  # [n, m, 4] extrapolated to now
-    sig_p: np.ndarray  # [n, m] worst-direction position σ [m]
-    sig_v: np.ndarray  # [n, m] velocity σ [m/s]
-    has: np.ndarray  # bool [n, m] a confirmed belief
-    age: np.ndarray  # [n, m] [s] (inf without a belief)
-    visible: np.ndarray  # bool [n, m] in the robot's own sight at its latest sensor reading
-
-
 class BeliefState(NamedTuple):
     """The belief store and the own sight as the control tick takes them: it derives the
     :class:`BeliefView` itself (:func:`belief_view`), so a tick is one kernel call."""
@@ -154,17 +146,6 @@ class BeliefState(NamedTuple):
     visible: np.ndarray  # bool [n, m] in the robot's own sight at its latest sensor reading
     lag: float  # [s] now minus the belief time (the means are extrapolated by it)
     confirm_s: float  # [s] a belief counts once tracked this long
-
-
-class MapView(NamedTuple):
-    """The static map for the kernels (``sim.layout.Layout``)."""
-
-    boxes: np.ndarray  # [k, 4] shelves and walls
-    coarse_free: np.ndarray  # bool [ny, nx] free cells of the geodesic grid
-    cell: float  # [m] its cell size
-    geo_rows: np.ndarray  # lazily filled geodesic rows (``GeoRows.kernel_args``)
-    geo_slot: np.ndarray
-    geo_used: np.ndarray
 
 
 class NavState(NamedTuple):
@@ -189,9 +170,9 @@ class NavState(NamedTuple):
 
 class TickStats(NamedTuple):
     """The episode statistics the ticks add to, in place: ``slowdown`` [robot·s] and
-    ``arrival`` [s] per robot, ``events`` int64 [3] (corner stops, watchdog releases,
-    protective stops) and ``slowed`` [3] [robot·s] (robots slowed by a worker, a blind corner,
-    a robot, times the tick length)."""
+    ``arrival`` [s] per robot, ``events`` int64 [N_EVENTS] (corner stops, watchdog releases,
+    protective stops: ``EVENT_*``) and ``slowed`` [N_SLOWED] [robot·s] (robots slowed by a
+    worker, a blind corner, a robot, times the tick length: ``SLOWED_*``)."""
 
     slowdown: np.ndarray
     arrival: np.ndarray
@@ -210,26 +191,29 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
     speed, at_goal),
     ``paths.progress``, ``nav`` (the cap and cause of this tick, the timers) and ``stats``
     (see :class:`TickStats`). ``nav.cause`` is read as the previous tick's binding cause
-    before it is overwritten. ``p`` is a :class:`ControlParams`.
-
-    Every structured argument is only unpacked (never read by attribute), so it may be the
-    NamedTuple or a plain tuple of the same fields in the same order: the simulation passes
-    plain tuples, which numba's dispatcher types in C (a NamedTuple of ~50 fields is typed in
-    Python, ~10 us per call, as long as a 12-robot tick's whole arithmetic).
+    before it is overwritten. ``p`` is a :class:`ControlParams`. A caller in Python calls
+    :func:`run_control_tick` (the same arguments, dispatched faster).
     """
-    (v_max, decel_max, emergency, r_r, r_h, corner_stop_s, corner_speed, watchdog_s,
-     protect_s, goal_tol, accel_max, omega_max, lookahead, heading_gain, turn_in_place,
-     stop_speed, pass_s, goal_floor, field_base, field_side, protect_min, slow_frac) = p
-    pose, speed, at_goal, goal = robots
-    robot_pos, robot_vel, human_pos = bodies
-    points, arc, count, progress = paths
-    b_mean, b_cov, b_has, t_update, track_since, visible, lag, confirm_s = beliefs
-    mean, sig_p, sig_v, age, has = belief_view(b_mean, b_cov, b_has, t_update, track_since, t,
-                                               lag, confirm_s)
-    boxes, coarse_free, cell, geo_rows, geo_slot, geo_used = grid
-    (cap_out, cause, corner_stop_since, ghost_until, yield_since, recover_until,
-     protect_until) = nav
-    slowdown, arrival, events, slowed = stats
+    v_max, decel_max, emergency = p.v_max, p.decel_max, p.emergency_decel
+    r_r, r_h = p.robot_radius, p.human_radius
+    corner_stop_s, corner_speed, watchdog_s = p.corner_stop_s, p.corner_speed, p.watchdog_s
+    protect_s, goal_tol, accel_max = p.protective_stop_s, p.goal_tolerance, p.accel_max
+    omega_max, lookahead, heading_gain = p.omega_max, p.lookahead, p.heading_gain
+    turn_in_place, stop_speed, pass_s = p.turn_in_place, p.stop_speed, p.watchdog_pass_s
+    goal_floor, field_base = p.goal_approach_speed, p.protective_field
+    field_side, protect_min = p.protective_field_width, p.protective_min_speed
+    slow_frac = p.slowdown_fraction
+    pose, speed, at_goal, goal = robots.pose, robots.speed, robots.at_goal, robots.goal
+    robot_pos, robot_vel, human_pos = bodies.robot_pos, bodies.robot_vel, bodies.human_pos
+    points, arc, count, progress = paths.points, paths.arc, paths.count, paths.progress
+    visible = beliefs.visible
+    mean, sig_p, sig_v, age, has = belief_view(beliefs.mean, beliefs.cov, beliefs.has,
+                                               beliefs.t_update, beliefs.track_since, t,
+                                               beliefs.lag, beliefs.confirm_s)
+    cap_out, cause, corner_stop_since = nav.cap, nav.cause, nav.corner_stop_since
+    ghost_until, yield_since, recover_until = nav.ghost_until, nav.yield_since, nav.recover_until
+    protect_until = nav.protect_until
+    slowdown, arrival, events, slowed = stats.slowdown, stats.arrival, stats.events, stats.slowed
     n_corner_stops = 0  # this tick's counts
     n_watchdog = 0
     n_hard_stops = 0
@@ -255,9 +239,8 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
             corner_stop_since[i] = np.nan
         floor[i] = corner_speed if t - corner_stop_since[i] >= corner_stop_s else 0.0
     cap, new_cause, robot_cap = speed_caps(
-        avoid, pose, speed, active, points, arc, count, progress, mean, sig_p, sig_v, has, age,
-        visible, robot_vel, ignore, boxes, coarse_free, cell, geo_rows, geo_slot, geo_used,
-        floor)
+        avoid, pose, speed, robot_vel, active, ignore, floor, paths,
+        BeliefView(mean, sig_p, sig_v, has, age, visible), grid)
     # watchdog: yielding to robots for too long -> pass through them for watchdog_pass_s
     for i in range(n):
         yielding = active[i] and robot_cap[i] < stop_speed
@@ -323,12 +306,12 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
             elif new_cause[i] == CAUSE_ROBOT:
                 n_slowed_robot += 1
     # the episode totals (the tick's slowed robots times its length, cause by cause)
-    events[0] += n_corner_stops
-    events[1] += n_watchdog
-    events[2] += n_hard_stops
-    slowed[0] += dt * n_slowed_human
-    slowed[1] += dt * n_slowed_corner
-    slowed[2] += dt * n_slowed_robot
+    events[EVENT_CORNER_STOP] += n_corner_stops
+    events[EVENT_WATCHDOG] += n_watchdog
+    events[EVENT_PROTECTIVE_STOP] += n_hard_stops
+    slowed[SLOWED_HUMAN] += dt * n_slowed_human
+    slowed[SLOWED_CORNER] += dt * n_slowed_corner
+    slowed[SLOWED_ROBOT] += dt * n_slowed_robot
     # arrivals
     for i in range(n):
         if active[i] and math.hypot(robot_pos[i, 0] - goal[i, 0],
@@ -339,3 +322,26 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
     cap_out[:] = cap
     cause[:] = new_cause
     return vel
+
+
+@numba.njit(cache=True)
+def _control_tick_fields(avoid: tuple, p: tuple, t: float, dt: float, robots: tuple,
+                         bodies: tuple, paths: tuple, beliefs: tuple, grid: tuple, nav: tuple,
+                         stats: tuple) -> np.ndarray:
+    """:func:`control_tick` with each structured argument given as the plain tuple of its
+    fields, rebuilt here by class (:func:`run_control_tick`)."""
+    return control_tick(AvoidanceParams(*avoid), ControlParams(*p), t, dt, Robots(*robots),
+                        Bodies(*bodies), PathView(*paths), BeliefState(*beliefs),
+                        MapView(*grid), NavState(*nav), TickStats(*stats))
+
+
+def run_control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
+                     robots: Robots, bodies: Bodies, paths: PathView, beliefs: BeliefState,
+                     grid: MapView, nav: NavState, stats: TickStats) -> np.ndarray:
+    """:func:`control_tick` called from Python: numba's dispatcher types a plain tuple in C
+    but a NamedTuple by its class and field names (about 1 us per argument, some 10 us for
+    these nine, as long as a 12-robot tick's arithmetic), so the NamedTuples cross into numba
+    as ``tuple(x)`` and are rebuilt by class there: the field order is each class's own."""
+    return _control_tick_fields(tuple(avoid), tuple(p), t, dt, tuple(robots), tuple(bodies),
+                                tuple(paths), tuple(beliefs), tuple(grid), tuple(nav),
+                                tuple(stats))

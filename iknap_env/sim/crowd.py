@@ -21,12 +21,20 @@ import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
 from iknap_env.config import EnvConfig
-from iknap_env.sim.orca import agent_lines_nb, boxes_to_obstacles, orca_scratch, solve_lp_nb
+from iknap_env.sim.orca import (
+    Obstacles,
+    OrcaParams,
+    agent_lines_nb,
+    boxes_to_obstacles,
+    orca_scratch,
+    solve_lp_nb,
+)
 
 WALK: int = 0
 DWELL: int = 1
@@ -63,6 +71,65 @@ class CrowdParams:
                    obstacle_time_horizon=h.orca_obstacle_time_horizon,
                    neighbor_dist=h.orca_neighbor_dist, walk_timeout_s=h.walk_timeout_s,
                    stall_timeout_s=h.stall_timeout_s, pref_noise=h.pref_noise)
+
+
+class KinematicLimits(NamedTuple):
+    """The humans' velocity limits per crowd tick (:func:`limit_velocities`)."""
+
+    max_speed: float  # [m/s]
+    max_dv: float  # [m/s] velocity change per tick (max_accel · dt)
+    max_dtheta: float  # [rad] turn of the velocity direction per tick (max_omega · dt)
+    min_turn_speed: float  # [m/s] the turn limit applies above this speed
+
+
+class Steering(NamedTuple):
+    """How a walking human's preferred velocity is set (:func:`_pref_velocities`)."""
+
+    pref_speed: float  # [m/s]
+    slow_radius: float  # [m] the speed ramps down within this distance of the goal
+
+
+class Others(NamedTuple):
+    """Passive agents the humans avoid with full responsibility (the robots), k may be 0."""
+
+    pos: np.ndarray  # [k, 2] [m]
+    vel: np.ndarray  # [k, 2] [m/s]
+    radius: float  # [m]
+    seen: np.ndarray  # bool [m, k] human i reacts to other k, or (0, 0): every one to every
+
+
+class Routes(NamedTuple):
+    """Every human's route, padded into one array, and its waypoint state (written in place
+    by the kernels; human i's route has ``route_len[i]`` waypoints)."""
+
+    route_xy: np.ndarray  # [m, w, 2] [m]
+    route_len: np.ndarray  # int64 [m]
+    wp_idx: np.ndarray  # int64 [m] current waypoint
+    target: np.ndarray  # [m, 2] [m] its position
+    is_final: np.ndarray  # bool [m] it is the goal station
+    best_dist: np.ndarray  # [m] [m] closest approach to it so far
+    progress_t: np.ndarray  # [m] [s] time of the last progress towards it
+
+
+class FsmState(NamedTuple):
+    """The WALK/DWELL state of every human (written in place) and the stations."""
+
+    state: np.ndarray  # int8 [m] WALK or DWELL
+    stations: np.ndarray  # [S, 2] [m]
+    goal_idx: np.ndarray  # int64 [m]
+    dwell_until: np.ndarray  # [m] [s]
+    walk_start: np.ndarray  # [m] [s]
+
+
+class FsmParams(NamedTuple):
+    """The state machine's thresholds (SI units, from :class:`CrowdParams`)."""
+
+    goal_radius: float  # [m]
+    walk_timeout: float  # [s]
+    waypoint_radius: float  # [m]
+    wr2: float  # [m²] waypoint_radius squared
+    min_progress: float  # [m] progress that resets the stall clock
+    stall_timeout: float  # [s]
 
 
 @numba.njit(cache=True)
@@ -183,23 +250,10 @@ def crowd_velocities_nb(
     vel: np.ndarray,
     pref_vel: np.ndarray,
     radius: np.ndarray,
-    max_speed: float,
     n_active: int,
-    o_point: np.ndarray,
-    o_dir: np.ndarray,
-    o_next: np.ndarray,
-    o_prev: np.ndarray,
-    o_convex: np.ndarray,
-    poly_start: np.ndarray,
-    poly_aabb: np.ndarray,
-    time_horizon: float,
-    obstacle_time_horizon: float,
-    neighbor_dist: float,
-    max_neighbors: int,
-    dt: float,
-    max_dv: float,
-    max_dtheta: float,
-    min_turn_speed: float,
+    obstacles: Obstacles,
+    orca: OrcaParams,
+    limits: KinematicLimits,
     others_seen: np.ndarray,
 ) -> np.ndarray:
     """ORCA + kinematic limits + obstacle safety for the ``n_active`` humans, in one pass.
@@ -216,8 +270,10 @@ def crowd_velocities_nb(
     box) may the turn/acceleration limits be exceeded.  ``poly_aabb`` is used as the box set,
     which is exact for box obstacles.
     """
-    lp, ld, proj_p, proj_d, ob_idx, ob_dist, nb_idx, nb_dist = orca_scratch(o_point.shape[0],
-                                                                            max_neighbors)
+    max_speed = limits.max_speed
+    dt = orca.dt
+    poly_aabb = obstacles.poly_aabb
+    work = orca_scratch(obstacles.point.shape[0], orca.max_neighbors)
     ms = np.full(pos.shape[0], max_speed)
     out = np.zeros((n_active, 2))
     n_others = pos.shape[0] - n_active
@@ -229,16 +285,11 @@ def crowd_velocities_nb(
                 far = not others_seen[i, k]
                 view[n_active + k, 0] = pos[n_active + k, 0] + (1e9 if far else 0.0)
                 view[n_active + k, 1] = pos[n_active + k, 1]
-        n, n_o = agent_lines_nb(
-            i, view, vel, radius, ms, n_active,
-            o_point, o_dir, o_next, o_prev, o_convex, poly_start, poly_aabb,
-            time_horizon, obstacle_time_horizon, neighbor_dist, max_neighbors, dt,
-            lp, ld, ob_idx, ob_dist, nb_idx, nb_dist,
-        )  # fmt: skip
-        vx, vy, _ = solve_lp_nb(lp, ld, n, n_o, max_speed, pref_vel[i, 0], pref_vel[i, 1],
-                                proj_p, proj_d)  # fmt: skip
-        tx, ty = _limit_one(vx, vy, vel[i, 0], vel[i, 1], max_speed, max_dv, max_dtheta,
-                            min_turn_speed)  # fmt: skip
+        n, n_o = agent_lines_nb(i, view, vel, radius, ms, n_active, obstacles, orca, work)
+        vx, vy, _ = solve_lp_nb(work.lp, work.ld, n, n_o, max_speed, pref_vel[i, 0],
+                                pref_vel[i, 1], work.proj_p, work.proj_d)  # fmt: skip
+        tx, ty = _limit_one(vx, vy, vel[i, 0], vel[i, 1], max_speed, limits.max_dv,
+                            limits.max_dtheta, limits.min_turn_speed)  # fmt: skip
         mu = _blend_out_of_boxes(pos[i, 0], pos[i, 1], radius[i], dt, poly_aabb, tx, ty, vx, vy)
         out[i, 0] = tx + mu * (vx - tx)
         out[i, 1] = ty + mu * (vy - ty)
@@ -247,11 +298,12 @@ def crowd_velocities_nb(
 
 @numba.njit(cache=True)
 def _select_wp(i: int, k: int, px: float, py: float, t: float, wr2: float,
-               route_xy: np.ndarray, route_len: np.ndarray, wp_idx: np.ndarray,
-               target: np.ndarray, is_final: np.ndarray, best_dist: np.ndarray,
-               progress_t: np.ndarray) -> None:
+               routes: Routes) -> None:
     """Human ``i`` (at ``(px, py)``) heads for waypoint ``k`` of its route, skipping non-final
     waypoints within ``sqrt(wr2)``; resets its progress clock (``Crowd._set_wp``)."""
+    route_xy = routes.route_xy
+    route_len = routes.route_len
+    target = routes.target
     last = route_len[i] - 1
     while k < last:
         dx = route_xy[i, k, 0] - px
@@ -259,31 +311,31 @@ def _select_wp(i: int, k: int, px: float, py: float, t: float, wr2: float,
         if not dx * dx + dy * dy < wr2:
             break
         k += 1
-    wp_idx[i] = k
+    routes.wp_idx[i] = k
     target[i, 0] = route_xy[i, k, 0]
     target[i, 1] = route_xy[i, k, 1]
-    is_final[i] = k == last
+    routes.is_final[i] = k == last
     dx = route_xy[i, k, 0] - px
     dy = route_xy[i, k, 1] - py
-    best_dist[i] = math.sqrt(dx * dx + dy * dy)
-    progress_t[i] = t
+    routes.best_dist[i] = math.sqrt(dx * dx + dy * dy)
+    routes.progress_t[i] = t
 
 
 @numba.njit(cache=True)
 def _advance_waypoints(pos: np.ndarray, state: np.ndarray, t: float, waypoint_radius: float,
-                       wr2: float, route_xy: np.ndarray, route_len: np.ndarray,
-                       wp_idx: np.ndarray, target: np.ndarray, is_final: np.ndarray,
-                       best_dist: np.ndarray, progress_t: np.ndarray) -> None:
+                       wr2: float, routes: Routes) -> None:
     """Walking humans within ``waypoint_radius`` of a non-final waypoint head for the next
     one (each human's update reads and writes only its own entries)."""
+    target = routes.target
+    is_final = routes.is_final
+    wp_idx = routes.wp_idx
     for i in range(pos.shape[0]):
         if state[i] != WALK or is_final[i]:
             continue
         dx = pos[i, 0] - target[i, 0]
         dy = pos[i, 1] - target[i, 1]
         if math.sqrt(dx * dx + dy * dy) < waypoint_radius:
-            _select_wp(i, wp_idx[i] + 1, pos[i, 0], pos[i, 1], t, wr2, route_xy, route_len,
-                       wp_idx, target, is_final, best_dist, progress_t)  # fmt: skip
+            _select_wp(i, wp_idx[i] + 1, pos[i, 0], pos[i, 1], t, wr2, routes)
 
 
 @numba.njit(cache=True)
@@ -337,18 +389,23 @@ def _fsm_progress(pos: np.ndarray, target: np.ndarray, state: np.ndarray,
 
 
 @numba.njit(cache=True)
-def _fsm_tick(pos: np.ndarray, t: float, state: np.ndarray, stations: np.ndarray,
-              goal_idx: np.ndarray, dwell_until: np.ndarray, walk_start: np.ndarray,
-              goal_radius: float, walk_timeout: float, waypoint_radius: float, wr2: float,
-              route_xy: np.ndarray, route_len: np.ndarray, wp_idx: np.ndarray,
-              target: np.ndarray, is_final: np.ndarray, best_dist: np.ndarray,
-              progress_t: np.ndarray, min_progress: float,
-              stall_timeout: float) -> tuple[np.ndarray, bool, bool]:
+def _fsm_tick(pos: np.ndarray, t: float, fsm_fields: tuple, routes_fields: tuple,
+              params_fields: tuple) -> tuple[np.ndarray, bool, bool]:
     """The FSM of one tick when no human reaches its goal, ends its dwell or times out (the
     transitions that draw random numbers or plan routes, ``Crowd._fsm_transitions``):
     waypoint advances (:func:`_advance_waypoints`), then :func:`_fsm_progress`. Returns
     ``(d_wp, stalled, False)``; if such a transition is due it changes nothing and returns
-    ``(empty, False, True)``. One call instead of several, as ticks with events are common."""
+    ``(empty, False, True)``. One call instead of several, as ticks with events are common.
+
+    The arguments are the fields of a :class:`FsmState`, :class:`Routes` and
+    :class:`FsmParams` as plain tuples, rebuilt here by class (numba's dispatcher types a
+    plain tuple in C, a NamedTuple by its field names: about 1 us per argument)."""
+    fsm = FsmState(*fsm_fields)
+    routes = Routes(*routes_fields)
+    prm = FsmParams(*params_fields)
+    state, stations, goal_idx = fsm.state, fsm.stations, fsm.goal_idx
+    dwell_until, walk_start = fsm.dwell_until, fsm.walk_start
+    goal_radius, walk_timeout = prm.goal_radius, prm.walk_timeout
     for i in range(pos.shape[0]):
         if state[i] == WALK:
             dx = pos[i, 0] - stations[goal_idx[i], 0]
@@ -357,10 +414,9 @@ def _fsm_tick(pos: np.ndarray, t: float, state: np.ndarray, stations: np.ndarray
                 return np.empty(0), False, True
         elif t >= dwell_until[i]:
             return np.empty(0), False, True
-    _advance_waypoints(pos, state, t, waypoint_radius, wr2, route_xy, route_len, wp_idx, target,
-                       is_final, best_dist, progress_t)  # fmt: skip
-    d_wp, stalled = _fsm_progress(pos, target, state, best_dist, progress_t, t, min_progress,
-                                  stall_timeout)  # fmt: skip
+    _advance_waypoints(pos, state, t, prm.waypoint_radius, prm.wr2, routes)
+    d_wp, stalled = _fsm_progress(pos, routes.target, state, routes.best_dist,
+                                  routes.progress_t, t, prm.min_progress, prm.stall_timeout)
     return d_wp, stalled, False
 
 
@@ -383,69 +439,45 @@ def _pref_velocities(pos: np.ndarray, target: np.ndarray, d_wp: np.ndarray,
 
 
 @numba.njit(cache=True)
-def _tick_velocities(
-    pos: np.ndarray,
-    vel: np.ndarray,
-    target: np.ndarray,
-    d_wp: np.ndarray,
-    is_final: np.ndarray,
-    state: np.ndarray,
-    noise: np.ndarray,
-    pref_speed: float,
-    slow_radius: float,
-    radius: np.ndarray,
-    others_pos: np.ndarray,
-    others_vel: np.ndarray,
-    others_radius: float,
-    max_speed: float,
-    o_point: np.ndarray,
-    o_dir: np.ndarray,
-    o_next: np.ndarray,
-    o_prev: np.ndarray,
-    o_convex: np.ndarray,
-    poly_start: np.ndarray,
-    poly_aabb: np.ndarray,
-    time_horizon: float,
-    obstacle_time_horizon: float,
-    neighbor_dist: float,
-    max_neighbors: int,
-    dt: float,
-    max_dv: float,
-    max_dtheta: float,
-    min_turn_speed: float,
-    others_seen: np.ndarray,
-) -> np.ndarray:
+def _tick_velocities(pos: np.ndarray, vel: np.ndarray, d_wp: np.ndarray, state: np.ndarray,
+                     noise: np.ndarray, radius: np.ndarray, routes_fields: tuple,
+                     others_fields: tuple, obstacles_fields: tuple, orca_fields: tuple,
+                     limits_fields: tuple, steering_fields: tuple) -> np.ndarray:
     """:func:`_pref_velocities` then :func:`crowd_velocities_nb` for the humans (``radius``
-    [m]) and the passive others ``others_pos``/``others_vel`` [k, 2] (k may be 0), stacked
-    after the humans with preferred velocity 0 and radius ``others_radius``: one call where
-    numpy concatenations and two kernel calls cost more than the kernels themselves."""
+    [m]) and the passive others, stacked after the humans with preferred velocity 0: one call
+    where numpy concatenations and two kernel calls cost more than the kernels themselves.
+
+    The ``*_fields`` are the fields of a :class:`Routes`, :class:`Others`,
+    :class:`~iknap_env.sim.orca.Obstacles`, :class:`~iknap_env.sim.orca.OrcaParams`,
+    :class:`KinematicLimits` and :class:`Steering` as plain tuples, rebuilt here by class
+    (numba's dispatcher types a plain tuple in C, a NamedTuple by its field names: about
+    1 us per argument)."""
+    routes = Routes(*routes_fields)
+    others = Others(*others_fields)
+    obstacles = Obstacles(*obstacles_fields)
+    orca = OrcaParams(*orca_fields)
+    limits = KinematicLimits(*limits_fields)
+    steer = Steering(*steering_fields)
     m = pos.shape[0]
-    k = others_pos.shape[0]
-    pref = _pref_velocities(pos, target, d_wp, is_final, state, noise, pref_speed, slow_radius)
+    k = others.pos.shape[0]
+    pref = _pref_velocities(pos, routes.target, d_wp, routes.is_final, state, noise,
+                            steer.pref_speed, steer.slow_radius)
     if k == 0:
-        return crowd_velocities_nb(
-            pos, vel, pref, radius, max_speed, m,
-            o_point, o_dir, o_next, o_prev, o_convex, poly_start, poly_aabb,
-            time_horizon, obstacle_time_horizon, neighbor_dist, max_neighbors, dt,
-            max_dv, max_dtheta, min_turn_speed, others_seen,
-        )  # fmt: skip
+        return crowd_velocities_nb(pos, vel, pref, radius, m, obstacles, orca, limits,
+                                   others.seen)
     all_pos = np.empty((m + k, 2))
     all_vel = np.empty((m + k, 2))
     all_pref = np.zeros((m + k, 2))
     all_radius = np.empty(m + k)
     all_pos[:m] = pos
-    all_pos[m:] = others_pos
+    all_pos[m:] = others.pos
     all_vel[:m] = vel
-    all_vel[m:] = others_vel
+    all_vel[m:] = others.vel
     all_pref[:m] = pref
     all_radius[:m] = radius
-    all_radius[m:] = others_radius
-    return crowd_velocities_nb(
-        all_pos, all_vel, all_pref, all_radius, max_speed, m,
-        o_point, o_dir, o_next, o_prev, o_convex, poly_start, poly_aabb,
-        time_horizon, obstacle_time_horizon, neighbor_dist, max_neighbors, dt,
-        max_dv, max_dtheta, min_turn_speed, others_seen,
-    )  # fmt: skip
+    all_radius[m:] = others.radius
+    return crowd_velocities_nb(all_pos, all_vel, all_pref, all_radius, m, obstacles, orca,
+                               limits, others.seen)
 
 
 _NO_OTHERS = np.zeros((0, 2))
@@ -496,6 +528,13 @@ class Crowd:
             raise ValueError("need at least 2 stations")
         self.router = router
         self._obst = boxes_to_obstacles(self.boxes)
+        p = params
+        self._fsm_params = FsmParams(
+            goal_radius=p.goal_radius, walk_timeout=p.walk_timeout_s,
+            waypoint_radius=p.waypoint_radius, wr2=p.waypoint_radius**2,
+            min_progress=self.STALL_PROGRESS, stall_timeout=p.stall_timeout_s)
+        self._steering = Steering(pref_speed=p.pref_speed, slow_radius=self.SLOW_RADIUS)
+        self._tick_dt = math.nan  # the step length the ORCA parameters and limits are for
         self._route_cache: dict[tuple[int, int], np.ndarray] = {}
         self._m = 0
         self._alloc(0)
@@ -519,6 +558,15 @@ class Crowd:
         self._stall_count = np.zeros(m, dtype=np.int64)
         self.goals_reached = np.zeros(m, dtype=np.int64)
         self._radius = np.full(m, self.params.radius)
+        self._fsm = FsmState(state=self._state, stations=self.stations, goal_idx=self._goal_idx,
+                             dwell_until=self._dwell_until, walk_start=self._walk_start)
+        self._bind_routes()
+
+    def _bind_routes(self) -> None:
+        """The kernels' view of the routes (the same arrays; rebuilt when the padding grows)."""
+        self._routes = Routes(route_xy=self._route_xy, route_len=self._route_len,
+                              wp_idx=self._wp_idx, target=self._target, is_final=self._is_final,
+                              best_dist=self._best_dist, progress_t=self._progress_t)
 
     @property
     def state(self) -> np.ndarray:
@@ -568,6 +616,7 @@ class Crowd:
             grown = np.zeros((self._m, max(w, 2 * self._route_xy.shape[1]), 2))
             grown[:, : self._route_xy.shape[1]] = self._route_xy
             self._route_xy = grown
+            self._bind_routes()
         self._route_xy[i, :w] = route
         self._route_len[i] = w
         self._state[i] = WALK
@@ -579,8 +628,7 @@ class Crowd:
     def _set_wp(self, i: int, k: int, pos_i: np.ndarray, t: float) -> None:
         """Select waypoint ``k`` (skipping non-final waypoints already within reach)."""
         _select_wp(i, k, float(pos_i[0]), float(pos_i[1]), t, self.params.waypoint_radius**2,
-                   self._route_xy, self._route_len, self._wp_idx, self._target, self._is_final,
-                   self._best_dist, self._progress_t)  # fmt: skip
+                   self._routes)
 
     def _pick_other(self, rng: np.random.Generator, exclude: np.ndarray) -> np.ndarray:
         """Uniform station indices != exclude (vectorised)."""
@@ -614,8 +662,7 @@ class Crowd:
                 self._assign(i, pos[i], g, t, None, True)
         # ---- waypoint advance
         _advance_waypoints(pos, self._state, t, p.waypoint_radius, p.waypoint_radius**2,
-                           self._route_xy, self._route_len, self._wp_idx, self._target,
-                           self._is_final, self._best_dist, self._progress_t)  # fmt: skip
+                           self._routes)
 
     # ------------------------------------------------------------------ API
     def reset(self, positions: np.ndarray, rng: np.random.Generator) -> None:
@@ -667,13 +714,8 @@ class Crowd:
 
         # ---- FSM: waypoint advances and progress in one kernel; transitions that draw random
         # numbers or plan routes (goal reached, dwell over, walk timeout) go through Python
-        wr2 = p.waypoint_radius**2
-        d_wp, any_stalled, slow = _fsm_tick(
-            pos, t, self._state, self.stations, self._goal_idx, self._dwell_until,
-            self._walk_start, p.goal_radius, p.walk_timeout_s, p.waypoint_radius, wr2,
-            self._route_xy, self._route_len, self._wp_idx, self._target, self._is_final,
-            self._best_dist, self._progress_t, self.STALL_PROGRESS, p.stall_timeout_s,
-        )  # fmt: skip
+        d_wp, any_stalled, slow = _fsm_tick(pos, t, tuple(self._fsm), tuple(self._routes),
+                                            tuple(self._fsm_params))
         if slow:
             self._fsm_transitions(pos, t, rng)
             # ---- stall detection: progress towards the current waypoint
@@ -709,12 +751,14 @@ class Crowd:
             )
             if others_seen is not None:
                 seen = np.ascontiguousarray(others_seen, dtype=np.bool_).reshape(m, op.shape[0])
-        ob = self._obst
-        return _tick_velocities(
-            pos, vel, self._target, d_wp, self._is_final, self._state, noise, p.pref_speed,
-            self.SLOW_RADIUS, self._radius, op, ov, float(others_radius), p.max_speed,
-            ob.point, ob.unit_dir, ob.next_idx, ob.prev_idx, ob.convex, ob.poly_start,
-            ob.poly_aabb, p.time_horizon, p.obstacle_time_horizon, p.neighbor_dist,
-            self.MAX_NEIGHBORS, float(dt), p.max_accel * dt, p.max_omega * dt,
-            self.MIN_TURN_SPEED, seen,
-        )  # fmt: skip
+        if dt != self._tick_dt:  # per step length: built once
+            self._tick_dt = dt
+            self._orca = OrcaParams.build(p.time_horizon, p.obstacle_time_horizon,
+                                          p.neighbor_dist, self.MAX_NEIGHBORS, dt)
+            self._limits = KinematicLimits(max_speed=p.max_speed, max_dv=p.max_accel * dt,
+                                           max_dtheta=p.max_omega * dt,
+                                           min_turn_speed=self.MIN_TURN_SPEED)
+        others = Others(pos=op, vel=ov, radius=float(others_radius), seen=seen)
+        return _tick_velocities(pos, vel, d_wp, self._state, noise, self._radius,
+                                tuple(self._routes), tuple(others), tuple(self._obst),
+                                tuple(self._orca), tuple(self._limits), tuple(self._steering))

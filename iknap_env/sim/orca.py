@@ -71,6 +71,38 @@ class Obstacles(NamedTuple):
     poly_aabb: np.ndarray
 
 
+class OrcaParams(NamedTuple):
+    """ORCA's parameters (SI units; built by :meth:`build`, which coerces the types the
+    kernels are compiled for)."""
+
+    time_horizon: float  # [s] agent-agent horizon tau
+    obstacle_time_horizon: float  # [s] agent-obstacle horizon
+    neighbor_dist: float  # [m] agent neighbour range
+    max_neighbors: int  # at most this many nearest agents are considered
+    dt: float  # [s] simulation step (the already-colliding case, as in RVO2)
+
+    @classmethod
+    def build(cls, time_horizon: float, obstacle_time_horizon: float, neighbor_dist: float,
+              max_neighbors: int, dt: float) -> OrcaParams:
+        return cls(time_horizon=float(time_horizon),
+                   obstacle_time_horizon=float(obstacle_time_horizon),
+                   neighbor_dist=float(neighbor_dist), max_neighbors=int(max_neighbors),
+                   dt=float(dt))
+
+
+class OrcaScratch(NamedTuple):
+    """Work arrays of :func:`agent_lines_nb` and :func:`solve_lp_nb` (:func:`orca_scratch`)."""
+
+    lp: np.ndarray  # [L, 2] line points
+    ld: np.ndarray  # [L, 2] line directions
+    proj_p: np.ndarray  # [L, 2] LP projection points
+    proj_d: np.ndarray  # [L, 2] LP projection directions
+    ob_idx: np.ndarray  # int64 obstacle edge indices, sorted by distance
+    ob_dist: np.ndarray  # their squared distances
+    nb_idx: np.ndarray  # int64 neighbour indices, sorted by distance
+    nb_dist: np.ndarray  # their squared distances
+
+
 def polygons_to_obstacles(polygons: list[np.ndarray]) -> Obstacles:
     """Build RVO2 obstacle data from polygons given as counter-clockwise vertex arrays [V, 2].
 
@@ -333,26 +365,30 @@ def agent_lines_nb(
     radius: np.ndarray,
     max_speed: np.ndarray,
     n_active: int,
-    o_point: np.ndarray,
-    o_dir: np.ndarray,
-    o_next: np.ndarray,
-    o_prev: np.ndarray,
-    o_convex: np.ndarray,
-    poly_start: np.ndarray,
-    poly_aabb: np.ndarray,
-    time_horizon: float,
-    obstacle_time_horizon: float,
-    neighbor_dist: float,
-    max_neighbors: int,
-    dt: float,
-    lp: np.ndarray,
-    ld: np.ndarray,
-    ob_idx: np.ndarray,
-    ob_dist: np.ndarray,
-    nb_idx: np.ndarray,
-    nb_dist: np.ndarray,
+    obstacles: Obstacles,
+    params: OrcaParams,
+    work: OrcaScratch,
 ) -> tuple[int, int]:
-    """Fill ``lp``/``ld`` with agent ``i``'s ORCA lines; returns (n_lines, n_obstacle_lines)."""
+    """Fill ``work.lp``/``work.ld`` with agent ``i``'s ORCA lines; returns (n_lines,
+    n_obstacle_lines)."""
+    o_point = obstacles.point
+    o_dir = obstacles.unit_dir
+    o_next = obstacles.next_idx
+    o_prev = obstacles.prev_idx
+    o_convex = obstacles.convex
+    poly_start = obstacles.poly_start
+    poly_aabb = obstacles.poly_aabb
+    time_horizon = params.time_horizon
+    obstacle_time_horizon = params.obstacle_time_horizon
+    neighbor_dist = params.neighbor_dist
+    max_neighbors = params.max_neighbors
+    dt = params.dt
+    lp = work.lp
+    ld = work.ld
+    ob_idx = work.ob_idx
+    ob_dist = work.ob_dist
+    nb_idx = work.nb_idx
+    nb_dist = work.nb_dist
     px = pos[i, 0]
     py = pos[i, 1]
     vx = vel[i, 0]
@@ -682,16 +718,33 @@ def agent_lines_nb(
 
 
 @numba.njit(cache=True)
-def orca_scratch(n_obs: int, max_neighbors: int) -> tuple[np.ndarray, ...]:
+def orca_scratch(n_obs: int, max_neighbors: int) -> OrcaScratch:
     """Work arrays for :func:`agent_lines_nb` and :func:`solve_lp_nb`, allocated once per call
-    of a kernel and reused for every agent: (lines point, lines direction, LP projection point,
-    projection direction, obstacle indices, obstacle distances, neighbour indices, neighbour
-    distances)."""
+    of a kernel and reused for every agent."""
     max_nb = max(max_neighbors, 1)
     cap = n_obs + max_nb + 1
-    return (np.zeros((cap, 2)), np.zeros((cap, 2)), np.zeros((cap, 2)), np.zeros((cap, 2)),
-            np.zeros(n_obs + 1, dtype=np.int64), np.zeros(n_obs + 1),
-            np.zeros(max_nb, dtype=np.int64), np.zeros(max_nb))
+    return OrcaScratch(np.zeros((cap, 2)), np.zeros((cap, 2)), np.zeros((cap, 2)),
+                       np.zeros((cap, 2)), np.zeros(n_obs + 1, dtype=np.int64),
+                       np.zeros(n_obs + 1), np.zeros(max_nb, dtype=np.int64), np.zeros(max_nb))
+
+
+@numba.njit(cache=True)
+def _orca_velocities_kernel(
+    pos: np.ndarray,
+    vel: np.ndarray,
+    pref_vel: np.ndarray,
+    radius: np.ndarray,
+    max_speed: np.ndarray,
+    n_active: int,
+    obstacles: tuple,
+    params: tuple,
+) -> np.ndarray:
+    """Numba entry of :func:`orca_velocities`: ``obstacles`` and ``params`` are the fields of
+    an :class:`Obstacles` and an :class:`OrcaParams` as plain tuples (numba's dispatcher
+    types a plain tuple in C, a NamedTuple by its field names, about 1 us per argument),
+    rebuilt here by class."""
+    return orca_velocities_nb(pos, vel, pref_vel, radius, max_speed, n_active,
+                              Obstacles(*obstacles), OrcaParams(*params))
 
 
 @numba.njit(cache=True)
@@ -702,32 +755,17 @@ def orca_velocities_nb(
     radius: np.ndarray,
     max_speed: np.ndarray,
     n_active: int,
-    o_point: np.ndarray,
-    o_dir: np.ndarray,
-    o_next: np.ndarray,
-    o_prev: np.ndarray,
-    o_convex: np.ndarray,
-    poly_start: np.ndarray,
-    poly_aabb: np.ndarray,
-    time_horizon: float,
-    obstacle_time_horizon: float,
-    neighbor_dist: float,
-    max_neighbors: int,
-    dt: float,
+    obstacles: Obstacles,
+    params: OrcaParams,
 ) -> np.ndarray:
-    """Numba kernel behind :func:`orca_velocities` (obstacle arrays passed unpacked)."""
-    lp, ld, proj_p, proj_d, ob_idx, ob_dist, nb_idx, nb_dist = orca_scratch(o_point.shape[0],
-                                                                            max_neighbors)
+    """New velocities of the ``n_active`` active agents (:func:`orca_velocities`)."""
+    work = orca_scratch(obstacles.point.shape[0], params.max_neighbors)
     out = np.zeros((n_active, 2))
     for i in range(n_active):
-        n, n_o = agent_lines_nb(
-            i, pos, vel, radius, max_speed, n_active,
-            o_point, o_dir, o_next, o_prev, o_convex, poly_start, poly_aabb,
-            time_horizon, obstacle_time_horizon, neighbor_dist, max_neighbors, dt,
-            lp, ld, ob_idx, ob_dist, nb_idx, nb_dist,
-        )  # fmt: skip
-        vx, vy, _ = solve_lp_nb(lp, ld, n, n_o, max_speed[i], pref_vel[i, 0], pref_vel[i, 1],
-                           proj_p, proj_d)  # fmt: skip
+        n, n_o = agent_lines_nb(i, pos, vel, radius, max_speed, n_active, obstacles, params,
+                                work)  # fmt: skip
+        vx, vy, _ = solve_lp_nb(work.lp, work.ld, n, n_o, max_speed[i], pref_vel[i, 0],
+                                pref_vel[i, 1], work.proj_p, work.proj_d)  # fmt: skip
         out[i, 0] = vx
         out[i, 1] = vy
     return out
@@ -789,12 +827,11 @@ def orca_velocities(
     if not 0 <= na <= n:
         raise ValueError("n_active must be in [0, n]")
     ob = obstacles if obstacles is not None else _empty_obstacles()
-    return orca_velocities_nb(
-        p, v, pv, _as_per_agent(radius, n), _as_per_agent(max_speed, n), na,
-        ob.point, ob.unit_dir, ob.next_idx, ob.prev_idx, ob.convex, ob.poly_start,
-        ob.poly_aabb, float(time_horizon), float(obstacle_time_horizon),
-        float(neighbor_dist), int(max_neighbors), float(dt),
-    )  # fmt: skip
+    prm = OrcaParams.build(time_horizon, obstacle_time_horizon, neighbor_dist, max_neighbors,
+                           dt)
+    return _orca_velocities_kernel(
+        p, v, pv, _as_per_agent(radius, n), _as_per_agent(max_speed, n), na, tuple(ob),
+        tuple(prm))
 
 
 def orca_lines(
@@ -824,19 +861,12 @@ def orca_lines(
     v = np.ascontiguousarray(vel, dtype=np.float64).reshape(n, 2)
     na = n if n_active is None else int(n_active)
     ob = obstacles if obstacles is not None else _empty_obstacles()
-    max_nb = max(int(max_neighbors), 1)
-    cap = ob.point.shape[0] + max_nb + 1
-    lp = np.zeros((cap, 2))
-    ld = np.zeros((cap, 2))
+    prm = OrcaParams.build(time_horizon, obstacle_time_horizon, neighbor_dist, max_neighbors,
+                           dt)
+    work = orca_scratch(ob.point.shape[0], prm.max_neighbors)
     n_lines, n_o = agent_lines_nb(
-        int(i), p, v, _as_per_agent(radius, n), _as_per_agent(max_speed, n), na,
-        ob.point, ob.unit_dir, ob.next_idx, ob.prev_idx, ob.convex, ob.poly_start,
-        ob.poly_aabb, float(time_horizon), float(obstacle_time_horizon),
-        float(neighbor_dist), int(max_neighbors), float(dt),
-        lp, ld, np.zeros(ob.point.shape[0] + 1, dtype=np.int64),
-        np.zeros(ob.point.shape[0] + 1), np.zeros(max_nb, dtype=np.int64), np.zeros(max_nb),
-    )  # fmt: skip
-    return lp[:n_lines].copy(), ld[:n_lines].copy(), int(n_o)
+        int(i), p, v, _as_per_agent(radius, n), _as_per_agent(max_speed, n), na, ob, prm, work)
+    return work.lp[:n_lines].copy(), work.ld[:n_lines].copy(), int(n_o)
 
 
 def solve_orca_lp(

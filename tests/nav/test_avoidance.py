@@ -20,6 +20,9 @@ from iknap_env.nav.avoidance import (
     CAUSE_NONE,
     CAUSE_ROBOT,
     AvoidanceParams,
+    BeliefView,
+    MapView,
+    PathView,
     speed_caps,
 )
 from iknap_env.nav.paths import Paths
@@ -46,7 +49,18 @@ xxxxxxxx..xxxxxxxxxxxxxx
 """
 
 
-def params(**nav: float) -> tuple:
+def path_view(paths: Paths) -> PathView:
+    return PathView(points=paths.points, arc=paths.arc, count=paths.count,
+                    progress=paths.progress)
+
+
+def map_view(lay: Layout) -> MapView:
+    rows, slot, used = lay.geo_args()
+    return MapView(boxes=lay.boxes, coarse_free=lay.coarse_free, cell=COARSE, geo_rows=rows,
+                   geo_slot=slot, geo_used=used)
+
+
+def params(**nav: float) -> AvoidanceParams:
     c = CFG.replace(**{(k if k == "horizon_s" else f"nav.{k}"): v for k, v in nav.items()}) \
         if nav else CFG
     return AvoidanceParams.from_config(c)
@@ -92,13 +106,13 @@ class Scene:
             has[0, j], vis[0, j] = h.has, h.visible
             age[0, j] = h.age if h.has else np.inf
         lay = self.layout
-        free = lay.coarse_free
         pose = np.array([[here[0], here[1], math.atan2(u[1], u[0])]])
         cap, cause, _ = speed_caps(
-            self.p, pose, np.array([self.speed]), np.ones(1, dtype=bool), paths.points,
-            paths.arc, paths.count, paths.progress, mean, sig, sig * CFG.sensors.vel_sigma_ratio,
-            has, age, vis, np.zeros((1, 2)), np.zeros(1, dtype=bool), lay.boxes, free, COARSE,
-            *lay.geo_args(), np.zeros(1))
+            self.p, pose, np.array([self.speed]), np.zeros((1, 2)), np.ones(1, dtype=bool),
+            np.zeros(1, dtype=bool), np.zeros(1), path_view(paths),
+            BeliefView(mean=mean, sig_p=sig, sig_v=sig * CFG.sensors.vel_sigma_ratio, has=has,
+                       age=age, visible=vis),
+            map_view(lay))
         return float(cap[0]), int(cause[0])
 
 
@@ -251,10 +265,11 @@ def robot_caps(pose: np.ndarray, goals: np.ndarray, vel: np.ndarray,
     paths = Paths([np.array([pose[i, :2], goals[i]]) for i in range(n)])
     z = np.zeros((n, 0))
     return speed_caps(
-        params(), pose, np.full(n, V_MAX), np.ones(n, dtype=bool), paths.points, paths.arc,
-        paths.count, paths.progress, np.zeros((n, 0, 4)), z, z, z.astype(bool), z,
-        z.astype(bool), vel, np.zeros(n, dtype=bool) if ignore is None else ignore, lay.boxes,
-        lay.coarse_free, COARSE, *lay.geo_args(), np.zeros(n))
+        params(), pose, np.full(n, V_MAX), vel, np.ones(n, dtype=bool),
+        np.zeros(n, dtype=bool) if ignore is None else ignore, np.zeros(n), path_view(paths),
+        BeliefView(mean=np.zeros((n, 0, 4)), sig_p=z, sig_v=z, has=z.astype(bool), age=z,
+                   visible=z.astype(bool)),
+        map_view(lay))
 
 
 def test_lower_priority_robot_yields_to_a_crossing_higher_priority_robot() -> None:
