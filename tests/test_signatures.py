@@ -17,29 +17,7 @@ PACKAGES = ("iknap_env", "policies", "benchmarks")
 MAX_PARAMETERS = 12
 
 # Functions that still take more; each entry names why it is allowed for now.
-EXEMPT: dict[tuple[str, str], str] = {
-    ("iknap_env/nav/avoidance.py", "_first_conflict"): "being grouped",
-    ("iknap_env/nav/avoidance.py", "_rule_tracked"): "being grouped",
-    ("iknap_env/nav/avoidance.py", "_rule_blind_spots"): "being grouped",
-    ("iknap_env/nav/avoidance.py", "_rule_robots"): "being grouped",
-    ("iknap_env/nav/avoidance.py", "speed_caps"): "being grouped",
-    ("iknap_env/observations.py", "_fill_observations"): "being grouped",
-    ("iknap_env/sim/crowd.py", "crowd_velocities_nb"): "being grouped",
-    ("iknap_env/sim/crowd.py", "_select_wp"): "being grouped",
-    ("iknap_env/sim/crowd.py", "_fsm_tick"): "being grouped",
-    ("iknap_env/sim/crowd.py", "_tick_velocities"): "being grouped",
-    ("iknap_env/sim/layout.py", "_plan_in"): "being grouped",
-    ("iknap_env/sim/orca.py", "agent_lines_nb"): "being grouped",
-    ("iknap_env/sim/orca.py", "orca_velocities_nb"): "being grouped",
-    ("iknap_env/simulation.py", "_uplink_arrays"): "being grouped",
-    ("policies/iknap.py", "_utilities_now"): "being grouped",
-    ("policies/iknap.py", "_theta_and_cost"): "being grouped",
-    ("policies/learned/train.py", "train"): "being grouped",
-    ("policies/ocbc.py", "_prepare"): "being grouped",
-    ("policies/ocbc.py", "_value_h"): "being grouped",
-    ("policies/ocbc.py", "_combo_value"): "being grouped",
-    ("policies/ocbc.py", "_naive_sampling"): "being grouped",
-}
+EXEMPT: dict[tuple[str, str], str] = {}
 
 
 def _count(node: ast.FunctionDef | ast.AsyncFunctionDef, in_class: bool) -> int:

@@ -12,7 +12,13 @@ gives the same two algorithms with TorchRL's own parts:
 
 Run: ``python -m iknap_policies.learned.torchrl_ppo --algo mappo --frames 20000 --out runs/mappo``
 (``--set KEY=VALUE`` for the env, as the benchmark). The output folder holds ``policy.pt``
-(actor weights and the env config) and ``progress.csv``. Evaluate it with the benchmark:
+(actor weights and the env config), ``progress.csv`` and ``config.json`` (frames done, whether
+the run was interrupted). They are written every ``--checkpoint-every`` frames (each file
+replaced atomically, so a crash leaves the previous checkpoint whole) and at the end. An
+``--out`` that exists and is not empty is refused (exit status 2), like ``iknap-bench``'s;
+Ctrl-C (SIGINT) stops the training where it is (the actor as the last optimiser step left
+it; ``frames`` counts the batches whose update finished), writes the checkpoint and exits with
+status 130. Evaluate it with the benchmark:
 ``python -m iknap_bench.run --study robustness --preset quick --import
 iknap_policies.learned.torchrl_ppo --policies torchrl_ppo:path=runs/mappo iknap none`` (this
 module registers the ``torchrl_ppo`` selector when imported).
@@ -23,6 +29,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -89,19 +96,60 @@ def build_actor(n: int, obs_dim: int, k: int, cells: int = 64) -> Any:
                               return_log_prob=True, log_prob_key=("robot", "action_log_prob"))
 
 
+def check_out(out: str | Path) -> Path:
+    """``out`` as a Path; ValueError if it exists and is not an empty folder (a run never
+    overwrites another's checkpoint)."""
+    path = Path(out)
+    if path.exists() and (not path.is_dir() or any(path.iterdir())):
+        raise ValueError(f"--out {str(path)!r} exists and is not empty; allowed: a new or empty "
+                         f"folder (choose another --out, or remove that one)")
+    return path
+
+
+def _replace(path: Path, write: Any) -> None:
+    """Write ``path`` through ``write(tmp_path)`` and an atomic rename."""
+    tmp = path.with_name(path.name + ".tmp")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def _save(out: Path, torch: Any, state: Mapping[str, Any], rows: Sequence[Mapping[str, Any]],
+          record: Mapping[str, Any]) -> None:
+    """The checkpoint files (module docstring), each replaced atomically."""
+    out.mkdir(parents=True, exist_ok=True)
+    _replace(out / POLICY_FILE, lambda p: torch.save(dict(state), p))
+    keys = sorted({key for r in rows for key in r})
+
+    def progress_csv(p: Path) -> None:
+        with p.open("w", newline="") as f:
+            w = csv.DictWriter(f, keys)
+            w.writeheader()
+            w.writerows(rows)
+
+    _replace(out / "progress.csv", progress_csv)
+    _replace(out / "config.json", lambda p: p.write_text(
+        json.dumps(dict(record), indent=2, default=str) + "\n"))
+
+
 def train(algo: str, frames: int, out: str | Path | None = None,
           config: Mapping[str, Any] | None = None, *, seed: int = 0,
           frames_per_batch: int = 400, epochs: int = 4, minibatch: int = 100,
-          lr: float = 3e-4, progress: bool = True) -> dict[str, Any]:
+          lr: float = 3e-4, progress: bool = True,
+          checkpoint_every: int = 10_000) -> dict[str, Any]:
     """Train ``algo`` (``"mappo"`` or ``"ippo"``) for ``frames`` env steps; write
-    ``policy.pt`` and ``progress.csv`` to ``out`` (when given). Returns ``{"actor",
-    "progress", "config"}``. ValueError for a bad algo or sizes."""
+    ``policy.pt``, ``progress.csv`` and ``config.json`` to ``out`` (when given: a new or empty
+    folder) every ``checkpoint_every`` frames and at the end. Ctrl-C (KeyboardInterrupt)
+    ends the training early and keeps what it has (``"interrupted": True``). Returns
+    ``{"actor", "progress", "config", "frames", "interrupted"}``. ValueError for a bad algo,
+    sizes or ``out``."""
     if algo not in ("mappo", "ippo"):
         raise ValueError(f"algo = {algo!r} is not allowed; allowed: 'mappo' or 'ippo'")
     for name, v in (("frames", frames), ("frames_per_batch", frames_per_batch),
-                    ("epochs", epochs), ("minibatch", minibatch)):
+                    ("epochs", epochs), ("minibatch", minibatch),
+                    ("checkpoint_every", checkpoint_every)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"{name} = {v!r} is not allowed; allowed: an integer >= 1")
+    out_dir = check_out(out) if out is not None else None
     torch = _torch()
     from torchrl.modules import MultiAgentMLP
     from torchrl.objectives import ClipPPOLoss
@@ -134,56 +182,72 @@ def train(algo: str, frames: int, out: str | Path | None = None,
     optim = torch.optim.Adam(loss.parameters(), lr)
     rows: list[dict[str, Any]] = []
     done_frames, t0 = 0, time.perf_counter()
-    carry = None  # the state after the previous batch: episodes run across batches
-    while done_frames < frames:
-        with torch.no_grad():
-            batch = env.rollout(min(frames_per_batch, frames - done_frames), actor,
-                                break_when_any_done=False, auto_reset=carry is None,
-                                tensordict=carry)
-            carry = env.maybe_reset(env.step_mdp(batch[-1]))
-            gae(batch)
-        done_frames += batch.batch_size[0]
-        flat = batch.reshape(-1)
-        for _ in range(epochs):
-            for idx in torch.randperm(flat.batch_size[0]).split(minibatch):
-                parts = loss(flat[idx])
-                total = parts["loss_objective"] + parts["loss_critic"] + parts["loss_entropy"]
-                optim.zero_grad()
-                total.backward()
-                torch.nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
-                optim.step()
-        info = batch["next", "robot", "info"]
-        ended = batch["next", "done"].squeeze(-1)
-        row = {"frames": done_frames, "wall_s": round(time.perf_counter() - t0, 2),
-               "reward_per_step": float(batch["next", "robot", "reward"].mean()),
-               "episodes_ended": int(ended.sum()),
-               "sent_per_step": float(batch["robot", "action"].float().sum(-1).mean()),
-               "masked_requests": float(info["comm_own_masked"].sum())}
-        if ended.any():
-            spans = info["episode_makespan"][ended][:, 0].numpy()
-            finished = spans[np.isfinite(spans)]  # NaN: the episode timed out
-            row["makespan"] = float(finished.mean()) if finished.size else float("nan")
-            row["timeouts"] = int(spans.size - finished.size)
-            row["collisions"] = float(info["episode_collisions"][ended][:, 0].mean())
-        rows.append(row)
-        if progress:
-            print(f"[{algo}] {row}", file=sys.stderr)
     cfg = base.config.to_dict()
-    if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        torch.save({"algo": algo, "actor": actor.state_dict(), "n_robots": n, "obs_dim": obs_dim,
-                    "n_slots": k, "config": cfg}, out / POLICY_FILE)
-        keys = sorted({key for r in rows for key in r})
-        with (out / "progress.csv").open("w", newline="") as f:
-            w = csv.DictWriter(f, keys)
-            w.writeheader()
-            w.writerows(rows)
-        (out / "config.json").write_text(json.dumps({"algo": algo, "frames": done_frames,
-                                                     "env_config": cfg}, indent=2,
-                                                    default=str) + "\n")
-    env.close()
-    return {"actor": actor, "progress": rows, "config": cfg}
+    next_checkpoint = checkpoint_every
+    interrupted = False
+
+    def checkpoint() -> None:
+        if out_dir is None:
+            return
+        state = {"algo": algo, "actor": actor.state_dict(), "n_robots": n, "obs_dim": obs_dim,
+                 "n_slots": k, "config": cfg}
+        _save(out_dir, torch, state, rows, {"algo": algo, "frames": done_frames,
+                                            "frames_wanted": frames, "seed": seed,
+                                            "interrupted": interrupted, "env_config": cfg})
+
+    carry = None  # the state after the previous batch: episodes run across batches
+    try:
+        while done_frames < frames:
+            with torch.no_grad():
+                batch = env.rollout(min(frames_per_batch, frames - done_frames), actor,
+                                    break_when_any_done=False, auto_reset=carry is None,
+                                    tensordict=carry)
+                carry = env.maybe_reset(env.step_mdp(batch[-1]))
+                gae(batch)
+            flat = batch.reshape(-1)
+            for _ in range(epochs):
+                for idx in torch.randperm(flat.batch_size[0]).split(minibatch):
+                    parts = loss(flat[idx])
+                    total = (parts["loss_objective"] + parts["loss_critic"]
+                             + parts["loss_entropy"])
+                    optim.zero_grad()
+                    total.backward()
+                    torch.nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
+                    optim.step()
+            done_frames += batch.batch_size[0]
+            rows.append(_progress_row(batch, done_frames, time.perf_counter() - t0))
+            if progress:
+                print(f"[{algo}] {rows[-1]}", file=sys.stderr)
+            if done_frames >= next_checkpoint and done_frames < frames:
+                checkpoint()
+                next_checkpoint = done_frames + checkpoint_every
+    except KeyboardInterrupt:
+        interrupted = True
+        if progress:
+            print(f"[{algo}] interrupted after {done_frames} frames", file=sys.stderr)
+    finally:
+        env.close()
+    checkpoint()
+    return {"actor": actor, "progress": rows, "config": cfg, "frames": done_frames,
+            "interrupted": interrupted}
+
+
+def _progress_row(batch: Any, done_frames: int, wall_s: float) -> dict[str, Any]:
+    """One ``progress.csv`` row from a collected batch."""
+    info = batch["next", "robot", "info"]
+    ended = batch["next", "done"].squeeze(-1)
+    row = {"frames": done_frames, "wall_s": round(wall_s, 2),
+           "reward_per_step": float(batch["next", "robot", "reward"].mean()),
+           "episodes_ended": int(ended.sum()),
+           "sent_per_step": float(batch["robot", "action"].float().sum(-1).mean()),
+           "masked_requests": float(info["comm_own_masked"].sum())}
+    if ended.any():
+        spans = info["episode_makespan"][ended][:, 0].numpy()
+        finished = spans[np.isfinite(spans)]  # NaN: the episode timed out
+        row["makespan"] = float(finished.mean()) if finished.size else float("nan")
+        row["timeouts"] = int(spans.size - finished.size)
+        row["collisions"] = float(info["episode_collisions"][ended][:, 0].mean())
+    return row
 
 
 class TorchRLPPOSelector:
@@ -257,16 +321,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--frames-per-batch", type=int, default=400)
     ap.add_argument("--seed", type=int, default=0)
     add_set(ap, "the training env, as in iknap_bench.run")
-    ap.add_argument("--out", type=Path, required=True, help="output folder")
+    ap.add_argument("--checkpoint-every", type=int, default=10_000,
+                    help="frames between checkpoints (policy.pt, progress.csv, config.json)")
+    ap.add_argument("--out", type=Path, required=True,
+                    help="output folder: new or empty (an existing run is never overwritten)")
     add_quiet(ap)
     args = ap.parse_args(argv)
     try:
         config = parse_overrides(args.sets)
-        train(args.algo, args.frames, args.out, config, seed=args.seed,
-              frames_per_batch=args.frames_per_batch, progress=not args.quiet)
+        check_out(args.out)
+        result = train(args.algo, args.frames, args.out, config, seed=args.seed,
+                       frames_per_batch=args.frames_per_batch, progress=not args.quiet,
+                       checkpoint_every=args.checkpoint_every)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if result.get("interrupted"):
+        print(f"[{args.algo}] interrupted: wrote {args.out / POLICY_FILE} after "
+              f"{result['frames']} frames")
+        return 130
     print(f"[{args.algo}] wrote {args.out / POLICY_FILE}")
     return 0
 

@@ -22,7 +22,8 @@ Three phases, all on training seeds (``< EVAL_SEED_BASE``):
    centralized critic is fitted to the teacher's returns, so PPO's first advantages are not
    noise.
 3. **PPO** (SB3) with :class:`~iknap_policies.learned.sb3_policy.SlotActorCritic`: shared
-   candidate scorer, MAPPO-style critic on ``env.state()``, the team reward of the env.
+   candidate scorer, MAPPO-style critic on ``env.state()``, the env's reward: the team reward
+   by default, each robot's own with ``--set reward.mode=credit`` (or ``individual``).
 
 Evaluation during training: at the start of PPO and every ``--eval-every`` timesteps the
 deterministic policy runs ``--eval-seeds`` episodes on *evaluation* seeds
@@ -74,8 +75,8 @@ from iknap_policies.learned.ppo_knapsack import PPOKnapsackSelector
 from iknap_policies.learned.sb3_policy import SlotActorCritic
 from iknap_policies.learned.vec_env import CandidateVecEnv, TrainingSeeds
 
-__all__ = ["CURVE_SEED_BASE", "BCConfig", "PPOHyper", "collect_teacher", "main", "parse_set",
-           "train"]
+__all__ = ["CURVE_SEED_BASE", "BCConfig", "EvalConfig", "PPOHyper", "collect_teacher", "main",
+           "parse_set", "train"]
 
 #: evaluation seeds of the learning curves: CURVE_SEED_BASE + i (final tables use
 #: EVAL_SEED_BASE + i, i < 100 000)
@@ -113,6 +114,17 @@ class BCConfig:
     epochs: int = 40
     lr: float = 3e-3
     batch_size: int = 4096
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """The learning curve and the training log: evaluate every ``every`` timesteps (0: only at
+    the start of PPO) on ``seeds`` evaluation episodes; training means over the last
+    ``window`` episodes."""
+
+    every: int = 150_000
+    seeds: int = 10
+    window: int = 20
 
 
 # ------------------------------------------------------------------------------ teacher
@@ -315,14 +327,15 @@ class _Recorder(BaseCallback):
 def train(method: str, timesteps: int, out: str | Path,
           config: EnvConfig | Mapping[str, Any] | None = None, *, seed: int = 0,
           hyper: PPOHyper | None = None, bc: BCConfig | None = None, n_parallel: int = 2,
-          eval_every: int = 150_000, eval_seeds: int = 10, window: int = 20,
-          threads: int | None = 1, progress: bool = True,
-          command: str | None = None) -> dict[str, Any]:
+          evaluation: EvalConfig | None = None, threads: int | None = 1,
+          progress: bool = True, command: str | None = None) -> dict[str, Any]:
     """Train ``method`` (module docstring); write the files into ``out``; return the record
     saved as ``config.json`` (``command``: the command line to record). ValueError for bad
     arguments."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
+    ev = evaluation or EvalConfig()
+    eval_every, eval_seeds, window = ev.every, ev.seeds, ev.window
     for key, val, lo in (("timesteps", timesteps, 0), ("seed", seed, 0),
                          ("eval_every", eval_every, 0), ("eval_seeds", eval_seeds, 0),
                          ("n_parallel", n_parallel, 1), ("window", window, 1)):
@@ -390,7 +403,7 @@ def train(method: str, timesteps: int, out: str | Path,
         "ppo_agent_steps_per_s": round(model.num_timesteps / max(ppo_wall, 1e-9), 1),
         "episodes": len(recorder.episodes) if recorder else 0, "n_parallel": n_parallel,
         "teacher_s": round(t_fit - t_teacher, 2), "warm_start_s": round(t_ppo - t_fit, 2),
-        "warm_start": losses, "ppo": asdict(hyper), "bc": asdict(bc),
+        "warm_start": losses, "ppo": asdict(hyper), "bc": asdict(bc), "evaluation": asdict(ev),
         "eval": recorder.eval_rows if recorder else [], "env_config": cfg.to_dict(),
         "versions": {"stable_baselines3": stable_baselines3.__version__,
                      "torch": torch.__version__, "numpy": np.__version__},
@@ -428,8 +441,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, default=PPOHyper.learning_rate)
     p.add_argument("--ent-coef", type=float, default=PPOHyper.ent_coef)
     p.add_argument("--log-std-init", type=float, default=PPOHyper.log_std_init)
-    p.add_argument("--eval-every", type=int, default=150_000, help="timesteps; 0 = only at 0")
-    p.add_argument("--eval-seeds", type=int, default=10,
+    p.add_argument("--eval-every", type=int, default=EvalConfig.every,
+                   help="timesteps; 0 = only at 0")
+    p.add_argument("--eval-seeds", type=int, default=EvalConfig.seeds,
                    help="evaluation episodes per learning-curve point")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     add_quiet(p)
@@ -445,8 +459,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                          ent_coef=args.ent_coef, log_std_init=args.log_std_init)
         bc = BCConfig(episodes=args.bc_episodes, stride=args.bc_stride, epochs=args.bc_epochs)
         train(args.method, args.timesteps, args.out, parse_set(args.sets), seed=args.seed,
-              hyper=hyper, bc=bc, n_parallel=args.n_parallel, eval_every=args.eval_every,
-              eval_seeds=args.eval_seeds, threads=args.threads, progress=not args.quiet,
+              hyper=hyper, bc=bc, n_parallel=args.n_parallel,
+              evaluation=EvalConfig(every=args.eval_every, seeds=args.eval_seeds),
+              threads=args.threads, progress=not args.quiet,
               command=f"{parser.prog} " + shlex.join(
                   list(argv) if argv is not None else sys.argv[1:]))
     except ValueError as exc:

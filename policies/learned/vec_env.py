@@ -15,9 +15,11 @@ per slot: a Bernoulli request (``ppo``: ``MultiBinary(K)``) or a score (``ppo_kn
 Why our own adapter and not SuperSuit: its SB3 wrapper crashes on ``PPO(seed=...)``, its
 multi-process variant hangs at exit without ``close()``, and its auto-reset draws no seeds of
 ours (docs/design.md, "Ecosystem traps"); and the observation here is not the env's own. Episodes
-end for all slots at once; their ``infos`` carry ``terminal_observation``,
-``TimeLimit.truncated`` and, on the first slot, SB3's ``episode`` record plus the env's episode
-metrics. Each env is reset with the next seed of :class:`TrainingSeeds` (training seeds only).
+end for all slots at once; each slot's reward is its robot's own (``reward.mode``
+"individual" or "credit"; the team reward, the same for all, by default); their ``infos``
+carry ``terminal_observation``, ``TimeLimit.truncated`` and, on the first slot, SB3's
+``episode`` record plus the env's episode metrics. Each env is reset with the next seed of
+:class:`TrainingSeeds` (training seeds only).
 """
 
 from __future__ import annotations
@@ -81,6 +83,7 @@ class CandidateVecEnv(VecEnv):
             raise ValueError(f"learning needs n_robots >= 2 and n_humans >= 1 (some action "
                              f"slot), got n_robots={self.n}, n_humans={self.m}")
         self.method = method
+        self._team = cfg.reward.mode == "team"
         self.K, self.F, self.S = obs_layout(self.n, self.m)
         self.envs: list[WarehouseEnv] = [make_parallel_env(cfg) for _ in range(n_parallel)]
         self.seeds = TrainingSeeds(seed)
@@ -156,8 +159,11 @@ class CandidateVecEnv(VecEnv):
             _, rew, term, trunc, infos = env.step(self.selection_actions(e, acts[e]))
             self.env_steps += 1
             agents = env.possible_agents
-            reward = float(rew[agents[0]])  # team reward: the same for every agent
-            self._returns[e] += reward
+            # each robot's own reward (reward.mode "individual" or "credit"; "team": the same
+            # for every robot); the episode record's return is the team's, or the robots' mean
+            reward = np.array([rew[a] for a in agents], dtype=np.float32)
+            self._returns[e] += (float(rew[agents[0]]) if self._team
+                                 else float(np.mean([rew[a] for a in agents])))
             self._lengths[e] += 1
             done = bool(term[agents[0]] or trunc[agents[0]])
             slot_infos: list[dict[str, Any]] = [{} for _ in agents]
@@ -175,7 +181,7 @@ class CandidateVecEnv(VecEnv):
             else:
                 stacked = self._observe(e)
             obs_out.append(stacked)
-            rew_out.append(np.full(n, reward, dtype=np.float32))
+            rew_out.append(reward)
             done_out.append(np.full(n, done))
             info_out.extend(slot_infos)
         self._actions = None

@@ -21,6 +21,7 @@ from iknap_policies.learned.features import FEATURES, candidate_features  # noqa
 from iknap_policies.learned.train import (  # noqa: E402
     CURVE_SEED_BASE,
     BCConfig,
+    EvalConfig,
     PPOHyper,
     collect_teacher,
     main,
@@ -46,7 +47,7 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
                "--out", str(root / "ppo")])
     assert rc == 0
     train("ppo_knapsack", TIMESTEPS, root / "ppo_knapsack", TINY, seed=3, hyper=HYPER, bc=BC,
-          eval_every=300, eval_seeds=2, progress=False)
+          evaluation=EvalConfig(every=300, seeds=2), progress=False)
     return {"ppo": root / "ppo", "ppo_knapsack": root / "ppo_knapsack"}
 
 
@@ -83,14 +84,14 @@ def test_training_writes_a_loadable_checkpoint_and_curves(trained: dict[str, Pat
 def test_same_seed_gives_identical_parameters(tmp_path: Path,
                                               trained: dict[str, Path]) -> None:
     train("ppo_knapsack", TIMESTEPS, tmp_path / "again", TINY, seed=3, hyper=HYPER, bc=BC,
-          eval_every=0, eval_seeds=0, progress=False)
+          evaluation=EvalConfig(every=0, seeds=0), progress=False)
     with np.load(trained["ppo_knapsack"] / "weights.npz") as a, \
             np.load(tmp_path / "again" / "weights.npz") as b:
         assert a.files == b.files
         for k in a.files:
             np.testing.assert_array_equal(a[k], b[k])
     train("ppo_knapsack", TIMESTEPS, tmp_path / "other", TINY, seed=4, hyper=HYPER, bc=BC,
-          eval_every=0, eval_seeds=0, progress=False)
+          evaluation=EvalConfig(every=0, seeds=0), progress=False)
     with np.load(tmp_path / "again" / "weights.npz") as a, \
             np.load(tmp_path / "other" / "weights.npz") as b:
         assert any(not np.array_equal(a[k], b[k]) for k in a.files)
@@ -102,13 +103,15 @@ def test_warm_start_imitates_the_teacher(tmp_path: Path) -> None:
     candidates, and ppo_knapsack's score tracks AoI's log value."""
     cfg = {"n_robots": 4, "n_humans": 5, "max_time_s": 15, "bandwidth": 3.0}
     bc = BCConfig(episodes=3, stride=1, epochs=30, batch_size=512)
-    rec = train("ppo", 0, tmp_path / "ppo", cfg, seed=0, bc=bc, eval_seeds=0, progress=False)
+    rec = train("ppo", 0, tmp_path / "ppo", cfg, seed=0, bc=bc, evaluation=EvalConfig(seeds=0),
+                progress=False)
     data = collect_teacher(EnvConfig.from_dict(cfg), 3, 1, 0.99, TrainingSeeds(99))
     sent = float(data["chosen"].mean())  # "never send" agrees on 1 - sent of the candidates
     assert 0.05 < sent < 0.5
     assert rec["warm_start"]["agreement"] > 1.0 - 0.5 * sent
     assert data["x"].shape[1] == len(FEATURES) and data["state"].shape[0] == data["ret"].shape[0]
-    train("ppo_knapsack", 0, tmp_path / "pk", cfg, seed=0, bc=bc, eval_seeds=0, progress=False)
+    train("ppo_knapsack", 0, tmp_path / "pk", cfg, seed=0, bc=bc, evaluation=EvalConfig(seeds=0),
+          progress=False)
     scorer = iknap_policies.make("ppo_knapsack", path=str(tmp_path / "pk")).scorer
     target = np.log(data["value"] + 1e-3)
     err = scorer(data["x"]) - target
@@ -141,6 +144,25 @@ def test_vec_env_observation_layout_and_seeds() -> None:
     again = CandidateVecEnv({**TINY, "max_time_s": 2.0}, method="ppo", seed=11)
     again.reset()
     assert again.episode_seeds[0] == venv.episode_seeds[0]
+
+
+def test_vec_env_gives_each_robot_slot_its_own_reward_outside_the_team_mode() -> None:
+    from iknap_env.rewards import credit_components, total_reward
+
+    venv = CandidateVecEnv({"n_robots": 4, "n_humans": 6, "max_time_s": 12.0,
+                            "reward.mode": "credit"}, method="ppo", seed=5)
+    venv.reset()
+    env = venv.envs[0].unwrapped
+    differ = 0
+    for _ in range(40):
+        _, rew, done, _ = venv.step(np.ones((venv.n, venv.K), np.float32))  # send all valid
+        if done.any():
+            continue
+        want = [total_reward(p) for p in credit_components(env.last_cycle, env.config)]
+        np.testing.assert_array_equal(rew, np.asarray(want, dtype=np.float32))
+        differ += len(set(rew.tolist())) > 1
+    venv.close()
+    assert differ > 0  # the robots' rewards were not all the same
 
 
 def test_bad_training_arguments(tmp_path: Path) -> None:
