@@ -34,7 +34,7 @@ from iknap_env import scenarios
 from iknap_env.comm.channel import Channel, pair_costs_kernel
 from iknap_env.comm.uplink import Uplink
 from iknap_env.config import EnvConfig
-from iknap_env.metrics import EpisodeEnd, measure
+from iknap_env.metrics import SIMULATION_METRICS
 from iknap_env.nav.avoidance import AvoidanceParams
 from iknap_env.nav.control import (
     EVENT_CORNER_STOP,
