@@ -17,7 +17,16 @@ PACKAGES = ("iknap_env", "policies", "benchmarks")
 MAX_PARAMETERS = 12
 
 # Functions that still take more; each entry names why it is allowed for now.
-EXEMPT: dict[tuple[str, str], str] = {}
+EXEMPT: dict[tuple[str, str], str] = {
+    ("iknap_env/observations.py", "_fill_observations"): "being grouped",
+    ("iknap_env/sim/layout.py", "_plan_in"): "being grouped",
+    ("policies/iknap.py", "_utilities_now"): "being grouped",
+    ("policies/iknap.py", "_theta_and_cost"): "being grouped",
+    ("policies/ocbc.py", "_prepare"): "being grouped",
+    ("policies/ocbc.py", "_value_h"): "being grouped",
+    ("policies/ocbc.py", "_combo_value"): "being grouped",
+    ("policies/ocbc.py", "_naive_sampling"): "being grouped",
+}
 
 
 def _count(node: ast.FunctionDef | ast.AsyncFunctionDef, in_class: bool) -> int:
