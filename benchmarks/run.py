@@ -7,40 +7,26 @@ Run ``iknap-bench --help`` (= ``python -m iknap_bench.run --help``) for the usag
   (``iknap_bench.report``);
 * :func:`execute` is the unit of work a worker runs (process pool or Ray task): one
   :func:`iknap_bench.episode.run_episode`, never raising;
-* :class:`EpisodeLog` appends rows to ``episodes.csv``: one row per line, each written with a
-  single ``write`` on an ``O_APPEND`` descriptor and ``fsync``-ed, so a run killed at any moment
-  keeps every finished episode and never leaves half a row (a torn last line, should the OS
-  ever leave one, is cut off on resume);
-* :class:`OutLock` makes a run the only writer of its ``--out`` folder (``flock`` on
-  ``<out>/.lock``, held until the report is written); a second run on the folder is refused;
-* the pool's workers exit when the run's process dies, even by ``kill -9``
-  (:func:`_worker_init`).
+* the episodes run on the experiment runner (:mod:`iknap_bench.runner`): its
+  :class:`~iknap_bench.runner.Pool` (local processes that exit with the run, or Ray), its
+  :class:`~iknap_bench.runner.CsvLog` (``episodes.csv``, one ``fsync``-ed row per finished
+  episode, so a run killed at any moment keeps every finished episode) and its
+  :class:`~iknap_bench.runner.OutLock` (the one writer of an ``--out`` folder).
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
-import ctypes
-import ctypes.util
-import errno
 import importlib
-import io
 import json
-import logging
 import math
-import multiprocessing
 import os
 import re
-import signal
 import subprocess
 import sys
 import textwrap
-import threading
 import time
-from collections.abc import Callable, Generator, Iterable, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +41,7 @@ from iknap_bench.episode import (
     make_selector,
     run_episode,
 )
+from iknap_bench.runner import CsvLog, OutLock, Pool, cell, interruptible
 from iknap_bench.studies import (
     PRESET_DIR,
     STUDIES,
@@ -70,8 +57,8 @@ from iknap_bench.studies import (
 from iknap_env.config import EnvConfig
 from iknap_env.metrics import SIMULATION_METRICS
 
-__all__ = ["main", "execute", "EpisodeLog", "OutLock", "metric_names", "git_commit",
-           "parse_set", "parse_value", "check_policies", "policy_problem"]
+__all__ = ["main", "execute", "OutLock", "metric_names", "git_commit", "parse_set",
+           "parse_value", "check_policies", "policy_problem"]
 
 #: Columns that place a row in its study (then the metrics, timing, provenance and config).
 META_COLUMNS = ("study", "point", "param", "value", "x", "policy", "seed", "seed_offset", "error")
@@ -79,7 +66,6 @@ TIMING_COLUMNS = ("optimizer_ms", "wall_s")
 PROVENANCE_COLUMNS = ("version", "git_commit")
 CONFIG_PREFIX = "config."
 EPISODES_FILE = "episodes.csv"
-LOCK_FILE = ".lock"
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -96,16 +82,6 @@ def git_commit() -> str:
 def metric_names() -> list[str]:
     """The names of ``Simulation.metrics``, in its order (declared in ``iknap_env.metrics``)."""
     return list(SIMULATION_METRICS)
-
-
-def cell(value: Any) -> str:
-    """One CSV cell. Floats round-trip (``repr``); ``None`` is empty; newlines are escaped so
-    that every row stays on one line."""
-    if value is None:
-        return ""
-    if isinstance(value, float):
-        return repr(value)
-    return str(value).replace("\\", "\\\\").replace("\r", "\\r").replace("\n", "\\n")
 
 
 def _import_all(modules: Sequence[str]) -> None:
@@ -127,80 +103,21 @@ def execute(task: Task, imports: Sequence[str] = ()) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------- the CSV log
-class EpisodeLog:
-    """``episodes.csv``: header once, then one row per finished episode, appended atomically.
+def row_key(row: Mapping[str, str]) -> tuple[str, str, str, int]:
+    """What an ``episodes.csv`` row is the episode of: (study, point, policy, seed)."""
+    return (row["study"], row["point"], row["policy"], int(row["seed"]))
 
-    ``columns`` fixes the header of a new file; an existing file keeps its own header
-    (``resume``). ``done`` holds the rows already present, by (study, point, policy, seed).
-    """
 
-    def __init__(self, path: Path, columns: Sequence[str], *, resume: bool) -> None:
-        self.path = path
-        self.done: dict[tuple[str, str, str, int], dict[str, str]] = {}
-        if path.exists() and path.stat().st_size > 0:
-            if not resume:
-                raise ValueError(f"{str(path)!r} exists; pass --resume to continue that run, "
-                                 "--overwrite to start over, or choose another --out")
-            self._cut_torn_line()
-            with path.open(newline="") as f:
-                reader = csv.DictReader(f)
-                self.columns = list(reader.fieldnames or [])
-                missing = [c for c in columns if c not in self.columns]
-                if missing:
-                    raise ValueError(f"cannot resume: {str(path)!r} lacks the columns "
-                                     f"{missing[:5]}{' ...' if len(missing) > 5 else ''} "
-                                     "(another iknap_env version, or not an episodes file); "
-                                     "use another --out or --overwrite")
-                duplicates = []
-                for row in reader:
-                    key = (row["study"], row["point"], row["policy"], int(row["seed"]))
-                    if key in self.done:
-                        duplicates.append(key)
-                    self.done[key] = row
-                if duplicates:
-                    raise ValueError(
-                        f"cannot resume: {str(path)!r} holds {len(duplicates)} duplicate "
-                        f"(study, point, policy, seed) rows, e.g. {duplicates[:3]} (two runs "
-                        "wrote to it at once?); delete the extra lines or use another --out")
-            self._fd = os.open(path, os.O_WRONLY | os.O_APPEND)
-        else:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self.columns = list(columns)
-            self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_TRUNC, 0o644)
-            self._write_line(self.columns)
-
-    def _cut_torn_line(self) -> None:
-        data = self.path.read_bytes()
-        if data and not data.endswith(b"\n"):
-            with self.path.open("r+b") as f:
-                f.truncate(data.rfind(b"\n") + 1)
-
-    def _write_line(self, cells: Iterable[str]) -> None:
-        buf = io.StringIO()
-        csv.writer(buf, lineterminator="\n").writerow(list(cells))
-        os.write(self._fd, buf.getvalue().encode())
-        os.fsync(self._fd)
-
-    def append(self, row: Mapping[str, Any]) -> None:
-        extra = sorted(set(row) - set(self.columns))
-        if extra:
-            raise ValueError(f"{str(self.path)!r} has no columns {extra} (written by another "
-                             "version?); use a new --out or --overwrite")
-        self._write_line(cell(row.get(c)) for c in self.columns)
-
-    def close(self) -> None:
-        os.close(self._fd)
-
-    def check_config(self, task: Task, config_row: Mapping[str, Any]) -> None:
-        """ValueError if the row already logged for ``task`` ran another config."""
-        row = self.done[task.key]
-        for key, value in config_row.items():
-            if key in row and row[key] != cell(value):
-                raise ValueError(
-                    f"cannot resume: {str(self.path)!r} has {task.key} with {key} = "
-                    f"{row[key]!r}, this run plans {cell(value)!r} (another --set or preset, "
-                    "or the iknap_env defaults changed since); use the same settings as the "
-                    "interrupted run, or another --out")
+def check_config(log: CsvLog, task: Task, config_row: Mapping[str, Any]) -> None:
+    """ValueError if the row already logged for ``task`` ran another config."""
+    row = log.done[task.key]
+    for key, value in config_row.items():
+        if key in row and row[key] != cell(value):
+            raise ValueError(
+                f"cannot resume: {str(log.path)!r} has {task.key} with {key} = "
+                f"{row[key]!r}, this run plans {cell(value)!r} (another --set or preset, "
+                "or the iknap_env defaults changed since); use the same settings as the "
+                "interrupted run, or another --out")
 
 
 class RowBuilder:
@@ -228,186 +145,6 @@ class RowBuilder:
         row.update(version=self.version, git_commit=self.commit)
         row.update(self.config_columns(task))
         return row
-
-
-class OutLock:
-    """The one writer of a results folder: an exclusive ``flock`` on ``<out>/.lock``, held
-    from before ``episodes.csv`` is opened until the report is written, and released by the
-    kernel when the process ends (however it ends). The file holds the holder's PID."""
-
-    def __init__(self, out: Path) -> None:
-        """Create ``out`` if needed and take its lock; ValueError if ``out`` is not a folder
-        or another process holds the lock."""
-        if out.exists() and not out.is_dir():
-            raise ValueError(f"--out {str(out)!r} is a file; allowed: a folder (new or of an "
-                             "earlier run)")
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-            self.path = out / LOCK_FILE
-            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        except OSError as exc:
-            raise ValueError(f"--out {str(out)!r} cannot be used: {exc.strerror or exc}"
-                             ) from exc
-        try:
-            import fcntl
-
-            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except ImportError:  # no flock (Windows): the folder is not guarded
-            pass
-        except OSError as exc:
-            holder = os.pread(self._fd, 32, 0).decode(errors="replace").strip()
-            os.close(self._fd)
-            if exc.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
-                raise ValueError(f"--out {str(out)!r}: cannot lock {str(self.path)!r}: "
-                                 f"{exc}") from exc
-            raise ValueError(
-                f"--out {str(out)!r} is in use by another run (pid {holder or '?'}); one run "
-                "writes a results folder at a time: wait for it to finish, or choose another "
-                "--out") from None
-        os.ftruncate(self._fd, 0)
-        os.pwrite(self._fd, f"{os.getpid()}\n".encode(), 0)
-
-    def release(self) -> None:
-        if self._fd >= 0:
-            os.close(self._fd)  # drops the flock
-            self._fd = -1
-
-
-#: PR_SET_PDEATHSIG of prctl(2): the signal a process gets when its parent dies
-_PR_SET_PDEATHSIG = 1
-
-
-def _exit_with_parent(parent: int) -> None:
-    """End this worker when process ``parent`` dies: on Linux the kernel sends SIGKILL
-    (``prctl(PR_SET_PDEATHSIG)``); everywhere a daemon thread also checks ``os.getppid()``
-    twice a second (the parent may have died before the prctl, or there is no prctl)."""
-    if sys.platform.startswith("linux"):
-        try:
-            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-        except (OSError, AttributeError):
-            pass
-    if os.getppid() != parent:
-        os._exit(1)
-
-    def watch() -> None:
-        while True:
-            time.sleep(0.5)
-            if os.getppid() != parent:
-                os._exit(1)
-
-    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
-
-
-def _worker_init(parent: int, imports: Sequence[str]) -> None:
-    """Initializer of a pool worker: exit with the run's process, import ``imports``."""
-    _exit_with_parent(parent)
-    _import_all(imports)
-
-
-# ---------------------------------------------------------------------------- backends
-def run_local(tasks: Sequence[Task], workers: int, imports: Sequence[str],
-              say: Callable[[str], None] | None = None
-              ) -> Generator[tuple[Task, dict[str, Any]], None, None]:
-    """Yield (task, row) as episodes finish, on ``workers`` processes (1: in this process).
-    ``say`` receives a line before and after the numba warm-up of a pool (None: silent)."""
-    if not tasks:
-        return
-    if workers == 1:
-        for task in tasks:
-            yield task, execute(task, imports)
-        return
-    # compile the numba kernels of the env and of every policy of the run once, before the
-    # workers start, instead of every worker compiling them at once (iknap_bench.warmup; one
-    # process per idle core). Every policy: a selector left out (aoi's knapsack, say) would
-    # compile in all workers at the same time, ~20 s each on a fresh clone.
-    from iknap_bench.warmup import warm_up
-
-    if say is not None:
-        say("compiling or loading the numba kernels before the workers start (about a "
-            "minute after an install or an edit of the sources, seconds otherwise) ...")
-    wall = warm_up(list(dict.fromkeys(t.policy for t in tasks)))
-    if say is not None:
-        say(f"numba kernels ready in {wall:.1f} s; starting {workers} workers")
-    ctx = multiprocessing.get_context("spawn")  # no fork of a process holding threads
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                               initargs=(os.getpid(), tuple(imports)))
-    futures: dict[Future, Task] = {}
-    queue = iter(tasks)
-    try:
-        for task in queue:  # keep a bounded number in flight (cheap cancel on Ctrl-C)
-            futures[pool.submit(execute, task, tuple(imports))] = task
-            if len(futures) >= 2 * workers:
-                break
-        while futures:
-            done, _ = wait(futures, return_when=FIRST_COMPLETED)
-            for fut in done:
-                task = futures.pop(fut)
-                try:
-                    result = fut.result()
-                except BrokenProcessPool as exc:
-                    raise RuntimeError(
-                        "a worker process died (killed or out of memory) while running "
-                        f"{task.key} or a neighbour; finished episodes are saved, rerun "
-                        "with --resume") from exc
-                except Exception as exc:  # e.g. a result that cannot be pickled
-                    result = {"error": format_error(exc), "optimizer_ms": math.nan}
-                yield task, result
-                nxt = next(queue, None)
-                if nxt is not None:
-                    futures[pool.submit(execute, nxt, tuple(imports))] = nxt
-    finally:
-        pool.shutdown(wait=not futures, cancel_futures=True)
-
-
-def run_ray(tasks: Sequence[Task], workers: int, address: str | None,
-            imports: Sequence[str]) -> Generator[tuple[Task, dict[str, Any]], None, None]:
-    """Yield (task, row) as Ray tasks finish (one task per episode, 1 CPU each).
-
-    ``address``: an existing cluster (``ray.init(address=...)``, e.g. ``auto``); its nodes
-    must have this package (and any ``--import`` module) installed in the same version.
-    Without it a local Ray starts with ``num_cpus=workers`` and this process's ``sys.path``.
-    A Ray already initialized by the caller is used as it is and left running."""
-    try:
-        import ray
-    except ImportError as exc:
-        raise ValueError("--backend ray needs Ray: pip install 'iknap-env[ray]' "
-                         "(or 'ray[default]')") from exc
-    started = False
-    if not ray.is_initialized():
-        if address:
-            ray.init(address=address, logging_level=logging.WARNING)
-        else:  # local: workers import this checkout's packages like the driver does
-            path = os.pathsep.join([os.getcwd(), *[p for p in sys.path if p]])
-            ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING,
-                     runtime_env={"env_vars": {"PYTHONPATH": path}})
-        started = True
-    remote = ray.remote(num_cpus=1, max_retries=0)(execute)
-    in_flight = max(2 * int(ray.cluster_resources().get("CPU", workers)), 2)
-    refs: dict[Any, Task] = {}
-    queue = iter(tasks)
-    try:
-        for task in queue:
-            refs[remote.remote(task, tuple(imports))] = task
-            if len(refs) >= in_flight:
-                break
-        while refs:
-            done, _ = ray.wait(list(refs), num_returns=1)
-            for ref in done:
-                task = refs.pop(ref)
-                try:
-                    result = ray.get(ref)
-                except Exception as exc:  # a worker crash, a lost node: record, go on
-                    result = {"error": format_error(exc), "optimizer_ms": math.nan}
-                yield task, result
-                nxt = next(queue, None)
-                if nxt is not None:
-                    refs[remote.remote(nxt, tuple(imports))] = nxt
-    finally:
-        for ref in refs:
-            ray.cancel(ref, force=True)
-        if started:
-            ray.shutdown()
 
 
 # ---------------------------------------------------------------------------- fail fast
@@ -587,10 +324,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _on_sigterm(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -636,11 +369,11 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace,
     if args.overwrite and log_path.exists():
         log_path.unlink()
     try:
-        log = EpisodeLog(log_path, columns, resume=args.resume)
+        log = CsvLog(log_path, columns, resume=args.resume, key_of=row_key)
         todo = []
         for task in tasks:
             if task.key in log.done:
-                log.check_config(task, builder.config_columns(task))
+                check_config(log, task, builder.config_columns(task))
             else:
                 todo.append(task)
     except ValueError as exc:
@@ -653,7 +386,6 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace,
         "episodes_planned": len(tasks), "episodes_skipped": len(tasks) - len(todo),
     }, indent=2, default=str) + "\n")
 
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
     t0 = time.perf_counter()
     errors = 0
     progress = tqdm(total=len(todo), unit="ep", desc=f"{args.study} ({preset.name})",
@@ -661,17 +393,18 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace,
     if len(todo) < len(tasks):
         progress.write(f"resuming: {len(tasks) - len(todo)} of {len(tasks)} episodes already "
                        f"in {log_path}")
-    say = None if args.quiet else progress.write
-    results = (run_ray(todo, args.workers, args.address, args.imports)
-               if args.backend == "ray" else run_local(todo, args.workers, args.imports, say))
+    pool = Pool(workers=args.workers, backend=args.backend, address=args.address,
+                imports=tuple(args.imports), say=None if args.quiet else progress.write)
+    results = pool.map(execute, todo)
     try:
-        for task, result in results:
-            log.append(builder.row(task, result))
-            if result.get("error"):
-                errors += 1
-                progress.write(f"episode failed: {task.key}: {result['error']}")
-                progress.set_postfix(failed=errors)
-            progress.update(1)
+        with interruptible():  # SIGTERM ends the run as Ctrl-C does
+            for task, result in results:
+                log.append(builder.row(task, result))
+                if result.get("error"):
+                    errors += 1
+                    progress.write(f"episode failed: {task.key}: {result['error']}")
+                    progress.set_postfix(failed=errors)
+                progress.update(1)
     except KeyboardInterrupt:
         progress.close()
         print(f"\ninterrupted: finished episodes are in {log_path}; continue with the same "
@@ -684,7 +417,6 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace,
     finally:
         results.close()  # stops the workers (or Ray tasks) still running
         log.close()
-        signal.signal(signal.SIGTERM, previous)
     progress.close()
     wall = time.perf_counter() - t0
 

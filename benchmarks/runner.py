@@ -445,13 +445,13 @@ def _call(work: Callable[[Any], Any], job: Any, imports: Sequence[str]) -> Any:
 
 
 def _warm(jobs: Sequence[Any]) -> float:
-    """Compile or load the numba kernels of the jobs' policies and scenarios
-    (:func:`iknap_bench.warmup.warm_for`); jobs without a policy warm nothing."""
-    from iknap_bench.warmup import warm_for
+    """Compile or load the numba kernels of the env and of every policy of the jobs
+    (:func:`iknap_bench.warmup.warm_up`, one process per idle core); every policy, since one
+    left out would compile in all workers at once. Jobs without a policy warm nothing."""
+    from iknap_bench.warmup import warm_up
 
-    policies = [str(j.policy) for j in jobs if hasattr(j, "policy")]
-    configs = [dict(j.config) for j in jobs if hasattr(j, "config")]
-    return warm_for(policies, configs) if policies else 0.0
+    policies = list(dict.fromkeys(str(j.policy) for j in jobs if hasattr(j, "policy")))
+    return warm_up(policies) if policies else 0.0
 
 
 @dataclass(frozen=True)
