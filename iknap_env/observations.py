@@ -50,7 +50,7 @@ import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -491,11 +491,13 @@ def observations_and_masks(up: Uplink, scales: ObsScales, strict: bool = False,
     mask = np.empty((n, (n - 1) * m), dtype=np.int8)  # the kernel fills it
     scalars = np.array([up.time, scales.length, scales.width, scales.height, scales.v_max,
                         scales.human_speed, scales.cost_max, scales.max_time_s, AGE_MAX_S])
-    bad, first = _fill_observations(
-        out, mask, up.robot_pos, up.robot_vel, np.cos(head), np.sin(head), up.goal,
-        up.at_goal, up.path_arc, up.path_count, up.path_progress, up.belief_has, up.fresh,
-        up.belief_mean, log_sig, up.belief_age, up.costs, receivers_of(n), low, high, scalars,
-        offsets, flat, strict)
+    robots = ObsRobots(pos=up.robot_pos, vel=up.robot_vel, cos=np.cos(head), sin=np.sin(head),
+                       goal=up.goal, at_goal=up.at_goal, arc=up.path_arc, count=up.path_count,
+                       progress=up.path_progress)
+    beliefs = ObsBeliefs(has=up.belief_has, fresh=up.fresh, mean=up.belief_mean,
+                         log_sig=log_sig, age=up.belief_age)
+    bad, first = _fill_observations(out, mask, tuple(robots), tuple(beliefs), up.costs,
+                                    receivers_of(n), low, high, scalars, offsets, flat, strict)
     if bad and strict:
         a, k = divmod(int(first), size)
         name = next(f for f, lo, hi in observation_layout(n, m) if lo <= k < hi)
@@ -523,17 +525,49 @@ def _belief_sigmas(cov: np.ndarray) -> np.ndarray:
     return out
 
 
+class ObsRobots(NamedTuple):
+    """The robots' part of the uplink an observation reads ([n] rows)."""
+
+    pos: np.ndarray  # [n, 2] [m]
+    vel: np.ndarray  # [n, 2] [m/s]
+    cos: np.ndarray  # [n] cosine of the heading
+    sin: np.ndarray  # [n] its sine
+    goal: np.ndarray  # [n, 2] [m]
+    at_goal: np.ndarray  # bool [n]
+    arc: np.ndarray  # [n, w] path arc lengths [m]
+    count: np.ndarray  # type: ignore[assignment]  # int [n]; the field shadows tuple.count
+    progress: np.ndarray  # [n] [m]
+
+
+class ObsBeliefs(NamedTuple):
+    """Each robot's knowledge of each worker ([n, m] rows) an observation reads."""
+
+    has: np.ndarray  # bool [n, m] a belief exists
+    fresh: np.ndarray  # bool [n, m] a fresh own observation
+    mean: np.ndarray  # [n, m, 4]
+    log_sig: np.ndarray  # [2, n, m] log σ_pos, log σ_vel over LOG_SCALE
+    age: np.ndarray  # [n, m] [s]
+
+
 @numba.njit(cache=True)
-def _fill_observations(out, mask, pos, vel, cos, sin, goal, at_goal, arc, count, progress, has,
-                       fresh, mean, log_sig, age, costs, recv, low, high, scalars, offsets,
-                       flat, strict):  # pragma: no cover - numba
+def _fill_observations(out, mask, robots_fields, beliefs_fields, costs, recv, low, high,
+                       scalars, offsets, flat, strict):  # pragma: no cover - numba
     """Fill ``out`` float32 [n, D (+ (n-1)m if flat: then the action masks follow as floats)]
     and ``mask`` int8 [n, (n-1)m] with the action masks (:func:`_fill_action_masks`) (see
     :func:`observations_and_masks`); returns (the number of
     non-finite raw values, the flat index of the first). Non-finite values become 0 (unless
     ``strict``: then the raw value is kept for the message); every value is then clipped to
     [low, high] as ``np.clip`` does and rounded to float32. ``scalars``: time, L, W, H,
-    v_max, v_h, β_max, max_time_s, AGE_MAX_S; ``offsets``: :func:`_obs_offsets`."""
+    v_max, v_h, β_max, max_time_s, AGE_MAX_S; ``offsets``: :func:`_obs_offsets`.
+    ``robots_fields`` and ``beliefs_fields`` are ``tuple()`` of an :class:`ObsRobots` and an
+    :class:`ObsBeliefs`, rebuilt here by class (numba's dispatcher types a plain tuple in C,
+    a NamedTuple by its field names)."""
+    robots = ObsRobots(*robots_fields)
+    beliefs = ObsBeliefs(*beliefs_fields)
+    pos, vel, cos, sin, goal = robots.pos, robots.vel, robots.cos, robots.sin, robots.goal
+    at_goal, arc, count, progress = robots.at_goal, robots.arc, robots.count, robots.progress
+    has, fresh, mean = beliefs.has, beliefs.fresh, beliefs.mean
+    log_sig, age = beliefs.log_sig, beliefs.age
     t, L, W, H, v_max, human_speed, cost_max, max_time_s, age_max = scalars
     rs, hs, cs, size = offsets[0], offsets[1], offsets[2], offsets[3]
     n = pos.shape[0]

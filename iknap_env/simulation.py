@@ -65,6 +65,8 @@ from iknap_env.perception.sensors import (
     mutual_occlusion_kernel,
 )
 from iknap_env.perception.tick import (
+    BeliefArrays,
+    Prediction,
     SenseParams,
     Tracks,
     deliver_tick,
@@ -256,9 +258,10 @@ class Simulation:
         self._noise = np.empty((self.n, self.m, 4))  # each reading's normals (draw_noise)
         self._heading = self.pose[:, 2]  # a view (the tick writes pose in place)
         # the kernels' views of the belief store and the tracks (the same arrays, updated in
-        # place for the whole episode): BeliefArrays and Tracks as plain tuples
+        # place for the whole episode), as tuple(group): the kernels rebuild them by class
         b = self.beliefs
-        self._belief_fields = (b.mean, b.cov, b.has, b.t_update)
+        self._belief_fields = tuple(BeliefArrays(mean=b.mean, cov=b.cov, has=b.has,
+                                                 t_update=b.t_update))
         self._track_fields = tuple(self.tracks)
         self.channel = Channel(c.comm.latency_s)
         self.t = 0.0
@@ -527,7 +530,7 @@ class Simulation:
             draw_noise(self.rng_sense, self.n, self.m, self._noise), self._sensor_fields,
             self.speed,
             self._belief_fields, self._track_fields, self.t, self._sense_fields,
-            (dt, b.q, b.max_pos_sigma))
+            tuple(Prediction(dt=dt, q=b.q, max_pos_sigma=b.max_pos_sigma)))
         if surprises < 0:
             raise ValueError("observation sigma must be > 0 for every visible worker; allowed: "
                              "sensors.sigma0 > 0 or sensors.noise_alpha > 0")

@@ -55,7 +55,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba as nb
 import numpy as np
@@ -177,26 +177,59 @@ def _prune_kernel(v: np.ndarray, c: np.ndarray, budget: float) -> np.ndarray:
     return keep
 
 
+class Observed(NamedTuple):
+    """The senders' latest observations, as the uplink carries them ([n, m] rows)."""
+
+    fresh: np.ndarray  # bool [n, m]
+    mean: np.ndarray  # [n, m, 4]
+    sigma: np.ndarray  # [n, m, 2] (σ_pos, σ_vel)
+    time: np.ndarray  # [n, m] [s]
+
+
+class Motion(NamedTuple):
+    """The receivers' planned motion: positions, speeds and paths ([n] rows)."""
+
+    robot_pos: np.ndarray  # [n, 2] [m]
+    speed: np.ndarray  # [n] [m/s]
+    points: np.ndarray  # [n, w, 2] [m]
+    arc: np.ndarray  # [n, w] [m]
+    count: np.ndarray  # type: ignore[assignment]  # int64 [n]; the field shadows tuple.count
+    progress: np.ndarray  # [n] [m]
+
+
+class ThetaParams(NamedTuple):
+    """The weights of θ = p1·κ/kappa_ref + p2·τ·r0² (see :class:`IKnap`)."""
+
+    p1: float
+    p2: float
+    kappa_ref: float  # [nats]
+    r0: float  # [m] robot + worker radius
+    unseen_only: bool  # θ = 0 for a receiver that sees the worker itself
+
+
 @nb.njit(cache=True)
-def _utilities_now(fresh, obs_mean, obs_sigma, obs_time, belief_time, belief_mean, belief_cov,
-                   robot_pos, speed, points, arc, count, progress, times, r0, p1, p2,
-                   kappa_ref, at_goal, unseen_only, costs, sigma_floor):  # pragma: no cover
+def _utilities_now(obs: Observed, belief_time: float, belief_mean: np.ndarray,
+                   belief_cov: np.ndarray, motion: Motion, times: np.ndarray,
+                   prm: ThetaParams, at_goal: np.ndarray, costs: np.ndarray,
+                   sigma_floor: float):  # pragma: no cover
     """``IKnap.utilities`` without latency awareness as one kernel: the candidates
     (``Uplink.candidates``), the observations at belief time (``observations_now``), the
     receivers' planned motion (``planned_motion``), κ and τ (``score_candidates``), θ and the
     costs, by calling the same kernels in the same order (one Python call instead of six:
     selectors run every cycle)."""
+    fresh = obs.fresh
+    r0 = prm.r0
     a, b, h = candidates_kernel(fresh)
     if a.size == 0:
         z = np.zeros(0)
         return a, b, h, z, z, z.copy(), z.copy()
-    omean, osig = _observations_now(obs_mean, obs_sigma, obs_time, fresh, belief_time,
+    omean, osig = _observations_now(obs.mean, obs.sigma, obs.time, fresh, belief_time,
                                     sigma_floor)
-    traj = _planned_motion(robot_pos, speed, points, arc, count, progress, times)
+    traj = _planned_motion(motion.robot_pos, motion.speed, motion.points, motion.arc,
+                           motion.count, motion.progress, times)
     kappa, tau = score_candidates(a, b, h, belief_mean, belief_cov, omean, osig, traj, times,
                                   r0)
-    theta, cost = _theta_and_cost(kappa, tau, a, b, h, p1, p2, kappa_ref, r0, at_goal, fresh,
-                                  unseen_only, costs)
+    theta, cost = _theta_and_cost(kappa, tau, a, b, h, prm, at_goal, fresh, costs)
     return a, b, h, kappa, tau, theta, cost
 
 
@@ -213,12 +246,13 @@ def _selection(a: np.ndarray, b: np.ndarray, h: np.ndarray, chosen: np.ndarray, 
 
 @nb.njit(cache=True)
 def _theta_and_cost(kappa: np.ndarray, tau: np.ndarray, a: np.ndarray, b: np.ndarray,
-                    h: np.ndarray, p1: float, p2: float, kappa_ref: float, r0: float,
-                    at_goal: np.ndarray, fresh: np.ndarray, unseen_only: bool,
+                    h: np.ndarray, prm: ThetaParams, at_goal: np.ndarray, fresh: np.ndarray,
                     costs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """θ = p1·κ/kappa_ref + p2·τ·r0² per candidate (0 for a receiver at its goal, and with
     ``unseen_only`` for one that sees the worker itself) and its cost β_ab: the numpy
     expression's operations in its order."""
+    p1, p2, kappa_ref, r0 = prm.p1, prm.p2, prm.kappa_ref, prm.r0
+    unseen_only = prm.unseen_only
     k = kappa.shape[0]
     theta = np.empty(k)
     cost = np.empty(k)
@@ -305,23 +339,25 @@ class IKnap:
         horizon = uplink.horizon_s if self.horizon_s is None else self.horizon_s
         times = time_grid(float(horizon), self.dt)
         latency = float(uplink.latency_s)
+        prm = ThetaParams(p1=self.p1, p2=self.p2, kappa_ref=self.kappa_ref, r0=r0,
+                          unseen_only=self.unseen_only)
         if not (self.latency_aware and latency > 0.0):
             # the common case in one kernel call: the functions below, composed
+            obs = Observed(fresh=np.asarray(uplink.fresh, dtype=np.bool_),
+                           mean=np.asarray(uplink.obs_mean, dtype=np.float64),
+                           sigma=np.asarray(uplink.obs_sigma, dtype=np.float64),
+                           time=np.asarray(uplink.obs_time, dtype=np.float64))
+            motion = Motion(robot_pos=np.asarray(uplink.robot_pos, dtype=np.float64),
+                            speed=receiver_speeds(uplink, self.receiver_speed),
+                            points=np.asarray(uplink.path_points, dtype=np.float64),
+                            arc=np.asarray(uplink.path_arc, dtype=np.float64),
+                            count=np.asarray(uplink.path_count, dtype=np.int64),
+                            progress=np.asarray(uplink.path_progress, dtype=np.float64))
             a, b, h, kappa, tau, theta, cost = _utilities_now(
-                np.asarray(uplink.fresh, dtype=np.bool_),
-                np.asarray(uplink.obs_mean, dtype=np.float64),
-                np.asarray(uplink.obs_sigma, dtype=np.float64),
-                np.asarray(uplink.obs_time, dtype=np.float64), float(uplink.belief_time),
-                np.asarray(uplink.belief_mean, dtype=np.float64),
-                np.asarray(uplink.belief_cov, dtype=np.float64),
-                np.asarray(uplink.robot_pos, dtype=np.float64),
-                receiver_speeds(uplink, self.receiver_speed),
-                np.asarray(uplink.path_points, dtype=np.float64),
-                np.asarray(uplink.path_arc, dtype=np.float64),
-                np.asarray(uplink.path_count, dtype=np.int64),
-                np.asarray(uplink.path_progress, dtype=np.float64), times, r0, self.p1,
-                self.p2, self.kappa_ref, np.asarray(uplink.at_goal, dtype=np.bool_),
-                self.unseen_only, np.asarray(uplink.costs, dtype=np.float64), SIGMA_FLOOR)
+                obs, float(uplink.belief_time), np.asarray(uplink.belief_mean, dtype=np.float64),
+                np.asarray(uplink.belief_cov, dtype=np.float64), motion, times, prm,
+                np.asarray(uplink.at_goal, dtype=np.bool_),
+                np.asarray(uplink.costs, dtype=np.float64), SIGMA_FLOOR)
             return {"a": a, "b": b, "h": h, "kappa": kappa, "tau": tau, "theta": theta,
                     "cost": cost}
         # latency-aware: observations and receivers valued at the delivery time
@@ -337,10 +373,9 @@ class IKnap:
         traj = np.ascontiguousarray(planned_motion(uplink, shifted, self.receiver_speed)[:, 1:])
         kappa, tau = score_candidates_delayed(a, b, h, bmean, bcov, obs_mean, obs_sigma, traj,
                                               times, r0, latency, float(uplink.process_noise))
-        theta, cost = _theta_and_cost(kappa, tau, a, b, h, self.p1, self.p2, self.kappa_ref,
-                                      r0, np.asarray(uplink.at_goal, dtype=np.bool_),
+        theta, cost = _theta_and_cost(kappa, tau, a, b, h, prm,
+                                      np.asarray(uplink.at_goal, dtype=np.bool_),
                                       np.asarray(uplink.fresh, dtype=np.bool_),
-                                      self.unseen_only,
                                       np.asarray(uplink.costs, dtype=np.float64))
         return {"a": a, "b": b, "h": h, "kappa": kappa, "tau": tau, "theta": theta, "cost": cost}
 

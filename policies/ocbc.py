@@ -71,7 +71,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba as nb
 import numpy as np
@@ -227,12 +227,51 @@ def _pool(h: int, b: int, fresh: np.ndarray, omean: np.ndarray, osig: np.ndarray
     return _pool_senders(h, b, senders, k, omean, osig, zc, R)
 
 
+class Forecast(NamedTuple):
+    """What the forward simulation of one cycle reads (:meth:`OCBC.problem`)."""
+
+    omean: np.ndarray  # [n, m, 4] the observations at belief time
+    osig: np.ndarray  # [n, m, 2] their (σ_pos, σ_vel)
+    bmean: np.ndarray  # [n, m, 4] the receivers' beliefs
+    bcov: np.ndarray  # [n, m, 4, 4]
+    active: np.ndarray  # bool [n] receivers still driving
+    traj: np.ndarray  # [n, T, 2] their planned motion [m]
+    times: np.ndarray  # [T] [s]
+    wts: np.ndarray  # [T] right Riemann weights of the error integral
+    z: np.ndarray  # [m, K, 4] the common standard normal samples
+
+
+class Reference(NamedTuple):
+    """The receivers' conflict forecasts with everything pooled, and the errors without news
+    (:func:`_prepare`)."""
+
+    p_ref: np.ndarray  # [n, m, T]
+    err_wo: np.ndarray  # [n, m]
+
+
+class ErrorWeights(NamedTuple):
+    """How a forecast error is counted."""
+
+    r_conf: float  # [m] conflict radius
+    w_miss: float  # weight of a missed conflict
+    w_fa: float  # weight of a false alarm
+
+
+class Search(NamedTuple):
+    """The naive-sampling search's parameters (see :class:`OCBC`)."""
+
+    iterations: int
+    eps0: float
+    eps_l: float
+    eps_g: float
+
+
 @nb.njit(cache=True)
-def _prepare(fresh: np.ndarray, omean: np.ndarray, osig: np.ndarray, bmean: np.ndarray,
-             bcov: np.ndarray, active: np.ndarray, traj: np.ndarray, times: np.ndarray,
-             wts: np.ndarray, z: np.ndarray, r_conf: float, w_miss: float,
-             w_fa: float) -> tuple[np.ndarray, np.ndarray]:
+def _prepare(fresh: np.ndarray, fc: Forecast, ew: ErrorWeights) -> Reference:
     """Reference conflict probabilities p_ref[n, m, T] and errors without news err_wo[n, m]."""
+    omean, osig, bmean, bcov, active = fc.omean, fc.osig, fc.bmean, fc.bcov, fc.active
+    traj, times, wts, z = fc.traj, fc.times, fc.wts, fc.z
+    r_conf, w_miss, w_fa = ew.r_conf, ew.w_miss, ew.w_fa
     n, m = fresh.shape
     T = times.shape[0]
     p_ref = np.zeros((n, m, T))
@@ -254,15 +293,17 @@ def _prepare(fresh: np.ndarray, omean: np.ndarray, osig: np.ndarray, bmean: np.n
                 err_wo[b, h] = _error(pg, p_ref[b, h], wts, w_miss, w_fa)
             else:  # nobody else can tell b anything about h
                 p_ref[b, h, :] = pg
-    return p_ref, err_wo
+    return Reference(p_ref, err_wo)
 
 
 @nb.njit(cache=True)
-def _value_h(h: int, senders: np.ndarray, n_send: int, omean: np.ndarray, osig: np.ndarray,
-             bmean: np.ndarray, bcov: np.ndarray, active: np.ndarray, traj: np.ndarray,
-             times: np.ndarray, wts: np.ndarray, z: np.ndarray, p_ref: np.ndarray,
-             err_wo: np.ndarray, r_conf: float, w_miss: float, w_fa: float) -> float:
+def _value_h(h: int, senders: np.ndarray, n_send: int, fc: Forecast, ref: Reference,
+             ew: ErrorWeights) -> float:
     """Σ_b E(without) − E(with the observations of h from senders[:n_send])."""
+    omean, osig, bmean, bcov, active = fc.omean, fc.osig, fc.bmean, fc.bcov, fc.active
+    traj, times, wts, z = fc.traj, fc.times, fc.wts, fc.z
+    p_ref, err_wo = ref.p_ref, ref.err_wo
+    r_conf, w_miss, w_fa = ew.r_conf, ew.w_miss, ew.w_fa
     n = active.shape[0]
     T = times.shape[0]
     L = np.zeros((4, 4))
@@ -284,12 +325,9 @@ def _value_h(h: int, senders: np.ndarray, n_send: int, omean: np.ndarray, osig: 
 
 @nb.njit(cache=True)
 def _combo_value(sel: np.ndarray, item_a: np.ndarray, h_start: np.ndarray, h_items: np.ndarray,
-                 memo: Any, omean: np.ndarray, osig: np.ndarray, bmean: np.ndarray,
-                 bcov: np.ndarray, active: np.ndarray, traj: np.ndarray, times: np.ndarray,
-                 wts: np.ndarray, z: np.ndarray, p_ref: np.ndarray, err_wo: np.ndarray,
-                 r_conf: float, w_miss: float, w_fa: float) -> float:
+                 memo: Any, fc: Forecast, ref: Reference, ew: ErrorWeights) -> float:
     m = h_start.shape[0] - 1
-    senders = np.empty(active.shape[0], dtype=np.int64)
+    senders = np.empty(fc.active.shape[0], dtype=np.int64)
     total = 0.0
     for h in range(m):
         n_send = 0
@@ -311,21 +349,18 @@ def _combo_value(sel: np.ndarray, item_a: np.ndarray, h_start: np.ndarray, h_ite
         if key in memo:
             total += memo[key]
         else:
-            v = _value_h(h, senders, n_send, omean, osig, bmean, bcov, active, traj, times, wts,
-                         z, p_ref, err_wo, r_conf, w_miss, w_fa)
+            v = _value_h(h, senders, n_send, fc, ref, ew)
             memo[key] = v
             total += v
     return total
 
 
 @nb.njit(cache=True)
-def _naive_sampling(cost: np.ndarray, budget: float, iterations: int, eps0: float, eps_l: float,
-                    eps_g: float, seed: np.uint64, item_a: np.ndarray, h_start: np.ndarray,
-                    h_items: np.ndarray, memo: Any, omean: np.ndarray, osig: np.ndarray,
-                    bmean: np.ndarray, bcov: np.ndarray, active: np.ndarray, traj: np.ndarray,
-                    times: np.ndarray, wts: np.ndarray, z: np.ndarray, p_ref: np.ndarray,
-                    err_wo: np.ndarray, r_conf: float, w_miss: float,
-                    w_fa: float) -> tuple[np.ndarray, float, int]:
+def _naive_sampling(cost: np.ndarray, budget: float, search: Search, seed: np.uint64,
+                    item_a: np.ndarray, h_start: np.ndarray, h_items: np.ndarray, memo: Any,
+                    fc: Forecast, ref: Reference,
+                    ew: ErrorWeights) -> tuple[np.ndarray, float, int]:
+    iterations, eps0, eps_l, eps_g = search.iterations, search.eps0, search.eps_l, search.eps_g
     N = cost.shape[0]
     state = np.empty(1, dtype=np.uint64)
     state[0] = seed
@@ -400,8 +435,7 @@ def _naive_sampling(cost: np.ndarray, budget: float, iterations: int, eps0: floa
                         g = j
             combo[:] = arms[g]
         r = _combo_value(  # type: ignore[assignment]  # numba: one name, two SSA versions
-            arms[g], item_a, h_start, h_items, memo, omean, osig, bmean, bcov,
-            active, traj, times, wts, z, p_ref, err_wo, r_conf, w_miss, w_fa)
+            arms[g], item_a, h_start, h_items, memo, fc, ref, ew)
         g_n[g] += 1.0
         g_sum[g] += r
         for i in range(N):
@@ -444,7 +478,9 @@ class OCBCProblem:
     item_h: np.ndarray
     cost: np.ndarray
     budget: float
-    data: tuple[Any, ...]
+    forecast: Forecast
+    reference: Reference
+    weights: ErrorWeights
     h_start: np.ndarray
     h_items: np.ndarray
     memo: Any
@@ -458,7 +494,7 @@ class OCBCProblem:
         if sel.shape != (self.size,):
             raise ValueError(f"mask must have shape ({self.size},), got {sel.shape}")
         return float(_combo_value(sel, self.item_a, self.h_start, self.h_items, self.memo,
-                                  *self.data))
+                                  self.forecast, self.reference, self.weights))
 
 
 class OCBC:
@@ -537,20 +573,23 @@ class OCBC:
         active = np.ascontiguousarray(~np.asarray(uplink.at_goal, dtype=bool))
         z = self.rng.standard_normal((m, self.n_samples, 4))
         r_conf = float(uplink.robot_radius + uplink.human_radius + self.conflict_margin)
-        p_ref, err_wo = _prepare(fresh, omean, osig, bmean, bcov, active, traj, times, wts, z,
-                                 r_conf, self.w_miss, self.w_fa)
-        data = (omean, osig, bmean, bcov, active, traj, times, wts, z, p_ref, err_wo, r_conf,
-                self.w_miss, self.w_fa)
-        return OCBCProblem(a, h, cost, budget, data, h_start, h_items, _new_memo())
+        fc = Forecast(omean=omean, osig=osig, bmean=bmean, bcov=bcov, active=active, traj=traj,
+                      times=times, wts=wts, z=z)
+        ew = ErrorWeights(r_conf=r_conf, w_miss=self.w_miss, w_fa=self.w_fa)
+        return OCBCProblem(item_a=a, item_h=h, cost=cost, budget=budget, forecast=fc,
+                           reference=_prepare(fresh, fc, ew), weights=ew, h_start=h_start,
+                           h_items=h_items, memo=_new_memo())
 
     def optimize(self, problem: OCBCProblem) -> tuple[np.ndarray, float, int]:
         """Naive-sampling search: (chosen items bool[N], mean value of the result, #arms)."""
         if problem.size == 0:
             return np.zeros(0, dtype=bool), 0.0, 0
         seed = np.uint64(int(self.rng.integers(0, 2**63)))
-        return _naive_sampling(problem.cost, problem.budget, self.iterations, self.eps0,
-                               self.eps_l, self.eps_g, seed, problem.item_a, problem.h_start,
-                               problem.h_items, problem.memo, *problem.data)
+        search = Search(iterations=self.iterations, eps0=self.eps0, eps_l=self.eps_l,
+                        eps_g=self.eps_g)
+        return _naive_sampling(problem.cost, problem.budget, search, seed, problem.item_a,
+                               problem.h_start, problem.h_items, problem.memo, problem.forecast,
+                               problem.reference, problem.weights)
 
     def select(self, uplink: Uplink) -> np.ndarray:
         t0 = time.perf_counter()

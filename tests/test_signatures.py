@@ -17,16 +17,7 @@ PACKAGES = ("iknap_env", "policies", "benchmarks")
 MAX_PARAMETERS = 12
 
 # Functions that still take more; each entry names why it is allowed for now.
-EXEMPT: dict[tuple[str, str], str] = {
-    ("iknap_env/observations.py", "_fill_observations"): "being grouped",
-    ("iknap_env/sim/layout.py", "_plan_in"): "being grouped",
-    ("policies/iknap.py", "_utilities_now"): "being grouped",
-    ("policies/iknap.py", "_theta_and_cost"): "being grouped",
-    ("policies/ocbc.py", "_prepare"): "being grouped",
-    ("policies/ocbc.py", "_value_h"): "being grouped",
-    ("policies/ocbc.py", "_combo_value"): "being grouped",
-    ("policies/ocbc.py", "_naive_sampling"): "being grouped",
-}
+EXEMPT: dict[tuple[str, str], str] = {}
 
 
 def _count(node: ast.FunctionDef | ast.AsyncFunctionDef, in_class: bool) -> int:
@@ -123,3 +114,47 @@ def test_the_walk_covers_the_packages() -> None:
 )
 def test_the_walk_counts_parameters(source: str, expected: list[tuple[str, str, int]]) -> None:
     assert long_signatures(source, "x.py") == expected
+
+
+def _namedtuple_classes(trees: list[ast.Module]) -> set[str]:
+    return {node.name for tree in trees for node in ast.walk(tree)
+            if isinstance(node, ast.ClassDef)
+            and any(isinstance(b, ast.Name) and b.id == "NamedTuple" for b in node.bases)}
+
+
+def positional_unpacks(tree: ast.Module, groups: set[str]) -> list[tuple[str, str]]:
+    """(kernel, parameter) for every numba kernel that unpacks a NamedTuple parameter by
+    position (``a, b = params``): a kernel reads a group by field name, so the order of the
+    fields lives in the class alone."""
+    found = []
+    for fn in ast.walk(tree):
+        if not isinstance(fn, ast.FunctionDef):
+            continue
+        if not any("njit" in ast.unparse(d) for d in fn.decorator_list):
+            continue
+        typed = {a.arg for a in (*fn.args.posonlyargs, *fn.args.args, *fn.args.kwonlyargs)
+                 if isinstance(a.annotation, ast.Name) and a.annotation.id in groups}
+        for node in ast.walk(fn):
+            if (isinstance(node, ast.Assign) and isinstance(node.value, ast.Name)
+                    and node.value.id in typed
+                    and any(isinstance(t, ast.Tuple) for t in node.targets)):
+                found.append((fn.name, node.value.id))
+    return found
+
+
+def test_kernels_read_their_parameter_groups_by_field_name() -> None:
+    trees = {p.relative_to(ROOT).as_posix(): ast.parse(p.read_text(encoding="utf-8"))
+             for p in _package_files()}
+    groups = _namedtuple_classes(list(trees.values()))
+    assert {"AvoidanceParams", "ControlParams", "Obstacles", "OrcaParams"} <= groups
+    offenders = [f"{file}: {fn} unpacks {param} by position"
+                 for file, tree in trees.items() for fn, param in positional_unpacks(tree, groups)]
+    assert not offenders, "\n".join(offenders)
+
+
+def test_a_positional_unpack_is_found() -> None:
+    source = ("@numba.njit(cache=True)\ndef k(p: Params, x: float) -> float:\n"
+              "    a, b = p\n    return a + b + x\n")
+    assert positional_unpacks(ast.parse(source), {"Params"}) == [("k", "p")]
+    by_name = source.replace("    a, b = p\n", "    a, b = p.a, p.b\n")
+    assert positional_unpacks(ast.parse(by_name), {"Params"}) == []

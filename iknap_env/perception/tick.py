@@ -18,8 +18,8 @@ from iknap_env.numeric import pairwise_sum
 from iknap_env.perception.belief import _fuse_delayed_all, _predict_all, _update_all
 from iknap_env.perception.sensors import ObserveParams, _observe_kernel
 
-__all__ = ["SenseParams", "Tracks", "BeliefArrays", "sense_tick", "perceive_tick",
-           "deliver_tick", "squared_errors", "squared_error_sum"]
+__all__ = ["SenseParams", "Tracks", "BeliefArrays", "Prediction", "sense_tick",
+           "perceive_tick", "deliver_tick", "squared_errors", "squared_error_sum"]
 
 
 class Tracks(NamedTuple):
@@ -48,6 +48,15 @@ class BeliefArrays(NamedTuple):
     t_update: np.ndarray  # [n, m] [s]
 
 
+class Prediction(NamedTuple):
+    """The constant-velocity prediction of the beliefs before a reading
+    (``Beliefs.predict``)."""
+
+    dt: float  # [s] since the last reading (nothing is predicted when 0)
+    q: float  # process noise
+    max_pos_sigma: float  # [m] the position σ is capped here
+
+
 class SenseParams(NamedTuple):
     """The perception tick's bookkeeping parameters (meanings, units and defaults:
     ``NavConfig``): when a track is new, and what counts as a surprise (a metric)."""
@@ -68,24 +77,24 @@ class SenseParams(NamedTuple):
 def sense_tick(robot_pos: np.ndarray, human_pos: np.ndarray, speed: np.ndarray,
                visible: np.ndarray, obs_mean: np.ndarray, obs_sigma: np.ndarray,
                beliefs: BeliefArrays, tracks: Tracks, t: float, p: SenseParams,
-               predict: tuple[float, float, float] = (0.0, 0.5, 50.0)) -> int:
-    """CV-predict the beliefs by ``predict = (dt, q, max_pos_sigma)`` first (as
-    ``Beliefs.predict``; nothing when dt = 0), then count surprises, Kalman-update the beliefs
+               predict: Prediction) -> int:
+    """CV-predict the beliefs by ``predict`` first (as ``Beliefs.predict``; nothing when
+    ``predict.dt`` = 0), then count surprises, Kalman-update the beliefs
     with the visible observations (``visible``,
     ``obs_mean``, ``obs_sigma``: this reading), start new tracks, keep the latest observation
     of every visible pair and make ``visible`` the tracks' current sight. Returns the number
     of surprises (a worker first seen within ``surprise_radius`` (2.5 m) of a robot driving
     faster than ``surprise_speed`` (0.3 m/s) that knew nothing of it for
     ``surprise_memory_s`` (1 s)), or -1 if a visible observation has σ <= 0 (nothing is
-    changed then). ``p`` is a :class:`SenseParams`; ``beliefs``, ``tracks`` and ``p`` are only
-    unpacked, so plain tuples of their fields work too (the simulation passes those: numba
-    types a plain tuple in C, a NamedTuple in Python)."""
-    track_timeout, s_radius, s_speed, s_memory = p
-    b_mean, b_cov, b_has, b_t_update = beliefs
-    dt, q, max_pos_sigma = predict
-    if dt > 0.0:
-        _predict_all(b_mean, b_cov, b_has, dt, q, max_pos_sigma)
-    prev_visible, track_since, last_obs_mean, last_obs_sigma, last_obs_time = tracks
+    changed then). ``p`` is a :class:`SenseParams`."""
+    track_timeout, s_radius = p.track_timeout_s, p.surprise_radius
+    s_speed, s_memory = p.surprise_speed, p.surprise_memory_s
+    b_mean, b_cov, b_has, b_t_update = beliefs.mean, beliefs.cov, beliefs.has, beliefs.t_update
+    if predict.dt > 0.0:
+        _predict_all(b_mean, b_cov, b_has, predict.dt, predict.q, predict.max_pos_sigma)
+    prev_visible, track_since = tracks.visible, tracks.track_since
+    last_obs_mean, last_obs_sigma = tracks.last_obs_mean, tracks.last_obs_sigma
+    last_obs_time = tracks.last_obs_time
     n, m = visible.shape
     surprises = 0
     stale = np.empty((n, m), dtype=np.bool_)
@@ -123,7 +132,7 @@ def sense_tick(robot_pos: np.ndarray, human_pos: np.ndarray, speed: np.ndarray,
 @numba.njit(cache=True)
 def deliver_tick(receivers: np.ndarray, subjects: np.ndarray, obs_mean: np.ndarray,
                  obs_sigma: np.ndarray, obs_time: np.ndarray, belief_time: float,
-                 beliefs: BeliefArrays, track_since: np.ndarray, t: float,
+                 beliefs_fields: tuple, track_since: np.ndarray, t: float,
                  track_timeout_s: float, q: float) -> None:
     """Fuse delivered messages (``k`` observations of ``subjects[c]`` for ``receivers[c]``,
     taken at ``obs_time[c]``) into the beliefs, which are predicted to ``belief_time``
@@ -131,8 +140,11 @@ def deliver_tick(receivers: np.ndarray, subjects: np.ndarray, obs_mean: np.ndarr
     (``track_since = t``) on every pair whose belief was absent or stale (older than
     ``track_timeout_s``) before the delivery. The arithmetic of
     ``Beliefs.fuse_delayed``, without its argument checks: the channel's messages are
-    well-formed by construction (their σ were checked when they were observed)."""
-    b_mean, b_cov, b_has, b_t_update = beliefs
+    well-formed by construction (their σ were checked when they were observed).
+    ``beliefs_fields`` is ``tuple()`` of the :class:`BeliefArrays` (numba's dispatcher types a
+    plain tuple in C, a NamedTuple by its field names: about 1 us per argument)."""
+    beliefs = BeliefArrays(*beliefs_fields)
+    b_mean, b_cov, b_has, b_t_update = beliefs.mean, beliefs.cov, beliefs.has, beliefs.t_update
     k = receivers.shape[0]
     stale = np.empty(k, dtype=np.bool_)
     t_obs = np.empty(k)
@@ -182,15 +194,20 @@ def squared_error_sum(mean: np.ndarray, has: np.ndarray,
 @numba.njit(cache=True)
 def perceive_tick(robot_pos: np.ndarray, human_pos: np.ndarray, human_vel: np.ndarray,
                   boxes: np.ndarray, noise: np.ndarray, sensor: ObserveParams, speed: np.ndarray,
-                  beliefs: BeliefArrays, tracks: Tracks, t: float, p: SenseParams,
-                  predict: tuple[float, float, float]) -> tuple[int, float, int]:
+                  beliefs_fields: tuple, tracks_fields: tuple, t: float, p_fields: tuple,
+                  predict_fields: tuple) -> tuple[int, float, int]:
     """One perception tick in one call: the readings of ``sensors.observe`` (``noise`` drawn by
     ``sensors.draw_noise``, ``sensor`` = ``SensorParams.kernel_args()``), then
     :func:`sense_tick` with them. Returns what ``sense_tick`` returns, then
-    :func:`squared_error_sum` of the updated beliefs."""
+    :func:`squared_error_sum` of the updated beliefs. The ``*_fields`` are ``tuple()`` of a
+    :class:`BeliefArrays`, :class:`Tracks`, :class:`SenseParams` and :class:`Prediction`,
+    rebuilt here by class (numba's dispatcher types a plain tuple in C, a NamedTuple by its
+    field names: about 1 us per argument)."""
+    beliefs = BeliefArrays(*beliefs_fields)
     visible, mean, sigma, _ = _observe_kernel(robot_pos, human_pos, human_vel, boxes, noise,
                                               sensor)
-    surprises = sense_tick(robot_pos, human_pos, speed, visible, mean, sigma, beliefs, tracks,
-                           t, p, predict)
-    sq_sum, count = squared_error_sum(beliefs[0], beliefs[2], human_pos)
+    surprises = sense_tick(robot_pos, human_pos, speed, visible, mean, sigma, beliefs,
+                           Tracks(*tracks_fields), t, SenseParams(*p_fields),
+                           Prediction(*predict_fields))
+    sq_sum, count = squared_error_sum(beliefs.mean, beliefs.has, human_pos)
     return surprises, sq_sum, count

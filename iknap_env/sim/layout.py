@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -200,21 +201,33 @@ def _astar(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> np.ndarray:
                      np.empty(n, dtype=np.int64))  # fmt: skip
 
 
+class AStarWork(NamedTuple):
+    """The scratch arrays of :func:`_astar_in` ([cells]; see it for their meaning)."""
+
+    g: np.ndarray
+    parent: np.ndarray  # int64
+    where: np.ndarray  # int64
+    key: np.ndarray
+    val: np.ndarray  # int64
+    touched: np.ndarray  # int64
+
+
 class _AStarScratch:
     """The scratch arrays of :func:`_astar_in`, grown to the largest grid seen. Kernels hold
     the GIL, so one set serves every caller in the process."""
 
     def __init__(self) -> None:
         self.n = -1
-        self.arrays: tuple[np.ndarray, ...] = ()
+        self.fields: tuple[np.ndarray, ...] = ()  # an AStarWork's, as the kernel takes them
 
     def get(self, n: int) -> tuple[np.ndarray, ...]:
         if n > self.n:
             self.n = n
-            self.arrays = (np.full(n, np.inf), np.full(n, -1, dtype=np.int64),
-                           np.full(n, -1, dtype=np.int64), np.empty(n),
-                           np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64))
-        return self.arrays
+            self.fields = tuple(AStarWork(
+                g=np.full(n, np.inf), parent=np.full(n, -1, dtype=np.int64),
+                where=np.full(n, -1, dtype=np.int64), key=np.empty(n),
+                val=np.empty(n, dtype=np.int64), touched=np.empty(n, dtype=np.int64)))
+        return self.fields
 
 
 _ASTAR_SCRATCH = _AStarScratch()
@@ -262,13 +275,14 @@ def _shortcut(occ: np.ndarray, cells: np.ndarray) -> np.ndarray:
 
 @numba.njit(cache=True)
 def _plan_in(occ: np.ndarray, sj: int, si: int, gj: int, gi: int, res: float, sx: float,
-             sy: float, gx: float, gy: float, g: np.ndarray, parent: np.ndarray,
-             where: np.ndarray, key: np.ndarray, val: np.ndarray,
-             touched: np.ndarray) -> np.ndarray:
+             sy: float, gx: float, gy: float, work_fields: tuple) -> np.ndarray:
     """``grid_astar`` past its checks, in one kernel call: :func:`_astar_in`, :func:`_shortcut`
     and the kept cells' centres [m] with the ends replaced by ``(sx, sy)`` and ``(gx, gy)``;
-    empty [0, 2] if unreachable. (The numpy version of the last step cost ~5% of a search.)"""
-    cells = _astar_in(occ, sj, si, gj, gi, g, parent, where, key, val, touched)
+    empty [0, 2] if unreachable. (The numpy version of the last step cost ~5% of a search.)
+    ``work_fields`` is ``tuple()`` of an :class:`AStarWork` (numba's dispatcher types a plain
+    tuple in C, a NamedTuple by its field names), rebuilt here by class."""
+    w = AStarWork(*work_fields)
+    cells = _astar_in(occ, sj, si, gj, gi, w.g, w.parent, w.where, w.key, w.val, w.touched)
     if cells.shape[0] == 0:
         return np.empty((0, 2))
     keep = _shortcut(occ, cells)
@@ -529,7 +543,7 @@ def grid_astar(occ: np.ndarray, res: float, start: np.ndarray,
     if occ[sj, si] or occ[gj, gi]:
         return None
     pts = _plan_in(occ, sj, si, gj, gi, float(res), float(start[0]), float(start[1]),
-                   float(goal[0]), float(goal[1]), *_ASTAR_SCRATCH.get(occ.size))  # fmt: skip
+                   float(goal[0]), float(goal[1]), _ASTAR_SCRATCH.get(occ.size))  # fmt: skip
     return pts if pts.shape[0] else None
 
 
