@@ -34,7 +34,7 @@ from iknap_env import scenarios
 from iknap_env.comm.channel import Channel, pair_costs_kernel
 from iknap_env.comm.uplink import Uplink
 from iknap_env.config import EnvConfig
-from iknap_env.metrics import SIMULATION_METRICS
+from iknap_env.metrics import EpisodeEnd, measure
 from iknap_env.nav.avoidance import AvoidanceParams
 from iknap_env.nav.control import (
     EVENT_CORNER_STOP,
@@ -587,53 +587,11 @@ class Simulation:
 
     # ------------------------------------------------------------------ metrics
     def metrics(self, truncated: bool) -> dict:
-        """The episode's metrics, declared (name, unit, meaning, NaN rule) in
-        :mod:`iknap_env.metrics`, in its order."""
-        s = self.stats
-        arrival = s.arrival
-        # lifelong: the fixed duration is the design, not a timeout; there is no last arrival
-        timeout = bool(truncated and not self.done and not self._lifelong)
-        finished = arrival[~np.isnan(arrival)] if not self._lifelong else arrival[:0]
-        hours = self.t / 3600.0
-        collisions = int(s.collisions.sum())
-        if self._lifelong:
-            tasks, task_time = s.tasks, s.task_time
-        else:  # one-shot: a robot's one trip is its task
-            tasks, task_time = int(finished.size), float(finished.sum())
-        values = {
-            "makespan": float(np.nanmax(arrival)) if self.done else float("nan"),
-            "timeout": timeout,
-            "robots_arrived": int(finished.size),
-            "mean_travel_time": float(finished.mean()) if finished.size else float("nan"),
-            "tasks_completed": tasks,
-            "throughput": tasks / (self.n * hours) if hours > 0 else float("nan"),
-            "mean_task_time": float(task_time / tasks) if tasks else float("nan"),
-            "collisions_per_hour": collisions / hours if hours > 0 else float("nan"),
-            "sim_time": self.t,
-            "collisions": collisions,
-            "contacts": s.contacts,
-            "slowdown_time": float(s.slowdown.sum()),
-            "slowdown_human": s.slow_human,
-            "slowdown_corner": s.slow_corner,
-            "slowdown_robot": s.slow_robot,
-            "hard_stops": s.hard_stops,
-            "surprises": s.surprises,
-            "watchdog_releases": s.watchdog,
-            "replans": s.replans,
-            "corner_stops": s.corner_stops,
-            "messages_requested": s.requested,
-            "messages_masked": s.masked,
-            "messages_delivered": s.delivered,
-            "messages_dropped": s.dropped,
-            "bandwidth_used": s.bw_used,
-            "bandwidth_offered": s.bw_offered,
-            "budget_violations": s.budget_violations,
-            "belief_rmse": math.sqrt(s.rmse_sq / s.rmse_count) if s.rmse_count else float("nan"),
-        }
-        if len(values) != len(SIMULATION_METRICS):
-            raise RuntimeError(f"measured {sorted(values)} but iknap_env.metrics declares "
-                               f"{sorted(SIMULATION_METRICS)}: declare each metric there")
-        return {name: values[name] for name in SIMULATION_METRICS}
+        """The episode's metrics: every registered simulation metric (:mod:`iknap_env.metrics`,
+        each declared with its computation), in registration order."""
+        return measure(EpisodeEnd(stats=self.stats, sim_time=self.t, n_robots=self.n,
+                                  done=self.done, lifelong=self._lifelong,
+                                  truncated=truncated))
 
 
 def _route_on(layout: Layout, a: np.ndarray, b: np.ndarray, inflate: float) -> np.ndarray:

@@ -1,5 +1,6 @@
-"""Each metric declared once (iknap_env.metrics): what the simulation returns, the benchmark's
-columns and tables, the gate and the docs' metrics table all follow the declaration."""
+"""Each metric declared once with its computation (iknap_env.metrics): what the simulation
+returns, the benchmark's columns and tables, the gate and the docs' metrics table all follow
+the declaration."""
 
 from __future__ import annotations
 
@@ -9,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import iknap_env.simulation as simulation_module
 from iknap_env import metrics
 from iknap_env.config import EnvConfig
 from iknap_env.simulation import Simulation
@@ -28,6 +28,7 @@ def _episode_metrics(**overrides) -> dict:
 def test_the_simulation_returns_exactly_the_declared_metrics_in_order() -> None:
     out = _episode_metrics()
     assert list(out) == list(metrics.SIMULATION_METRICS)
+    assert list(out) == [m.name for m in metrics.BUILTIN if m.measured_by == "simulation"]
     for name, value in out.items():
         m = metrics.metric(name)
         if m.unit == "":
@@ -36,21 +37,41 @@ def test_the_simulation_returns_exactly_the_declared_metrics_in_order() -> None:
             assert m.nan_when is not None, f"{name} is NaN but declared never NaN"
 
 
-def test_an_undeclared_measurement_fails_loudly(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(simulation_module, "SIMULATION_METRICS",
-                        metrics.SIMULATION_METRICS[:-1])
-    with pytest.raises(RuntimeError, match="declare each metric"):
-        _episode_metrics()
+def test_each_simulation_metric_is_declared_with_its_computation() -> None:
+    for m in metrics.METRICS:
+        assert callable(m.compute) == (m.measured_by == "simulation"), m.name
 
 
 def test_tables_are_well_formed() -> None:
-    for table in ("summary", "paired", "gate", "gate_table"):
-        ranks = sorted(getattr(m, table) for m in metrics.METRICS if getattr(m, table))
-        assert ranks == list(range(1, len(ranks) + 1)), table
+    builtin = {m.name for m in metrics.BUILTIN}
+    for table, names in metrics.TABLES.items():
+        assert len(set(names)) == len(names) and set(names) <= builtin, table
+        assert metrics.names(table) == names
+        assert [m.name for m in metrics.ordered(table)] == list(names)
+    with pytest.raises(ValueError, match="unknown table 'detail'"):
+        metrics.names("detail")
     assert {m.nan_when for m in metrics.METRICS} - {None} <= set(metrics.NAN_WHEN)
     assert len({m.name for m in metrics.METRICS}) == len(metrics.METRICS)
     with pytest.raises(KeyError, match="unknown metric"):
         metrics.metric("speed")
+
+
+def test_the_tables_keep_their_columns() -> None:
+    """The CSV files and reports of every run compare: the tables' columns, in order."""
+    assert metrics.names("summary") == (
+        "makespan", "mean_travel_time", "collisions", "slowdown_time", "bandwidth_used",
+        "messages_dropped", "optimizer_ms", "throughput", "mean_task_time",
+        "collisions_per_hour")
+    assert metrics.names("paired") == (
+        "makespan", "mean_travel_time", "collisions", "hard_stops", "slowdown_time",
+        "throughput", "mean_task_time", "collisions_per_hour")
+    assert metrics.names("gate") == (
+        "makespan", "mean_travel_time", "collisions", "contacts", "slowdown_time",
+        "corner_stops", "hard_stops", "surprises", "belief_rmse", "messages_delivered",
+        "throughput", "collisions_per_hour")
+    assert metrics.names("gate_table") == (
+        "makespan", "mean_travel_time", "collisions", "corner_stops", "hard_stops",
+        "slowdown_time")
 
 
 def test_benchmark_gate_and_report_read_the_declaration() -> None:
