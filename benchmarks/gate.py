@@ -42,14 +42,12 @@ Seeds are the evaluation seeds ``EVAL_SEED_BASE + k`` (``--seed0 0`` for trainin
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import shlex
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -57,8 +55,9 @@ import numpy as np
 from tqdm import tqdm
 
 from iknap_bench.cli import add_quiet, add_set, add_version, parse_set, prog
-from iknap_bench.episode import EVAL_SEED_BASE, run_episode
+from iknap_bench.episode import EVAL_SEED_BASE
 from iknap_bench.report import describe
+from iknap_bench.runner import Experiment, Job, JsonlLog, Pool, by_arm, pending, run_jobs
 from iknap_env import metrics as metric_table
 from iknap_env import scenarios
 from iknap_env.config import EnvConfig
@@ -92,74 +91,25 @@ def plan_arms(budget: float, best: str, iknap_curve: bool,
     return arms
 
 
-def _job(args: tuple[str, str, dict[str, Any], int]) -> dict[str, Any]:
-    arm, policy, config, seed = args
-    row = run_episode(config, policy, seed)
-    out: dict[str, Any] = {k: (float(row[k]) if k in row else math.nan) for k in METRICS}
-    out.update(arm=arm, seed=seed, timeout=bool(row.get("timeout", False)),
-               error=row.get("error", ""))
-    return out
-
-
-class _Log:
-    """Finished episodes as JSON lines, appended with one ``write`` + ``fsync`` each, so an
-    interrupted gate keeps every finished episode and a rerun with the same ``--log`` skips
-    them (keyed by arm, seed and the config the arm ran)."""
-
-    def __init__(self, path: Path | None) -> None:
-        self.path = path
-        self.done: dict[str, dict[str, Any]] = {}
-        self._fd: int | None = None
-        if path is None:
-            return
-        path.parent.mkdir(parents=True, exist_ok=True)
-        if path.exists():
-            for line in path.read_text().splitlines():
-                try:
-                    rec = json.loads(line)
-                except json.JSONDecodeError:
-                    continue  # a torn last line
-                self.done[rec["key"]] = rec["row"]
-        self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-
-    def append(self, key: str, row: Mapping[str, Any]) -> None:
-        self.done[key] = dict(row)
-        if self._fd is not None:
-            os.write(self._fd, (json.dumps({"key": key, "row": row}) + "\n").encode())
-            os.fsync(self._fd)
-
-    def close(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
-
-
-def _key(arm: str, config: Mapping[str, Any], seed: int) -> str:
-    return json.dumps([arm, seed, {k: str(v) for k, v in sorted(config.items())}])
+def _labels(job: Job) -> dict[str, Any]:
+    return {"arm": job.arm, "seed": job.seed}
 
 
 def run_arms(arms: Mapping[str, tuple[str, dict[str, Any]]], base: Mapping[str, Any],
-             seeds: Sequence[int], ex: ProcessPoolExecutor | None,
-             log: _Log, desc: str | None = None) -> dict[str, list[dict[str, Any]]]:
+             seeds: Sequence[int], pool: Pool, log: JsonlLog,
+             desc: str | None = None) -> dict[str, list[dict[str, Any]]]:
     """Run every arm on every seed (skipping logged ones) -> arm -> rows in seed order.
     ``desc``: show a progress bar (on stderr) of that name; None: silent."""
-    jobs = [(arm, pol, {**base, **ov}, s) for arm, (pol, ov) in arms.items() for s in seeds]
-    todo = [j for j in jobs if _key(j[0], j[2], j[3]) not in log.done]
+    jobs = Experiment(arms=arms, seeds=seeds, base=base, record=tuple(METRICS),
+                      labels=_labels).jobs()
+    todo = pending(jobs, log)
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="ep", desc=desc,
                disable=desc is None, dynamic_ncols=True, smoothing=0.05, file=sys.stderr)
     try:
-        results = ex.map(_job, todo, chunksize=2) if ex is not None else map(_job, todo)
-        for job, row in zip(todo, results, strict=True):
-            log.append(_key(job[0], job[2], job[3]), row)
-            bar.update(1)
+        run_jobs(todo, log, pool, on_row=lambda job, row: bar.update(1))
     finally:
         bar.close()
-    out: dict[str, list[dict[str, Any]]] = {arm: [] for arm in arms}
-    for job in jobs:
-        row = log.done[_key(job[0], job[2], job[3])]
-        if row.get("error"):
-            raise RuntimeError(f"episode {job[0]} seed {job[3]} failed: {row['error']}")
-        out[job[0]].append(row)
-    return out
+    return by_arm(log, jobs)
 
 
 def _paired(rows: Mapping[str, list[dict[str, Any]]], a: str, b: str,
@@ -258,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
 
         return panel.main(["run", "--panel", args.panel, "--out", args.panel_out,
                            "--workers", str(args.workers), *(["--quiet"] if args.quiet else [])])
+    if args.workers < 1:
+        ap.error(f"--workers {args.workers} is invalid; allowed: an integer >= 1")
     if args.seeds < 2:
         ap.error(f"--seeds must be >= 2 (got {args.seeds}) to give a confidence interval")
     if args.sweep_seeds < 2:
@@ -274,16 +226,19 @@ def main(argv: list[str] | None = None) -> int:
                         f"m = {cfg.n_humans} workers, B = {budget:g} per cycle"
                         + (f", overrides {args.sets}" if args.sets else "")]
     t0 = time.perf_counter()
-    log = _Log(args.log)
+    try:
+        log = JsonlLog(args.log)
+    except ValueError as exc:
+        ap.error(f"--log: {exc}")
     verdict: bool | None = None
 
     def part(text: str) -> str | None:  # a progress bar's name, or None with --quiet
         return None if args.quiet else text
-    ex = ProcessPoolExecutor(args.workers) if args.workers > 1 else None
+    pool = Pool(workers=args.workers)
     try:
         if not args.no_selection:
             arms = plan_arms(budget, args.best, args.iknap_curve, args.oracle)
-            rows = run_arms(arms, base, seeds, ex, log,
+            rows = run_arms(arms, base, seeds, pool, log,
                             part(f"selection ({len(arms)} arms × {args.seeds} seeds)"))
             lines += ["", f"Selection: {args.seeds} paired evaluation seeds from {args.seed0} "
                       "(mean ± 95% CI per arm)", ""]
@@ -310,7 +265,7 @@ def main(argv: list[str] | None = None) -> int:
             for key, values in sweeps:
                 values = sorted(set(values))
                 arms = {f"{key}={v}": ("none", {key: v}) for v in values}
-                rows = run_arms(arms, base, sweep_seeds, ex, log,
+                rows = run_arms(arms, base, sweep_seeds, pool, log,
                                 part(f"sweep {key} ({len(arms)} levels × "
                                      f"{args.sweep_seeds} seeds)"))
                 lines += ["", f"No communication, makespan vs {key} ({args.sweep_seeds} paired "
@@ -319,15 +274,15 @@ def main(argv: list[str] | None = None) -> int:
                 body = []
                 means = []
                 names = list(arms)
-                for k, name in enumerate(names):
-                    ms = describe(r["makespan"] for r in rows[name])
+                for k, level in enumerate(names):
+                    ms = describe(r["makespan"] for r in rows[level])
                     means.append(ms.mean)
-                    d = _paired(rows, name, names[0], "makespan")
-                    step = "—" if k == 0 else _fmt(*_paired(rows, name, names[k - 1],
+                    d = _paired(rows, level, names[0], "makespan")
+                    step = "—" if k == 0 else _fmt(*_paired(rows, level, names[k - 1],
                                                             "makespan")[:2])
-                    tt = describe(r["mean_travel_time"] for r in rows[name])
-                    dt = _paired(rows, name, names[0], "mean_travel_time")
-                    col = describe(r["collisions"] for r in rows[name])
+                    tt = describe(r["mean_travel_time"] for r in rows[level])
+                    dt = _paired(rows, level, names[0], "mean_travel_time")
+                    col = describe(r["collisions"] for r in rows[level])
                     body.append([str(values[k]), _fmt(ms.mean, ms.ci95), _fmt(*d[:2]), step,
                                  _fmt(tt.mean, tt.ci95), _fmt(*dt[:2]),
                                  _fmt(col.mean, col.ci95)])
@@ -337,8 +292,6 @@ def main(argv: list[str] | None = None) -> int:
                 lines += ["", f"mean makespan rises with {key} at every step: "
                           + ("yes" if rises else "no")]
     finally:
-        if ex is not None:
-            ex.shutdown()
         log.close()
     command = f"{name} {shlex.join(sys.argv[1:] if argv is None else argv)}".rstrip()
     lines += ["", f"wall time {time.perf_counter() - t0:.0f} s (command: {command})"]

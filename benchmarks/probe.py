@@ -25,12 +25,12 @@ import os
 import shlex
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from iknap_bench.gate import _fmt, _Log, _paired, run_arms
+from iknap_bench.gate import _fmt, _paired, run_arms
 from iknap_bench.report import describe
+from iknap_bench.runner import JsonlLog, Pool
 from iknap_env.config import EnvConfig
 
 __all__ = ["main", "parse_arm"]
@@ -84,6 +84,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--seeds must be A:B with integers, got {args.seeds!r}")
     if len(seeds) < 2:
         ap.error(f"--seeds must give at least 2 seeds, got {args.seeds!r}")
+    if args.workers < 1:
+        ap.error(f"--workers {args.workers} is invalid; allowed: an integer >= 1")
     base = {}
     for item in args.base:
         k, eq, v = item.partition("=")
@@ -103,14 +105,12 @@ def main(argv: list[str] | None = None) -> int:
         if not sep or a not in arms or b not in arms:
             ap.error(f"--diff {d!r}: expected A-B with arm names from {sorted(arms)}")
     t0 = time.perf_counter()
-    log = _Log(args.log)
-    ex = ProcessPoolExecutor(args.workers) if args.workers > 1 else None
     try:
-        rows = run_arms(arms, base, seeds, ex, log)
-    finally:
-        if ex is not None:
-            ex.shutdown()
-        log.close()
+        log = JsonlLog(args.log)
+    except ValueError as exc:
+        ap.error(f"--log: {exc}")
+    with log:
+        rows = run_arms(arms, base, seeds, Pool(workers=args.workers), log)
     metrics = [m for m in args.metrics]
     print(f"Probe: seeds {seeds[0]} … {seeds[-1]} ({len(seeds)}), base {base or '{}'}")
     print("")
