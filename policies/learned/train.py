@@ -73,10 +73,10 @@ from iknap_policies.learned.features import N_FEATURES, VALUE_FLOOR, candidate_f
 from iknap_policies.learned.ppo import PPOSelector
 from iknap_policies.learned.ppo_knapsack import PPOKnapsackSelector
 from iknap_policies.learned.sb3_policy import SlotActorCritic
-from iknap_policies.learned.vec_env import CandidateVecEnv, TrainingSeeds
+from iknap_policies.learned.vec_env import TrainingSeeds, make_vec_env
 
-__all__ = ["CURVE_SEED_BASE", "BCConfig", "EvalConfig", "PPOHyper", "collect_teacher", "main",
-           "parse_set", "train"]
+__all__ = ["CURVE_SEED_BASE", "BCConfig", "Compute", "EvalConfig", "PPOHyper", "collect_teacher",
+           "main", "parse_set", "train"]
 
 #: evaluation seeds of the learning curves: CURVE_SEED_BASE + i (final tables use
 #: EVAL_SEED_BASE + i, i < 100 000)
@@ -114,6 +114,18 @@ class BCConfig:
     epochs: int = 40
     lr: float = 3e-3
     batch_size: int = 4096
+
+
+@dataclass(frozen=True)
+class Compute:
+    """Where training runs: ``n_parallel`` envs stepped side by side, in this process
+    (``workers = 0``) or split over ``workers`` subprocesses (``n_parallel`` a multiple of it;
+    :class:`~iknap_policies.learned.vec_env.SubprocCandidateVecEnv`), and ``threads`` torch
+    CPU threads (None: torch's default)."""
+
+    n_parallel: int = 2
+    workers: int = 0
+    threads: int | None = 1
 
 
 @dataclass(frozen=True)
@@ -326,8 +338,8 @@ class _Recorder(BaseCallback):
 # ------------------------------------------------------------------------------ train
 def train(method: str, timesteps: int, out: str | Path,
           config: EnvConfig | Mapping[str, Any] | None = None, *, seed: int = 0,
-          hyper: PPOHyper | None = None, bc: BCConfig | None = None, n_parallel: int = 2,
-          evaluation: EvalConfig | None = None, threads: int | None = 1,
+          hyper: PPOHyper | None = None, bc: BCConfig | None = None,
+          compute: Compute | None = None, evaluation: EvalConfig | None = None,
           progress: bool = True, command: str | None = None) -> dict[str, Any]:
     """Train ``method`` (module docstring); write the files into ``out``; return the record
     saved as ``config.json`` (``command``: the command line to record). ValueError for bad
@@ -336,9 +348,12 @@ def train(method: str, timesteps: int, out: str | Path,
         raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
     ev = evaluation or EvalConfig()
     eval_every, eval_seeds, window = ev.every, ev.seeds, ev.window
+    run = compute or Compute()
+    n_parallel, threads = run.n_parallel, run.threads
     for key, val, lo in (("timesteps", timesteps, 0), ("seed", seed, 0),
                          ("eval_every", eval_every, 0), ("eval_seeds", eval_seeds, 0),
-                         ("n_parallel", n_parallel, 1), ("window", window, 1)):
+                         ("n_parallel", n_parallel, 1), ("window", window, 1),
+                         ("workers", run.workers, 0)):
         if isinstance(val, bool) or not isinstance(val, int) or val < lo:
             raise ValueError(f"{key} must be an integer >= {lo}, got {val!r}")
     hyper = hyper or PPOHyper()
@@ -349,7 +364,8 @@ def train(method: str, timesteps: int, out: str | Path,
     if threads is not None:
         torch.set_num_threads(threads)
     t0 = time.perf_counter()
-    venv = CandidateVecEnv(cfg, method=method, n_parallel=n_parallel, seed=seed)
+    venv = make_vec_env(cfg, method=method, n_parallel=n_parallel, workers=run.workers,
+                        seed=seed)
     rollout = hyper.n_steps * venv.num_envs
     if rollout % hyper.batch_size:
         raise ValueError(f"batch_size={hyper.batch_size} must divide the rollout size n_steps * "
@@ -402,6 +418,7 @@ def train(method: str, timesteps: int, out: str | Path,
         "timesteps_done": int(model.num_timesteps), "wall_s": round(wall, 2),
         "ppo_agent_steps_per_s": round(model.num_timesteps / max(ppo_wall, 1e-9), 1),
         "episodes": len(recorder.episodes) if recorder else 0, "n_parallel": n_parallel,
+        "compute": asdict(run),
         "teacher_s": round(t_fit - t_teacher, 2), "warm_start_s": round(t_ppo - t_fit, 2),
         "warm_start": losses, "ppo": asdict(hyper), "bc": asdict(bc), "evaluation": asdict(ev),
         "eval": recorder.eval_rows if recorder else [], "env_config": cfg.to_dict(),
@@ -445,6 +462,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="timesteps; 0 = only at 0")
     p.add_argument("--eval-seeds", type=int, default=EvalConfig.seeds,
                    help="evaluation episodes per learning-curve point")
+    p.add_argument("--workers", type=int, default=0,
+                   help="subprocesses that step the envs (0: in this process)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     add_quiet(p)
     return p
@@ -459,9 +478,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                          ent_coef=args.ent_coef, log_std_init=args.log_std_init)
         bc = BCConfig(episodes=args.bc_episodes, stride=args.bc_stride, epochs=args.bc_epochs)
         train(args.method, args.timesteps, args.out, parse_set(args.sets), seed=args.seed,
-              hyper=hyper, bc=bc, n_parallel=args.n_parallel,
+              hyper=hyper, bc=bc,
+              compute=Compute(n_parallel=args.n_parallel, workers=args.workers,
+                              threads=args.threads),
               evaluation=EvalConfig(every=args.eval_every, seeds=args.eval_seeds),
-              threads=args.threads, progress=not args.quiet,
+              progress=not args.quiet,
               command=f"{parser.prog} " + shlex.join(
                   list(argv) if argv is not None else sys.argv[1:]))
     except ValueError as exc:

@@ -24,6 +24,8 @@ carry ``terminal_observation``, ``TimeLimit.truncated`` and, on the first slot, 
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import signal
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -44,7 +46,8 @@ from iknap_policies.learned.features import (
 )
 from iknap_policies.learned.ppo_knapsack import SCORE_CLIP, knapsack_selection
 
-__all__ = ["CandidateVecEnv", "TrainingSeeds", "obs_layout"]
+__all__ = ["CandidateVecEnv", "SubprocCandidateVecEnv", "TrainingSeeds", "make_vec_env",
+           "obs_layout"]
 
 METHODS = ("ppo", "ppo_knapsack")
 
@@ -71,7 +74,7 @@ class CandidateVecEnv(VecEnv):
 
     def __init__(self, config: EnvConfig | dict[str, Any] | None = None, *,
                  method: str = "ppo_knapsack", n_parallel: int = 1,
-                 seed: int | None = 0) -> None:
+                 seed: int | Sequence[int] | None = 0) -> None:
         if method not in METHODS:
             raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
         if not isinstance(n_parallel, int) or n_parallel < 1:
@@ -213,3 +216,158 @@ class CandidateVecEnv(VecEnv):
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [None for _ in range(self.num_envs)]
 
+
+
+# ------------------------------------------------------------------------------ subprocesses
+def _worker(conn: Any, config: EnvConfig, method: str, n_parallel: int, seed: list[int]) -> None:
+    """One shard: a :class:`CandidateVecEnv` stepped on the parent's commands."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
+    venv = CandidateVecEnv(config, method=method, n_parallel=n_parallel, seed=seed)
+    try:
+        while True:
+            cmd, arg = conn.recv()
+            if cmd == "step":
+                venv.step_async(arg)
+                conn.send(venv.step_wait())
+            elif cmd == "reset":
+                venv.seeds = TrainingSeeds(arg)
+                conn.send(venv.reset())
+            elif cmd == "get_attr":
+                conn.send(venv.get_attr(arg))
+            elif cmd == "counters":
+                conn.send((venv.env_steps, list(venv.episode_seeds)))
+            elif cmd == "close":
+                break
+    except (EOFError, BrokenPipeError):  # the parent is gone
+        pass
+    finally:
+        venv.close()
+        conn.close()
+
+
+class SubprocCandidateVecEnv(VecEnv):
+    """:class:`CandidateVecEnv` split over ``workers`` processes: each steps
+    ``n_parallel / workers`` envs (and scores their candidates) while the others do, so the
+    env side of training uses every core. The slot layout is the in-process one (env ``e`` of
+    worker ``w`` is env ``w * share + e``); each worker draws its episode seeds from its own
+    training-seed stream ``[seed, w]``, so a run is deterministic for a given ``workers`` but
+    does not replay the in-process run's episodes. Always ``close()`` it (workers are daemons:
+    they also end with the parent)."""
+
+    def __init__(self, config: EnvConfig | dict[str, Any] | None = None, *,
+                 method: str = "ppo_knapsack", n_parallel: int = 2, workers: int = 2,
+                 seed: int | None = 0) -> None:
+        if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
+            raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        if not isinstance(n_parallel, int) or n_parallel < workers or n_parallel % workers:
+            raise ValueError(f"n_parallel must be a multiple of workers = {workers}, got "
+                             f"{n_parallel!r}")
+        cfg = config if isinstance(config, EnvConfig) else EnvConfig.from_dict(dict(config or {}))
+        probe = CandidateVecEnv(cfg, method=method, n_parallel=1, seed=seed)  # checks, spaces
+        self.config, self.method, self.n, self.m = cfg, method, probe.n, probe.m
+        self.K, self.F, self.S = probe.K, probe.F, probe.S
+        obs_space, act_space = probe.observation_space, probe.action_space
+        probe.close()
+        self._seed = 0 if seed is None else int(seed)
+        self._share = n_parallel // workers
+        ctx = mp.get_context("spawn")  # no fork of a process that holds torch's threads
+        self._conns: list[Any] = []
+        self._procs: list[Any] = []
+        for w in range(workers):
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=_worker, args=(child, cfg, method, self._share,
+                                                     [self._seed, w]), daemon=True)
+            proc.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(proc)
+        self._actions: np.ndarray | None = None
+        super().__init__(n_parallel * self.n, obs_space, act_space)
+
+    @property
+    def num_workers(self) -> int:
+        return len(self._conns)
+
+    def reset(self) -> VecEnvObs:
+        if self._seeds[0] is not None:
+            self._seed = int(self._seeds[0])
+        self._reset_seeds()
+        self._reset_options()
+        for w, conn in enumerate(self._conns):
+            conn.send(("reset", [self._seed, w]))
+        return np.concatenate([conn.recv() for conn in self._conns])
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        per = self._share * self.n
+        for w, conn in enumerate(self._conns):
+            conn.send(("step", self._actions[w * per:(w + 1) * per]))
+        parts = [conn.recv() for conn in self._conns]
+        self._actions = None
+        infos: list[dict[str, Any]] = []
+        for p in parts:
+            infos.extend(p[3])
+        return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+                np.concatenate([p[2] for p in parts]), infos)
+
+    def counters(self) -> tuple[int, list[int]]:
+        """(env steps, episode seeds) summed over the workers."""
+        steps, seeds = 0, []
+        for conn in self._conns:
+            conn.send(("counters", None))
+        for conn in self._conns:
+            s, e = conn.recv()
+            steps += s
+            seeds += e
+        return steps, seeds
+
+    def close(self) -> None:
+        for conn in self._conns:
+            try:
+                conn.send(("close", None))
+            except (BrokenPipeError, OSError):
+                pass
+        for proc in self._procs:
+            proc.join(timeout=10)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join()
+        for conn in self._conns:
+            conn.close()
+        self._conns, self._procs = [], []
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        for conn in self._conns:
+            conn.send(("get_attr", attr_name))
+        values: list[Any] = []
+        for conn in self._conns:
+            values += conn.recv()
+        return [values[i] for i in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        raise NotImplementedError("SubprocCandidateVecEnv does not set env attributes")
+
+    def env_method(self, method_name: str, *method_args: Any, indices: Any = None,
+                   **method_kwargs: Any) -> list[Any]:
+        raise NotImplementedError("SubprocCandidateVecEnv does not call env methods")
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None for _ in range(self.num_envs)]
+
+
+def make_vec_env(config: EnvConfig | dict[str, Any] | None = None, *,
+                 method: str = "ppo_knapsack", n_parallel: int = 2, workers: int = 0,
+                 seed: int | None = 0) -> CandidateVecEnv | SubprocCandidateVecEnv:
+    """``workers = 0``: :class:`CandidateVecEnv` (in this process); else
+    :class:`SubprocCandidateVecEnv` over that many processes."""
+    if workers == 0:
+        return CandidateVecEnv(config, method=method, n_parallel=n_parallel, seed=seed)
+    return SubprocCandidateVecEnv(config, method=method, n_parallel=n_parallel,
+                                  workers=workers, seed=seed)

@@ -49,3 +49,12 @@ def test_version_and_usage_name_the_program(monkeypatch, capsys) -> None:
     with pytest.raises(SystemExit):
         trainer.main(["--help"])
     assert capsys.readouterr().out.startswith("usage: python -m iknap_policies.learned.train")
+
+
+def test_compute_and_evaluation_options_reach_train_grouped(calls, tmp_path) -> None:
+    assert trainer.main(["--method", "ppo", "--timesteps", "0", "--n-parallel", "4",
+                         "--workers", "2", "--threads", "2", "--eval-every", "7",
+                         "--eval-seeds", "3", "--out", str(tmp_path), "--quiet"]) == 0
+    ((_, kwargs),) = calls
+    assert kwargs["compute"] == trainer.Compute(n_parallel=4, workers=2, threads=2)
+    assert kwargs["evaluation"] == trainer.EvalConfig(every=7, seeds=3)
