@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
+import numba
 import numpy as np
 import pytest
 
@@ -16,9 +17,9 @@ from iknap_env.perception.sensors import noise_sigma
 NAME = "test_linear"
 
 
-def linear(d: float, coef: tuple[float, float, float, float]) -> float:
+def linear(d: float, sigma0: float, alpha: float, _c2: float, _c3: float) -> float:
     """σ = σ0 + α·d: noise growing linearly with distance."""
-    return coef[0] + coef[1] * d
+    return sigma0 + alpha * d
 
 
 @pytest.fixture
@@ -54,7 +55,10 @@ def test_registration_errors_name_the_problem(linear_model: noise.NoiseModel) ->
         noise.register_noise_model("wide", params=("a", "b", "c", "d", "e"))(linear)
     with pytest.raises(ValueError, match=r"names \['max_range'\], not in params"):
         noise.register_noise_model("wide", params=("sigma0",), positive=("max_range",))(linear)
-    assert "wide" not in noise.names()
+    with pytest.raises(ValueError, match=r"'narrow': compiled with .*; allowed: "):
+        noise.register_noise_model("narrow", params=())(numba.cfunc("float64(float64)")(
+            lambda d: d))
+    assert "wide" not in noise.names() and "narrow" not in noise.names()
 
 
 def test_an_episode_runs_with_the_model_and_its_readings_follow_it(

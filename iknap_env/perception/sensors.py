@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
@@ -227,16 +227,16 @@ def noise_sigma(d: np.ndarray, model: str = "quadratic",
                          f"{m.params}, got {len(coef)}: {tuple(coef)!r}")
     d_arr = np.asarray(d, dtype=np.float64)
     padded = (*map(float, coef), *[0.0] * (noise_models.MAX_COEFS - len(coef)))
-    return _sigma_array(d_arr.ravel(), m.sigma,
+    return _sigma_array(d_arr.ravel(), m.address,
                         padded).reshape(d_arr.shape)  # type: ignore[arg-type]  # 4 by padding
 
 
 @nb.njit(cache=True)
-def _sigma_array(d: np.ndarray, sigma: Any, coef: tuple[float, float, float, float]
+def _sigma_array(d: np.ndarray, sigma: int, coef: tuple[float, float, float, float]
                  ) -> np.ndarray:
     out = np.empty_like(d)
     for k in range(d.shape[0]):
-        out[k] = sigma(d[k], coef)
+        out[k] = noise_models.call_sigma(sigma, d[k], coef)
     return out
 
 
@@ -246,7 +246,7 @@ class ObserveParams(NamedTuple):
     max_range: float  # [m]
     vel_ratio: float  # sigma_vel / sigma_pos [1/s]
     perceived: float  # the robot's sigma / the true sigma
-    sigma: Any  # the noise model's compiled sigma(d, coef) (a numba cfunc)
+    sigma: int  # the address of the noise model's compiled sigma (``NoiseModel.address``)
     coef: tuple[float, float, float, float]  # its coefficients, padded with 0
 
 
@@ -293,11 +293,14 @@ class SensorParams:
             raise ValueError(f"coef must hold {noise_models.MAX_COEFS} numbers, got "
                              f"{self.coef!r}")
 
-    def kernel_args(self) -> ObserveParams:
-        """The parameters of the observation kernel, the model's compiled function included."""
-        return ObserveParams(float(self.max_range), float(self.vel_sigma_ratio),
-                             float(self.perceived_factor), noise_models.get(self.model).sigma,
-                             tuple(float(c) for c in self.coef))  # type: ignore[arg-type]
+    def kernel_args(self) -> tuple:
+        """``tuple()`` of the observation kernel's :class:`ObserveParams` (the model's compiled
+        function by address): a kernel called from Python takes a plain tuple in C, a
+        NamedTuple only through its field names (about 1 us a call)."""
+        return tuple(ObserveParams(float(self.max_range), float(self.vel_sigma_ratio),
+                                   float(self.perceived_factor),
+                                   noise_models.get(self.model).address,
+                                   tuple(float(c) for c in self.coef)))  # type: ignore[arg-type]
 
 
 @dataclass
@@ -336,7 +339,7 @@ def _observe_kernel(rp: np.ndarray, hp: np.ndarray, hv: np.ndarray, boxes: np.nd
                 continue
             dx = hp[j, 0] - rp[i, 0]
             dy = hp[j, 1] - rp[i, 1]
-            sp = p.sigma(math.sqrt(dx * dx + dy * dy), p.coef)
+            sp = noise_models.call_sigma(p.sigma, math.sqrt(dx * dx + dy * dy), p.coef)
             sv = p.vel_ratio * sp
             true_sigma[i, j, 0] = sp
             true_sigma[i, j, 1] = sv
@@ -373,7 +376,8 @@ def observe(
     n, m = rp.shape[0], hp.shape[0]
 
     vis, mean, sigma, true_sigma = _observe_kernel(rp, hp, hv, _as_boxes(boxes),
-                                                   draw_noise(rng, n, m), params.kernel_args())
+                                                   draw_noise(rng, n, m),
+                                                   ObserveParams(*params.kernel_args()))
     return Observation(visible=vis, mean=mean, sigma=sigma, true_sigma=true_sigma)
 
 

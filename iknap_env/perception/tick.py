@@ -193,19 +193,19 @@ def squared_error_sum(mean: np.ndarray, has: np.ndarray,
 
 @numba.njit(cache=True)
 def perceive_tick(robot_pos: np.ndarray, human_pos: np.ndarray, human_vel: np.ndarray,
-                  boxes: np.ndarray, noise: np.ndarray, sensor: ObserveParams, speed: np.ndarray,
+                  boxes: np.ndarray, noise: np.ndarray, sensor_fields: tuple, speed: np.ndarray,
                   beliefs_fields: tuple, tracks_fields: tuple, t: float, p_fields: tuple,
                   predict_fields: tuple) -> tuple[int, float, int]:
     """One perception tick in one call: the readings of ``sensors.observe`` (``noise`` drawn by
-    ``sensors.draw_noise``, ``sensor`` = ``SensorParams.kernel_args()``), then
+    ``sensors.draw_noise``, ``sensor_fields`` = ``SensorParams.kernel_args()``), then
     :func:`sense_tick` with them. Returns what ``sense_tick`` returns, then
-    :func:`squared_error_sum` of the updated beliefs. The ``*_fields`` are ``tuple()`` of a
-    :class:`BeliefArrays`, :class:`Tracks`, :class:`SenseParams` and :class:`Prediction`,
-    rebuilt here by class (numba's dispatcher types a plain tuple in C, a NamedTuple by its
-    field names: about 1 us per argument)."""
+    :func:`squared_error_sum` of the updated beliefs. The ``*_fields`` are ``tuple()`` of an
+    ``ObserveParams``, a :class:`BeliefArrays`, :class:`Tracks`, :class:`SenseParams` and
+    :class:`Prediction`, rebuilt here by class (numba's dispatcher types a plain tuple in C,
+    a NamedTuple by its field names: about 1 us per argument)."""
     beliefs = BeliefArrays(*beliefs_fields)
     visible, mean, sigma, _ = _observe_kernel(robot_pos, human_pos, human_vel, boxes, noise,
-                                              sensor)
+                                              ObserveParams(*sensor_fields))
     surprises = sense_tick(robot_pos, human_pos, speed, visible, mean, sigma, beliefs,
                            Tracks(*tracks_fields), t, SenseParams(*p_fields),
                            Prediction(*predict_fields))
