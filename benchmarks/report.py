@@ -33,7 +33,7 @@ from typing import Any
 
 import scipy.stats
 
-from iknap_bench.studies import DEFAULT_STUDY
+from iknap_bench.studies import study_kind
 from iknap_env import metrics as metric_table
 
 __all__ = [
@@ -207,7 +207,7 @@ def summarize(rows: Sequence[Mapping[str, str]]) -> list[Group]:
         g = Group(study, param, point, items[0]["value"], _float(items[0]["x"]), policy,
                   episodes=len(items), errors=len(items) - len(ok),
                   timeouts=sum(r.get("timeout") == "True" for r in ok))
-        for metric in SUMMARY_METRICS:
+        for metric in dict.fromkeys((*SUMMARY_METRICS, *study_kind(study).metrics)):
             g.stats[metric] = describe(_float(r.get(metric)) for r in ok)
         groups.append(g)
     groups.sort(key=lambda g: (study_order[g.study], param_order[g.param], g.x,
@@ -278,13 +278,13 @@ def _reference(policies: Iterable[str]) -> str:
 
 def paired_differences(rows: Sequence[Mapping[str, str]]) -> list[Paired]:
     """Per (study, point, policy != reference, metric): the differences policy − reference
-    over the seeds where both have a finite value (failed episodes left out). The runtime
-    study is left out: its episodes are cut short on purpose. ValueError on duplicate rows
-    (:func:`check_unique`)."""
+    over the seeds where both have a finite value (failed episodes left out). Studies
+    declared unpaired (``StudyKind.paired``: the runtime study, whose episodes are cut short on
+    purpose) are left out. ValueError on duplicate rows (:func:`check_unique`)."""
     check_unique(rows)
     points: dict[tuple[str, str, str], list[Mapping[str, str]]] = defaultdict(list)
     for r in rows:
-        if r["study"] != "runtime":
+        if study_kind(r["study"]).paired:
             points[(r["study"], r["param"], r["point"])].append(r)
     out = []
     for (study, param, point), items in points.items():
@@ -317,13 +317,13 @@ def sweep_endpoints(rows: Sequence[Mapping[str, str]],
                     ) -> list[tuple[str, str, str, str, str, dict[str, Stats]]]:
     """Does each sweep act? Per (study, swept parameter, policy): the paired difference last −
     first point of the sweep over the seeds where both finished, per metric ->
-    ``(study, param, policy, first value, last value, {metric: Stats})``. The runtime study is
-    left out (its episodes are cut short on purpose)."""
+    ``(study, param, policy, first value, last value, {metric: Stats})``. Studies declared
+    unpaired (``StudyKind.paired``) are left out."""
     by: dict[tuple[str, str, str], dict[float, dict[str, Mapping[str, str]]]] = defaultdict(
         lambda: defaultdict(dict))
     values: dict[tuple[str, str, float], str] = {}
     for r in rows:
-        if r["study"] == "runtime" or r.get("error"):
+        if not study_kind(r["study"]).paired or r.get("error"):
             continue
         x = _float(r["x"])
         by[(r["study"], r["param"], r["policy"])][x][r["seed"]] = r
@@ -441,8 +441,8 @@ def study_figure(groups: Sequence[Group], study: str) -> Any:
     """The paper-style figure of one study (a matplotlib Figure, not saved): a column per
     swept parameter, a line per policy in its own colour (:func:`policy_colors`), the 95% CI
     (t) as a band, or as error bars where the sweep has one point; a note under an axes
-    whose lines hide others (:func:`hidden_lines`). Runtime: optimizer ms (log y); others:
-    makespan and travel time."""
+    whose lines hide others (:func:`hidden_lines`). A row of axes per metric of the study
+    (``StudyKind.metrics``; optimizer ms on a log scale), its caption under the title."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -450,7 +450,8 @@ def study_figure(groups: Sequence[Group], study: str) -> Any:
 
     mine = [g for g in groups if g.study == study]
     params = list(dict.fromkeys(g.param for g in mine))
-    metrics = ["optimizer_ms"] if study == "runtime" else ["makespan", "mean_travel_time"]
+    kind = study_kind(study)
+    metrics = list(kind.metrics)
     colors = policy_colors(sorted(dict.fromkeys(g.policy for g in mine), key=_policy_rank))
     fig, axes = plt.subplots(len(metrics), len(params), squeeze=False,
                              figsize=(max(4.0 * len(params), 6.0), 3.2 * len(metrics) + 0.9))
@@ -504,10 +505,7 @@ def study_figure(groups: Sequence[Group], study: str) -> Any:
             by_label.setdefault(label, handle)
     fig.legend(list(by_label.values()), list(by_label), loc="lower center",
                ncol=min(len(by_label), 6) or 1, fontsize=8, frameon=False)
-    caption = ("median select() time per episode, short episodes cut on purpose"
-               if study == "runtime" else
-               "timed-out episodes are not in the makespan mean (see report.md)")
-    fig.suptitle(f"{study}: mean and {CI_LABEL} band (clipped to the axes)\n{caption}",
+    fig.suptitle(f"{study}: mean and {CI_LABEL} band (clipped to the axes)\n{kind.caption}",
                  fontsize=9)
     fig.tight_layout(rect=(0, 0.09, 1, 0.92))
     return fig
@@ -657,28 +655,23 @@ def write_report(out: Path) -> list[Path]:
                       "seeds"], lines) + [""]
     for study in studies:
         sg = [g for g in groups if g.study == study]
+        kind = study_kind(study)
         md += [f"## {study}", "", f"![{study}]({study}.png)", ""]
-        for metric in (["optimizer_ms"] if study == "runtime" else
-                       ["makespan", "mean_travel_time"]):
+        for metric in kind.metrics:
             for param, low, high in hidden_lines(sg, study, metric):
                 md += [f"In the figure, {_style(low)[0]}'s {METRIC_LABEL.get(metric, metric)} "
                        f"line vs {param} lies under {_style(high)[0]}'s: the same mean at "
                        "every point.", ""]
-        if study == DEFAULT_STUDY:
-            md += ["One point, no sweep: every policy at the held config (the defaults, the "
-                   "preset's base and `--set`).", ""]
-        elif study != "runtime":
+        if kind.held_table:
             md += ["Protocol: one parameter swept, the others at the config defaults. The "
                    "paper holds them at half of the largest tested value; does the held value "
                    "equal that?", ""]
             md += _table(["swept", "held in the other sweeps", "half of max tested",
                           "paper rule"], _held_values(rows, study))
             md += [""]
-        else:
-            md += ["Median `select()` wall time per episode (utilities included), averaged "
-                   "over the seeds. The episodes are cut short on purpose (the study's "
-                   "`max_time_s`), so their timeouts are expected here.", ""]
-        metric = "optimizer_ms" if study == "runtime" else "makespan"
+        if kind.note:
+            md += [kind.note, ""]
+        metric = kind.metrics[0]
         for param in dict.fromkeys(g.param for g in sg):
             pg = [g for g in sg if g.param == param]
             pols = sorted(dict.fromkeys(g.policy for g in pg), key=_policy_rank)
@@ -708,7 +701,7 @@ def write_report(out: Path) -> list[Path]:
                 lines.append(line)
             md += _table([param] + [_style(p)[0] for p in pols], lines) + [""]
             pp = [p for p in pairs if p.study == study and p.param == param]
-            if study != "runtime" and pp:
+            if kind.paired and pp:
                 ref = pp[0].reference
                 others = sorted(dict.fromkeys(p.policy for p in pp), key=_policy_rank)
                 pmap = {(p.value, p.policy, p.metric): p for p in pp}

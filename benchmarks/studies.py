@@ -8,7 +8,10 @@ of the largest tested value where the paper's rule allows it; ``report.md`` chec
 sweep against the defaults of the installed version and says where they differ (e.g. the
 default ``latency_s`` is 0, the ideal channel, not half of the largest tested latency).
 
-Studies:
+Each study is a :class:`StudyKind` registered by name (:func:`register_study`): its help line,
+its metrics (the first is its main one) and how the report treats it are declared there, and
+nothing else names a study. A new study is one ``register_study`` call in any module imported
+before its preset is loaded. The built-in studies:
 
 * ``capability`` (Sec. V-F, Fig. 3): makespan vs ``n + m`` (robots and humans swept together),
   ``noise_alpha``, ``latency_s`` and ``n_walls``; all policies;
@@ -37,7 +40,7 @@ defaults of the installed version are.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -50,6 +53,10 @@ __all__ = [
     "STUDIES",
     "STUDY_HELP",
     "DEFAULT_STUDY",
+    "StudyKind",
+    "register_study",
+    "study_kind",
+    "unregister",
     "PRESET_DIR",
     "Sweep",
     "Study",
@@ -65,24 +72,128 @@ __all__ = [
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 
-#: Study name -> one-line description (the CLI help and the report use these).
-STUDY_HELP: dict[str, str] = {
-    "capability": "makespan vs n+m, sensor noise alpha, latency and wall count "
-                  "(paper Sec. V-F, Fig. 3)",
-    "robustness": "makespan vs communication frequency, bandwidth limit and prediction "
-                  "horizon (paper Sec. V-H, Fig. 5)",
-    "runtime": "optimizer (select) time vs n+m for iKnap and OCBC on short episodes "
-               "(paper Sec. V-G, Fig. 4)",
-    "ablation": "iKnap's terms and variants (kappa / tau only, unseen only, multiple choice, "
-                "latency-aware, greedy) beside aoi, random pairwise and none, under latency "
-                "and budget (beyond the paper)",
-    "default": "the default point only: every policy of the preset's studies at the held "
-               "config (defaults + the preset's base + --set), no sweep; the quickest "
-               "comparison",
-}
-STUDIES: tuple[str, ...] = tuple(STUDY_HELP)
+@dataclass(frozen=True)
+class StudyKind:
+    """What a study is, registered by name (:func:`register_study`): its help line and how
+    the report treats it. A preset's ``studies`` name registered kinds and give each its
+    policies and sweeps (:class:`Study`).
+
+    Attributes
+    ----------
+    name: the study's name in presets, ``--study`` and the ``study`` column.
+    help: one line for the CLI help.
+    metrics: the metrics plotted (one row of axes each) and noted when lines hide others; the
+        first is the main metric of the report's per-sweep tables. Any registered metric.
+    paired: the report compares policies paired by seed and sweep end points against each
+        other (False where the episodes are cut short on purpose and their outcomes mean
+        nothing).
+    held_table: the report checks the paper's protocol (each swept key held at half of its
+        largest tested value in the other sweeps).
+    note: a paragraph under the study's heading in the report ("" : none).
+    caption: the second line of the figure's title.
+    """
+
+    name: str
+    help: str
+    metrics: tuple[str, ...] = ("makespan", "mean_travel_time")
+    paired: bool = True
+    held_table: bool = True
+    note: str = ""
+    caption: str = "timed-out episodes are not in the makespan mean (see report.md)"
+
+
+_KINDS: dict[str, StudyKind] = {}
+
+
+def register_study(kind: StudyKind, *, replace: bool = False) -> StudyKind:
+    """Register ``kind``: presets may define it, ``--study`` takes it, the report follows
+    it. ValueError naming the problem: a name already registered (unless ``replace``), no
+    metric or one that ``iknap_env.metrics`` does not know."""
+    from iknap_env import metrics
+
+    if not isinstance(kind, StudyKind):
+        raise ValueError(f"register_study takes a StudyKind, got {type(kind).__name__}")
+    if not kind.name or not kind.name.isidentifier():
+        raise ValueError(f"study name {kind.name!r} is not allowed; allowed: a Python "
+                         "identifier (it names files: <study>.png)")
+    if kind.name in _KINDS and not replace:
+        raise ValueError(f"study {kind.name!r} is already registered; allowed: a new name "
+                         f"(registered: {list(_KINDS)}) or replace=True")
+    if not kind.metrics:
+        raise ValueError(f"study {kind.name!r}: metrics must name at least one metric")
+    for m in kind.metrics:
+        metrics.metric(m)  # KeyError naming the known metrics
+    _KINDS[kind.name] = kind
+    return kind
+
+
+def unregister(name: str) -> None:
+    """Remove the study ``name`` if registered (a test that registers one cleans up)."""
+    _KINDS.pop(name, None)
+
+
+def study_kind(name: str) -> StudyKind:
+    """The registered study ``name``; a name not registered in this process (a folder
+    written by a run that registered its own study) reads as a plain sweep study."""
+    return _KINDS.get(name) or StudyKind(name, help="")
+
+
+class _Live(Sequence[str]):
+    """The registered study names, read on every access (registrations after import
+    included)."""
+
+    def __getitem__(self, i: Any) -> Any:
+        return tuple(_KINDS)[i]
+
+    def __len__(self) -> int:
+        return len(_KINDS)
+
+    def __repr__(self) -> str:
+        return repr(tuple(_KINDS))
+
+
+class _LiveHelp(Mapping[str, str]):
+    """Study name -> its help line, read on every access."""
+
+    def __getitem__(self, name: str) -> str:
+        return _KINDS[name].help
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(tuple(_KINDS))
+
+    def __len__(self) -> int:
+        return len(_KINDS)
+
+
+#: The registered studies' names, in registration order (the built-in ones first).
+STUDIES: Sequence[str] = _Live()
+#: Study name -> one-line description (the CLI help uses these).
+STUDY_HELP: Mapping[str, str] = _LiveHelp()
 #: The study every preset has without defining it: one point, no sweep (:func:`default_study`).
 DEFAULT_STUDY = "default"
+for _kind in (
+    StudyKind("capability", "makespan vs n+m, sensor noise alpha, latency and wall count "
+                            "(paper Sec. V-F, Fig. 3)"),
+    StudyKind("robustness", "makespan vs communication frequency, bandwidth limit and "
+                            "prediction horizon (paper Sec. V-H, Fig. 5)"),
+    StudyKind("runtime", "optimizer (select) time vs n+m for iKnap and OCBC on short episodes "
+                         "(paper Sec. V-G, Fig. 4)",
+              metrics=("optimizer_ms",), paired=False, held_table=False,
+              note="Median `select()` wall time per episode (utilities included), averaged "
+                   "over the seeds. The episodes are cut short on purpose (the study's "
+                   "`max_time_s`), so their timeouts are expected here.",
+              caption="median select() time per episode, short episodes cut on purpose"),
+    StudyKind("ablation", "iKnap's terms and variants (kappa / tau only, unseen only, multiple "
+                          "choice, latency-aware, greedy) beside aoi, random pairwise and none, "
+                          "under latency and budget (beyond the paper)"),
+    StudyKind(DEFAULT_STUDY, "the default point only: every policy of the preset's studies at "
+                             "the held config (defaults + the preset's base + --set), no sweep; "
+                             "the quickest comparison",
+              held_table=False,
+              note="One point, no sweep: every policy at the held config (the defaults, the "
+                   "preset's base and `--set`)."),
+):
+    register_study(_kind)
 #: The name of its one point (``point``, ``param`` and ``value`` of its rows).
 DEFAULT_POINT = "default"
 
