@@ -32,15 +32,14 @@ import shlex
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from iknap_bench.episode import run_episode
-from iknap_bench.gate import _Log, _paired
+from iknap_bench.gate import _paired
 from iknap_bench.report import describe
+from iknap_bench.runner import Experiment, Job, JsonlLog, Pool, by_arm, pending, run_jobs
 from iknap_env.config import EVAL_SEED_BASE
 
 __all__ = ["DEFAULT_POLICIES", "GOALS", "main"]
@@ -56,46 +55,27 @@ GOALS = (("random_pairwise", "beats random pairwise"), ("iknap", "vs iKnap"),
          ("aoi", "vs AoI (the best hand-made selector)"))
 
 
-def _job(args: tuple[str, int, str]) -> dict[str, Any]:
-    policy, seed, size = args
-    config = {}
-    if size:
-        n, m = (int(v) for v in size.split("x"))
-        config = {"n_robots": n, "n_humans": m}
-    row = run_episode(config, policy, seed)
-    out: dict[str, Any] = {k: float(row[k]) if k in row else math.nan for k in METRICS}
-    out.update(policy=policy, seed=seed, size=size, timeout=bool(row.get("timeout", False)),
-               error=row.get("error", ""))
-    return out
+def _key(job: Job) -> str:
+    return f"{job.policy}|{job.seed}|{job.point}"
 
 
-def _key(policy: str, seed: int, size: str) -> str:
-    return f"{policy}|{seed}|{size}"
+def _labels(job: Job) -> dict[str, Any]:
+    return {"policy": job.policy, "seed": job.seed, "size": job.point}
 
 
 def _run(policies: Sequence[str], seeds: Sequence[int], log_path: Path, workers: int,
          size: str = "") -> dict[str, list[dict[str, Any]]]:
-    """Every policy on every seed at ``size`` ("NxM"; "" = the default), resumable through the
-    gate's episode log (one fsync'd JSON line per finished episode)."""
-    log = _Log(log_path)
-    todo = [(p, s, size) for p in policies for s in seeds if _key(p, s, size) not in log.done]
-    ex = ProcessPoolExecutor(workers) if workers > 1 and todo else None
-    try:
-        results = ex.map(_job, todo, chunksize=2) if ex is not None else map(_job, todo)
-        for row in results:
-            log.append(_key(row["policy"], row["seed"], size), row)
-    finally:
-        log.close()
-        if ex is not None:
-            ex.shutdown()
-    out: dict[str, list[dict[str, Any]]] = {}
-    for p in policies:
-        rows = [log.done[_key(p, s, size)] for s in seeds]
-        bad = [r for r in rows if r.get("error")]
-        if bad:
-            raise RuntimeError(f"{p} seed {bad[0]['seed']} failed: {bad[0]['error']}")
-        out[p] = rows
-    return out
+    """Every policy on every seed at ``size`` ("NxM"; "" = the default), resumable through
+    the episode log (one fsync'd JSON line per finished episode, keyed policy|seed|size)."""
+    config: dict[str, Any] = {}
+    if size:
+        n, m = (int(v) for v in size.split("x"))
+        config = {"n_robots": n, "n_humans": m}
+    jobs = Experiment(arms={p: (p, {}) for p in policies}, seeds=seeds, points={size: config},
+                      record=METRICS, key=_key, labels=_labels).jobs()
+    with JsonlLog(log_path) as log:
+        run_jobs(pending(jobs, log), log, Pool(workers=workers))
+    return by_arm(log, jobs)
 
 
 def _fmt(mean: float, half: float, digits: int = 2) -> str:
@@ -207,6 +187,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--size-policies", nargs="+",
                     default=["ppo_knapsack", "ppo", "aoi", "random_pairwise"])
     args = ap.parse_args(argv)
+    if args.workers < 1:
+        ap.error(f"--workers {args.workers} is invalid; allowed: an integer >= 1")
     if args.seeds < 2 or args.size_seeds < 2:
         ap.error(f"--seeds and --size-seeds must be >= 2, got {args.seeds}, {args.size_seeds}")
     for size in args.sizes:

@@ -49,7 +49,6 @@ import shlex
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -62,10 +61,10 @@ from iknap_bench.episode import (
     episode_digest,
     make_config,
     parse_policy,
-    run_episode,
 )
-from iknap_bench.gate import _Log
 from iknap_bench.report import Stats, _pm, _table, describe
+from iknap_bench.runner import Job, JsonlLog, Pool, pending
+from iknap_bench.runner import run_jobs as run_logged
 from iknap_bench.warmup import warm_for
 from iknap_env import scenarios
 
@@ -234,54 +233,40 @@ def panel_from_data(path: Path, data: Mapping[str, Any]) -> Panel:
 
 
 # ---------------------------------------------------------------------------- running
-def _job(job: tuple[str, dict[str, Any], int]) -> dict[str, Any]:
-    policy, config, seed = job
-    t0 = time.perf_counter()
-    row = run_episode(config, policy, seed)
-    out: dict[str, Any] = {k: row.get(k, math.nan) for k in RECORD}
-    out["wall_s"] = round(time.perf_counter() - t0, 3)
-    out["timeout"] = bool(out["timeout"]) if out["timeout"] == out["timeout"] else False
-    out["error"] = row.get("error", "")
-    out["digest"] = episode_digest(policy, config)
-    return out
-
-
 def _key(policy: str, config: Mapping[str, Any], seed: int) -> str:
     return json.dumps([policy, {k: str(v) for k, v in sorted(config.items())}, seed])
 
 
-def run_jobs(jobs: Sequence[tuple[str, dict[str, Any], int]], log: _Log, workers: int,
+def run_jobs(jobs: Sequence[tuple[str, dict[str, Any], int]], log: JsonlLog, workers: int,
              label: str, quiet: bool = False) -> int:
-    """Run the jobs not in ``log`` yet or stale there (appending each as it finishes),
-    printing progress (``quiet``: only the count to run); returns how many ran."""
+    """Run the jobs not in ``log`` yet or stale there (appending each as it finishes; a row
+    keeps :data:`RECORD`, its wall time and its digest), printing progress (``quiet``: only
+    the count to run); returns how many ran."""
     want = _wanted_digests(jobs)
-    distinct = {_key(*j): j for j in jobs}
-    todo_jobs = [j for k, j in distinct.items() if log.done.get(k, {}).get("digest") != want[k]]
-    stale = sum(k in log.done for k in (_key(*j) for j in todo_jobs))
-    print(f"{label}: {len(todo_jobs)} of {len(jobs)} episodes to run ({workers} workers"
+    todo = pending((Job(_key(*j), *j, record=RECORD, digest=want[_key(*j)], wall=True)
+                    for j in jobs), log)
+    stale = sum(j.key in log.done for j in todo)
+    print(f"{label}: {len(todo)} of {len(jobs)} episodes to run ({workers} workers"
           + (f"; {stale} logged episodes are stale and run again" if stale else "") + ")",
           flush=True)
-    if not todo_jobs:
+    if not todo:
         return 0
-    secs = warm_for([j[0] for j in todo_jobs], [j[1] for j in todo_jobs])
+    secs = warm_for([j.policy for j in todo], [j.config for j in todo])
     if not quiet:
         print(f"  warm-up {secs:.0f} s", flush=True)
     t0 = time.perf_counter()
-    ex = ProcessPoolExecutor(workers) if workers > 1 else None
-    try:
-        results = (ex.map(_job, todo_jobs, chunksize=1) if ex is not None
-                   else map(_job, todo_jobs))
-        step = max(1, len(todo_jobs) // 20)
-        for i, (job, row) in enumerate(zip(todo_jobs, results, strict=True), 1):
-            log.append(_key(*job), row)
-            if not quiet and (i % step == 0 or i == len(todo_jobs)):
-                el = time.perf_counter() - t0
-                print(f"  {i}/{len(todo_jobs)} episodes, {el:.0f} s elapsed, "
-                      f"≈ {el / i * (len(todo_jobs) - i):.0f} s left", flush=True)
-    finally:
-        if ex is not None:
-            ex.shutdown()
-    return len(todo_jobs)
+    step = max(1, len(todo) // 20)
+    ran = [0]
+
+    def progress(job: Job, row: Mapping[str, Any]) -> None:
+        ran[0] += 1
+        i = ran[0]
+        if not quiet and (i % step == 0 or i == len(todo)):
+            el = time.perf_counter() - t0
+            print(f"  {i}/{len(todo)} episodes, {el:.0f} s elapsed, "
+                  f"≈ {el / i * (len(todo) - i):.0f} s left", flush=True)
+
+    return run_logged(todo, log, Pool(workers=workers, warm=False), on_row=progress)
 
 
 def unpack_log(path: Path) -> None:
@@ -334,7 +319,7 @@ def _panel_jobs(panel: Panel, seeds_of: Mapping[str, list[int]]
     return [job for _, job in _point_jobs(panel, seeds_of)]
 
 
-def _rows(log: _Log, policy: str, config: Mapping[str, Any],
+def _rows(log: JsonlLog, policy: str, config: Mapping[str, Any],
           seeds: Sequence[int]) -> list[dict[str, Any]]:
     out = []
     for s in seeds:
@@ -385,7 +370,7 @@ def pilot(panel: Panel, workers: int, log_path: Path, write: Path | None,
     _need(seeds[-1] < EVAL_SEED_BASE, panel.path, "pilot seeds must be training seeds")
     arms = list(pw["pilot_arms"])
     unpack_log(log_path)
-    log = _Log(log_path)
+    log = JsonlLog(log_path)
     jobs = [(*_arm_config(panel, p, a), s) for p in panel.points for a in arms for s in seeds]
     run_jobs(jobs, log, workers, "pilot", quiet)
     out: dict[str, Any] = {}
@@ -472,7 +457,7 @@ def _curve_jobs(panel: Panel, seeds_of: Mapping[str, list[int]]
 def run(panel: Panel, out: Path, workers: int, command: str, quiet: bool = False) -> int:
     out.mkdir(parents=True, exist_ok=True)
     unpack_log(out / "episodes.jsonl")
-    log = _Log(out / "episodes.jsonl")
+    log = JsonlLog(out / "episodes.jsonl")
     seeds_of = _seeds_of(panel)
     jobs = _panel_jobs(panel, seeds_of)
     curve = _curve_jobs(panel, seeds_of)
@@ -493,7 +478,7 @@ def run(panel: Panel, out: Path, workers: int, command: str, quiet: bool = False
     return 0 if ok else 1
 
 
-def _contrast_rows(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]]
+def _contrast_rows(panel: Panel, log: JsonlLog, seeds_of: Mapping[str, list[int]]
                    ) -> list[dict[str, Any]]:
     """One record per (point, contrast, metric) of the primary and secondary metrics."""
     recs = []
@@ -534,7 +519,7 @@ def _contrast_rows(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]]
     return recs
 
 
-def write_report(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]],
+def write_report(panel: Panel, log: JsonlLog, seeds_of: Mapping[str, list[int]],
                  curve: Sequence[tuple[str, str, float, str, dict[str, Any], int]],
                  out: Path) -> tuple[list[str], bool]:
     recs = _contrast_rows(panel, log, seeds_of)
@@ -719,7 +704,7 @@ def _write_csv(recs: Sequence[Mapping[str, Any]], path: Path) -> None:
             w.writerow(r)
 
 
-def _figures(panel: Panel, log: _Log, seeds_of: Mapping[str, list[int]],
+def _figures(panel: Panel, log: JsonlLog, seeds_of: Mapping[str, list[int]],
              recs: Sequence[Mapping[str, Any]],
              curve: Sequence[tuple[str, str, float, str, dict[str, Any], int]],
              out: Path) -> list[Path]:

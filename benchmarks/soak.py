@@ -48,7 +48,6 @@ import time
 import traceback
 import tracemalloc
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -56,6 +55,7 @@ import numpy as np
 
 import iknap_policies
 from iknap_bench.episode import Hooks, Step, make_config, run_selector
+from iknap_bench.runner import Pool
 from iknap_env import action_to_requests
 from iknap_env import metrics as metric_table
 from iknap_env.env import agent_name
@@ -352,6 +352,11 @@ def run_chunk(worker: int, seed: int, indices: Sequence[int]) -> ChunkReport:
     return ChunkReport(worker, outcomes, memory)
 
 
+def _chunk(job: tuple[int, int, Sequence[int]]) -> ChunkReport:
+    """:func:`run_chunk` as the runner's unit of work (one job per process)."""
+    return run_chunk(*job)
+
+
 # ---------------------------------------------------------------------------- summary
 def memory_lines(report: ChunkReport) -> list[str]:
     label = f"worker {report.worker}"
@@ -423,14 +428,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     t0 = time.perf_counter()
     workers = min(args.workers, args.episodes)
-    chunks = [range(w, args.episodes, workers) for w in range(workers)]
-    if workers == 1:
-        reports = [run_chunk(0, args.seed, chunks[0])]
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(run_chunk, w, args.seed, chunk)
-                       for w, chunk in enumerate(chunks)]
-            reports = [f.result() for f in futures]
+    jobs = [(w, args.seed, range(w, args.episodes, workers)) for w in range(workers)]
+    reports = []
+    for (w, _, _), report in Pool(workers=workers, warm=False).map(_chunk, jobs):
+        if not isinstance(report, ChunkReport):  # the process itself failed
+            raise RuntimeError(f"soak worker {w} failed: {report.get('error')}")
+        reports.append(report)
     return summarize(reports, time.perf_counter() - t0)
 
 

@@ -41,15 +41,14 @@ import shlex
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import iknap_policies
-from iknap_bench.episode import EVAL_SEED_BASE, episode_digest, run_episode
-from iknap_bench.gate import _Log
+from iknap_bench.episode import EVAL_SEED_BASE
+from iknap_bench.runner import Experiment, Job, JsonlLog, Pool, pending, run_jobs
 from iknap_bench.warmup import warm_for
 from iknap_env import scenarios
 
@@ -131,11 +130,12 @@ def objective(rows: Mapping[tuple[str, int], Mapping[str, Any]],
     return float(np.mean([np.mean(v) for v in by_point.values()]))
 
 
-def _job(job: tuple[str, dict[str, Any], int]) -> dict[str, Any]:
-    policy, config, seed = job
-    row = run_episode(config, policy, seed)
-    keep = ("mean_travel_time", "throughput", "collisions", "makespan", "timeout", "error")
-    return {**{k: row.get(k) for k in keep}, "digest": episode_digest(policy, config)}
+#: what a tuning episode's row keeps (with timeout, error and the digest of what it ran)
+RECORD = ("mean_travel_time", "throughput", "collisions", "makespan")
+
+
+def _key(job: Job) -> str:
+    return json.dumps([job.policy, dict(job.config), job.seed], sort_keys=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -154,49 +154,48 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.budget < 1 or args.seeds < 2:
         ap.error("--budget must be >= 1 and --seeds >= 2")
+    if args.workers < 1:
+        ap.error(f"--workers {args.workers} is invalid; allowed: an integer >= 1")
     if args.seed0 + args.seeds > EVAL_SEED_BASE:
         ap.error(f"tuning seeds must stay below EVAL_SEED_BASE = {EVAL_SEED_BASE}")
     seeds = list(range(args.seed0, args.seed0 + args.seeds))
     command = "python -m iknap_bench.tune " + shlex.join(argv if argv is not None
                                                           else sys.argv[1:])
     args.out.mkdir(parents=True, exist_ok=True)
-    log = _Log(args.out / "tuning.jsonl")
+    try:
+        log = JsonlLog(args.out / "tuning.jsonl")
+    except ValueError as exc:
+        ap.error(str(exc))
     arms: list[tuple[str, str, dict[str, Any]]] = [("none", "none", {})]
     for sel in args.selectors:
         for params in settings(sel, args.budget, args.seed):
             arms.append((sel, policy_string(sel, params), params))
-    jobs = [(pol, dict(cfg), s) for _, pol, _ in arms for cfg in POINTS.values() for s in seeds]
-    keys = [json.dumps([pol, cfg, s], sort_keys=True) for pol, cfg, s in jobs]
     # a logged row is reused only while its digest (resolved config and policy) still matches
-    digests = {json.dumps([pol, cfg], sort_keys=True): episode_digest(pol, cfg)
-               for pol, cfg, _ in jobs}
-    todo = [(j, k) for j, k in zip(jobs, keys, strict=True)
-            if log.done.get(k, {}).get("digest")
-            != digests[json.dumps([j[0], j[1]], sort_keys=True)]]
+    jobs = Experiment(arms={pol: (pol, {}) for _, pol, _ in arms}, seeds=seeds, points=POINTS,
+                      record=RECORD, key=_key, digest=True).jobs()
+    todo = pending(jobs, log)
     print(f"warm-up {warm_for([pol for _, pol, _ in arms], list(POINTS.values())):.0f} s",
           flush=True)
     t0 = time.perf_counter()
     print(f"tuning {args.selectors}: {args.budget} settings each, {len(POINTS)} points x "
           f"{len(seeds)} training seeds; {len(todo)} of {len(jobs)} episodes to run", flush=True)
-    ex = ProcessPoolExecutor(args.workers) if args.workers > 1 else None
-    try:
-        results = (ex.map(_job, [j for j, _ in todo], chunksize=2) if ex is not None
-                   else map(_job, [j for j, _ in todo]))
-        for i, ((_, key), row) in enumerate(zip(todo, results, strict=True), 1):
-            log.append(key, row)
-            if i % 50 == 0 or i == len(todo):
-                print(f"  {i}/{len(todo)} episodes, {time.perf_counter() - t0:.0f} s", flush=True)
-    finally:
-        if ex is not None:
-            ex.shutdown()
-        log.close()
+    ran = [0]
+
+    def progress(job: Job, row: Mapping[str, Any]) -> None:
+        ran[0] += 1
+        if ran[0] % 50 == 0 or ran[0] == len(todo):
+            print(f"  {ran[0]}/{len(todo)} episodes, {time.perf_counter() - t0:.0f} s",
+                  flush=True)
+
+    with log:
+        run_jobs(todo, log, Pool(workers=args.workers, warm=False), on_row=progress)
     point_names = list(POINTS)
 
     def rows_of(pol: str) -> dict[tuple[str, int], dict[str, Any]]:
         out = {}
         for pname in point_names:
             for s in seeds:
-                row = log.done[json.dumps([pol, POINTS[pname], s], sort_keys=True)]
+                row = log.done[_key(Job("", pol, POINTS[pname], s))]
                 if row.get("error"):
                     raise RuntimeError(f"{pol} at {pname} seed {s} failed: {row['error']}")
                 out[(pname, s)] = row
