@@ -32,6 +32,7 @@ nav:
   - Scenarios and world versions: scenarios.md
   - Selectors: selectors.md
   - Benchmark: benchmark.md
+  - Extending: extending.md
   - Reproducing the paper: reproducing.md
   - Learned selectors: learned.md
   - Speed: performance.md

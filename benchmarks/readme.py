@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PAGES: tuple[str, ...] = (
     "README.md", "docs/index.md", "docs/install.md", "docs/environment.md", "docs/torchrl.md",
     "docs/benchmarl.md", "docs/scenarios.md", "docs/selectors.md", "docs/benchmark.md",
+    "docs/extending.md",
     "docs/reproducing.md", "docs/learned.md", "docs/performance.md", "docs/limitations.md",
     "docs/design.md", "docs/testing.md", "docs/api.md",
 )
