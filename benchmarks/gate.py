@@ -51,12 +51,11 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from tqdm import tqdm
 
 from iknap_bench.cli import add_quiet, add_set, add_version, parse_set, prog
 from iknap_bench.episode import EVAL_SEED_BASE
-from iknap_bench.report import describe
+from iknap_bench.report import describe, format_ci, paired_stats
 from iknap_bench.runner import Experiment, Job, JsonlLog, Pool, by_arm, pending, run_jobs
 from iknap_env import metrics as metric_table
 from iknap_env import scenarios
@@ -112,18 +111,6 @@ def run_arms(arms: Mapping[str, tuple[str, dict[str, Any]]], base: Mapping[str, 
     return by_arm(log, jobs)
 
 
-def _paired(rows: Mapping[str, list[dict[str, Any]]], a: str, b: str,
-            key: str) -> tuple[float, float, int]:
-    x = np.array([r[key] for r in rows[a]], dtype=float)
-    y = np.array([r[key] for r in rows[b]], dtype=float)
-    s = describe((x - y).tolist())
-    return s.mean, s.ci95, s.n
-
-
-def _fmt(mean: float, half: float, digits: int = 2) -> str:
-    return f"{mean:.{digits}f} ± {half:.{digits}f}"
-
-
 def checks(rows: Mapping[str, list[dict[str, Any]]], best: str, headroom: float,
            iknap_curve: bool) -> list[tuple[str, str, str, bool | None]]:
     """(check, difference, paired result, verdict) rows; verdict None = reported, not judged.
@@ -136,10 +123,11 @@ def checks(rows: Mapping[str, list[dict[str, Any]]], best: str, headroom: float,
             min_frac: float = 0.0) -> None:
         if a not in rows or b not in rows:
             return
-        m, h, n = _paired(rows, a, b, key)
+        d = paired_stats(rows[a], rows[b], key)
+        m, h = d.mean, d.ci95
         ref = math.nan
         ok: bool | None = None
-        text = f"{_fmt(m, h)} ({n} seeds)"
+        text = f"{format_ci(m, h, 2)} ({d.n} seeds)"
         if min_frac:
             ref = describe(r[key] for r in rows[a]).mean
             text += f", {100 * m / ref:.1f}% of {a}"
@@ -244,8 +232,8 @@ def main(argv: list[str] | None = None) -> int:
                       "(mean ± 95% CI per arm)", ""]
             body = []
             for arm in arms:
-                cells = [_fmt(describe(r[k] for r in rows[arm]).mean,
-                              describe(r[k] for r in rows[arm]).ci95) for k in TABLE_METRICS]
+                stats = [describe(r[k] for r in rows[arm]) for k in TABLE_METRICS]
+                cells = [format_ci(s.mean, s.ci95, 2) for s in stats]
                 body.append([arm, *cells, str(sum(bool(r["timeout"]) for r in rows[arm]))])
             lines += _table(["arm", *TABLE_METRICS, "timeouts"], body)
             lines += ["", "Paired checks (difference, 95% CI; PASS = interval above 0)", ""]
@@ -277,15 +265,14 @@ def main(argv: list[str] | None = None) -> int:
                 for k, level in enumerate(names):
                     ms = describe(r["makespan"] for r in rows[level])
                     means.append(ms.mean)
-                    d = _paired(rows, level, names[0], "makespan")
-                    step = "—" if k == 0 else _fmt(*_paired(rows, level, names[k - 1],
-                                                            "makespan")[:2])
+                    d = paired_stats(rows[level], rows[names[0]], "makespan")
+                    prev = paired_stats(rows[level], rows[names[k - 1]], "makespan")
+                    step = "—" if k == 0 else format_ci(prev.mean, prev.ci95, 2)
                     tt = describe(r["mean_travel_time"] for r in rows[level])
-                    dt = _paired(rows, level, names[0], "mean_travel_time")
+                    dt = paired_stats(rows[level], rows[names[0]], "mean_travel_time")
                     col = describe(r["collisions"] for r in rows[level])
-                    body.append([str(values[k]), _fmt(ms.mean, ms.ci95), _fmt(*d[:2]), step,
-                                 _fmt(tt.mean, tt.ci95), _fmt(*dt[:2]),
-                                 _fmt(col.mean, col.ci95)])
+                    body.append([str(values[k])] + [format_ci(s.mean, s.ci95, 2) for s in (
+                        ms, d)] + [step] + [format_ci(s.mean, s.ci95, 2) for s in (tt, dt, col)])
                 lines += _table([key, "makespan", "Δ makespan", "step", "mean travel time",
                                  "Δ travel", "collisions"], body)
                 rises = all(b > a for a, b in zip(means, means[1:], strict=False))

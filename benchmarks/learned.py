@@ -37,19 +37,18 @@ from typing import Any
 
 import numpy as np
 
-from iknap_bench.gate import _paired
-from iknap_bench.report import describe
+from iknap_bench.report import describe, format_ci, paired_stats
 from iknap_bench.runner import Experiment, Job, JsonlLog, Pool, by_arm, pending, run_jobs
 from iknap_env.config import EVAL_SEED_BASE
+from iknap_env.metrics import label
 
 __all__ = ["DEFAULT_POLICIES", "GOALS", "main"]
 
 DEFAULT_POLICIES = ("ppo_knapsack", "ppo", "aoi", "iknap", "random_pairwise", "none")
 METRICS = ("makespan", "mean_travel_time", "collisions", "hard_stops", "messages_delivered",
            "messages_dropped")
-LABELS = {"makespan": "makespan (s)", "mean_travel_time": "travel (s)",
-          "collisions": "collisions", "hard_stops": "hard stops",
-          "messages_delivered": "delivered", "messages_dropped": "dropped"}
+#: the metrics of the paired and the team-size tables
+PAIRED = ("makespan", "mean_travel_time", "collisions")
 #: (learned, other): the paired differences ``other - learned`` that decide the goals
 GOALS = (("random_pairwise", "beats random pairwise"), ("iknap", "vs iKnap"),
          ("aoi", "vs AoI (the best hand-made selector)"))
@@ -76,12 +75,6 @@ def _run(policies: Sequence[str], seeds: Sequence[int], log_path: Path, workers:
     with JsonlLog(log_path) as log:
         run_jobs(pending(jobs, log), log, Pool(workers=workers))
     return by_arm(log, jobs)
-
-
-def _fmt(mean: float, half: float, digits: int = 2) -> str:
-    if not math.isfinite(mean):
-        return "–"
-    return f"{mean:.{digits}f} ± {half:.{digits}f}" if math.isfinite(half) else f"{mean:.{digits}f}"
 
 
 # ------------------------------------------------------------------------------ curves
@@ -138,7 +131,7 @@ def _plot_curves(curves: Mapping[str, list[dict[str, Any]]], path: Path) -> None
                 ax.plot(r["timesteps"] / 1e6, r[key], lw=0.6, alpha=0.5,
                         color=line.get_color())
         ax.set_xlabel("PPO timesteps (millions of agent transitions)")
-        ax.set_ylabel(f"{LABELS[key]}, mean over the curve seeds")
+        ax.set_ylabel(f"{label(key)}, mean over the curve seeds")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle("Learning curves: deterministic policy on 10 evaluation seeds "
@@ -166,7 +159,7 @@ def _curve_lines(curves: Mapping[str, list[dict[str, Any]]]) -> list[str]:
             last = [float(r[key][T - 1]) for r in runs]
             s0, s1 = describe(first), describe(last)
             d = describe([b - a for a, b in zip(first, last, strict=True)])
-            cells += [_fmt(s0.mean, s0.ci95), _fmt(s1.mean, s1.ci95), _fmt(d.mean, d.ci95)]
+            cells += [format_ci(s.mean, s.ci95, 2) for s in (s0, s1, d)]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
@@ -213,49 +206,52 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"({len(seeds)}), every policy on the same seeds; mean ± 95% t-interval. "
           f"Command: `{cmd}`.", "",
           "## Evaluation", "",
-          "| policy | " + " | ".join(LABELS[k] for k in METRICS) + " | timeouts |",
+          "| policy | " + " | ".join(label(k) for k in METRICS) + " | timeouts |",
           "|---|" + "---|" * (len(METRICS) + 1)]
     for p in args.policies:
-        cells = [_fmt(describe(r[k] for r in rows[p]).mean,
-                      describe(r[k] for r in rows[p]).ci95, 0 if k.startswith("messages")
-                      else 2) for k in METRICS]
+        stats = [describe(r[k] for r in rows[p]) for k in METRICS]
+        cells = [format_ci(s.mean, s.ci95, 0 if k.startswith("messages") else 2)
+                 for k, s in zip(METRICS, stats, strict=True)]
         md.append(f"| {p} | " + " | ".join(cells)
                   + f" | {sum(bool(r['timeout']) for r in rows[p])} |")
     learned = [p for p in args.policies if p.split(":")[0] in ("ppo", "ppo_knapsack")]
     md += ["", "Paired by seed, *other − learned* (positive: the learned selector is faster / "
            "collides less); “apart” when the 95% interval excludes 0.", "",
-           "| learned | other | makespan (s) | travel (s) | collisions |", "|---|---|---|---|---|"]
+           "| learned | other | " + " | ".join(label(k) for k in PAIRED) + " |",
+           "|---|---|---|---|---|"]
     for lp in learned:
         same_method = [q for q in learned if q != lp and q.split(":")[0] == lp.split(":")[0]]
         for other in [g for g, _label in GOALS] + same_method:
             if other not in rows:
                 continue
             cells = []
-            for k in ("makespan", "mean_travel_time", "collisions"):
-                m, h, _n = _paired(rows, other, lp, k)
-                cells.append(_fmt(m, h) + (" (apart)" if math.isfinite(h) and abs(m) > h else ""))
+            for k in PAIRED:
+                d = paired_stats(rows[other], rows[lp], k)
+                cells.append(format_ci(d.mean, d.ci95, 2) + (
+                    " (apart)" if math.isfinite(d.ci95) and abs(d.mean) > d.ci95 else ""))
             md.append(f"| {lp} | {other} | " + " | ".join(cells) + " |")
     if args.sizes:
         size_seeds = [EVAL_SEED_BASE + i for i in range(args.size_seeds)]
         md += ["", "## Other team sizes (the same checkpoints)", "",
                f"Evaluation seeds {size_seeds[0]} … {size_seeds[-1]} ({len(size_seeds)}); "
                "the checkpoints were trained at 12 + 18 only.", "",
-               "| robots + workers | policy | makespan (s) | travel (s) | collisions | "
+               "| robots + workers | policy | " + " | ".join(label(k) for k in PAIRED) + " | "
                "random pairwise − policy, makespan | random pairwise − policy, travel |",
                "|---|---|---|---|---|---|---|"]
         for size in args.sizes:
             srows = _run(args.size_policies, size_seeds, args.out / "episodes.jsonl",
                          args.workers, size)
             for p in args.size_policies:
-                cells = [_fmt(describe(r[k] for r in srows[p]).mean,
-                              describe(r[k] for r in srows[p]).ci95)
-                         for k in ("makespan", "mean_travel_time", "collisions")]
+                cells = [format_ci(s.mean, s.ci95, 2) for s in (
+                    describe(r[k] for r in srows[p])
+                    for k in PAIRED)]
                 for k in ("makespan", "mean_travel_time"):
                     if p == "random_pairwise" or "random_pairwise" not in srows:
                         cells.append("")
                         continue
-                    m_, h, _n = _paired(srows, "random_pairwise", p, k)
-                    cells.append(_fmt(m_, h) + (" (apart)" if abs(m_) > h else ""))
+                    d = paired_stats(srows["random_pairwise"], srows[p], k)
+                    cells.append(format_ci(d.mean, d.ci95, 2)
+                                 + (" (apart)" if abs(d.mean) > d.ci95 else ""))
                 md.append(f"| {size.replace('x', ' + ')} | {p} | " + " | ".join(cells) + " |")
     runs = args.runs or args.out / "runs"
     curves = read_curves(runs) if runs.is_dir() else {}

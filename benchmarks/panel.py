@@ -62,7 +62,7 @@ from iknap_bench.episode import (
     make_config,
     parse_policy,
 )
-from iknap_bench.report import Stats, _pm, _table, describe
+from iknap_bench.report import _table, describe, format_ci
 from iknap_bench.runner import Job, JsonlLog, Pool, pending
 from iknap_bench.runner import run_jobs as run_logged
 from iknap_bench.warmup import warm_for
@@ -428,11 +428,6 @@ def pilot(panel: Panel, workers: int, log_path: Path, write: Path | None,
 
 
 # ---------------------------------------------------------------------------- run + report
-def _fmt(mean: float, half: float, digits: int = 2) -> str:
-    """``mean ± half`` as the report writes it (``–`` for no value, no ± without an interval)."""
-    return _pm(Stats(mean, math.nan, half, 0 if not math.isfinite(mean) else 2), digits)
-
-
 def _curve_jobs(panel: Panel, seeds_of: Mapping[str, list[int]]
                 ) -> list[tuple[str, str, float, str, dict[str, Any], int]]:
     """(point, arm, B factor, policy, config, seed) of the bandwidth curves."""
@@ -551,14 +546,14 @@ def write_report(panel: Panel, log: JsonlLog, seeds_of: Mapping[str, list[int]],
             rows = _rows(log, *_arm_config(panel, p, a), seeds[: panel.n_seeds(p, a)])
             cells = []
             for m in metrics + ["corner_stops", "bandwidth_used"]:
-                cells.append(_pm(describe(_values(rows, m).tolist()),
-                                 1 if m != "collisions" else 2))
+                s = describe(_values(rows, m).tolist())
+                cells.append(format_ci(s.mean, s.ci95, 1 if m != "collisions" else 2))
             timeouts = sum(bool(r["timeout"]) for r in rows)
             body.append([f"`{a}`", str(len(rows)), *cells, str(timeouts)])
         lines += _table(["arm", "seeds", *metrics, "corner stops", "bandwidth used",
                          "timeouts"], body)
         lines.append("")
-        body = [[f"{r['a']} − {r['b']}", r["metric"], str(r["n"]), _fmt(r["mean"], r["ci"]),
+        body = [[f"{r['a']} − {r['b']}", r["metric"], str(r["n"]), format_ci(r["mean"], r["ci"], 2),
                  f"{r['mde']:.2f}", f"{r['p_holm']:.3g}" if r["primary"] else "–",
                  "**apart**" if r["primary"] and r["p_holm"] < 0.05 else ""]
                 for r in recs if r["point"] == p.name]
@@ -651,7 +646,7 @@ def _summary(panel: Panel, recs: Sequence[Mapping[str, Any]],
             ref = p.best if spec == "best" else spec
             r = next((r for r in recs if r["point"] == p.name and r["a"] == a and r["b"] == ref
                       and r["metric"] == m), None)
-            cells.append("–" if r is None else _fmt(r["mean"], r["ci"], 1)
+            cells.append("–" if r is None else format_ci(r["mean"], r["ci"], 1)
                          + (" *" if r["p_holm"] < 0.05 else ""))
         body.append([p.name, m.replace("_", " "), str(len(seeds_of[p.name])), f"`{p.best}`",
                      *cells])

@@ -28,8 +28,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from iknap_bench.gate import _fmt, _paired, run_arms
-from iknap_bench.report import describe
+from iknap_bench.gate import run_arms
+from iknap_bench.report import describe, format_ci, paired_stats
 from iknap_bench.runner import JsonlLog, Pool
 from iknap_env.config import EnvConfig
 
@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         cells = []
         for k in metrics:
             s = describe(float(r.get(k, math.nan)) for r in rows[name])
-            cells.append(_fmt(s.mean, s.ci95))
+            cells.append(format_ci(s.mean, s.ci95, 2))
         print(f"| {name} | " + " | ".join(cells)
               + f" | {sum(bool(r['timeout']) for r in rows[name])} |")
     if args.diff:
@@ -131,9 +131,9 @@ def main(argv: list[str] | None = None) -> int:
             a, _, b = d.partition("-")
             cells = []
             for k in metrics:
-                m, h, _n = _paired(rows, a, b, k)
-                apart = " (apart)" if math.isfinite(h) and abs(m) > h else ""
-                cells.append(_fmt(m, h) + apart)
+                d = paired_stats(rows[a], rows[b], k)
+                apart = " (apart)" if math.isfinite(d.ci95) and abs(d.mean) > d.ci95 else ""
+                cells.append(format_ci(d.mean, d.ci95, 2) + apart)
             print(f"| {a} − {b} | " + " | ".join(cells) + " |")
     print("")
     cmd = shlex.join(argv if argv is not None else sys.argv[1:])

@@ -40,6 +40,8 @@ __all__ = [
     "SUMMARY_METRICS",
     "t_quantile",
     "describe",
+    "paired_stats",
+    "format_ci",
     "sweep_endpoints",
     "read_episodes",
     "summarize",
@@ -134,6 +136,13 @@ def describe(values: Iterable[float]) -> Stats:
         return Stats(mean, math.nan, math.nan, 1)
     std = math.sqrt(math.fsum((x - mean) ** 2 for x in xs) / (n - 1))
     return Stats(mean, std, t_quantile(n - 1) * std / math.sqrt(n), n)
+
+
+def paired_stats(a: Sequence[Mapping[str, Any]], b: Sequence[Mapping[str, Any]],
+                 key: str) -> Stats:
+    """:func:`describe` of the per-seed differences ``a[i][key] - b[i][key]`` of two arms' rows
+    in the same seed order (a seed where either value is not finite drops out)."""
+    return describe(float(x[key]) - float(y[key]) for x, y in zip(a, b, strict=True))
 
 
 # ---------------------------------------------------------------------------- reading
@@ -522,19 +531,22 @@ def plot_study(groups: Sequence[Group], study: str, path: Path) -> Path:
 
 
 # ---------------------------------------------------------------------------- report.md
-def _pm(s: Stats, digits: int = 1) -> str:
-    if s.n == 0:
+def format_ci(mean: float, half: float, digits: int = 1) -> str:
+    """``mean ± half`` with ``digits`` decimals, as every table of the benchmark writes a mean
+    and the half-width of its 95% interval: ``–`` without a mean (no finite value), the mean
+    alone without an interval (one value)."""
+    if not math.isfinite(mean):
         return "–"
-    if not math.isfinite(s.ci95):
-        return f"{s.mean:.{digits}f}"
-    return f"{s.mean:.{digits}f} ± {s.ci95:.{digits}f}"
+    if not math.isfinite(half):
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} ± {half:.{digits}f}"
 
 
 def _ms(s: Stats) -> str:
     if s.n == 0:
         return "–"
     digits = 3 if abs(s.mean) < 1 else 2
-    return _pm(s, digits)
+    return format_ci(s.mean, s.ci95, digits)
 
 
 #: The cell of a study point where every episode of a policy failed (no metrics to show).
@@ -691,7 +703,7 @@ def write_report(out: Path) -> list[Path]:
                         line.append(f"{FAILED_CELL} ({g.errors} err)")
                         continue
                     s = g.stats[metric]
-                    txt = _ms(s) if metric == "optimizer_ms" else _pm(s)
+                    txt = _ms(s) if metric == "optimizer_ms" else format_ci(s.mean, s.ci95)
                     notes = [f"{s.n}/{g.episodes}"]
                     if g.timeouts:
                         notes.append(f"{g.timeouts} to")
@@ -730,9 +742,9 @@ def write_report(out: Path) -> list[Path]:
                  "collisions", "slowdown (s)", "bandwidth used", "dropped", "select (ms)"],
                 ([g.value, _style(g.policy)[0], str(g.episodes), str(g.timeouts),
                   str(g.errors)] + ([FAILED_CELL] + ["–"] * 6 if _all_failed(g) else [
-                      _pm(g.stats["makespan"]), _pm(g.stats["mean_travel_time"]),
-                      _pm(g.stats["collisions"], 2), _pm(g.stats["slowdown_time"]),
-                      _pm(g.stats["bandwidth_used"], 0), _pm(g.stats["messages_dropped"], 0),
+                      *(format_ci(g.stats[k].mean, g.stats[k].ci95, d) for k, d in (
+                          ("makespan", 1), ("mean_travel_time", 1), ("collisions", 2),
+                          ("slowdown_time", 1), ("bandwidth_used", 0), ("messages_dropped", 0))),
                       _ms(g.stats["optimizer_ms"])]) for g in pg))
             md += ["", "</details>", ""]
     failed = [r for r in rows if r.get("error")]

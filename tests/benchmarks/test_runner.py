@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -217,3 +218,41 @@ def test_a_pool_refuses_bad_settings() -> None:
         Pool(workers=0)
     with pytest.raises(ValueError, match="backend = 'slurm' is invalid; allowed: local, ray"):
         Pool(backend="slurm")
+
+
+def test_one_mean_ci_formatter_writes_every_table() -> None:
+    from iknap_bench.report import format_ci
+
+    assert format_ci(1.234, 0.5) == "1.2 ± 0.5"
+    assert format_ci(1.234, 0.5, 2) == "1.23 ± 0.50"
+    assert format_ci(60.0, math.nan, 2) == "60.00"  # one value: no interval
+    assert format_ci(math.nan, math.nan) == "–"  # no value
+    formatting = re.compile(r"f\} ± \{")  # an f-string writing "mean ± half" itself
+    others = [p.name for p in sorted((REPO / "benchmarks").glob("*.py"))
+              if p.name != "report.py" and formatting.search(p.read_text(encoding="utf-8"))]
+    assert others == []
+
+
+def test_paired_stats_are_the_stats_of_the_per_seed_differences() -> None:
+    import numpy as np
+
+    from iknap_bench.report import paired_stats, t_quantile
+
+    rng = np.random.default_rng(3)
+    a, b = rng.uniform(20, 60, 12), rng.uniform(20, 60, 12)
+    a[4] = math.nan  # a timeout drops out of the pairs
+    s = paired_stats([{"m": x} for x in a], [{"m": y} for y in b], "m")
+    d = np.delete(a - b, 4)
+    assert s.n == 11 and s.mean == pytest.approx(d.mean(), rel=1e-12)
+    assert s.ci95 == pytest.approx(t_quantile(10) * d.std(ddof=1) / math.sqrt(11), rel=1e-12)
+    with pytest.raises(ValueError):  # rows of different seed counts are not pairs
+        paired_stats([{"m": 1.0}], [{"m": 1.0}, {"m": 2.0}], "m")
+
+
+def test_the_learned_report_labels_its_columns_as_the_metrics_declare() -> None:
+    from iknap_bench import learned
+    from iknap_env.metrics import label
+
+    assert not hasattr(learned, "LABELS")
+    assert label("makespan") == "makespan (s)"
+    assert label("mean_travel_time") == "mean travel time (s)"
