@@ -8,9 +8,9 @@ workloads *at the same time*, one per CPU core (``taskset``), swapping cores eve
 that both arms share whatever else the machine is doing. Each round gives one ratio
 ``HEAD / REF`` per figure; the median over rounds is printed with the range.
 
-    python -m iknap_bench.bench_compare c383bb5                 # default: 3 rounds
-    python -m iknap_bench.bench_compare HEAD~1 --rounds 5 --episodes 2
-    python -m iknap_bench.bench_compare c383bb5 --markdown docs/speed_compare.md
+    python -m iknap_bench.bench_compare HEAD~1                  # default: 3 rounds
+    python -m iknap_bench.bench_compare REF --new REV --rounds 5 --episodes 2
+    python -m iknap_bench.bench_compare REF --markdown docs/speed/compare.md
 
 The workloads use only the public API (``iknap_env.parallel_env``, ``env.unwrapped.uplink``,
 ``iknap_policies.make`` / ``to_actions``), so any revision with that API can be the reference:
