@@ -54,8 +54,6 @@ __all__ = ["Job", "Experiment", "Pool", "JsonlLog", "CsvLog", "OutLock", "record
            "run_jobs", "rows", "by_arm", "interruptible", "exit_with_parent", "cell"]
 
 LOCK_FILE = ".lock"
-#: What a job's row holds besides its metrics.
-ROW_FIELDS = ("timeout", "error")
 
 
 # ---------------------------------------------------------------------------- jobs
