@@ -181,7 +181,12 @@ class Channel:
         are the same to the last bit as the numpy formulation (``tests/comm/test_channel.py``
         compares the two)."""
         requests = np.asarray(requests, dtype=np.bool_)
-        a, b, h, c, masked, total = _valid_requests(requests, np.asarray(fresh, dtype=np.bool_),
+        fresh = np.asarray(fresh, dtype=np.bool_)
+        n, m = fresh.shape
+        if requests.shape != (n, n, m):  # the kernel indexes [sender, receiver, subject]
+            raise ValueError(f"requests must have shape (n, n, m) = {(n, n, m)} (sender, "
+                             f"receiver, subject), got {requests.shape}")
+        a, b, h, c, masked, total = _valid_requests(requests, fresh,
                                                     np.asarray(costs, dtype=np.float64))
         # the permutation is always drawn, so rng consumption does not depend on the load
         order = rng.permutation(a.size)

@@ -4,6 +4,7 @@ and the budget invariant end to end through Simulation."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -129,6 +130,14 @@ def test_zero_budget_admits_nothing_and_drops_all_valid() -> None:
     assert not adm.admitted.any()
     assert (adm.requested, adm.masked, adm.dropped) == (18, 6, 12)
     assert adm.bandwidth_used == 0.0
+
+
+@pytest.mark.parametrize("shape", [(4, 3, 5), (4, 4, 4), (3, 4, 5), (4, 4, 5, 1)])
+def test_requests_of_the_wrong_shape_are_refused_naming_both_shapes(shape) -> None:
+    fresh, costs = np.ones((4, 5), dtype=bool), np.ones((4, 4))
+    with pytest.raises(ValueError, match=r"shape \(n, n, m\) = \(4, 4, 5\).*got "
+                       + re.escape(str(shape))):
+        Channel.admit(np.ones(shape, dtype=bool), fresh, costs, 10.0, np.random.default_rng(0))
 
 
 def test_infinite_budget_admits_every_valid_request() -> None:
