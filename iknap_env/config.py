@@ -285,6 +285,11 @@ class HumanConfig:
     walk_timeout_s: float = 90.0  # [s] FSM time transition: walking this long picks a new goal
     stall_timeout_s: float = 4.0  # [s] no progress while walking this long -> re-route
     pref_noise: float = 0.02  # [m/s] noise on the preferred velocity (breaks symmetric jams)
+    stall_progress: float = 0.3  # [m] progress towards the waypoint a walker must make per
+    # stall_timeout_s (less: it is stalled, re-routed, then given a new goal)
+    slow_radius: float = 1.0  # [m] the preferred speed ramps down within this of the station
+    min_turn_speed: float = 0.1  # [m/s] max_omega_deg limits turning only above this speed
+    orca_max_neighbors: int = 10  # ORCA considers at most this many nearest agents
     orca_time_horizon: float = 2.0  # [s] ORCA horizon against other agents
     orca_obstacle_time_horizon: float = 0.5  # [s] ORCA horizon against shelves and walls
     orca_neighbor_dist: float = 5.0  # [m] ORCA considers agents within this distance
@@ -302,9 +307,12 @@ class HumanConfig:
                     "picking_radius": (100, "m"), "goal_radius": (100, "m"),
                     "waypoint_radius": (100, "m"), "walk_timeout_s": (3600, "s"),
                     "stall_timeout_s": (3600, "s"), "orca_time_horizon": (100, "s"),
-                    "orca_obstacle_time_horizon": (100, "s"), "orca_neighbor_dist": (1000, "m")}
+                    "orca_obstacle_time_horizon": (100, "s"), "orca_neighbor_dist": (1000, "m"),
+                    "stall_progress": (100, "m"), "slow_radius": (100, "m")}
         for name, (hi, unit) in positive.items():
             _number(f"humans.{name}", getattr(self, name), 0, hi, lo_open=True, unit=unit)
+        _number("humans.min_turn_speed", self.min_turn_speed, 0, 100, unit="m/s")
+        _integer("humans.orca_max_neighbors", self.orca_max_neighbors, 1, 1000)
         _number("humans.crowd_hz", self.crowd_hz, MIN_HZ, MAX_HZ, unit="Hz")
         non_negative = {"pref_noise": (100, "m/s"), "start_clearance": (100, "m"),
                         "start_separation": (100, "m"), "route_clearance": (100, "m")}
@@ -393,6 +401,8 @@ class NavConfig:
     anticipation: float = 0.0
     anticipation_sigma_cap: float = 3.0  # [m]
     prediction_dt: float = 0.25  # [s] time step of the constant-velocity conflict check
+    prediction_sigma_cap: float = 1.0  # [m] cap of the prediction σ(t) in the safety radius of
+    # the conflict check that sets the speed (k_sigma·σ; anticipation has its own cap)
     speed_levels: int = 10  # speed tuning tries v_max·k/speed_levels, k = speed_levels ... 0
     behind_tolerance: float = 0.2  # [m] a conflict this far behind the robot now is ignored
     corner_step: float = 0.25  # [m] spacing of the path samples probed for blind spots
@@ -425,7 +435,8 @@ class NavConfig:
                   "reach_speed": (100, "m/s"), "corner_risk": (1, "(a probability)"),
                   "watchdog_s": (3600, "s"), "replan_s": (3600, "s"),
                   "blocker_memory_s": (3600, "s"), "wait_estimate_s": (3600, "s"),
-                  "anticipation_sigma_cap": (1000, "m"), "behind_tolerance": (100, "m"),
+                  "anticipation_sigma_cap": (1000, "m"), "prediction_sigma_cap": (1000, "m"),
+                  "behind_tolerance": (100, "m"),
                   "reach_margin": (100, "m"), "robot_gap": (100, "m"),
                   "watchdog_pass_s": (3600, "s"), "picking_speed": (100, "m/s"),
                   "blocker_sigma": (1000, "m"), "replan_clearance": (100, "m"),

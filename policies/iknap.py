@@ -272,8 +272,8 @@ class IKnap:
     ----------
     p1, p2: weights of the normalized information (κ) and relevance (τ) terms (default 1, 1).
     kappa_ref: KL scale [nats] (default 20: about a first sighting, see module docstring).
-    units: deprecated and ignored (the former DP's cost grid; the knapsack is now exact for
-        real costs). Accepted so that old configurations still load.
+    units: ignored (a cost grid; the knapsack is exact for real costs). Accepted so that
+        configurations that set it still load.
     dt: time step [s] of the τ prediction grid (default 0.1; exact between grid points).
     receiver_speed: ``"v_max"`` (default, intended motion) or ``"current"``.
     prune: remove provably useless candidates before the DP (default True; exact in value).

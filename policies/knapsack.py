@@ -97,7 +97,7 @@ __all__ = [
     "DEFAULT_UNITS",
 ]
 
-#: Grid of the former DP solver; only :func:`round_costs` (kept for compatibility) uses it.
+#: Default cost grid of :func:`round_costs` (gridded instances for integer-weight DP solvers).
 DEFAULT_UNITS = 4096
 
 _LIMB = 62
@@ -234,7 +234,7 @@ def _grow_f(a: np.ndarray, need: int) -> np.ndarray:
 
 
 @nb.njit(cache=True)
-def _core(
+def _solve_mckp(
     g_start: np.ndarray,
     alt_item: np.ndarray,
     alt_hi: np.ndarray,
@@ -716,7 +716,7 @@ def _solve01_kernel(values: np.ndarray, costs: np.ndarray, budget: float) -> tup
         alt_lo[2 * g + 1] = lo[k]
         alt_v[2 * g + 1] = values[cand[k]]
     g_start[n_cand] = 2 * n_cand
-    choice = _core(g_start, alt_item, alt_hi, alt_lo, alt_v, c_hi, c_lo, v_free, stats)
+    choice = _solve_mckp(g_start, alt_item, alt_hi, alt_lo, alt_v, c_hi, c_lo, v_free, stats)
     for g in range(n_cand):
         it = alt_item[choice[g]]
         if it >= 0:
@@ -812,8 +812,8 @@ def _solve_mc_kernel(values: np.ndarray, costs: np.ndarray, groups: np.ndarray,
             k += 1
     g_start[ng] = na
     stats[2] = n_cand
-    choice = _core(g_start[: ng + 1], alt_item[:na], alt_hi[:na], alt_lo[:na], alt_v[:na],
-                   c_hi, c_lo, 0.0, stats)
+    choice = _solve_mckp(g_start[: ng + 1], alt_item[:na], alt_hi[:na], alt_lo[:na], alt_v[:na],
+                         c_hi, c_lo, 0.0, stats)
     for g in range(ng):
         it = alt_item[choice[g]]
         if it >= 0:
@@ -1033,7 +1033,7 @@ def solve(
     budget:
         Finite, ``>= 0``. With ``budget == 0`` only zero-cost items of positive value are taken.
     units:
-        Deprecated and ignored (the former DP's cost grid); validated, warns if given.
+        Ignored (a cost grid; the solver is exact for real costs); validated, warns if given.
     return_info:
         Also return a dict: ``value`` (selected utility), ``cost`` (``math.fsum`` of the
         selected costs, ``<= budget``), ``lp_bound`` (Dantzig bound, ``>= value``),
@@ -1170,7 +1170,7 @@ def fractional_upper_bound(values: np.ndarray, costs: np.ndarray, budget: float)
 def round_costs(
     costs: np.ndarray, budget: float, units: int = DEFAULT_UNITS
 ) -> tuple[np.ndarray, float]:
-    """Legacy: integer weights and resolution of the former grid DP (not used by :func:`solve`).
+    """Integer weights and resolution of a gridded instance (not used by :func:`solve`).
 
     Returns ``(weights, resolution)`` with ``units * resolution <= budget`` (exactly) and
     ``weights[i]`` the smallest integer ``>= 1`` with ``weights[i] * resolution >= costs[i]``

@@ -94,6 +94,7 @@ class AvoidanceParams(NamedTuple):
     behind_tolerance: float  # [m]
     reach_margin: float  # [m]
     robot_gap: float  # [m]
+    prediction_sigma_cap: float  # [m] cap of the prediction σ(t) in the speed check
 
     @classmethod
     def from_config(cls, cfg: EnvConfig) -> AvoidanceParams:
@@ -110,7 +111,8 @@ class AvoidanceParams(NamedTuple):
             dt_pred=nav.prediction_dt, corner_step=nav.corner_step,
             protective_field=r.protective_field, picking_speed=nav.picking_speed,
             speed_levels=nav.speed_levels, behind_tolerance=nav.behind_tolerance,
-            reach_margin=nav.reach_margin, robot_gap=nav.robot_gap)
+            reach_margin=nav.reach_margin, robot_gap=nav.robot_gap,
+            prediction_sigma_cap=nav.prediction_sigma_cap)
 
 
 class PathView(NamedTuple):
@@ -270,7 +272,7 @@ def _profile_s(v0: float, v_c: float, accel: float, t: float) -> float:
 
 @numba.njit(cache=True)
 def _first_conflict(path: PathAhead, v0: float, v_c: float, accel: float, pred: Predictions,
-                    chk: ConflictCheck, scratch: np.ndarray, sig_max: float = 1.0
+                    chk: ConflictCheck, scratch: np.ndarray, sig_max: float
                     ) -> tuple[float, float]:
     """Path distance [m] to the first predicted conflict of the robot driving its path with the
     speed profile v0 -> v_c against the CV predictions of the usable beliefs (``mean`` [m, 4]),
@@ -351,6 +353,7 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, v0: float, path: PathAhead,
     sig_cap, track_to, pick_speed = p.conflict_sigma_cap, p.track_timeout_s, p.picking_speed
     anticip, anticip_sig, dt_pred = p.anticipation, p.anticipation_sigma_cap, p.dt_pred
     field, n_levels, behind_now = p.protective_field, p.speed_levels, p.behind_tolerance
+    sig_max = p.prediction_sigma_cap
     b_mean, b_sig_p, b_has, b_age = bel.mean, bel.sig_p, bel.has, bel.age
     m = b_mean.shape[0]
     R0 = r_r + r_h + margin
@@ -369,13 +372,13 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, v0: float, path: PathAhead,
                 b_mean[j, 3] * horizon, boxes)
     pred = Predictions(b_mean, b_sig_p, bel.sig_v, usable, t_block, extra)
     chk = ConflictCheck(n_t, dt_pred, R0, k_sig, r_r + r_h, behind_now)
-    d_max, _ = _first_conflict(path, v0, v_max, decel, pred, chk, scratch)
+    d_max, _ = _first_conflict(path, v0, v_max, decel, pred, chk, scratch, sig_max)
     floor_c = _field_cap(decel, emergency, field, d_max) if d_max >= 0.0 else v_max
     if d_max >= 0.0 and floor_c < cap_i:  # tuning cannot matter beyond stopping distance
         chosen = -1.0
         for lev in range(n_levels - 1, -1, -1):
             v_c = v_max * lev / n_levels
-            d_c, _ = _first_conflict(path, v0, v_c, decel, pred, chk, scratch)
+            d_c, _ = _first_conflict(path, v0, v_c, decel, pred, chk, scratch, sig_max)
             if d_c < 0.0:
                 chosen = v_c
                 break
@@ -386,10 +389,10 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, v0: float, path: PathAhead,
             cap_i = chosen
     if anticip > 0.0 and cap_i > (1.0 - anticip) * v_max:
         # 1b. anticipation: against conflicts predicted anywhere within the horizon (also
-        # beyond stopping distance), keep the fastest speed level v_max·k/10 whose profile
-        # conflicts with no prediction, the prediction radius growing with σ(t) (capped at
-        # anticipation_sigma_cap instead of 1 m): a longer horizon sees conflicts sooner,
-        # and predicts them worse. Bounded: never below (1 - c)·v_max (no freeze).
+        # beyond stopping distance), keep the fastest speed level v_max·k/speed_levels whose
+        # profile conflicts with no prediction, the prediction radius growing with σ(t)
+        # (capped at anticipation_sigma_cap, not prediction_sigma_cap): a longer horizon sees
+        # conflicts sooner, and predicts them worse. Bounded: never below (1 - c)·v_max.
         v_lo = (1.0 - anticip) * v_max
         chosen = v_lo
         for lev in range(n_levels, -1, -1):

@@ -155,7 +155,7 @@ class NavState(NamedTuple):
     cap: np.ndarray  # [m/s] latest speed cap
     cause: np.ndarray  # int64 binding cause of the latest cap (``CAUSE_*``)
     corner_stop_since: np.ndarray  # [s] NaN unless stopped at a blind intersection
-    ghost_until: np.ndarray  # [s] the watchdog lets the robot pass through robots until then
+    pass_through_until: np.ndarray  # [s] released by the watchdog: passes through robots until
     yield_since: np.ndarray  # [s] NaN unless yielding to a robot
     recover_until: np.ndarray  # [s] stopped after a collision until then
     protect_until: np.ndarray  # [s] protective stop (hard stop and hold) until then
@@ -163,7 +163,7 @@ class NavState(NamedTuple):
     @classmethod
     def new(cls, n: int, v_max: float) -> NavState:
         return cls(cap=np.full(n, v_max), cause=np.zeros(n, dtype=np.int64),
-                   corner_stop_since=np.full(n, np.nan), ghost_until=np.zeros(n),
+                   corner_stop_since=np.full(n, np.nan), pass_through_until=np.zeros(n),
                    yield_since=np.full(n, np.nan), recover_until=np.zeros(n),
                    protect_until=np.zeros(n))
 
@@ -211,7 +211,8 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
                                                beliefs.t_update, beliefs.track_since, t,
                                                beliefs.lag, beliefs.confirm_s)
     cap_out, cause, corner_stop_since = nav.cap, nav.cause, nav.corner_stop_since
-    ghost_until, yield_since, recover_until = nav.ghost_until, nav.yield_since, nav.recover_until
+    pass_through_until, yield_since = nav.pass_through_until, nav.yield_since
+    recover_until = nav.recover_until
     protect_until = nav.protect_until
     slowdown, arrival, events, slowed = stats.slowdown, stats.arrival, stats.events, stats.slowed
     n_corner_stops = 0  # this tick's counts
@@ -229,7 +230,7 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
         pose[i, 0] = robot_pos[i, 0]
         pose[i, 1] = robot_pos[i, 1]
         active[i] = not at_goal[i]
-        ignore[i] = ghost_until[i] > t
+        ignore[i] = pass_through_until[i] > t
         # stop-and-creep at blind intersections: stopped for corner_stop_s -> may creep on
         if cause[i] == CAUSE_CORNER:
             if speed[i] < stop_speed and math.isnan(corner_stop_since[i]):
@@ -250,7 +251,7 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
         if math.isnan(yield_since[i]):
             yield_since[i] = t
         if t - yield_since[i] > watchdog_s:
-            ghost_until[i] = t + pass_s
+            pass_through_until[i] = t + pass_s
             yield_since[i] = np.nan
             n_watchdog += 1
     omega, factor = pure_pursuit(points, arc, count, progress, pose, lookahead, heading_gain,

@@ -3,7 +3,7 @@
 The math (constant-velocity prediction, Joseph-form fusion, KL divergences, the observation
 covariance, the worst-direction position σ) is :mod:`iknap_env.perception.gaussian`; this module
 keeps the arrays and the kernels that run it over every pair. The public Gaussian functions are
-re-exported here for old imports.
+re-exported here as well.
 """
 
 from __future__ import annotations

@@ -30,8 +30,8 @@ from iknap_env.config import EnvConfig
 from iknap_env.sim.orca import (
     Obstacles,
     OrcaParams,
-    agent_lines_nb,
     boxes_to_obstacles,
+    orca_lines_nb,
     orca_scratch,
     solve_lp_nb,
 )
@@ -59,6 +59,10 @@ class CrowdParams:
     walk_timeout_s: float  # [s] FSM time transition: pick a new goal
     stall_timeout_s: float  # [s] no progress while walking this long -> re-route/new goal
     pref_noise: float  # [m/s] noise on preferred velocity to break symmetric deadlocks
+    stall_progress: float  # [m] progress needed within stall_timeout_s
+    slow_radius: float  # [m] preferred speed ramps down within this distance of the goal
+    min_turn_speed: float  # [m/s] the turn-rate limit applies above this speed
+    max_neighbors: int  # ORCA agent neighbours considered
 
     @classmethod
     def from_config(cls, cfg: EnvConfig) -> CrowdParams:
@@ -70,7 +74,9 @@ class CrowdParams:
                    time_horizon=h.orca_time_horizon,
                    obstacle_time_horizon=h.orca_obstacle_time_horizon,
                    neighbor_dist=h.orca_neighbor_dist, walk_timeout_s=h.walk_timeout_s,
-                   stall_timeout_s=h.stall_timeout_s, pref_noise=h.pref_noise)
+                   stall_timeout_s=h.stall_timeout_s, pref_noise=h.pref_noise,
+                   stall_progress=h.stall_progress, slow_radius=h.slow_radius,
+                   min_turn_speed=h.min_turn_speed, max_neighbors=h.orca_max_neighbors)
 
 
 class KinematicLimits(NamedTuple):
@@ -285,7 +291,7 @@ def crowd_velocities_nb(
                 far = not others_seen[i, k]
                 view[n_active + k, 0] = pos[n_active + k, 0] + (1e9 if far else 0.0)
                 view[n_active + k, 1] = pos[n_active + k, 1]
-        n, n_o = agent_lines_nb(i, view, vel, radius, ms, n_active, obstacles, orca, work)
+        n, n_o = orca_lines_nb(i, view, vel, radius, ms, n_active, obstacles, orca, work)
         vx, vy, _ = solve_lp_nb(work.lp, work.ld, n, n_o, max_speed, pref_vel[i, 0],
                                 pref_vel[i, 1], work.proj_p, work.proj_d)  # fmt: skip
         tx, ty = _limit_one(vx, vy, vel[i, 0], vel[i, 1], max_speed, limits.max_dv,
@@ -439,10 +445,10 @@ def _pref_velocities(pos: np.ndarray, target: np.ndarray, d_wp: np.ndarray,
 
 
 @numba.njit(cache=True)
-def _tick_velocities(pos: np.ndarray, vel: np.ndarray, d_wp: np.ndarray, state: np.ndarray,
-                     noise: np.ndarray, radius: np.ndarray, routes_fields: tuple,
-                     others_fields: tuple, obstacles_fields: tuple, orca_fields: tuple,
-                     limits_fields: tuple, steering_fields: tuple) -> np.ndarray:
+def _human_velocities(pos: np.ndarray, vel: np.ndarray, d_wp: np.ndarray, state: np.ndarray,
+                      noise: np.ndarray, radius: np.ndarray, routes_fields: tuple,
+                      others_fields: tuple, obstacles_fields: tuple, orca_fields: tuple,
+                      limits_fields: tuple, steering_fields: tuple) -> np.ndarray:
     """:func:`_pref_velocities` then :func:`crowd_velocities_nb` for the humans (``radius``
     [m]) and the passive others, stacked after the humans with preferred velocity 0: one call
     where numpy concatenations and two kernel calls cost more than the kernels themselves.
@@ -493,7 +499,7 @@ class Crowd:
     ``goal_radius`` -> DWELL for ``Uniform(dwell_min_s, dwell_max_s)`` (preferred velocity 0)
     -> new station, uniformly among the other stations -> WALK.  While walking, a human that
     has walked longer than ``walk_timeout_s`` picks a new goal; a human that made less than
-    ``STALL_PROGRESS`` metres of progress towards its current waypoint during
+    ``stall_progress`` metres of progress towards its current waypoint during
     ``stall_timeout_s`` (nearly still, or jittering in place) is re-routed from its current
     position; if it stalls again before reaching its goal it picks a new goal.
 
@@ -508,11 +514,6 @@ class Crowd:
     Attributes:
         goals_reached: int64 [m] number of stations reached so far by each human.
     """
-
-    STALL_PROGRESS: float = 0.3  # [m] progress needed within stall_timeout_s
-    MIN_TURN_SPEED: float = 0.1  # [m/s] turn-rate limit applies above this speed
-    SLOW_RADIUS: float = 1.0  # [m] preferred speed ramps down within this distance of the goal
-    MAX_NEIGHBORS: int = 10  # ORCA agent neighbours considered
 
     def __init__(
         self,
@@ -532,8 +533,8 @@ class Crowd:
         self._fsm_params = FsmParams(
             goal_radius=p.goal_radius, walk_timeout=p.walk_timeout_s,
             waypoint_radius=p.waypoint_radius, wr2=p.waypoint_radius**2,
-            min_progress=self.STALL_PROGRESS, stall_timeout=p.stall_timeout_s)
-        self._steering = Steering(pref_speed=p.pref_speed, slow_radius=self.SLOW_RADIUS)
+            min_progress=p.stall_progress, stall_timeout=p.stall_timeout_s)
+        self._steering = Steering(pref_speed=p.pref_speed, slow_radius=p.slow_radius)
         self._tick_dt = math.nan  # the step length the ORCA parameters and limits are for
         self._route_cache: dict[tuple[int, int], np.ndarray] = {}
         self._m = 0
@@ -720,7 +721,7 @@ class Crowd:
             self._fsm_transitions(pos, t, rng)
             # ---- stall detection: progress towards the current waypoint
             d_wp, any_stalled = _fsm_progress(pos, self._target, self._state, self._best_dist,
-                                              self._progress_t, t, self.STALL_PROGRESS,
+                                              self._progress_t, t, p.stall_progress,
                                               p.stall_timeout_s)  # fmt: skip
         if any_stalled:
             walking = self._state == WALK
@@ -754,11 +755,11 @@ class Crowd:
         if dt != self._tick_dt:  # per step length: built once
             self._tick_dt = dt
             self._orca = OrcaParams.build(p.time_horizon, p.obstacle_time_horizon,
-                                          p.neighbor_dist, self.MAX_NEIGHBORS, dt)
+                                          p.neighbor_dist, p.max_neighbors, dt)
             self._limits = KinematicLimits(max_speed=p.max_speed, max_dv=p.max_accel * dt,
                                            max_dtheta=p.max_omega * dt,
-                                           min_turn_speed=self.MIN_TURN_SPEED)
+                                           min_turn_speed=p.min_turn_speed)
         others = Others(pos=op, vel=ov, radius=float(others_radius), seen=seen)
-        return _tick_velocities(pos, vel, d_wp, self._state, noise, self._radius,
+        return _human_velocities(pos, vel, d_wp, self._state, noise, self._radius,
                                 tuple(self._routes), tuple(others), tuple(self._obst),
                                 tuple(self._orca), tuple(self._limits), tuple(self._steering))

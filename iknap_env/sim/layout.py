@@ -189,11 +189,11 @@ def _astar(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> np.ndarray:
     """8-connected A* (octile heuristic, no corner cutting): cells [k, 2] (j, i), or empty.
 
     The open set is an indexed binary heap with decrease-key, ordered by (f, cell index)
-    lexicographically: numba's ``heapq`` on a list of ``(f, cell)`` tuples (lazy deletion) was
-    ~2x slower. Popping the least (f, cell) among open cells is exactly what the tuple heap did
-    once it skipped stale and closed entries, so the expansion order and the path are the same
-    to the last bit; as there, ``g``/``parent`` of a closed cell are still lowered when a
-    shorter way to it turns up (the tuple heap pushed such a cell and skipped it when popped).
+    lexicographically (about twice as fast as numba's ``heapq`` on a list of ``(f, cell)``
+    tuples with lazy deletion). It pops the least (f, cell) among open cells, as such a tuple
+    heap does once it skips stale and closed entries, so both expand the cells in the same
+    order and find the same path to the last bit; as in the tuple heap, ``g``/``parent`` of a
+    closed cell are still lowered when a shorter way to it turns up (it is not reopened).
     ``grid_astar`` runs the same search in reused scratch arrays (:func:`_astar_in`)."""
     n = occ.size
     return _astar_in(occ, sj, si, gj, gi, np.full(n, np.inf), np.full(n, -1, dtype=np.int64),

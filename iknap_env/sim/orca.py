@@ -33,7 +33,7 @@ Conventions and units
 
 Public API: :func:`orca_velocities` (all agents at once), :func:`orca_lines` and
 :func:`solve_orca_lp` (inspection/tests), :func:`boxes_to_obstacles`,
-:func:`polygons_to_obstacles`; numba building blocks ``agent_lines_nb``/``solve_lp_nb``/
+:func:`polygons_to_obstacles`; numba building blocks ``orca_lines_nb``/``solve_lp_nb``/
 ``orca_velocities_nb`` for other njit kernels (e.g. the crowd model).
 """
 
@@ -91,7 +91,7 @@ class OrcaParams(NamedTuple):
 
 
 class OrcaScratch(NamedTuple):
-    """Work arrays of :func:`agent_lines_nb` and :func:`solve_lp_nb` (:func:`orca_scratch`)."""
+    """Work arrays of :func:`orca_lines_nb` and :func:`solve_lp_nb` (:func:`orca_scratch`)."""
 
     lp: np.ndarray  # [L, 2] line points
     ld: np.ndarray  # [L, 2] line directions
@@ -358,7 +358,7 @@ def _dist_sq_point_segment(
 
 
 @numba.njit(cache=True)
-def agent_lines_nb(
+def orca_lines_nb(
     i: int,
     pos: np.ndarray,
     vel: np.ndarray,
@@ -719,7 +719,7 @@ def agent_lines_nb(
 
 @numba.njit(cache=True)
 def orca_scratch(n_obs: int, max_neighbors: int) -> OrcaScratch:
-    """Work arrays for :func:`agent_lines_nb` and :func:`solve_lp_nb`, allocated once per call
+    """Work arrays for :func:`orca_lines_nb` and :func:`solve_lp_nb`, allocated once per call
     of a kernel and reused for every agent."""
     max_nb = max(max_neighbors, 1)
     cap = n_obs + max_nb + 1
@@ -762,7 +762,7 @@ def orca_velocities_nb(
     work = orca_scratch(obstacles.point.shape[0], params.max_neighbors)
     out = np.zeros((n_active, 2))
     for i in range(n_active):
-        n, n_o = agent_lines_nb(i, pos, vel, radius, max_speed, n_active, obstacles, params,
+        n, n_o = orca_lines_nb(i, pos, vel, radius, max_speed, n_active, obstacles, params,
                                 work)  # fmt: skip
         vx, vy, _ = solve_lp_nb(work.lp, work.ld, n, n_o, max_speed[i], pref_vel[i, 0],
                                 pref_vel[i, 1], work.proj_p, work.proj_d)  # fmt: skip
@@ -864,7 +864,7 @@ def orca_lines(
     prm = OrcaParams.build(time_horizon, obstacle_time_horizon, neighbor_dist, max_neighbors,
                            dt)
     work = orca_scratch(ob.point.shape[0], prm.max_neighbors)
-    n_lines, n_o = agent_lines_nb(
+    n_lines, n_o = orca_lines_nb(
         int(i), p, v, _as_per_agent(radius, n), _as_per_agent(max_speed, n), na, ob, prm, work)
     return work.lp[:n_lines].copy(), work.ld[:n_lines].copy(), int(n_o)
 

@@ -171,6 +171,21 @@ def test_confident_belief_slows_less_than_a_vague_one(worker: Human) -> None:
     assert cause == CAUSE_HUMAN
 
 
+def test_prediction_sigma_cap_bounds_the_safety_radius() -> None:
+    """The prediction σ(t) in the safety radius is capped at ``nav.prediction_sigma_cap``:
+    under a cap as small as the confident σ, a vague belief slows exactly as a confident one."""
+    crossing = Human((4.0, 3.0), v=(0.0, 1.0))  # crossing the path ahead
+    confident, vague = (Human(crossing.xy, crossing.v, sigma=s) for s in (SIGMAS[0], SIGMAS[2]))
+    assert open_scene(confident).caps()[0] > open_scene(vague).caps()[0]  # default cap, 1 m
+    tight = params(prediction_sigma_cap=SIGMAS[0])
+    caps = []
+    for h in (confident, vague):
+        scene = open_scene(h)
+        scene.p = tight
+        caps.append(scene.caps())
+    assert caps[0] == caps[1] and caps[0][1] == CAUSE_HUMAN
+
+
 def test_confidence_never_slows_more_over_a_grid_of_crossings() -> None:
     for x in np.arange(3.0, 7.5, 0.5):
         for y in (2.0, 2.5, 3.0, 3.5):

@@ -53,7 +53,7 @@ def state_fields(sim: Simulation) -> dict[str, np.ndarray]:
     return {
         "pose": sim.pose, "speed": sim.speed, "at_goal": sim.at_goal, "nav.cap": sim.nav.cap,
         "nav.cause": sim.nav.cause, "nav.corner_stop_since": sim.nav.corner_stop_since,
-        "nav.ghost_until": sim.nav.ghost_until, "nav.yield_since": sim.nav.yield_since,
+        "nav.ghost_until": sim.nav.pass_through_until, "nav.yield_since": sim.nav.yield_since,
         "nav.protect_until": sim.nav.protect_until, "nav.recover_until": sim.nav.recover_until,
         "tracks.visible": sim.tracks.visible, "tracks.track_since": sim.tracks.track_since,
         "tracks.last_obs_mean": sim.tracks.last_obs_mean,

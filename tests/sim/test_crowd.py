@@ -380,3 +380,28 @@ def test_step_timing() -> None:
     per_step = (time.perf_counter() - t0) / n
     print(f"Crowd.step, m=50, {len(boxes_a)} boxes: {per_step * 1e3:.3f} ms")
     assert per_step < 5e-3  # generous bound (shared CI machines); typical ~0.1-0.2 ms
+
+
+def _speed_on_the_way(slow_radius: float, distance: float) -> float:
+    """Speed of a lone worker walking to a station along a free straight line, when it is
+    ``distance`` metres short of it (``humans.slow_radius`` set, no velocity noise)."""
+    cfg = EnvConfig().replace(**{"humans.slow_radius": slow_radius, "humans.pref_noise": 0.0})
+    stations = np.array([[2.0, 6.0], [10.0, 6.0]])
+    crowd = Crowd(CrowdParams.from_config(cfg), WALLS, stations, lambda a, b: np.empty((0, 2)))
+    rng = np.random.default_rng(0)
+    pos, vel = np.array([[2.2, 6.0]]), np.zeros((1, 2))
+    crowd.reset(pos, rng)
+    for k in range(int(20 / DT)):
+        vel = crowd.step(pos, vel, k * DT, DT, rng)
+        pos = pos + vel * DT
+        if 10.0 - pos[0, 0] <= distance:
+            return float(np.hypot(*vel[0]))
+    raise AssertionError("the worker never came that close to its station")
+
+
+def test_slow_radius_sets_where_a_worker_slows_for_its_station() -> None:
+    """Beyond ``slow_radius`` a worker walks at its preferred speed; within it the preferred
+    speed ramps down in proportion to the distance left."""
+    pref = PARAMS.pref_speed
+    assert _speed_on_the_way(1.0, 3.0) == pytest.approx(pref, abs=1e-6)
+    assert _speed_on_the_way(4.0, 3.0) == pytest.approx(pref * 3.0 / 4.0, abs=0.05)
