@@ -295,7 +295,8 @@ class HumanConfig:
     orca_neighbor_dist: float = 5.0  # [m] ORCA considers agents within this distance
     start_clearance: float = 0.1  # [m] beyond the radius: free space a worker starts in
     start_separation: float = 1.0  # [m] workers start at least this far apart (and from robots)
-    route_clearance: float = 0.05  # [m] beyond the radius: stations must be reachable so
+    route_clearance: float = 0.05  # [m] beyond the radius: workers are routed with this much
+    # clearance, and every station must be reachable with it
 
     def __post_init__(self) -> None:
         _coerce_numbers(self)

@@ -228,7 +228,7 @@ class Simulation:
         self.world = World(layout, self.n, self.m, c.robots.radius, c.humans.radius, c.world.dt,
                            guard_horizon=c.world.dt * max(self.every_control, self.every_crowd))
         self.world.place(starts, humans)
-        inflate_h = c.humans.radius + 0.05
+        inflate_h = c.humans.radius + c.humans.route_clearance
         stations = layout.stations
         if c.humans.n_stations < len(stations):
             stations = stations[np.sort(rng.choice(len(stations), c.humans.n_stations,
