@@ -134,11 +134,12 @@ BUILTIN: tuple[Metric, ...] = (
            nan_when="no_time", title="collisions per hour"),
     Metric("sim_time", "s", "simulated time at the end of the episode", lambda e: e.sim_time),
     Metric("collisions", "count", "robot-worker contacts while the robot moved",
-           lambda e: e.collisions),
+           lambda e: e.collisions, title="collisions"),
     Metric("contacts", "count", "all robot-worker contacts (a worker walking into a robot "
            "that stands still included)", lambda e: e.stats.contacts),
     Metric("slowdown_time", "robot·s", "time robots drove capped below slowdown_fraction of "
-           "cruise speed by avoidance", lambda e: float(e.stats.slowdown.sum())),
+           "cruise speed by avoidance", lambda e: float(e.stats.slowdown.sum()),
+           title="slowdown time"),
     Metric("slowdown_human", "robot·s", "slowdown_time bound by a believed worker",
            lambda e: e.stats.slow_human),
     Metric("slowdown_corner", "robot·s", "slowdown_time bound by a blind intersection",
@@ -146,7 +147,7 @@ BUILTIN: tuple[Metric, ...] = (
     Metric("slowdown_robot", "robot·s", "slowdown_time bound by another robot",
            lambda e: e.stats.slow_robot),
     Metric("hard_stops", "count", "protective stops (a seen worker inside the protective field)",
-           lambda e: e.stats.hard_stops),
+           lambda e: e.stats.hard_stops, title="hard stops"),
     Metric("surprises", "count", "workers first seen close to a fast robot that knew nothing "
            "of them", lambda e: e.stats.surprises),
     Metric("watchdog_releases", "count", "robot-robot yields ended by the watchdog",
@@ -154,17 +155,17 @@ BUILTIN: tuple[Metric, ...] = (
     Metric("replans", "count", "detours taken around believed picking workers",
            lambda e: e.stats.replans),
     Metric("corner_stops", "count", "stops at blind intersections",
-           lambda e: e.stats.corner_stops),
+           lambda e: e.stats.corner_stops, title="corner stops"),
     Metric("messages_requested", "count", "messages the selections requested",
            lambda e: e.stats.requested),
     Metric("messages_masked", "count", "requests without a fresh observation (ignored)",
            lambda e: e.stats.masked),
     Metric("messages_delivered", "count", "messages fused into a receiver's beliefs",
-           lambda e: e.stats.delivered),
+           lambda e: e.stats.delivered, title="messages delivered"),
     Metric("messages_dropped", "count", "requests the channel dropped over the budget",
-           lambda e: e.stats.dropped),
+           lambda e: e.stats.dropped, title="messages dropped"),
     Metric("bandwidth_used", "units", "cost of the admitted messages, summed over cycles",
-           lambda e: e.stats.bw_used),
+           lambda e: e.stats.bw_used, title="bandwidth used"),
     Metric("bandwidth_offered", "units", "cost of the requested messages, summed over cycles",
            lambda e: e.stats.bw_offered),
     Metric("budget_violations", "count", "cycles whose admitted cost exceeded B (always 0)",
@@ -297,9 +298,12 @@ def ordered(table: str) -> list[Metric]:
 
 
 def label(name: str) -> str:
-    """An axis label: ``"makespan (s)"`` for a metric with a title, else the name."""
+    """A column or axis label: ``"makespan (s)"`` for a metric with a title and a unit,
+    ``"hard stops"`` for a titled count, else the name."""
     m = _REGISTRY.get(name)
-    return f"{m.title} ({m.unit})" if m is not None and m.title else name
+    if m is None or not m.title:
+        return name
+    return m.title if m.unit in ("count", "") else f"{m.title} ({m.unit})"
 
 
 def markdown_table() -> str:

@@ -89,3 +89,12 @@ def test_the_docs_table_is_generated_from_the_declaration() -> None:
     assert (ROOT / "docs" / "metrics.md").read_text(encoding="utf-8") == metrics.markdown_table()
     page = (ROOT / "docs" / "environment.md").read_text()
     assert "<!-- BEGIN generated: docs/metrics.md -->" in page
+
+
+def test_labels_carry_the_title_and_a_unit_unless_it_is_a_count() -> None:
+    assert metrics.label("makespan") == "makespan (s)"
+    assert metrics.label("hard_stops") == "hard stops"  # a count: no "(count)"
+    assert metrics.label("messages_delivered") == "messages delivered"
+    assert metrics.label("slowdown_time") == "slowdown time (robot·s)"
+    assert metrics.label("replans") == "replans"  # no title: the name
+    assert metrics.label("no_such_metric") == "no_such_metric"
