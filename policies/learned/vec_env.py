@@ -222,7 +222,14 @@ class CandidateVecEnv(VecEnv):
 def _worker(conn: Any, config: EnvConfig, method: str, n_parallel: int, seed: list[int]) -> None:
     """One shard: a :class:`CandidateVecEnv` stepped on the parent's commands."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
+    # load (or compile) the kernels on a throw-away env before the parent's clock runs; it
+    # draws nothing from this worker's seed stream
+    warm = CandidateVecEnv(config, method=method, n_parallel=1, seed=0)
+    warm.reset()
+    warm.step(np.zeros((warm.num_envs, warm.K), dtype=np.float32))
+    warm.close()
     venv = CandidateVecEnv(config, method=method, n_parallel=n_parallel, seed=seed)
+    conn.send("ready")
     try:
         while True:
             cmd, arg = conn.recv()
@@ -251,8 +258,9 @@ class SubprocCandidateVecEnv(VecEnv):
     env side of training uses every core. The slot layout is the in-process one (env ``e`` of
     worker ``w`` is env ``w * share + e``); each worker draws its episode seeds from its own
     training-seed stream ``[seed, w]``, so a run is deterministic for a given ``workers`` but
-    does not replay the in-process run's episodes. Always ``close()`` it (workers are daemons:
-    they also end with the parent)."""
+    does not replay the in-process run's episodes. The constructor returns once every worker
+    has loaded its kernels (one throw-away step each). Always ``close()`` it (workers are
+    daemons: they also end with the parent)."""
 
     def __init__(self, config: EnvConfig | dict[str, Any] | None = None, *,
                  method: str = "ppo_knapsack", n_parallel: int = 2, workers: int = 2,
@@ -281,6 +289,9 @@ class SubprocCandidateVecEnv(VecEnv):
             child.close()
             self._conns.append(parent)
             self._procs.append(proc)
+        for conn in self._conns:  # every worker has its kernels loaded
+            if conn.recv() != "ready":
+                raise RuntimeError("a SubprocCandidateVecEnv worker did not start")
         self._actions: np.ndarray | None = None
         super().__init__(n_parallel * self.n, obs_space, act_space)
 
