@@ -147,7 +147,7 @@ def _lt(ah: int, al: int, bh: int, bl: int) -> bool:
 
 
 @nb.njit(cache=True, inline="always")
-def _tof(h: int, l: int) -> float:
+def _limbs_to_float(h: int, l: int) -> float:
     return float(h) * _F_BASE + float(l)
 
 
@@ -259,8 +259,8 @@ def _solve_mckp(
     for g in range(n_groups):
         for j in range(g_start[g], g_start[g + 1]):
             alt_group[j] = g
-            alt_wf[j] = _tof(alt_hi[j], alt_lo[j])
-    cap_f = _tof(c_hi, c_lo)
+            alt_wf[j] = _limbs_to_float(alt_hi[j], alt_lo[j])
+    cap_f = _limbs_to_float(c_hi, c_lo)
 
     # --- upper convex hull per group (monotone chain) and its increments -----------------
     hull = np.empty(n_alt, dtype=np.int64)
@@ -333,7 +333,7 @@ def _solve_mckp(
     left_f = _diff_f(c_hi, c_lo, w_hi, w_lo)
     stats[1] = p0 + left_f * gstar  # LP bound
     w0_hi, w0_lo = w_hi, w_lo
-    w0_f = _tof(w0_hi, w0_lo)
+    w0_f = _limbs_to_float(w0_hi, w0_lo)
 
     best = base.copy()  # greedy incumbent
     z = p0
@@ -990,8 +990,8 @@ def _check_units(units: Any) -> None:
                   DeprecationWarning, stacklevel=3)
 
 
-def _info(v: np.ndarray, c: np.ndarray, sel: np.ndarray, stats: np.ndarray,
-          method: str | None = None) -> dict[str, Any]:
+def _solution_info(v: np.ndarray, c: np.ndarray, sel: np.ndarray, stats: np.ndarray,
+                   method: str | None = None) -> dict[str, Any]:
     value = float(v[sel].sum())
     return {
         "value": value,
@@ -1058,7 +1058,7 @@ def solve(
         method = "exact_fallback"
     if not return_info:
         return sel
-    return sel, _info(v, c, sel, stats, method)
+    return sel, _solution_info(v, c, sel, stats, method)
 
 
 @overload
@@ -1104,7 +1104,7 @@ def solve_mc(
         method = "exact_fallback"
     if not return_info:
         return sel
-    return sel, _info(v, c, sel, stats, method)
+    return sel, _solution_info(v, c, sel, stats, method)
 
 
 def greedy(values: np.ndarray, costs: np.ndarray, budget: float, *,

@@ -95,7 +95,8 @@ _KEY = types.UniTuple(types.int64, 3)
 
 
 @nb.njit(cache=True)
-def _next(state: np.ndarray) -> np.uint64:
+def _splitmix64(state: np.ndarray) -> np.uint64:
+    """The next output of the SplitMix64 generator whose state is ``state[0]`` (advanced)."""
     state[0] += np.uint64(0x9E3779B97F4A7C15)
     z = state[0]
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
@@ -105,7 +106,7 @@ def _next(state: np.ndarray) -> np.uint64:
 
 @nb.njit(cache=True)
 def _uniform(state: np.ndarray) -> float:
-    return float(_next(state) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+    return float(_splitmix64(state) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 
 @nb.njit(cache=True)
@@ -214,8 +215,8 @@ def _pool_senders(h: int, b: int, senders: np.ndarray, n_send: int, omean: np.nd
 
 
 @nb.njit(cache=True)
-def _pool(h: int, b: int, fresh: np.ndarray, omean: np.ndarray, osig: np.ndarray,
-          zc: np.ndarray, R: np.ndarray) -> bool:
+def _pool_observations(h: int, b: int, fresh: np.ndarray, omean: np.ndarray, osig: np.ndarray,
+                       zc: np.ndarray, R: np.ndarray) -> bool:
     """Precision-weighted pool of the fresh observations of h by all robots other than b."""
     n = fresh.shape[0]
     senders = np.empty(n, dtype=np.int64)
@@ -286,7 +287,7 @@ def _prepare(fresh: np.ndarray, fc: Forecast, ew: ErrorWeights) -> Reference:
                 continue
             _chol4(bcov[b, h], L)
             _conflict_prob(traj[b], times, bmean[b, h], L, z[h], r_conf, pg)
-            if _pool(h, b, fresh, omean, osig, zc, R):
+            if _pool_observations(h, b, fresh, omean, osig, zc, R):
                 mu, P = gaussian_fuse(bmean[b, h], bcov[b, h], zc, R)
                 _chol4(P, L)
                 _conflict_prob(traj[b], times, mu, L, z[h], r_conf, p_ref[b, h])
@@ -366,7 +367,7 @@ def _naive_sampling(cost: np.ndarray, budget: float, search: Search, seed: np.ui
     state[0] = seed
     zob = np.empty(N, dtype=np.uint64)
     for i in range(N):
-        zob[i] = _next(state)
+        zob[i] = _splitmix64(state)
     l_n = np.zeros((N, 2))
     l_sum = np.zeros((N, 2))
     arms = np.zeros((iterations + 1, N), dtype=np.bool_)

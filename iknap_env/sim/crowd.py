@@ -345,9 +345,9 @@ def _advance_waypoints(pos: np.ndarray, state: np.ndarray, t: float, waypoint_ra
 
 
 @numba.njit(cache=True)
-def _due(pos: np.ndarray, state: np.ndarray, stations: np.ndarray, goal_idx: np.ndarray,
-         dwell_until: np.ndarray, walk_start: np.ndarray, t: float, goal_radius: float,
-         walk_timeout: float, kind: int) -> np.ndarray:
+def _transitions_due(pos: np.ndarray, state: np.ndarray, stations: np.ndarray,
+                     goal_idx: np.ndarray, dwell_until: np.ndarray, walk_start: np.ndarray,
+                     t: float, goal_radius: float, walk_timeout: float, kind: int) -> np.ndarray:
     """Indices (ascending) of the humans due for a transition: ``kind`` 0 walking and within
     ``goal_radius`` of the goal station, 1 dwelling and the dwell is over, 2 walking for
     longer than ``walk_timeout``."""
@@ -640,9 +640,9 @@ class Crowd:
     def _fsm_transitions(self, pos: np.ndarray, t: float, rng: np.random.Generator) -> None:
         """Goal reached -> DWELL; dwell over or walk timeout -> a new station; waypoints."""
         p = self.params
-        due = functools.partial(_due, pos, self._state, self.stations, self._goal_idx,
-                                self._dwell_until, self._walk_start, t, p.goal_radius,
-                                p.walk_timeout_s)  # fmt: skip
+        due = functools.partial(_transitions_due, pos, self._state, self.stations,
+                                self._goal_idx, self._dwell_until, self._walk_start, t,
+                                p.goal_radius, p.walk_timeout_s)  # fmt: skip
         # ---- goal reached -> DWELL
         idx = due(0)
         if idx.size:
