@@ -1175,7 +1175,7 @@ def round_costs(
     Returns ``(weights, resolution)`` with ``units * resolution <= budget`` (exactly) and
     ``weights[i]`` the smallest integer ``>= 1`` with ``weights[i] * resolution >= costs[i]``
     (``0`` for zero costs), capped at ``units`` for costs ``<= budget``; costs above the budget
-    get ``units + 1``. Kept for benchmarks that feed OR-Tools' DP solver a gridded instance.
+    get ``units + 1``. For benchmarks that feed OR-Tools' DP solver a gridded instance.
     Requires ``budget > 0``.
     """
     _, c = _arrays(np.zeros(np.shape(costs)), costs)

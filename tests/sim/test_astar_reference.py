@@ -1,7 +1,7 @@
-"""The grid A* kernel (``iknap_env.sim.layout._astar``) returns exactly the path of the
-reference it replaced: the same A* on numba's ``heapq`` (a list of ``(f, cell)`` tuples, lazy
-deletion), kept here verbatim; likewise the line-of-sight smoothing (``_shortcut``, whose
-``_line_free`` visits its samples in another order) against the sequential check. Robot
+"""The grid A* kernel (``iknap_env.sim.layout._astar``) returns exactly the path of a
+reference: the same A* on numba's ``heapq`` (a list of ``(f, cell)`` tuples, lazy deletion),
+written here; likewise the line-of-sight smoothing (``_shortcut``, whose ``_line_free`` visits
+its samples in another order) against a sequential check. Robot
 replanning, the crowd's routes and the world's placement all go through them, so any
 difference in tie-breaking would change episodes (the golden digests would catch that only
 for the few maps they run; this compares the kernels directly)."""
@@ -40,7 +40,7 @@ grids = st.integers(1, 24).flatmap(
 
 @numba.njit
 def reference_astar(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> np.ndarray:
-    """The A* that ``_astar`` replaced (heapq on tuples), verbatim."""
+    """The reference A*: ``_astar``'s search on numba's ``heapq`` of (f, cell) tuples."""
     ny, nx = occ.shape
     n = ny * nx
     g = np.full(n, np.inf)
@@ -82,7 +82,7 @@ def reference_astar(occ: np.ndarray, sj: int, si: int, gj: int, gi: int) -> np.n
 
 @numba.njit
 def reference_line_free(occ: np.ndarray, j0: int, i0: int, j1: int, i1: int) -> bool:
-    """The sequential line-of-sight check ``_line_free`` replaced, verbatim."""
+    """The reference line-of-sight check: ``_line_free``'s samples, visited in order."""
     n = int(max(abs(i1 - i0), abs(j1 - j0)) * 3) + 1
     for s in range(n + 1):
         t = s / n
