@@ -56,6 +56,7 @@ from typing import Any
 import numpy as np
 import scipy.stats
 
+from iknap_bench import runner
 from iknap_bench.episode import (
     EVAL_SEED_BASE,
     episode_digest,
@@ -790,10 +791,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_version(ap)
     ap.add_argument("command", choices=["pilot", "run", "redigest"],
                     help="pilot: training seeds, registers seeds and best selectors; run: the "
-                    "evaluation; redigest: record the current digest in every logged row that "
-                    "the panel would run (only after the golden episode tests show that a "
-                    "code change left every episode as it was, e.g. a new config field whose "
-                    "default changes nothing)")
+                    "evaluation; redigest: record the current digest in the stale logged rows "
+                    "of the panel's episodes, after re-running one per distinct config and "
+                    "policy and finding it unchanged (e.g. after a new config field whose "
+                    "default changes nothing); refused if any differs")
     ap.add_argument("--panel", type=Path, default=DEFAULT_PANEL,
                     help=f"the panel file (default {DEFAULT_PANEL.relative_to(HERE.parent)})")
     ap.add_argument("--out", type=Path, default=Path("docs/panel"),
@@ -814,31 +815,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if args.command == "redigest":
         unpack_log(args.out / "episodes.jsonl")
-        n = redigest(panel, args.out / "episodes.jsonl")
+        n, checked = redigest(panel, args.out / "episodes.jsonl", args.workers)
         pack_log(args.out / "episodes.jsonl")
-        print(f"{n} logged rows now carry the current digest")
+        print(f"{n} stale logged rows now carry the current digest ({checked} of them re-ran "
+              "equal to their logged rows first)")
         return 0
     return run(panel, args.out, args.workers, command, args.quiet)
 
 
-def redigest(panel: Panel, path: Path) -> int:
-    """Write the current :func:`episode_digest` into every row of the log at ``path`` that a
-    job of ``panel`` (its arms and curves) names; returns how many rows were updated."""
+def redigest(panel: Panel, path: Path, workers: int) -> tuple[int, int]:
+    """Stamp the current :func:`episode_digest` into the stale logged rows of the panel's jobs
+    (arms and curves) at ``path``, after re-running a sample of them unchanged
+    (:func:`iknap_bench.runner.redigest`); returns (rows re-stamped, episodes re-run)."""
     seeds_of = _seeds_of(panel)
     jobs = _panel_jobs(panel, seeds_of)
     jobs += [(pol, c, s) for _, _, _, pol, c, s in _curve_jobs(panel, seeds_of)]
     want = _wanted_digests(jobs)
-    out, n = [], 0
-    for line in path.read_text(encoding="utf-8").splitlines():
-        rec = json.loads(line)
-        if rec["key"] in want:
-            rec["row"]["digest"] = want[rec["key"]]
-            n += 1
-        out.append(json.dumps(rec))
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text("\n".join(out) + "\n", encoding="utf-8")
-    tmp.replace(path)
-    return n
+    return runner.redigest([Job(_key(*j), *j, record=RECORD, digest=want[_key(*j)], wall=True)
+                            for j in jobs], path, Pool(workers=workers))
 
 
 if __name__ == "__main__":

@@ -16,7 +16,11 @@ tuner and the soak) runs its episodes through this module:
   folder: two runs never write one log;
 * :func:`pending` is the jobs a log does not hold yet (or holds from another config: a row
   recorded with a digest that no longer matches), :func:`run_jobs` runs them, appending each
-  row as it finishes, and :func:`rows` reads the logged rows of jobs back, in job order.
+  row as it finishes, and :func:`rows` reads the logged rows of jobs back, in job order;
+* :func:`redigest` re-stamps stale rows whose episodes did not change (a new config field at a
+  default that changes nothing): it first re-runs a sample of them -- one per distinct config
+  and one per distinct policy -- and rewrites nothing unless each re-run row equals its
+  logged row.
 
 The episode itself is :func:`iknap_bench.episode.run_episode` (the one episode loop, which lives
 with the policies because the trainers evaluate through it too); :func:`record` is the unit of
@@ -49,9 +53,10 @@ from pathlib import Path
 from typing import Any
 
 from iknap_bench.episode import episode_digest, format_error, run_episode
+from iknap_env import metrics as metric_table
 
 __all__ = ["Job", "Experiment", "Pool", "JsonlLog", "CsvLog", "OutLock", "record", "pending",
-           "run_jobs", "rows", "by_arm", "interruptible", "exit_with_parent", "cell"]
+           "run_jobs", "redigest", "rows", "by_arm", "interruptible", "exit_with_parent", "cell"]
 
 LOCK_FILE = ".lock"
 
@@ -350,6 +355,74 @@ def run_jobs(todo: Sequence[Job], log: JsonlLog, pool: Pool,
         finally:
             results.close()
     return ran
+
+
+#: row fields a re-run may change without the episode having changed (and the metrics the
+#: benchmark times around the episode, e.g. ``optimizer_ms``)
+_UNSTABLE = ("wall_s", "digest")
+
+
+def _unstable(name: str) -> bool:
+    return name in _UNSTABLE or any(m.name == name and m.measured_by != "simulation"
+                                    for m in metric_table.METRICS)
+
+
+def _same(a: Any, b: Any) -> bool:
+    return a == b or (isinstance(a, float) and isinstance(b, float) and a != a and b != b)
+
+
+def redigest(jobs: Sequence[Job], path: Path, pool: Pool,
+             work: Callable[[Job], Mapping[str, Any]] = record) -> tuple[int, int]:
+    """Stamp the current digest into the logged rows of ``jobs`` (in the JSON-lines log at
+    ``path``) that carry another one, once a sample of them re-run equal to what they logged:
+    for every distinct config and every distinct policy among the stale jobs, its first job
+    is run again with ``work`` and its row compared field by field (the wall time, the digest
+    and the benchmark's timings excepted; NaN equals NaN). Returns (rows re-stamped,
+    episodes re-run).
+
+    RuntimeError naming the first differing job, field and both values if any re-run row
+    differs: the change altered episodes, nothing is rewritten, and the stale rows must be
+    run again (the tool's ordinary run does that)."""
+    with JsonlLog(path) as log:
+        stale = [j for j in {j.key: j for j in jobs}.values()
+                 if j.digest and j.key in log.done and log.done[j.key].get("digest") != j.digest]
+        if not stale:
+            return 0, 0
+        sample: dict[str, Job] = {}
+        seen: set[str] = set()
+        for job in stale:
+            for facet in (json.dumps(job.config, sort_keys=True, default=str), job.policy):
+                if facet not in seen:
+                    seen.add(facet)
+                    sample.setdefault(job.key, job)
+        with interruptible():
+            results = pool.map(work, list(sample.values()))
+            try:
+                for job, row in results:
+                    logged = log.done[job.key]
+                    for name in sorted(set(logged) | set(row)):
+                        if _unstable(name):
+                            continue
+                        a, b = logged.get(name, "<absent>"), row.get(name, "<absent>")
+                        if not _same(a, b):
+                            raise RuntimeError(
+                                f"{job.arm or job.policy}{f' at {job.point}' if job.point else ''}"
+                                f" seed {job.seed} (key {job.key}) re-ran with {name} = {b!r}, "
+                                f"logged {a!r}: the episodes changed, so their digests are not "
+                                "rewritten; run the stale episodes again instead")
+            finally:
+                results.close()
+        want = {j.key: j.digest for j in stale}
+        lines = []
+        for line in path.read_text(encoding="utf-8").splitlines():
+            rec = json.loads(line)
+            if rec["key"] in want:
+                rec["row"]["digest"] = want[rec["key"]]
+            lines.append(json.dumps(rec))
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
+        tmp.replace(path)
+        return len(stale), len(sample)
 
 
 def rows(log: JsonlLog, jobs: Iterable[Job]) -> list[dict[str, Any]]:

@@ -48,7 +48,7 @@ import numpy as np
 
 import iknap_policies
 from iknap_bench.episode import EVAL_SEED_BASE
-from iknap_bench.runner import Experiment, Job, JsonlLog, Pool, pending, run_jobs
+from iknap_bench.runner import Experiment, Job, JsonlLog, Pool, pending, redigest, run_jobs
 from iknap_bench.warmup import warm_for
 from iknap_env import scenarios
 
@@ -151,6 +151,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="folder of the log and the report (default docs/tuning)")
     ap.add_argument("--write", type=Path, default=iknap_policies.TUNED_DIR,
                     help="folder of the tuned settings (default: iknap_policies' tuned/)")
+    ap.add_argument("--redigest", action="store_true",
+                    help="only stamp the current digest into the log's stale rows, after "
+                    "re-running one per distinct config and policy and finding it unchanged "
+                    "(e.g. after a new config field whose default changes nothing); refused "
+                    "if any differs. Runs no tuning and writes no report")
     args = ap.parse_args(argv)
     if args.budget < 1 or args.seeds < 2:
         ap.error("--budget must be >= 1 and --seeds >= 2")
@@ -162,10 +167,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     command = "python -m iknap_bench.tune " + shlex.join(argv if argv is not None
                                                           else sys.argv[1:])
     args.out.mkdir(parents=True, exist_ok=True)
-    try:
-        log = JsonlLog(args.out / "tuning.jsonl")
-    except ValueError as exc:
-        ap.error(str(exc))
     arms: list[tuple[str, str, dict[str, Any]]] = [("none", "none", {})]
     for sel in args.selectors:
         for params in settings(sel, args.budget, args.seed):
@@ -173,6 +174,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     # a logged row is reused only while its digest (resolved config and policy) still matches
     jobs = Experiment(arms={pol: (pol, {}) for _, pol, _ in arms}, seeds=seeds, points=POINTS,
                       record=RECORD, key=_key, digest=True).jobs()
+    if args.redigest:
+        try:
+            n, checked = redigest(jobs, args.out / "tuning.jsonl", Pool(workers=args.workers))
+        except ValueError as exc:
+            ap.error(str(exc))
+        print(f"{n} stale logged rows now carry the current digest ({checked} of them re-ran "
+              "equal to their logged rows first)")
+        return 0
+    try:
+        log = JsonlLog(args.out / "tuning.jsonl")
+    except ValueError as exc:
+        ap.error(str(exc))
     todo = pending(jobs, log)
     print(f"warm-up {warm_for([pol for _, pol, _ in arms], list(POINTS.values())):.0f} s",
           flush=True)

@@ -158,12 +158,22 @@ def test_a_tiny_panel_pilots_registers_runs_and_reports(tmp_path, capsys) -> Non
     assert len(again) == len(lines) + 1
     assert json.loads(again[-1])["key"] == rec["key"]
     assert json.loads(again[-1])["row"]["digest"] == json.loads(lines[0])["row"]["digest"]
-    # redigest: record the current digest (after the goldens showed a change to be inert)
+    # redigest: a stale row whose episode re-runs as logged is re-stamped, not re-run ...
     rec = json.loads(again[1])
     rec["row"]["digest"] = "f" * 16
     (out / "episodes.jsonl").write_text("\n".join([again[0], json.dumps(rec), *again[2:]])
                                         + "\n")
-    assert panel.redigest(registered, out / "episodes.jsonl") == len(again)
+    assert panel.redigest(registered, out / "episodes.jsonl", 1) == (1, 1)
+    # ... but one that re-runs differently is refused, and nothing is rewritten
+    restamped = (out / "episodes.jsonl").read_text()
+    bad = json.loads(again[2])
+    bad["row"]["digest"], bad["row"]["collisions"] = "e" * 16, bad["row"]["collisions"] + 1
+    tampered = "\n".join([*restamped.splitlines()[:2], json.dumps(bad), *again[3:]]) + "\n"
+    (out / "episodes.jsonl").write_text(tampered)
+    with pytest.raises(RuntimeError, match=r"re-ran with collisions = .* the episodes changed"):
+        panel.redigest(registered, out / "episodes.jsonl", 1)
+    assert (out / "episodes.jsonl").read_text() == tampered
+    (out / "episodes.jsonl").write_text(restamped)
     panel.run(registered, out, 1, "test")
     assert "panel: 0 of" in capsys.readouterr().out
     # the log travels compressed: a run from the .gz alone resumes from it
@@ -218,6 +228,14 @@ def test_the_tuning_command_writes_one_file_per_selector_with_its_record(tmp_pat
     assert n == (1 + 2 + 2) * 2 * 2  # none + 2 settings each, 2 points, 2 seeds
     assert tune.main(args) == 0  # resumed from the log: nothing runs twice
     assert len((out / "tuning.jsonl").read_text().splitlines()) == n
+    # --redigest re-stamps a stale row whose episode re-runs unchanged, running nothing else
+    lines = (out / "tuning.jsonl").read_text().splitlines()
+    rec = json.loads(lines[0])
+    fresh_digest, rec["row"]["digest"] = rec["row"]["digest"], "0" * 16
+    (out / "tuning.jsonl").write_text("\n".join([json.dumps(rec), *lines[1:]]) + "\n")
+    assert tune.main([*args, "--redigest"]) == 0
+    again = (out / "tuning.jsonl").read_text().splitlines()
+    assert len(again) == n and json.loads(again[0])["row"]["digest"] == fresh_digest
     with pytest.raises(SystemExit):
         tune.main(["--seed0", "999999", "--seeds", "5"])  # would reach evaluation seeds
 
