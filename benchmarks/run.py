@@ -286,7 +286,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "summary tables with 95% confidence intervals, plots and a report.",
         epilog=_epilog(name), formatter_class=argparse.RawDescriptionHelpFormatter)
     add_version(parser)
-    parser.add_argument("--study", default="all", choices=[*STUDIES, "all"],
+    # checked after --import runs (a module may register a study): not argparse choices
+    parser.add_argument("--study", default="all", metavar="{" + ",".join([*STUDIES, "all"])
+                        + "} or a registered study",
                         help="which study to run (see below; default: all)")
     parser.add_argument("--preset", default="quick", metavar="{" + ",".join(
         available_presets()) + "} or FILE.json",
@@ -335,6 +337,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         _import_all(args.imports)
     except ImportError as exc:
         parser.error(f"--import: {exc}")
+    if args.study not in (*STUDIES, "all"):
+        parser.error(f"--study {args.study!r} is not a study; allowed: "
+                     f"{', '.join([*STUDIES, 'all'])} (or one that an --import module registers)")
     try:
         overrides = parse_set(args.sets)
         preset = load_preset(args.preset, overrides)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -53,7 +54,7 @@ def test_a_registered_study_runs_and_the_report_follows_it(
     report = (out / "report.md").read_text(encoding="utf-8")
     section = report.split(f"## {NAME}", 1)[1]
     assert NOTE in section and "paper rule" not in section  # its note, no protocol table
-    assert "### bandwidth: messages_delivered, mean" in section  # its main metric
+    assert "### bandwidth: messages delivered, mean" in section  # its main metric
     assert "Paired by seed, policy −" in section  # paired: it did not opt out
     assert (out / f"{NAME}.png").stat().st_size > 0
     assert NAME in studies.STUDIES and studies.STUDY_HELP[NAME].startswith("messages")
@@ -74,3 +75,27 @@ def test_registration_errors_name_the_problem(delivery_study: StudyKind) -> None
     with pytest.raises(ValueError, match="'two words' is not allowed"):
         register_study(StudyKind("two words", "a file name"))
     assert "fast" not in studies.STUDIES and "empty" not in studies.STUDIES
+
+
+def test_a_study_registered_by_an_import_module_is_named_on_the_command_line(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
+    from iknap_bench.run import main
+
+    module = "iknap_test_study_module"
+    (tmp_path / f"{module}.py").write_text(
+        "from iknap_bench.studies import StudyKind, register_study\n"
+        f"register_study(StudyKind({NAME!r}, 'registered on import', "
+        "metrics=('messages_delivered',)), replace=True)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, module, raising=False)
+    try:
+        with pytest.raises(SystemExit):  # without the module, the name is unknown
+            main(["--study", NAME, "--preset", str(_preset(tmp_path)), "--quiet"])
+        assert f"--study {NAME!r} is not a study; allowed: capability" in capsys.readouterr().err
+        out = tmp_path / "out"
+        assert main(["--import", module, "--study", NAME, "--preset", str(_preset(tmp_path)),
+                     "--workers", "1", "--out", str(out), "--quiet"]) == 0
+        assert (out / "episodes.csv").read_text().count(f"\n{NAME},") == 4
+    finally:
+        studies.unregister(NAME)
+        sys.modules.pop(module, None)
