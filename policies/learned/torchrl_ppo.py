@@ -16,9 +16,11 @@ Run: ``python -m iknap_policies.learned.torchrl_ppo --algo mappo --frames 20000 
 the run was interrupted). They are written every ``--checkpoint-every`` frames (each file
 replaced atomically, so a crash leaves the previous checkpoint whole) and at the end. An
 ``--out`` that exists and is not empty is refused (exit status 2), like ``iknap-bench``'s;
-Ctrl-C (SIGINT) stops the training where it is (the actor as the last optimiser step left
-it; ``frames`` counts the batches whose update finished), writes the checkpoint and exits with
-status 130. Evaluate it with the benchmark:
+Ctrl-C (SIGINT) lets the running batch finish (its rollout and update: seconds), writes the
+checkpoint and exits with status 130; a second Ctrl-C stops at once, still writing the
+checkpoint of the batches done. (The first is a flag checked between batches, not an
+exception: a KeyboardInterrupt raised inside TorchRL's modules can come out as another
+error.) Evaluate it with the benchmark:
 ``python -m iknap_bench.run --study robustness --preset quick --import
 iknap_policies.learned.torchrl_ppo --policies torchrl_ppo:path=runs/mappo iknap none`` (this
 module registers the ``torchrl_ppo`` selector when imported).
@@ -30,7 +32,9 @@ import argparse
 import csv
 import json
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -196,8 +200,20 @@ def train(algo: str, frames: int, out: str | Path | None = None,
                                             "interrupted": interrupted, "env_config": cfg})
 
     carry = None  # the state after the previous batch: episodes run across batches
+    asked = [False]  # a first Ctrl-C: stop after the running batch
+
+    def ask_stop(signum: int, frame: Any) -> None:
+        if asked[0]:
+            raise KeyboardInterrupt
+        asked[0] = True
+
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, ask_stop) if main else None
     try:
         while done_frames < frames:
+            if asked[0]:
+                interrupted = True
+                break
             with torch.no_grad():
                 batch = env.rollout(min(frames_per_batch, frames - done_frames), actor,
                                     break_when_any_done=False, auto_reset=carry is None,
@@ -223,10 +239,13 @@ def train(algo: str, frames: int, out: str | Path | None = None,
                 next_checkpoint = done_frames + checkpoint_every
     except KeyboardInterrupt:
         interrupted = True
-        if progress:
-            print(f"[{algo}] interrupted after {done_frames} frames", file=sys.stderr)
     finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
         env.close()
+    interrupted = interrupted or (asked[0] and done_frames < frames)
+    if interrupted and progress:
+        print(f"[{algo}] interrupted after {done_frames} frames", file=sys.stderr)
     checkpoint()
     return {"actor": actor, "progress": rows, "config": cfg, "frames": done_frames,
             "interrupted": interrupted}
