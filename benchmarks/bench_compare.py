@@ -6,9 +6,12 @@ little about a goal met on another. This benchmark measures the ratio instead: t
 a temporary worktree) run the same
 workloads *at the same time*, one per CPU core (``taskset``), swapping cores every round, so
 that both arms share whatever else the machine is doing. Each round gives one ratio
-``HEAD / REF`` per figure; the median over rounds is printed with the range.
+``HEAD / REF`` per figure; the summary is their geometric mean, printed with the range. Cores
+of a virtual machine can differ in speed by several per cent: over an even number of rounds
+each arm ran half of them on each core, and the core's factor cancels from the geometric mean
+(it would not from a median), so the round count must be even.
 
-    python -m iknap_bench.bench_compare HEAD~1                  # default: 3 rounds
+    python -m iknap_bench.bench_compare HEAD~1                  # default: 6 rounds
     python -m iknap_bench.bench_compare REF --new REV --rounds 5 --episodes 2
     python -m iknap_bench.bench_compare REF --markdown docs/speed/compare.md
 
@@ -213,28 +216,29 @@ def compare(ref: str, rounds: int, episodes: int, seed: int,
 
 
 def summarise(result: dict[str, Any], reference: Sequence[float] | None = None) -> list[str]:
-    """The report's lines: per figure the median HEAD / REF ratio over rounds, its range, both
-    arms' medians, and (``reference``: figures measured at REF elsewhere, in FIGURES' order up
-    to its length) what the ratio makes of them."""
+    """The report's lines: per figure the geometric mean of the rounds' HEAD / REF ratios, their
+    range, both arms' medians, and (``reference``: figures measured at REF elsewhere, in
+    FIGURES' order up to its length) what the ratio makes of them."""
     rows = result["rounds"]
     lines = []
     for i, (name, (unit, goal)) in enumerate(FIGURES.items()):
         head = [row["HEAD"][name]["value"] for row in rows]
         ref = [row["REF"][name]["value"] for row in rows]
         ratios = [h / r for h, r in zip(head, ref, strict=True)]
+        ratio = statistics.geometric_mean(ratios)
         same = all(row["HEAD"][name]["steps"] == row["REF"][name]["steps"] for row in rows)
-        line = (f"{name}: HEAD / REF = {statistics.median(ratios):.3f} (range "
+        line = (f"{name}: HEAD / REF = {ratio:.3f} (range "
                 f"{min(ratios):.3f}-{max(ratios):.3f} over {len(rows)} rounds); medians "
                 f"HEAD {statistics.median(head):.0f}, REF {statistics.median(ref):.0f} {unit}")
         if not same:
             line += " [the arms ran different episodes: the ratio compares different work]"
         lines.append(line)
         if reference is not None and i < len(reference):
-            scaled = reference[i] * statistics.median(ratios)
+            scaled = reference[i] * ratio
             goal_text = "" if goal is None else (
                 f" (goal {goal:.0f}: {'met' if scaled >= goal else 'not met'})")
             lines.append(f"  REF measured {reference[i]:.0f} {unit} on its machine -> HEAD "
-                         f"there: {reference[i]:.0f} x {statistics.median(ratios):.3f} = "
+                         f"there: {reference[i]:.0f} x {ratio:.3f} = "
                          f"{scaled:.0f}{goal_text}")
     return lines
 
@@ -246,7 +250,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--new", default=None,
                     help="a git revision to measure as HEAD instead of the working tree (which "
                          "must not change during the run: each arm compiles what it imports)")
-    ap.add_argument("--rounds", type=int, default=3, help="counted rounds (default 3)")
+    ap.add_argument("--rounds", type=int, default=6,
+                    help="counted rounds, an even number (default 6)")
     ap.add_argument("--episodes", type=int, default=3, help="episodes per figure per round")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--reference-figures", default=None,
@@ -259,6 +264,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     for key in ("rounds", "episodes"):
         if getattr(args, key) < 1:
             ap.error(f"--{key} must be >= 1, got {getattr(args, key)}")
+    if args.rounds % 2:
+        ap.error(f"--rounds must be even (each arm runs half of the rounds on each core), got "
+                 f"{args.rounds}")
     if args.worker:
         print(json.dumps(worker(args.episodes, args.seed)))
         return 0

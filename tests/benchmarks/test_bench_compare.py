@@ -25,16 +25,19 @@ def _rows(head: list[float], ref: list[float], steps=(100, 100)) -> dict:
     return {"rounds": rows}
 
 
-def test_summary_gives_the_median_ratio_its_range_and_the_scaled_reference() -> None:
-    lines = bench_compare.summarise(_rows([110.0, 90.0, 100.0], [100.0, 100.0, 80.0]),
+def test_summary_gives_the_geometric_mean_ratio_its_range_and_the_scaled_reference() -> None:
+    # HEAD 10% faster in both rounds (the machine slower in the second)
+    lines = bench_compare.summarise(_rows([110.0, 88.0], [100.0, 80.0]),
                                     reference=[2000.0, 250.0])
     first = lines[0]
-    # ratios 1.1, 0.9, 1.25 -> median 1.1, range 0.9-1.25
-    assert first.startswith("env default: HEAD / REF = 1.100 (range 0.900-1.250 over 3 rounds)")
-    assert "medians HEAD 100, REF 100 env steps per wall s" in first
+    assert first.startswith("env default: HEAD / REF = 1.100 (range 1.100-1.100 over 2 rounds)")
+    assert "medians HEAD 99, REF 90 env steps per wall s" in first
     assert lines[1] == ("  REF measured 2000 env steps per wall s on its machine -> HEAD "
                         "there: 2000 x 1.100 = 2200 (goal 2000: met)")
     assert lines[3].endswith("250 x 1.100 = 275 (goal 200: met)")
+    # a core 10% slower for whichever arm runs on it: the geometric mean cancels it
+    lines = bench_compare.summarise(_rows([100.0 * 0.9, 100.0], [100.0, 100.0 * 0.9]))
+    assert lines[0].startswith("env default: HEAD / REF = 1.000 (range 0.900-1.111")
     assert "REF measured" not in "".join(lines[4:])  # no reference figure for the third
     assert "different episodes" not in "".join(lines)
 
@@ -47,6 +50,7 @@ def test_summary_flags_arms_that_ran_different_episodes_and_unmet_goals() -> Non
 
 @pytest.mark.parametrize("argv, message", [
     (["HEAD", "--rounds", "0"], "--rounds must be >= 1, got 0"),
+    (["HEAD", "--rounds", "3"], "--rounds must be even"),
     (["HEAD", "--reference-figures", "2000,x"], "must be comma-separated numbers"),
     (["HEAD", "--reference-figures", "1,2,3,4"], "takes 1 to 3 positive numbers"),
     ([], "REF (a git revision) is required"),
