@@ -234,6 +234,19 @@ def _utilities_now(obs: Observed, belief_time: float, belief_mean: np.ndarray,
 
 
 @nb.njit(cache=True)
+def _utilities_now_entry(obs: tuple, belief_time: float, belief_mean: np.ndarray,
+                         belief_cov: np.ndarray, motion: tuple, times: np.ndarray, prm: tuple,
+                         at_goal: np.ndarray, costs: np.ndarray,
+                         sigma_floor: float):  # pragma: no cover
+    """The Python entry of :func:`_utilities_now`: its groups as plain tuples, rebuilt here by
+    class (numba's dispatcher types a plain tuple in C, a NamedTuple by its field names, about
+    1 µs more per field, and ``select`` runs every cycle)."""
+    return _utilities_now(Observed(*obs), belief_time, belief_mean, belief_cov,
+                          Motion(*motion), times, ThetaParams(*prm), at_goal, costs,
+                          sigma_floor)
+
+
+@nb.njit(cache=True)
 def _selection(a: np.ndarray, b: np.ndarray, h: np.ndarray, chosen: np.ndarray, n: int,
                m: int) -> np.ndarray:
     """bool [n, n, m]: the chosen candidates (a, b, h) as requests."""
@@ -353,10 +366,11 @@ class IKnap:
                             arc=np.asarray(uplink.path_arc, dtype=np.float64),
                             count=np.asarray(uplink.path_count, dtype=np.int64),
                             progress=np.asarray(uplink.path_progress, dtype=np.float64))
-            a, b, h, kappa, tau, theta, cost = _utilities_now(
-                obs, float(uplink.belief_time), np.asarray(uplink.belief_mean, dtype=np.float64),
-                np.asarray(uplink.belief_cov, dtype=np.float64), motion, times, prm,
-                np.asarray(uplink.at_goal, dtype=np.bool_),
+            a, b, h, kappa, tau, theta, cost = _utilities_now_entry(
+                tuple(obs), float(uplink.belief_time),
+                np.asarray(uplink.belief_mean, dtype=np.float64),
+                np.asarray(uplink.belief_cov, dtype=np.float64), tuple(motion), times,
+                tuple(prm), np.asarray(uplink.at_goal, dtype=np.bool_),
                 np.asarray(uplink.costs, dtype=np.float64), SIGMA_FLOOR)
             return {"a": a, "b": b, "h": h, "kappa": kappa, "tau": tau, "theta": theta,
                     "cost": cost}
