@@ -43,6 +43,7 @@ import contextlib
 import json
 import os
 import shutil
+import signal
 import statistics
 import subprocess
 import sys
@@ -206,7 +207,13 @@ def compare(ref: str, rounds: int, episodes: int, seed: int,
                 procs = {arm: _launch(paths[arm], None if cores is None else cores[i],
                                       1 if r == 0 else episodes, seed)
                          for i, arm in enumerate(order)}
-                got = {arm: _collect(p, arm) for arm, p in procs.items()}
+                try:
+                    got = {arm: _collect(p, arm) for arm, p in procs.items()}
+                finally:  # interrupted or an arm failed: stop the other before cleaning up
+                    for p in procs.values():
+                        if p.poll() is None:
+                            p.kill()
+                            p.wait()
                 if r > 0:
                     rows.append({"round": r, "head_core": order.index("HEAD"), **got})
                     print(f"  round {r}: " + "; ".join(
@@ -241,6 +248,10 @@ def summarise(result: dict[str, Any], reference: Sequence[float] | None = None) 
                          f"there: {reference[i]:.0f} x {ratio:.3f} = "
                          f"{scaled:.0f}{goal_text}")
     return lines
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -282,11 +293,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not 1 <= len(reference) <= len(FIGURES) or min(reference) <= 0:
             ap.error(f"--reference-figures takes 1 to {len(FIGURES)} positive numbers, got "
                      f"{args.reference_figures!r}")
-    head = args.new if args.new is not None else "working tree at " + subprocess.run(
-        ["git", "-C", str(REPO), "describe", "--always", "--dirty"],
-        capture_output=True, text=True).stdout.strip()
+    described = subprocess.run(["git", "-C", str(REPO), "describe", "--always",
+                                *(["--dirty"] if args.new is None else [args.new])],
+                               capture_output=True, text=True).stdout.strip()
+    head = (f"{args.new} ({described})" if args.new is not None
+            else f"working tree at {described}")
     t0 = time.perf_counter()
-    result = compare(args.ref, args.rounds, args.episodes, args.seed, args.new)
+    # SIGTERM unwinds like Ctrl-C, so the arms are stopped and the worktrees removed
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        result = compare(args.ref, args.rounds, args.episodes, args.seed, args.new)
+    except KeyboardInterrupt:
+        print("interrupted: the arms were stopped and the temporary worktrees removed",
+              file=sys.stderr)
+        return 130
     pinned = "one arm per core, cores swapped each round" if result["pinned"] else \
         "not pinned (no taskset or one core)"
     lines = [f"HEAD = {head}, REF = {args.ref}; {args.rounds} rounds after a "

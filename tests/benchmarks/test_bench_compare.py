@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -81,3 +83,23 @@ def test_the_worker_imports_the_linked_packages_and_reports_every_figure(tmp_pat
     assert list(figures) == list(bench_compare.FIGURES)
     for fig in figures.values():
         assert fig["value"] > 0 and fig["steps"] > 0
+
+
+def test_sigterm_stops_the_arms_and_removes_the_worktrees() -> None:
+    def worktrees() -> list[str]:
+        out = subprocess.run(["git", "-C", str(bench_compare.REPO), "worktree", "list"],
+                             capture_output=True, text=True, check=True).stdout
+        return [line for line in out.splitlines() if "iknap-compare-" in line]
+
+    before = worktrees()
+    proc = subprocess.Popen([sys.executable, "-m", "iknap_bench.bench_compare", "HEAD",
+                             "--new", "HEAD", "--rounds", "2", "--episodes", "1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while len(worktrees()) < len(before) + 2 and time.monotonic() < deadline:
+        time.sleep(0.2)  # until both arms' worktrees exist
+    assert len(worktrees()) == len(before) + 2
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "temporary worktrees removed" in err
+    assert worktrees() == before
