@@ -152,13 +152,13 @@ def _worktree(rev: str | None, path: Path) -> Iterator[Path]:
     if rev is None:
         yield REPO
         return
-    subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "--quiet",
-                    str(path), rev], check=True)
-    try:
+    try:  # an interrupted ``add`` leaves a half-made worktree: removed too (or pruned below)
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "--quiet",
+                        str(path), rev], check=True)
         yield path
     finally:
         subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(path)],
-                       check=False)
+                       check=False, capture_output=True)
 
 
 def _launch(pythonpath: Path, core: int | None, episodes: int,
@@ -192,9 +192,18 @@ def compare(ref: str, rounds: int, episodes: int, seed: int,
     """Run both arms ``rounds`` times (plus an uncounted warm-up round), at once, one per core,
     swapping cores each round. ``ref``: a git revision; ``new``: another one, or None for this
     checkout's working tree. Returns the per-round figures of both arms."""
-    cores = _cores()
     ref_sha = _resolve(ref, "REF")
     new_sha = None if new is None else _resolve(new, "--new")
+    try:
+        return _compare_in(ref, ref_sha, new, new_sha, rounds, episodes, seed)
+    finally:  # git's record of a worktree whose folder is gone (an interrupted add)
+        subprocess.run(["git", "-C", str(REPO), "worktree", "prune"], check=False,
+                       capture_output=True)
+
+
+def _compare_in(ref: str, ref_sha: str, new: str | None, new_sha: str | None, rounds: int,
+                episodes: int, seed: int) -> dict[str, Any]:
+    cores = _cores()
     with tempfile.TemporaryDirectory(prefix="iknap-compare-") as tmp:
         tmp_path = Path(tmp)
         with _worktree(ref_sha, tmp_path / "ref") as ref_tree, \

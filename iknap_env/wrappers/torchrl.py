@@ -29,7 +29,7 @@ from pettingzoo import ParallelEnv
 
 from iknap_env.config import EnvConfig
 from iknap_env.env import COMM_INFO_KEYS, WarehouseEnv
-from iknap_env.rewards import REWARD_COMPONENTS
+from iknap_env.rewards import component_names
 
 __all__ = ["TorchRLView", "torchrl_env", "flat_info_keys", "TORCHRL_EXTRA"]
 
@@ -41,7 +41,7 @@ def flat_info_keys(env: WarehouseEnv) -> list[str]:
     """The flat info keys of :class:`TorchRLView` for ``env``, in order: ``comm_*``,
     ``reward_*``, ``episode_*``."""
     comm = [f"comm_{k}" for k in (*COMM_INFO_KEYS, "own_requested", "own_masked")]
-    reward = [f"reward_{k}" for k in REWARD_COMPONENTS]
+    reward = [f"reward_{k}" for k in component_names(env.config)]  # + credit in that mode
     episode = [f"episode_{k}" for k in _episode_metric_names(env)]
     return comm + reward + episode
 

@@ -293,7 +293,7 @@ def test_failing_policy_is_recorded_and_the_sweep_goes_on(tmp_path: Path) -> Non
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["--study", "bogus"], "invalid choice: 'bogus'"),
+    (["--study", "bogus"], "--study 'bogus' is not a study; allowed: capability"),
     (["--study", "runtime", "--preset", "bogus"], "unknown preset 'bogus'; allowed"),
     (["--study", "runtime", "--policies", "bogus"], "unknown policy 'bogus'"),
     (["--study", "runtime", "--policies", "random_pairwise:q=2"], "unknown argument"),

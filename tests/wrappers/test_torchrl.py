@@ -30,6 +30,20 @@ def test_check_env_specs(flat: bool) -> None:
     env.close()
 
 
+def test_the_credit_reward_mode_has_its_component_in_the_specs_and_the_rollout() -> None:
+    env = torchrl_env(seed=2, **SMALL, **{"reward.mode": "credit"})
+    check_env_specs(env)
+    keys = set(env.observation_spec["robot"]["info"].keys())
+    assert "reward_credit" in keys and keys == set(flat_info_keys(env.unwrapped))
+    td = env.rollout(25, break_when_any_done=True)
+    credit = td["next", "robot", "info", "reward_credit"]
+    assert credit.shape == (25, 3) and (credit >= 0).all()
+    env.close()
+    team = torchrl_env(seed=2, **SMALL)
+    assert "reward_credit" not in set(team.observation_spec["robot"]["info"].keys())
+    team.close()
+
+
 def test_rollout_honours_masks_and_carries_infos() -> None:
     env = torchrl_env(seed=1, **SMALL)
     torch.manual_seed(0)
