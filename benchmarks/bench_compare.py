@@ -49,7 +49,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -225,10 +225,15 @@ def _compare_in(ref: str, ref_sha: str, new: str | None, new_sha: str | None, ro
                             p.wait()
                 if r > 0:
                     rows.append({"round": r, "head_core": order.index("HEAD"), **got})
-                    print(f"  round {r}: " + "; ".join(
-                        f"{name} {got['HEAD'][name]['value']:.0f} / {got['REF'][name]['value']:.0f}"
-                        for name in FIGURES), flush=True)
+                    print(round_line(rows[-1]), flush=True)
     return {"ref": ref, "new": new, "rounds": rows, "pinned": cores is not None}
+
+
+def round_line(row: Mapping[str, Any]) -> str:
+    """One round's figures, HEAD / REF, and the core HEAD ran on (0 or 1 of the two used)."""
+    return (f"  round {row['round']} (HEAD on core {row['head_core']}): " + "; ".join(
+        f"{name} {row['HEAD'][name]['value']:.1f} / {row['REF'][name]['value']:.1f}"
+        for name in FIGURES))
 
 
 def summarise(result: dict[str, Any], reference: Sequence[float] | None = None) -> list[str]:
@@ -328,7 +333,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                             *[a for a in (argv if argv is not None else sys.argv[1:])
                               if a not in ("--markdown", str(args.markdown))]])
         args.markdown.parent.mkdir(parents=True, exist_ok=True)
-        args.markdown.write_text("".join(f"    {line}\n" for line in [f"$ {command}", *lines]))
+        rounds = [round_line(row) for row in result["rounds"]]  # the per-round log
+        args.markdown.write_text("".join(f"    {line}\n"
+                                         for line in [f"$ {command}", *lines, *rounds]))
         print(f"wrote {args.markdown}")
     return 0
 

@@ -103,3 +103,10 @@ def test_sigterm_stops_the_arms_and_removes_the_worktrees() -> None:
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "temporary worktrees removed" in err
     assert worktrees() == before
+
+
+def test_a_round_line_names_the_core_and_both_arms_figures() -> None:
+    row = _rows([110.0], [100.0])["rounds"][0]
+    assert bench_compare.round_line(row) == (
+        "  round 1 (HEAD on core 0): env default 110.0 / 100.0; RL loop iknap 220.0 / 200.0; "
+        "RL loop random_pairwise 330.0 / 300.0")
