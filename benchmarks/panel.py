@@ -243,9 +243,7 @@ def run_jobs(jobs: Sequence[tuple[str, dict[str, Any], int]], log: JsonlLog, wor
     """Run the jobs not in ``log`` yet or stale there (appending each as it finishes; a row
     keeps :data:`RECORD`, its wall time and its digest), printing progress (``quiet``: only
     the count to run); returns how many ran."""
-    want = _wanted_digests(jobs)
-    todo = pending((Job(_key(*j), *j, record=RECORD, digest=want[_key(*j)], wall=True)
-                    for j in jobs), log)
+    todo = pending(_logged_jobs(jobs), log)
     stale = sum(j.key in log.done for j in todo)
     print(f"{label}: {len(todo)} of {len(jobs)} episodes to run ({workers} workers"
           + (f"; {stale} logged episodes are stale and run again" if stale else "") + ")",
@@ -287,6 +285,13 @@ def pack_log(path: Path) -> None:
                                                 mtime=0) as f:
         f.write(path.read_bytes())
     tmp.replace(packed)
+
+
+def _logged_jobs(jobs: Sequence[tuple[str, dict[str, Any], int]]) -> list[Job]:
+    """The runner's jobs of (policy, config, seed) triples: logged under :func:`_key`, a row
+    keeping :data:`RECORD`, its wall time and the current digest."""
+    want = _wanted_digests(jobs)
+    return [Job(_key(*j), *j, record=RECORD, digest=want[_key(*j)], wall=True) for j in jobs]
 
 
 def _wanted_digests(jobs: Sequence[tuple[str, dict[str, Any], int]]) -> dict[str, str]:
@@ -830,9 +835,7 @@ def redigest(panel: Panel, path: Path, workers: int) -> tuple[int, int]:
     seeds_of = _seeds_of(panel)
     jobs = _panel_jobs(panel, seeds_of)
     jobs += [(pol, c, s) for _, _, _, pol, c, s in _curve_jobs(panel, seeds_of)]
-    want = _wanted_digests(jobs)
-    return runner.redigest([Job(_key(*j), *j, record=RECORD, digest=want[_key(*j)], wall=True)
-                            for j in jobs], path, Pool(workers=workers))
+    return runner.redigest(_logged_jobs(jobs), path, Pool(workers=workers))
 
 
 if __name__ == "__main__":
