@@ -31,6 +31,7 @@ __all__ = [
     "FLAT_KEYS",
     "parse_override_value",
     "parse_overrides",
+    "RENAMED_KEYS",
     "EVAL_SEED_BASE",
     "ENV_NAME",
     "REWARD_MODES",
@@ -228,7 +229,7 @@ class RobotConfig:
     control_hz: float = 10.0  # [Hz] navigation/control rate
     lookahead: float = 0.8  # [m] pure-pursuit lookahead distance along the path
     heading_gain: float = 3.0  # [1/s] turn rate per radian of heading error
-    turn_in_place: float = 1.0  # [rad] heading error above which the robot turns on the spot
+    turn_in_place_angle: float = 1.0  # [rad] heading error above which it turns on the spot
     stop_speed: float = 0.05  # [m/s] slower counts as stopped (corner stop; a yield cap below)
     collision_speed: float = 0.1  # [m/s] a contact while faster than this is a collision
     goal_approach_speed: float = 0.1  # [m/s] speed floor of the final braking to the goal
@@ -246,7 +247,7 @@ class RobotConfig:
         positive = {"radius": (10, "m"), "v_max": (20, "m/s"), "omega_max": (100, "rad/s"),
                     "accel_max": (100, "m/s^2"), "decel_max": (100, "m/s^2"),
                     "goal_tolerance": (100, "m"), "lookahead": (100, "m"),
-                    "heading_gain": (1000, "1/s"), "turn_in_place": (10, "rad")}
+                    "heading_gain": (1000, "1/s"), "turn_in_place_angle": (10, "rad")}
         for name, (hi, unit) in positive.items():
             _number(f"robots.{name}", getattr(self, name), 0, hi, lo_open=True, unit=unit)
         _number("robots.control_hz", self.control_hz, MIN_HZ, MAX_HZ, unit="Hz")
@@ -597,6 +598,14 @@ class EnvConfig:
         return cls().replace(**(data or {}), **overrides)
 
     @classmethod
+    def from_saved(cls, data: dict[str, Any]) -> EnvConfig:
+        """The config of a saved record (``to_dict`` output, e.g. a training run's
+        ``env_config``, or a dict of dotted keys) whose keys may carry the old names of
+        ``RENAMED_KEYS``: each is read under its new name. ValueError when a record gives a
+        key under both names with different values (neither would be kept silently)."""
+        return cls.from_dict(_renamed(data))
+
+    @classmethod
     def for_scenario(cls, name: str) -> EnvConfig:
         """The scenario's own config: the installed defaults with its ``overrides``."""
         from iknap_env import scenarios
@@ -657,7 +666,11 @@ class EnvConfig:
             names = {f.name for f in dataclasses.fields(sections[sec])}
             for sub in subs:
                 if sub not in names:
-                    raise ValueError(f"unknown config key {sec + '.' + sub!r}; allowed: "
+                    old = f"{sec}.{sub}"
+                    if old in RENAMED_KEYS:
+                        raise ValueError(f"unknown config key {old!r}: its name is "
+                                         f"{RENAMED_KEYS[old]!r} (same meaning and unit)")
+                    raise ValueError(f"unknown config key {old!r}; allowed: "
                                      f"{sorted(names)}")
             top[sec] = dataclasses.replace(sections[sec], **subs)
         return dataclasses.replace(self, **top).validate()
@@ -694,6 +707,36 @@ FLAT_KEYS: dict[str, tuple[str, str]] = {
     "ascii_map": ("world", "ascii_map"),
 }
 
+
+#: Dotted config keys by an old name -> their name. An override under an old name is refused
+#: with a message naming the new one; :meth:`EnvConfig.from_saved` reads a saved record's old
+#: names as the new ones.
+RENAMED_KEYS: dict[str, str] = {"robots.turn_in_place": "robots.turn_in_place_angle"}
+
+
+def _renamed(data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` (nested sections and/or dotted keys) with the keys of ``RENAMED_KEYS`` under
+    their new names; ValueError naming both when one key is given twice, differently."""
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for old, new in RENAMED_KEYS.items():
+        old_sec, old_sub = old.split(".", 1)
+        new_sec, new_sub = new.split(".", 1)
+        found: list[tuple[str, Any]] = []  # (name, value) of every spelling present
+        for sec, sub, dotted in ((old_sec, old_sub, old), (new_sec, new_sub, new)):
+            if isinstance(out.get(sec), dict) and sub in out[sec]:
+                found.append((dotted, out[sec].pop(sub)))
+            if dotted in out:
+                found.append((dotted, out.pop(dotted)))
+        if not found:
+            continue
+        name, value = found[0]
+        for other, v in found[1:]:
+            if not _same(v, value):
+                raise ValueError(f"saved config gives {new!r} twice, differently: {name!r} = "
+                                 f"{value!r} and {other!r} = {v!r} ({old!r} is its old name); "
+                                 f"allowed: one value")
+        out[new] = value
+    return out
 
 
 # ------------------------------------------------------------------- KEY=VALUE overrides

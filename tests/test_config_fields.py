@@ -9,15 +9,17 @@ field's annotated type.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
 import iknap_env
-from iknap_env.config import EnvConfig
+from iknap_env.config import RENAMED_KEYS, EnvConfig, parse_overrides
 
 DEFAULT = EnvConfig()
 
@@ -181,3 +183,45 @@ def test_reset_wraps_only_placement_failures() -> None:
     env = iknap_env.parallel_env(n_robots=3, n_humans=5000)
     with pytest.raises(PlacementError, match="cannot set up an episode with n_robots=3"):
         env.reset(seed=0)
+
+
+# ------------------------------------------------------------------ renamed keys
+#: a training run's record written while robots.turn_in_place_angle was called turn_in_place
+OLD_RUN = Path(__file__).resolve().parents[1] / "docs/learned/runs/ppo_s1/config.json"
+
+
+def test_saved_config_with_an_old_key_loads_under_the_new_name() -> None:
+    saved = json.loads(OLD_RUN.read_text())["env_config"]
+    assert "turn_in_place" in saved["robots"] and "turn_in_place_angle" not in saved["robots"]
+    assert EnvConfig.from_saved(saved) == EnvConfig()  # the run used the defaults
+    saved["robots"]["turn_in_place"] = 0.7  # the value is carried, not the default
+    cfg = EnvConfig.from_saved(saved)
+    assert cfg.robots.turn_in_place_angle == 0.7
+    assert EnvConfig.from_saved(cfg.to_dict()) == cfg
+    assert EnvConfig.from_saved({"robots.turn_in_place": 0.6}).robots.turn_in_place_angle == 0.6
+    assert "turn_in_place" in saved["robots"]  # the caller's record is left as it was
+
+
+def test_saved_config_with_both_names_must_agree() -> None:
+    same = EnvConfig.from_saved({"robots": {"turn_in_place": 0.7, "turn_in_place_angle": 0.7}})
+    assert same.robots.turn_in_place_angle == 0.7
+    with pytest.raises(ValueError, match=r"'robots.turn_in_place' = 0.7 and "
+                                         r"'robots.turn_in_place_angle' = 0.9"):
+        EnvConfig.from_saved({"robots": {"turn_in_place": 0.7},
+                              "robots.turn_in_place_angle": 0.9})
+
+
+@pytest.mark.parametrize("changes", [{"robots.turn_in_place": 0.5},
+                                     {"robots": {"turn_in_place": 0.5}}])
+def test_an_override_with_an_old_key_names_the_new_one(changes: dict) -> None:
+    with pytest.raises(ValueError, match="unknown config key 'robots.turn_in_place': its name "
+                                         "is 'robots.turn_in_place_angle'"):
+        EnvConfig().replace(**changes)
+    with pytest.raises(ValueError, match="its name is 'robots.turn_in_place_angle'"):
+        parse_overrides(["robots.turn_in_place=0.5"])
+
+
+def test_renamed_keys_point_at_fields() -> None:
+    flat = EnvConfig().flat_dict()
+    for old, new in RENAMED_KEYS.items():
+        assert new in flat and old not in flat, (old, new)

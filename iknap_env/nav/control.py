@@ -65,7 +65,7 @@ class ControlParams(NamedTuple):
     omega_max: float
     lookahead: float
     heading_gain: float
-    turn_in_place: float
+    turn_in_place_angle: float
     stop_speed: float
     watchdog_pass_s: float
     goal_approach_speed: float
@@ -83,7 +83,8 @@ class ControlParams(NamedTuple):
             corner_stop_s=nav.corner_stop_s, corner_speed=nav.corner_speed,
             watchdog_s=nav.watchdog_s, protective_stop_s=r.protective_stop_s,
             goal_tolerance=r.goal_tolerance, accel_max=r.accel_max, omega_max=r.omega_max,
-            lookahead=r.lookahead, heading_gain=r.heading_gain, turn_in_place=r.turn_in_place,
+            lookahead=r.lookahead, heading_gain=r.heading_gain,
+            turn_in_place_angle=r.turn_in_place_angle,
             stop_speed=r.stop_speed, watchdog_pass_s=nav.watchdog_pass_s,
             goal_approach_speed=r.goal_approach_speed, protective_field=r.protective_field,
             protective_field_width=r.protective_field_width,
@@ -199,7 +200,7 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
     corner_stop_s, corner_speed, watchdog_s = p.corner_stop_s, p.corner_speed, p.watchdog_s
     protect_s, goal_tol, accel_max = p.protective_stop_s, p.goal_tolerance, p.accel_max
     omega_max, lookahead, heading_gain = p.omega_max, p.lookahead, p.heading_gain
-    turn_in_place, stop_speed, pass_s = p.turn_in_place, p.stop_speed, p.watchdog_pass_s
+    turn_angle, stop_speed, pass_s = p.turn_in_place_angle, p.stop_speed, p.watchdog_pass_s
     goal_floor, field_base = p.goal_approach_speed, p.protective_field
     field_side, protect_min = p.protective_field_width, p.protective_min_speed
     slow_frac = p.slowdown_fraction
@@ -255,7 +256,7 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
             yield_since[i] = np.nan
             n_watchdog += 1
     omega, factor = pure_pursuit(points, arc, count, progress, pose, lookahead, heading_gain,
-                                 omega_max, turn_in_place)
+                                 omega_max, turn_angle)
     v_target = np.empty(n)
     decel = np.empty(n)
     field_w = r_r + r_h + field_side

@@ -162,11 +162,12 @@ def project(points: np.ndarray, arc: np.ndarray, count: int, x: float, y: float,
 @numba.njit(cache=True)
 def pure_pursuit(points: np.ndarray, arc: np.ndarray, count: np.ndarray, progress: np.ndarray,
                  pose: np.ndarray, lookahead: float, gain: float, omega_max: float,
-                 turn_in_place: float) -> tuple[np.ndarray, np.ndarray]:
+                 turn_in_place_angle: float) -> tuple[np.ndarray, np.ndarray]:
     """Updates ``progress`` in place; returns (ω command [n], speed factor [n] in [0, 1])."""
     n = pose.shape[0]
     omega = np.zeros(n)
     factor = np.ones(n)
+    turn = turn_in_place_angle  # [rad]
     for i in range(n):
         s = project(points[i], arc[i], count[i], pose[i, 0], pose[i, 1], progress[i], 3.0)
         progress[i] = s
@@ -175,5 +176,5 @@ def pure_pursuit(points: np.ndarray, arc: np.ndarray, count: np.ndarray, progres
         err = (desired - pose[i, 2] + math.pi) % (2 * math.pi) - math.pi
         omega[i] = min(max(gain * err, -omega_max), omega_max)
         a = abs(err)
-        factor[i] = 0.0 if a > turn_in_place else math.cos(a * (math.pi / 2) / turn_in_place)
+        factor[i] = 0.0 if a > turn else math.cos(a * (math.pi / 2) / turn)
     return omega, factor

@@ -30,7 +30,7 @@ class DriveParams:
     emergency_decel: float  # [m/s^2] hard stop
     lookahead: float  # [m] pure-pursuit lookahead distance
     heading_gain: float  # [1/s]
-    turn_in_place: float  # [rad] heading error above which the robot turns in place
+    turn_in_place_angle: float  # [rad] heading error above which the robot turns in place
 
     @classmethod
     def from_config(cls, cfg: EnvConfig) -> DriveParams:
@@ -38,7 +38,7 @@ class DriveParams:
         return cls(v_max=r.v_max, omega_max=r.omega_max, accel_max=r.accel_max,
                    decel_max=r.decel_max, emergency_decel=r.emergency_decel,
                    lookahead=r.lookahead, heading_gain=r.heading_gain,
-                   turn_in_place=r.turn_in_place)
+                   turn_in_place_angle=r.turn_in_place_angle)
 
 
 @numba.njit(cache=True)
