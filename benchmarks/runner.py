@@ -1,6 +1,6 @@
 """The experiment runner: arms × points × seeds -> jobs -> one resumable episode log.
 
-Every tool of the benchmark (``run``, the gate, the probe, the learned report, the panel, the
+Every tool of the benchmark (``run``, the gate, the paired arms, the learned report, the panel, the
 tuner and the soak) runs its episodes through this module:
 
 * :class:`Experiment` turns arms (name -> policy and config overrides), points (name -> config)

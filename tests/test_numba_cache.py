@@ -113,7 +113,7 @@ def test_a_directory_in_use_by_this_process_is_never_pruned(
 
 # ---------------------------------------------------------------------------- cache faults
 #: one real kernel of the env, small enough to compile in about a second
-KERNEL_SCRIPT = ("import numpy as np, iknap_env; from iknap_env.numeric import pairwise_sum; "
+KERNEL_SCRIPT = ("import numpy as np, iknap_env; from iknap_env.summation import pairwise_sum; "
                  "print(repr(pairwise_sum(np.arange(1000.0) / 7.0)))")
 EXPECTED = repr(float(np.sum(np.arange(1000.0) / 7.0)))
 
@@ -141,12 +141,12 @@ def _run_kernel(cache: Path, tmp: Path) -> tuple[str, int]:
 def filled_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("filled")
     assert _run_kernel(root / "cache", root) == (EXPECTED, 0)
-    assert list((root / "cache").rglob("numeric.pairwise_sum-*.nbc"))
+    assert list((root / "cache").rglob("summation.pairwise_sum-*.nbc"))
     return root / "cache"
 
 
 def _entry(cache: Path, suffix: str) -> Path:
-    (path,) = cache.rglob(f"numeric.pairwise_sum-*{suffix}")
+    (path,) = cache.rglob(f"summation.pairwise_sum-*{suffix}")
     return path
 
 
@@ -191,7 +191,7 @@ def _blocked_subdirectory(tmp_path: Path) -> Path:
     cache.mkdir()
     from numba.core.caching import _CacheLocator
 
-    subpath = _CacheLocator.get_suitable_cache_subpath(str(REPO / "iknap_env" / "numeric.py"))
+    subpath = _CacheLocator.get_suitable_cache_subpath(str(REPO / "iknap_env" / "summation.py"))
     (cache / subpath).write_text("")  # a file where numba wants the kernel's directory
     return cache
 
@@ -204,7 +204,7 @@ def test_an_unwritable_cache_falls_back_to_a_private_temporary_cache(
     before = _in_tree_cache_files()
     assert _run_kernel(cache, tmp_path) == (EXPECTED, 1)
     fallback = tmp_path / f"iknap-numba-{os.getuid()}"
-    assert list(fallback.rglob("numeric.pairwise_sum-*.nbc"))
+    assert list(fallback.rglob("summation.pairwise_sum-*.nbc"))
     assert os.stat(fallback).st_mode & 0o077 == 0
     assert _run_kernel(cache, tmp_path) == (EXPECTED, 1)  # warned again, loaded from there
     assert _in_tree_cache_files() == before  # numba's own fall-back is __pycache__ in the tree

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from iknap_env.numeric import pairwise_sum
+from iknap_env.summation import pairwise_sum
 
 __all__ = ["pair_costs", "Admission", "Channel"]
 
@@ -177,7 +177,7 @@ class Channel:
         """Budget admission of one cycle's requests (bool [n, n, m], sender-receiver-subject).
 
         The index work runs in two numba kernels (``_valid_requests``, ``_fit_in_order``); the
-        sums are numpy's pairwise summation (``iknap_env.numeric.pairwise_sum``), so the figures
+        sums are numpy's pairwise summation (``iknap_env.summation.pairwise_sum``), so the figures
         are the same to the last bit as the numpy formulation (``tests/comm/test_channel.py``
         compares the two)."""
         requests = np.asarray(requests, dtype=np.bool_)

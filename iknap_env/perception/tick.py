@@ -14,9 +14,9 @@ import numba
 import numpy as np
 
 from iknap_env.config import EnvConfig
-from iknap_env.numeric import pairwise_sum
 from iknap_env.perception.belief import _fuse_delayed_all, _predict_all, _update_all
 from iknap_env.perception.sensors import ObserveParams, _observe_kernel
+from iknap_env.summation import pairwise_sum
 
 __all__ = ["SenseParams", "Tracks", "BeliefArrays", "Prediction", "sense_tick",
            "perceive_tick", "deliver_tick", "squared_errors", "squared_error_sum"]

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from iknap_bench import cli, coverage, gate, run, warmup
+from iknap_bench import cli, gate, run, sensing_coverage, warmup
 from iknap_bench.episode import make_selector
 
 REPO = Path(__file__).resolve().parents[2]
@@ -167,18 +167,19 @@ def test_quiet_hides_the_progress_bar(tmp_path: Path, capsys) -> None:
     assert "1 episodes in" in captured.out  # the result is still printed
 
 
-def test_coverage_adds_up_repeated_sets(monkeypatch, capsys) -> None:
+def test_sensing_coverage_adds_up_repeated_sets(monkeypatch, capsys) -> None:
     seen = {}
 
     def fake(config, seeds):
         seen.update(config)
         return 0.5, 0.75
 
-    monkeypatch.setattr(coverage, "coverage", fake)
-    assert coverage.main(["--seeds", "1", "--set", "n_robots=3", "--set", "n_humans=5"]) == 0
+    monkeypatch.setattr(sensing_coverage, "sensing_coverage", fake)
+    argv = ["--seeds", "1", "--set", "n_robots=3", "--set", "n_humans=5"]
+    assert sensing_coverage.main(argv) == 0
     assert seen == {"n_robots": 3, "n_humans": 5}
     with pytest.raises(SystemExit):
-        coverage.main(["--set", "noise_alpha=nan"])
+        sensing_coverage.main(["--set", "noise_alpha=nan"])
     assert "config field 'noise_alpha' = nan" in capsys.readouterr().err
 
 

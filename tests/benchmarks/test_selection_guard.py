@@ -5,7 +5,7 @@ default config (scenario v1), and information in the lifelong scenario (the fast
 24 paired training seeds (never evaluation seeds), mean travel time (less fragile than the
 makespan of the slowest of 12 robots), loose thresholds (on these seeds, at the commit that
 added the guard: none − unlimited +5.2 s, random pairwise − unlimited +3.8 s, random pairwise −
-aoi +1.2 s, aoi at B/4 − at 2B +3.3 s; re-measure with ``python -m iknap_bench.probe --seeds
+aoi +1.2 s, aoi at B/4 − at 2B +3.3 s; re-measure with ``python -m iknap_bench.paired_arms --seeds
 500:524 none=none unlimited=unlimited@bandwidth=inf ...``; the gate's evaluation seeds are in
 docs/scenarios.md, "The gate on world v1"),
 so this fails only if a change flattens the world — e.g. sharing stops paying, the budget

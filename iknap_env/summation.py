@@ -1,4 +1,5 @@
-"""Small numeric kernels shared by the layers (imports nothing from the package)."""
+"""Summation kernels that give numpy's figures to the last bit, shared by the layers (imports
+nothing from the package)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ def pairwise_sum(a: np.ndarray) -> float:
     """``a.sum()`` of a contiguous float64 vector, to the last bit: numpy's pairwise summation
     (blocks of at most 128 summed in eight interleaved partial sums, larger ones split in
     halves rounded to a multiple of 8, left total + right total, added to 0.0). A kernel that
-    needs numpy's figure then needs no second call; ``tests/test_numeric.py``
+    needs numpy's figure then needs no second call; ``tests/test_summation.py``
     compares it with ``np.sum`` on random vectors. The split is walked with an explicit
     stack: numba's cache cannot reload a recursive function (the process crashes)."""
     lo_s = np.empty(64, dtype=np.int64)

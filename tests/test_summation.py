@@ -1,4 +1,4 @@
-"""iknap_env.numeric: kernels that must give numpy's figures to the last bit."""
+"""iknap_env.summation: sums that must give numpy's figures to the last bit."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from iknap_env.numeric import pairwise_sum
+from iknap_env.summation import pairwise_sum
 
 
 @settings(max_examples=300, deadline=None)

@@ -1,4 +1,4 @@
-"""Paired probes: any arms (policy + config overrides) on the same seeds, with paired differences.
+"""Paired arms: any arms (policy + config overrides) on the same seeds, with paired differences.
 
 The tool behind the design decisions in docs/scenarios.md ("World versions"): each arm is
 ``NAME=POLICY`` or ``NAME=POLICY@key=value;key=value`` (config overrides in flat or dotted
@@ -6,10 +6,10 @@ names, values as JSON or ``inf``), all arms run on the same seeds (training seed
 decisions are tuned there, never on evaluation seeds), and ``--diff A-B`` prints the paired
 difference of two arms with its 95% interval::
 
-    python -m iknap_bench.probe --seeds 0:40 \\
+    python -m iknap_bench.paired_arms --seeds 0:40 \\
         none=none aoi=aoi "seen=aoi@humans.avoid_robots=\\"seen\\"" --diff none-aoi seen-aoi
 
-    python -m iknap_bench.probe --seeds 0:40 "h1=aoi@horizon_s=1" "h8=aoi@horizon_s=8" \\
+    python -m iknap_bench.paired_arms --seeds 0:40 "h1=aoi@horizon_s=1" "h8=aoi@horizon_s=8" \\
         --diff h8-h1 --metrics makespan collisions
 
 ``--base key=value`` applies to every arm; ``--log`` makes a run resumable (see
@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     with log:
         rows = run_arms(arms, base, seeds, Pool(workers=args.workers), log)
     metrics = [m for m in args.metrics]
-    print(f"Probe: seeds {seeds[0]} … {seeds[-1]} ({len(seeds)}), base {base or '{}'}")
+    print(f"Paired arms: seeds {seeds[0]} … {seeds[-1]} ({len(seeds)}), base {base or '{}'}")
     print("")
     print("| arm | " + " | ".join(metrics) + " | timeouts |")
     print("|" + "---|" * (len(metrics) + 2))
@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     print("")
     cmd = shlex.join(argv if argv is not None else sys.argv[1:])
     print(f"wall time {time.perf_counter() - t0:.0f} s "
-          f"(command: python -m iknap_bench.probe {cmd})")
+          f"(command: python -m iknap_bench.paired_arms {cmd})")
     return 0
 
 

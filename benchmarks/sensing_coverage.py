@@ -1,14 +1,14 @@
 """Who sees whom: the share of the workers a robot sees, and the share the team sees.
 
-    python -m iknap_bench.coverage [--seeds 20] [--scenario v0] [--set sensors.max_range=6]
+    python -m iknap_bench.sensing_coverage [--seeds 20] [--scenario v0] \\
+        [--set sensors.max_range=6]
 
 Over every cycle of ``--seeds`` evaluation episodes (``EVAL_SEED_BASE + k``, no messages:
 sensing does not depend on what is shared), the mean over robots of the share of workers in
 each robot's line of sight and range (``Simulation.tracks.visible``), and the share of
 workers that at least one robot sees. A low first and high second figure is what makes
 sharing worth something (docs/design.md, "How information matters", item 1). Runs through the one
-episode loop
-(``run_selector``, an ``on_cycle`` hook).
+episode loop (``run_selector``, an ``on_cycle`` hook).
 """
 
 from __future__ import annotations
@@ -22,10 +22,10 @@ from iknap_bench.episode import Hooks, Step, make_config, make_selector, run_sel
 from iknap_env import scenarios
 from iknap_env.config import EVAL_SEED_BASE
 
-__all__ = ["coverage", "main"]
+__all__ = ["sensing_coverage", "main"]
 
 
-def coverage(config: dict[str, Any], seeds: int) -> tuple[float, float]:
+def sensing_coverage(config: dict[str, Any], seeds: int) -> tuple[float, float]:
     """(mean share of the workers one robot sees, mean share the team sees), over all cycles
     of ``seeds`` episodes."""
     cfg = make_config(config)
@@ -45,7 +45,7 @@ def coverage(config: dict[str, Any], seeds: int) -> tuple[float, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=prog("iknap_bench.coverage"),
+    ap = argparse.ArgumentParser(prog=prog("iknap_bench.sensing_coverage"),
                                  description=__doc__.split("\n\n")[0])
     add_version(ap)
     ap.add_argument("--seeds", type=int, default=20, help="evaluation episodes (default 20)")
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
                   **parse_set(args.sets)}
     except ValueError as exc:
         ap.error(str(exc))
-    own, team = coverage(config, args.seeds)
+    own, team = sensing_coverage(config, args.seeds)
     label = f"scenario {args.scenario}" if args.scenario else "the defaults"
     label += f" with {' '.join(args.sets)}" if args.sets else ""
     print(f"{label}: a robot sees {100 * own:.0f}% of the workers, "
