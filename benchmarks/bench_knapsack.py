@@ -95,7 +95,7 @@ def record_episode(n: int, cycles: int, beta_dist: float | None = None, seed: in
     class Recording(IKnap):
         def select(self, up):
             u = self.utilities(up)
-            inst.append((u["theta"].copy(), u["cost"].copy(), float(up.budget)))
+            inst.append((u["theta"].copy(), u["cost"].copy(), float(up.bandwidth)))
             ups.append(up)
             return super().select(up)
 

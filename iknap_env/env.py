@@ -163,7 +163,10 @@ class WarehouseEnv(ParallelEnv):
 
     ## Infos (every step)
     ``infos[agent]["comm"]``: ``requested, masked, admitted, dropped, delivered, bandwidth_used,
-    bandwidth_budget`` (system-wide this cycle) and ``own_requested, own_masked`` (this agent's);
+    bandwidth_budget`` (system-wide this cycle: ``bandwidth_used`` is this cycle's admitted cost,
+    ``bandwidth_budget`` is B, the config's ``comm.bandwidth`` and the uplink's ``bandwidth``;
+    the episode metric ``bandwidth_used`` is the sum over cycles) and ``own_requested,
+    own_masked`` (this agent's);
     ``infos[agent]["reward_components"]``. Reset infos carry the same keys (zero counts, zero
     components, the budget), so wrappers that infer an info spec from the reset keep them.
 
@@ -272,7 +275,7 @@ class WarehouseEnv(ParallelEnv):
         """Reset infos with the same keys as a step's (zero counts, zero reward components):
         wrappers that infer an info spec from the reset (TorchRL) then keep every step info."""
         comm: dict[str, Any] = dict.fromkeys(COMM_INFO_KEYS, 0)
-        comm.update(bandwidth_used=0.0, bandwidth_budget=float(self.sim.uplink.budget))
+        comm.update(bandwidth_used=0.0, bandwidth_budget=float(self.sim.uplink.bandwidth))
         comm.update(own_requested=0, own_masked=0)
         zeros = dict.fromkeys(component_names(self.config), 0.0)
         return {agent: {"comm": dict(comm), "reward_components": dict(zeros)}

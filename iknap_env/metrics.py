@@ -164,9 +164,12 @@ BUILTIN: tuple[Metric, ...] = (
            lambda e: e.stats.delivered, title="messages delivered"),
     Metric("messages_dropped", "count", "requests the channel dropped over the budget",
            lambda e: e.stats.dropped, title="messages dropped"),
-    Metric("bandwidth_used", "units", "cost of the admitted messages, summed over cycles",
+    Metric("bandwidth_used", "units", "episode total: the cost of the admitted messages summed "
+           "over all cycles (each cycle's share is at most B = comm.bandwidth, and is "
+           "infos[agent][\"comm\"][\"bandwidth_used\"] of that step)",
            lambda e: e.stats.bw_used, title="bandwidth used"),
-    Metric("bandwidth_offered", "units", "cost of the requested messages, summed over cycles",
+    Metric("bandwidth_offered", "units", "episode total: the cost of the requested messages "
+           "summed over all cycles (a cycle's share may exceed B)",
            lambda e: e.stats.bw_offered),
     Metric("budget_violations", "count", "cycles whose admitted cost exceeded B (always 0)",
            lambda e: e.stats.budget_violations),

@@ -152,7 +152,7 @@ class AoI:
         if value.size:
             rep = group_representatives(u, m)
             n_groups = int(rep.size)
-            budget = float(uplink.budget)
+            budget = float(uplink.bandwidth)
             if math.isinf(budget):
                 take = value[rep] > 0
             else:

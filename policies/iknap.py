@@ -413,7 +413,7 @@ class IKnap:
         u = self.utilities(uplink)
         t1 = time.perf_counter()
         theta, cost = u["theta"], u["cost"]
-        budget = float(uplink.budget)
+        budget = float(uplink.bandwidth)
         chosen = np.zeros(theta.size, dtype=bool)
         n_dp = 0
         if theta.size and math.isinf(budget):

@@ -555,7 +555,7 @@ class OCBC:
         if n > _MAX_ROBOTS:
             raise ValueError(f"OCBC supports at most {_MAX_ROBOTS} robots, got n = {n}")
         fresh = np.ascontiguousarray(uplink.fresh, dtype=np.bool_)
-        budget = float(uplink.budget)
+        budget = float(uplink.bandwidth)
         costs = np.asarray(uplink.costs, dtype=np.float64)
         bcast = costs.sum(axis=1) - np.diag(costs)
         a, h = np.nonzero(fresh)

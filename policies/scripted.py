@@ -102,10 +102,10 @@ class RandomBroadcast(_RandomSelector):
         n, m = uplink.n, uplink.m
         fresh = np.asarray(uplink.fresh, dtype=bool)
         pick = fresh & (self.rng.random((n, m)) < self.p)
-        if self.budget_aware and np.isfinite(uplink.budget):
+        if self.budget_aware and np.isfinite(uplink.bandwidth):
             a, h = np.nonzero(pick)
             cost = np.asarray(uplink.costs, dtype=np.float64).sum(axis=1)[a]
-            keep = _fit_in_order(cost, self.rng.permutation(a.size), float(uplink.budget))
+            keep = _fit_in_order(cost, self.rng.permutation(a.size), float(uplink.bandwidth))
             pick = np.zeros((n, m), dtype=bool)
             pick[a[keep], h[keep]] = True
         out = to_other_robots(pick)
@@ -127,10 +127,10 @@ class RandomPairwise(_RandomSelector):
         n, m = uplink.n, uplink.m
         cand = to_other_robots(uplink.fresh)
         pick = cand & (self.rng.random((n, n, m)) < self.p)
-        if self.budget_aware and np.isfinite(uplink.budget):
+        if self.budget_aware and np.isfinite(uplink.bandwidth):
             a, b, h = np.nonzero(pick)
             cost = np.asarray(uplink.costs, dtype=np.float64)[a, b]
-            keep = _fit_in_order(cost, self.rng.permutation(a.size), float(uplink.budget))
+            keep = _fit_in_order(cost, self.rng.permutation(a.size), float(uplink.bandwidth))
             pick = np.zeros((n, n, m), dtype=bool)
             pick[a[keep], b[keep], h[keep]] = True
         self.last_ms = (time.perf_counter() - t0) * 1e3

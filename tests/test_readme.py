@@ -63,7 +63,7 @@ def test_your_own_selector_example(page: str, title: str, tmp_path: Path, monkey
         up = env.unwrapped.uplink()
         s = sel.select(up)
         assert not (s & ~up.fresh[:, None, :]).any()
-        assert up.costs[np.nonzero(s)[:2]].sum() <= up.budget + 1e-9
+        assert up.costs[np.nonzero(s)[:2]].sum() <= up.bandwidth + 1e-9
         sent += int(s.sum())
         env.step(iknap_policies.to_actions(s, env))
     assert sent > 0

@@ -90,6 +90,11 @@ class Uplink:
     def m(self) -> int:
         return int(self.fresh.shape[1])
 
+    @property
+    def bandwidth(self) -> float:
+        """B: the cycle's bandwidth budget (``comm.bandwidth``; inf = unlimited)."""
+        return self.budget
+
     def candidates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """All sendable (a, b, h): a != b and a holds a fresh observation of h, as int64 index
         arrays in C order (``np.nonzero(to_other_robots(self.fresh))``)."""

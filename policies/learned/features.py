@@ -64,16 +64,17 @@ VALUE_FLOOR = 1e-3
 
 class CandidateFeatures:
     """Candidates ``a, b, h`` (int64 [N]), their feature matrix ``x`` (float32 [N, F]), the
-    real costs ``cost`` [N], the group id ``group = b*m + h`` [N] and AoI's ``value`` [N]."""
+    real costs ``cost`` [N], the group id ``group = b*m + h`` [N], AoI's ``value`` [N] and the
+    cycle's budget ``bandwidth`` (B, ``Uplink.bandwidth``)."""
 
-    __slots__ = ("a", "b", "h", "x", "cost", "group", "value", "n", "m", "budget")
+    __slots__ = ("a", "b", "h", "x", "cost", "group", "value", "n", "m", "bandwidth")
 
     def __init__(self, a: np.ndarray, b: np.ndarray, h: np.ndarray, x: np.ndarray,
-                 cost: np.ndarray, value: np.ndarray, n: int, m: int, budget: float) -> None:
+                 cost: np.ndarray, value: np.ndarray, n: int, m: int, bandwidth: float) -> None:
         self.a, self.b, self.h, self.x = a, b, h, x
         self.cost, self.value = cost, value
         self.group = b * m + h
-        self.n, self.m, self.budget = n, m, budget
+        self.n, self.m, self.bandwidth = n, m, bandwidth
 
     def __len__(self) -> int:
         return int(self.a.size)
@@ -98,7 +99,7 @@ def candidate_features(uplink: Uplink, *, age_cap_s: float = 10.0, relevance_m: 
                    lookahead_s=lookahead_s, cycle_s=cycle_s)
     a, b, h = u["a"], u["b"], u["h"]
     N = a.size
-    budget = float(uplink.budget)
+    budget = float(uplink.bandwidth)
     x = np.zeros((N, N_FEATURES), dtype=np.float32)
     if N == 0:
         return CandidateFeatures(a, b, h, x, np.zeros(0), np.zeros(0), n, m, budget)

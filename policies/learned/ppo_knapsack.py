@@ -37,9 +37,9 @@ SCORE_CLIP = 30.0
 def knapsack_selection(scores: np.ndarray, f: CandidateFeatures) -> np.ndarray:
     """bool [N]: the exact MCKP optimum of θ = exp(scores) over the groups (b, h) within B."""
     theta = np.exp(np.clip(np.asarray(scores, dtype=np.float64), -SCORE_CLIP, SCORE_CLIP))
-    if not math.isfinite(f.budget):  # every θ > 0: the best-scored sender of every group
+    if not math.isfinite(f.bandwidth):  # every θ > 0: the best-scored sender of every group
         return knapsack.best_per_group(theta, f.group)
-    return np.asarray(knapsack.solve_mc(theta, f.cost, f.group, f.budget), dtype=bool)
+    return np.asarray(knapsack.solve_mc(theta, f.cost, f.group, f.bandwidth), dtype=bool)
 
 
 class PPOKnapsackSelector(LearnedSelector):

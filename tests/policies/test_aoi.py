@@ -68,7 +68,7 @@ def _brute_force_mc(value, cost, group, budget) -> float:
 @given(seed=st.integers(0, 10_000), budget=st.sampled_from([0.0, 1.5, 3.0, 4.25, 7.0]))
 def test_selection_is_an_optimal_multiple_choice_knapsack(seed: int, budget: float) -> None:
     rng = np.random.default_rng(seed)
-    up = synthetic_uplink(3, 2, rng, p_fresh=0.7, budget=budget)
+    up = synthetic_uplink(3, 2, rng, p_fresh=0.7, bandwidth=budget)
     up = _with(up, belief_age=rng.choice([0.0, 0.5, 2.0, 6.0, np.inf], size=(3, 2)),
                costs=np.round(rng.uniform(1.0, 3.0, (3, 3)) * 4) / 4)
     sel = AoI().select(up)
@@ -83,7 +83,7 @@ def test_selection_is_an_optimal_multiple_choice_knapsack(seed: int, budget: flo
 
 
 def test_unlimited_budget_sends_each_valuable_pair_once_from_the_cheapest_sender() -> None:
-    up = synthetic_uplink(4, 5, np.random.default_rng(3), p_fresh=0.9, budget=math.inf)
+    up = synthetic_uplink(4, 5, np.random.default_rng(3), p_fresh=0.9, bandwidth=math.inf)
     up = _with(up, belief_age=np.full((4, 5), 3.0))
     sel = AoI().select(up)
     u = aoi_values(up)

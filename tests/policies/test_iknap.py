@@ -36,7 +36,7 @@ def _selected_cost(sel: np.ndarray, up) -> float:
        seed=st.integers(0, 2**32 - 1))
 def test_never_exceeds_budget_and_only_candidates(n: int, m: int, budget: float,
                                                   seed: int) -> None:
-    up = synthetic_uplink(n, m, np.random.default_rng(seed), budget=budget)
+    up = synthetic_uplink(n, m, np.random.default_rng(seed), bandwidth=budget)
     sel = IKnap().select(up)
     assert _selected_cost(sel, up) <= budget
     cand = up.fresh[:, None, :] & ~np.eye(n, dtype=bool)[:, :, None]
@@ -46,7 +46,7 @@ def test_never_exceeds_budget_and_only_candidates(n: int, m: int, budget: float,
 @pytest.mark.parametrize("seed", range(12))
 def test_value_equals_brute_force(seed: int) -> None:
     rng = np.random.default_rng(seed)
-    up = synthetic_uplink(3, 3, rng, p_fresh=0.6, budget=float(rng.uniform(3.0, 8.0)))
+    up = synthetic_uplink(3, 3, rng, p_fresh=0.6, bandwidth=float(rng.uniform(3.0, 8.0)))
     ik = IKnap()
     u = ik.utilities(up)
     if not 2 <= u["theta"].size <= 14:
@@ -55,11 +55,11 @@ def test_value_equals_brute_force(seed: int) -> None:
     got = float(sum(u["theta"][i] for i in range(u["a"].size)
                     if sel[u["a"][i], u["b"][i], u["h"][i]]))
     # exact for the real costs: no rounding loss any more
-    assert got == pytest.approx(brute_force(u["theta"], u["cost"], up.budget), rel=1e-12)
+    assert got == pytest.approx(brute_force(u["theta"], u["cost"], up.bandwidth), rel=1e-12)
 
 
 def test_units_is_accepted_and_ignored() -> None:
-    up = synthetic_uplink(5, 5, np.random.default_rng(1), budget=6.0)
+    up = synthetic_uplink(5, 5, np.random.default_rng(1), bandwidth=6.0)
     np.testing.assert_array_equal(IKnap(units=64).select(up), IKnap().select(up))
 
 
@@ -115,9 +115,9 @@ def test_pruning_kernel_keeps_what_the_lexsort_version_kept(values, data) -> Non
 
 
 def _one_pair_uplink(obs_sigma: float, belief_has: bool, human_xy: tuple[float, float],
-                     budget: float = 100.0, at_goal: tuple[bool, bool] = (False, False)):
+                     bandwidth: float = 100.0, at_goal: tuple[bool, bool] = (False, False)):
     """Robot 0 sees human 0; robot 1 drives along +x from the origin."""
-    up = synthetic_uplink(2, 1, np.random.default_rng(0), budget=budget)
+    up = synthetic_uplink(2, 1, np.random.default_rng(0), bandwidth=bandwidth)
     pos = np.array([[5.0, 5.0], [0.0, 0.0]])
     goal = np.array([[5.0, 15.0], [20.0, 0.0]])
     z = np.array([[[human_xy[0], human_xy[1], 0.0, 0.0]], [[0.0, 0.0, 0.0, 0.0]]])
@@ -165,7 +165,7 @@ def test_receivers_at_goal_get_nothing() -> None:
         at_goal = np.zeros(6, dtype=bool)
         at_goal[[1, 4]] = True
         for budget in (6.0, np.inf):
-            up = synthetic_uplink(6, 6, rng, budget=budget, at_goal=at_goal)
+            up = synthetic_uplink(6, 6, rng, bandwidth=budget, at_goal=at_goal)
             sel = IKnap().select(up)
             assert not sel[:, at_goal].any()
             if np.isinf(budget):  # everything else is sent
@@ -176,7 +176,7 @@ def test_receivers_at_goal_get_nothing() -> None:
 
 
 def test_tight_budget_prefers_relevant_news() -> None:
-    up = _one_pair_uplink(0.1, False, (3.0, 0.0), budget=0.5)
+    up = _one_pair_uplink(0.1, False, (3.0, 0.0), bandwidth=0.5)
     assert not IKnap().select(up).any()  # the only message costs 1 > 0.5
     up = dataclasses.replace(up, budget=1.0)
     sel = IKnap().select(up)
@@ -184,7 +184,7 @@ def test_tight_budget_prefers_relevant_news() -> None:
 
 
 def test_timing_and_info() -> None:
-    up = synthetic_uplink(6, 6, np.random.default_rng(0), budget=8.0)
+    up = synthetic_uplink(6, 6, np.random.default_rng(0), bandwidth=8.0)
     ik = IKnap()
     ik.select(up)
     assert ik.last_ms > 0.0

@@ -69,7 +69,7 @@ def _direct(up: Uplink, L: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 @pytest.mark.parametrize("cls", [IKnap, IKnapMC])
 @pytest.mark.parametrize("seed", range(5))
 def test_latency_zero_is_exactly_the_plain_utility(cls: type[IKnap], seed: int) -> None:
-    up = _uplink(seed, 0.0, budget=6.0)
+    up = _uplink(seed, 0.0, bandwidth=6.0)
     plain, aware = cls(), cls(latency_aware=True)
     u0, u1 = plain.utilities(up), aware.utilities(up)
     for key in ("a", "b", "h", "kappa", "tau", "theta", "cost"):
@@ -95,7 +95,7 @@ def test_latency_aware_scores_the_propagated_observation(latency: float, seed: i
 
 
 def test_latency_aware_mc_keeps_one_message_per_pair() -> None:
-    up = _uplink(7, 1.0, budget=8.0)
+    up = _uplink(7, 1.0, bandwidth=8.0)
     sel = IKnapMC(latency_aware=True)
     out = sel.select(up)
     assert out.sum(axis=0).max() <= 1
@@ -107,7 +107,7 @@ def test_latency_aware_mc_keeps_one_message_per_pair() -> None:
 @pytest.mark.parametrize("seed", range(5))
 def test_unseen_only_zeroes_theta_where_the_receiver_sees_the_worker(
         cls: type[IKnap], seed: int) -> None:
-    up = _uplink(seed, 0.0, budget=math.inf)
+    up = _uplink(seed, 0.0, bandwidth=math.inf)
     u0, u1 = cls().utilities(up), cls(unseen_only=True).utilities(up)
     seen = up.fresh[u0["b"], u0["h"]]
     assert seen.any() and (~seen).any()

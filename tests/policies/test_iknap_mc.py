@@ -29,7 +29,7 @@ def test_registered() -> None:
 @pytest.mark.parametrize("seed", range(16))
 def test_iknap_mc_equals_brute_force(seed: int) -> None:
     rng = np.random.default_rng(seed)
-    up = synthetic_uplink(3, 2, rng, p_fresh=0.8, budget=float(rng.uniform(2.0, 8.0)))
+    up = synthetic_uplink(3, 2, rng, p_fresh=0.8, bandwidth=float(rng.uniform(2.0, 8.0)))
     sel_mc = IKnapMC().select(up)
     u = IKnap().utilities(up)
     if not 2 <= u["theta"].size <= 13:
@@ -37,9 +37,9 @@ def test_iknap_mc_equals_brute_force(seed: int) -> None:
     groups = u["b"] * up.m + u["h"]
     got, chosen = _value(sel_mc, u)
     assert not (sel_mc & ~(up.fresh[:, None, :] & ~np.eye(3, dtype=bool)[:, :, None])).any()
-    assert exact_cost_le(u["cost"][chosen], up.budget)
+    assert exact_cost_le(u["cost"][chosen], up.bandwidth)
     assert sel_mc.sum(axis=0).max() <= 1  # one sender per (receiver, worker)
-    assert got == pytest.approx(brute_force(u["theta"], u["cost"], up.budget, groups),
+    assert got == pytest.approx(brute_force(u["theta"], u["cost"], up.bandwidth, groups),
                                 rel=1e-12, abs=1e-12)
     # never better than the unconstrained iKnap, which is exact for the 0/1 problem
     got01, _ = _value(IKnap().select(up), u)
@@ -49,18 +49,18 @@ def test_iknap_mc_equals_brute_force(seed: int) -> None:
 @pytest.mark.parametrize("seed", range(12))
 def test_greedy_ratio_is_at_least_half_the_optimum(seed: int) -> None:
     rng = np.random.default_rng(50 + seed)
-    up = synthetic_uplink(3, 2, rng, p_fresh=0.8, budget=float(rng.uniform(1.0, 6.0)))
+    up = synthetic_uplink(3, 2, rng, p_fresh=0.8, bandwidth=float(rng.uniform(1.0, 6.0)))
     u = IKnap().utilities(up)
     if not 1 <= u["theta"].size <= 14:
         pytest.skip("instance size outside the brute-force range")
     got, chosen = _value(GreedyRatio().select(up), u)
-    assert exact_cost_le(u["cost"][chosen], up.budget)
-    opt = brute_force(u["theta"], u["cost"], up.budget)
+    assert exact_cost_le(u["cost"][chosen], up.bandwidth)
+    opt = brute_force(u["theta"], u["cost"], up.bandwidth)
     assert 0.5 * opt - 1e-12 <= got <= opt + 1e-12
 
 
 def test_unlimited_budget_one_sender_per_pair() -> None:
-    up = synthetic_uplink(6, 5, np.random.default_rng(2), p_fresh=0.9, budget=np.inf)
+    up = synthetic_uplink(6, 5, np.random.default_rng(2), p_fresh=0.9, bandwidth=np.inf)
     sel = IKnapMC().select(up)
     assert sel.sum(axis=0).max() <= 1
     u = IKnap().utilities(up)
@@ -86,7 +86,7 @@ def test_env_episodes_never_repeat_news(n: int) -> None:
         sel = mc.select(up)
         assert sel.sum(axis=0).max() <= 1
         cost = (sel * up.costs[:, :, None]).sum()
-        assert cost <= up.budget
+        assert cost <= up.bandwidth
         ik.select(up)  # the 0/1 optimum bounds the multiple-choice one
         assert mc.last_info["value"] <= ik.last_info["value"] + 1e-9
         sim.cycle(sel)

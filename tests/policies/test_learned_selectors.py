@@ -81,7 +81,7 @@ def test_features_cover_exactly_the_candidates(uplinks: list[Any]) -> None:
         col = {name: f.x[:, j] for j, name in enumerate(FEATURES)}
         np.testing.assert_array_equal(col["receiver_sees"], up.fresh[b, h])
         np.testing.assert_array_equal(col["receiver_knows"], up.belief_has[b, h])
-        np.testing.assert_allclose(col["cost_share"], np.minimum(up.costs[a, b] / up.budget, 2),
+        np.testing.assert_allclose(col["cost_share"], np.minimum(up.costs[a, b] / up.bandwidth, 2),
                                    rtol=1e-6)
         np.testing.assert_allclose(col["aoi_log_value"],
                                    np.log(f.value + VALUE_FLOOR) / 5, rtol=1e-5, atol=1e-6)
@@ -156,7 +156,7 @@ def test_aoi_scores_under_the_knapsack_reach_aois_value(uplinks: list[Any]) -> N
             continue
         mine = learned.select(up)[f.a, f.b, f.h]
         ref = aoi.select(up)[f.a, f.b, f.h]
-        assert f.cost[mine].sum() <= up.budget + 1e-9
+        assert f.cost[mine].sum() <= up.bandwidth + 1e-9
         assert f.value[mine].sum() >= f.value[ref].sum() - VALUE_FLOOR * np.count_nonzero(mine)
         checked += 1
     assert checked > 10

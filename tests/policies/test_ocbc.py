@@ -27,7 +27,7 @@ def _exhaustive(prob, budget: float) -> float:
 @given(n=st.integers(2, 7), m=st.integers(1, 7), budget=st.floats(0.0, 60.0),
        seed=st.integers(0, 2**32 - 1))
 def test_respects_budget_and_broadcasts(n: int, m: int, budget: float, seed: int) -> None:
-    up = synthetic_uplink(n, m, np.random.default_rng(seed), budget=budget)
+    up = synthetic_uplink(n, m, np.random.default_rng(seed), bandwidth=budget)
     sel = OCBC(seed=seed, iterations=100).select(up)
     assert float((sel * up.costs[:, :, None]).sum()) <= budget + 1e-9
     per = sel.sum(axis=1)  # receivers per (a, h): none or all others
@@ -41,14 +41,14 @@ def test_finds_the_exhaustive_optimum() -> None:
     for seed in range(100):
         rng = np.random.default_rng(seed)
         up = synthetic_uplink(4, 5, rng, p_fresh=0.45, p_has=0.4,
-                              budget=float(rng.uniform(8.0, 20.0)))
+                              bandwidth=float(rng.uniform(8.0, 20.0)))
         oc = OCBC(seed=seed)
         prob = oc.problem(up)
         if not 2 <= prob.size <= 10:
             continue
-        best = _exhaustive(prob, up.budget)
+        best = _exhaustive(prob, up.bandwidth)
         chosen, _, _ = oc.optimize(prob)
-        assert prob.cost[chosen].sum() <= up.budget
+        assert prob.cost[chosen].sum() <= up.bandwidth
         got = prob.value(chosen) if chosen.any() else 0.0
         trials += 1
         if got >= best - 1e-9:
@@ -60,9 +60,9 @@ def test_finds_the_exhaustive_optimum() -> None:
 
 
 def _one_pair(human_xy: tuple[float, float], receiver_has: bool, at_goal=(False, False),
-              budget: float = 10.0):
+              bandwidth: float = 10.0):
     """Robot 0 sees human 0; robot 1 drives along +x from the origin."""
-    up = synthetic_uplink(2, 1, np.random.default_rng(0), budget=budget)
+    up = synthetic_uplink(2, 1, np.random.default_rng(0), bandwidth=bandwidth)
     pos = np.array([[5.0, 5.0], [0.0, 0.0]])
     goal = np.array([[5.0, 15.0], [20.0, 0.0]])
     z = np.array([[[human_xy[0], human_xy[1], 0.0, 0.0]], [[0.0, 0.0, 0.0, 0.0]]])
@@ -96,7 +96,7 @@ def test_value_is_relevance_of_news() -> None:
     assert done.value(np.array([True])) == 0.0
     assert not oc.select(_one_pair((3.0, 0.0), False, at_goal=(False, True))).any()
     assert oc.select(_one_pair((3.0, 0.0), receiver_has=False))[0, 1, 0]
-    assert not oc.select(_one_pair((3.0, 0.0), False, budget=0.5)).any()  # does not fit
+    assert not oc.select(_one_pair((3.0, 0.0), False, bandwidth=0.5)).any()  # does not fit
 
 
 def test_all_observations_of_a_subject_is_its_best_set() -> None:
@@ -105,7 +105,7 @@ def test_all_observations_of_a_subject_is_its_best_set() -> None:
     checked = 0
     for seed in range(30):
         rng = np.random.default_rng(seed)
-        up = synthetic_uplink(5, 3, rng, p_fresh=0.7, p_has=0.3, budget=np.inf)
+        up = synthetic_uplink(5, 3, rng, p_fresh=0.7, p_has=0.3, bandwidth=np.inf)
         prob = OCBC(seed=seed).problem(up)
         for h in range(3):
             idx = np.flatnonzero(prob.item_h == h)
@@ -125,7 +125,7 @@ def test_all_observations_of_a_subject_is_its_best_set() -> None:
 
 
 def test_seeded_determinism() -> None:
-    up = synthetic_uplink(6, 6, np.random.default_rng(3), budget=25.0)
+    up = synthetic_uplink(6, 6, np.random.default_rng(3), bandwidth=25.0)
     a, b, c = OCBC(), OCBC(), OCBC()
     a.reset(11)
     b.reset(11)

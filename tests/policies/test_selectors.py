@@ -43,7 +43,7 @@ def synthetic_uplink(
     *,
     p_fresh: float = 0.5,
     p_has: float = 0.6,
-    budget: float = 10.0,
+    bandwidth: float = 10.0,
     at_goal: np.ndarray | None = None,
     near_paths: bool = True,
     horizon_s: float = 4.0,
@@ -95,7 +95,7 @@ def synthetic_uplink(
         obs_mean=obs_mean, obs_sigma=obs_sigma, obs_time=np.where(fresh, 1.0, -np.inf),
         belief_mean=bmean, belief_cov=bcov, belief_has=has,
         belief_age=np.where(has, 0.5, np.inf), belief_time=1.0, costs=costs, occluded=occl,
-        budget=float(budget), latency_s=0.0, horizon_s=horizon_s, v_max=1.5, robot_radius=0.3,
+        budget=float(bandwidth), latency_s=0.0, horizon_s=horizon_s, v_max=1.5, robot_radius=0.3,
         human_radius=0.25, process_noise=0.5,
     )
 
@@ -248,12 +248,12 @@ def test_random_seeded_and_respects_fresh(cls: type) -> None:
 @pytest.mark.parametrize("cls", [RandomBroadcast, RandomPairwise])
 def test_random_budget_aware(cls: type) -> None:
     for seed in range(20):
-        up = synthetic_uplink(6, 8, np.random.default_rng(seed), budget=12.0)
+        up = synthetic_uplink(6, 8, np.random.default_rng(seed), bandwidth=12.0)
         sel = cls(p=0.8, budget_aware=True, seed=seed).select(up)
         cost = float((sel * up.costs[:, :, None]).sum())
-        assert cost <= up.budget + 1e-9
+        assert cost <= up.bandwidth + 1e-9
         unaware = cls(p=0.8, seed=seed).select(up)
-        assert float((unaware * up.costs[:, :, None]).sum()) > up.budget  # it does overflow
+        assert float((unaware * up.costs[:, :, None]).sum()) > up.bandwidth  # it does overflow
 
 
 def test_agent_policy_adapter() -> None:
