@@ -76,9 +76,10 @@ def _group_control() -> None:
 
 
 #: The selector groups' episode: short, and busy enough that a selector's kernels all run. One
-#: ``select`` at a reset was not: OCBC has no candidate then (nor in the first 30 s at the v1
-#: default; at 6 + 9 from t = 0.2 s), so its bandit kernels compiled later in every worker at
-#: once (17 s for each worker's first OCBC episode in the quick preset on a fresh clone).
+#: ``select`` at a reset would not do: OCBC has no candidate then (nor in the first 30 s at the
+#: v1 default; at 6 + 9 from t = 0.2 s), so its bandit kernels would compile later, in every
+#: worker at once (17 s for each worker's first OCBC episode in the quick preset on a fresh
+#: clone).
 SELECTOR_WARM_UP: dict[str, float] = {"n_robots": 6, "n_humans": 9, "max_time_s": 2.0}
 
 

@@ -3,8 +3,8 @@
 Every kernel is ``numba.njit(cache=True)``. numba invalidates a cached function when *its own*
 source file changes, but a kernel that calls kernels of other files compiles them into its own
 machine code, and that code is not invalidated when only the callee's file changes: after an
-edit of ``nav/avoidance.py`` the cached ``nav/control.py`` tick kept running the old avoidance
-rules (it hid a broken golden episode once). So the cache lives in
+edit of ``nav/avoidance.py`` a cached ``nav/control.py`` tick would keep running the previous
+avoidance rules (and a golden episode that the edit breaks would still pass). So the cache lives in
 ``<install root>/.numba_cache/<digest of every .py of the source roots>``: the source roots are
 iknap_env's own folder plus those a package above it registers (:func:`register_sources`,
 called by ``iknap_policies`` on import, before its kernels are defined); the kernels defined

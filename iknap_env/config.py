@@ -215,14 +215,14 @@ class WorldConfig:
 
 @dataclass(frozen=True)
 class RobotConfig:
-    n_robots: int = 12  # number of robots (agents) (v0: 8)
+    n_robots: int = 12  # number of robots (agents)
     radius: float = 0.3  # [m]
     v_max: float = 1.5  # [m/s] cruise speed
     omega_max: float = 2.5  # [rad/s]
     accel_max: float = 1.0  # [m/s^2]
     decel_max: float = 1.0  # [m/s^2] braking used by avoidance
     goal_tolerance: float = 0.4  # [m]
-    recovery_s: float = 5.0  # [s] stop after a collision (v0: 3)
+    recovery_s: float = 5.0  # [s] stop after a collision
     emergency_decel: float = 2.0  # [m/s^2] braking of a protective (hard) stop
     protective_stop_s: float = 2.0  # [s] a hard stop holds the robot this long (safety reset)
     min_goal_distance: float = 15.0  # [m] straight-line start-goal distance at least
@@ -265,7 +265,7 @@ class RobotConfig:
 
 @dataclass(frozen=True)
 class HumanConfig:
-    n_humans: int = 18  # number of human workers (v0: 12)
+    n_humans: int = 18  # number of human workers
     radius: float = 0.25  # [m] (paper)
     pref_speed: float = 1.5  # [m/s] (paper)
     max_speed: float = 2.0  # [m/s] (paper)
@@ -336,7 +336,7 @@ class SensorConfig:
     noise_model: str = "quadratic"
     vel_sigma_ratio: float = 2.0  # σ_vel = ratio · σ_pos [1/s] (velocity estimates are noisier)
     perceived_factor: float = 1.0  # robot's self-assigned σ = factor · true σ
-    max_range: float = 5.0  # [m] reliable people-detection range (inf allowed) (v0: 6)
+    max_range: float = 5.0  # [m] reliable people-detection range (inf allowed)
     sensor_hz: float = 10.0  # [Hz] perception rate
     confirm_s: float = 0.3  # [s] a new track is acted on after this long (tracker confirmation)
     paper_d_min: float = 0.5  # [m] the 'paper' model's distance clamp (α/d² for d >= d_min)
@@ -388,7 +388,7 @@ class NavConfig:
     conflict_sigma_cap: float = 1.5  # [m] beliefs vaguer than this are handled by reach, not CV
     track_timeout_s: float = 1.0  # [s] older beliefs are handled by reach, not CV prediction
     corner_speed: float = 0.3  # [m/s] creep speed past a blind spot after the stop
-    corner_stop_s: float = 4.0  # [s] stop at a blind intersection before creeping on (v0: 2)
+    corner_stop_s: float = 4.0  # [s] stop at a blind intersection before creeping on
     corner_lookahead: float = 4.0  # [m] path distance checked for blind spots
     corner_probe: float = 2.5  # [m] lateral probe distance that defines a blind spot
     reach_speed: float = 1.5  # [m/s] walking speed bounding where a lost worker can be
@@ -455,7 +455,7 @@ class NavConfig:
 @dataclass(frozen=True)
 class CommConfig:
     comm_hz: float = 5.0  # [Hz] f: communication cycles per second (one env.step per cycle)
-    bandwidth: float = 15.0  # B: budget per cycle [bandwidth units]; inf = unlimited (v0: 60)
+    bandwidth: float = 15.0  # B: budget per cycle [bandwidth units]; inf = unlimited
     latency_s: float = 0.0  # [s] delivery delay (rounded up to whole physics steps)
     beta_base: float = 1.0  # base cost of one pairwise message
     beta_dist: float = 0.05  # cost per metre between sender and receiver
