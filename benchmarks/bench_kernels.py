@@ -48,7 +48,7 @@ def capture(episodes: int, captures: int, seed: int) -> list[tuple[Any, ...]]:
 
         def recording(*args: Any, _tick: Any = tick) -> np.ndarray:
             if len(out) < captures and pick.random() < 0.3:
-                out.append(copy.deepcopy(args))
+                out.append(copy.deepcopy(_tick.arguments(*args)))
             return _tick(*args)
 
         sim._control_tick = recording

@@ -48,13 +48,13 @@ from iknap_env.nav.control import (
     BeliefState,
     Bodies,
     ControlParams,
+    ControlTick,
     MapView,
     NavState,
     PathView,
     Robots,
     TickStats,
     belief_view,
-    run_control_tick,
 )
 from iknap_env.nav.paths import Paths
 from iknap_env.nav.planner import believed_blockers, changed_blockers, plan_around
@@ -185,7 +185,6 @@ class Simulation:
         self._tasks_by_robot = np.zeros(self.n, dtype=np.int64)
         self._control_dt = dt * self.every_control
         self._admit = Channel.admit
-        self._control_tick = run_control_tick
         self._phase_totals: dict[str, float] | None = None
         self._schedules: dict[int, tuple[tuple[bool, bool, int, bool], ...]] = {}
         self._schedule_period = math.lcm(self.every_control, self.every_crowd,
@@ -279,6 +278,8 @@ class Simulation:
         w = self.world
         self._bodies = Bodies(robot_pos=w.robot_pos, robot_vel=w.robot_vel,
                               human_pos=w.human_pos)
+        self._control_tick = ControlTick(self.avoid, self.control_params, self._robots,
+                                         self._bodies, self.nav, self._tick_stats)
         self.last_delivered: tuple[np.ndarray, np.ndarray, np.ndarray] = (
             np.zeros(0, int), np.zeros(0, int), np.zeros(0, int))
         # geodesic rows shared with navigation (filled lazily)
@@ -425,16 +426,14 @@ class Simulation:
         paths = self.paths
         rows, slot, used = layout.geo_args()  # the row store may have grown
         vel = self._control_tick(
-            self.avoid, self.control_params, self.t, self._control_dt, self._robots,
-            self._bodies,
+            self.t, self._control_dt,
             PathView(points=paths.points, arc=paths.arc, count=paths.count,
                      progress=paths.progress),
             BeliefState(mean=b.mean, cov=b.cov, has=b.has, t_update=b.t_update,
                         track_since=self.tracks.track_since, visible=self.tracks.visible,
                         lag=lag, confirm_s=c.sensors.confirm_s),
             MapView(boxes=layout.boxes, coarse_free=layout.coarse_free, cell=COARSE,
-                    geo_rows=rows, geo_slot=slot, geo_used=used),
-            self.nav, self._tick_stats)
+                    geo_rows=rows, geo_slot=slot, geo_used=used))
         # the crowd tick that follows at the same step sets every body's velocity anyway
         # (the robots' from the same speed and heading), so only set them here otherwise
         if self.k % self.every_crowd != 0:

@@ -360,10 +360,26 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, v0: float, path: PathAhead,
     usable = np.zeros(m, dtype=np.bool_)
     t_block = np.zeros(m)
     extra = np.zeros(m)
+    # A worker too far away to come within the largest safety radius of the robot within the
+    # horizon cannot conflict: in every check below its gap stays positive at every time step
+    # (bounded below by the distance now, less how far each can move by the last step --
+    # the robot at most max(|v0|, v_max), its samples on a path that is 1-Lipschitz in arc
+    # length, offset from the robot by the robot's distance to the path -- less the largest
+    # radius, less 1e-6 m for rounding). It is left out (not usable): the same caps, without
+    # its ray test and time steps.
+    sx0, sy0, _, _ = point_at(path.points, path.arc, path.n_points, path.s0)
+    t_end = (n_t - 1) * dt_pred
+    out_of_reach = (max(abs(v0), v_max) * t_end + math.hypot(sx0 - path.x, sy0 - path.y)
+                    + R0 + max(k_sig * max(sig_max, anticip_sig), 0.0) + 1e-6)
     for j in range(m):
         if b_has[j] and b_age[j] <= track_to and b_sig_p[j] <= sig_cap:
+            speed_j = math.hypot(b_mean[j, 2], b_mean[j, 3])
+            extra_j = pick_extra if speed_j < pick_speed else 0.0
+            gap_now = math.hypot(b_mean[j, 0] - path.x, b_mean[j, 1] - path.y)
+            if gap_now - speed_j * t_end - extra_j > out_of_reach:
+                continue
             usable[j] = True
-            if math.hypot(b_mean[j, 2], b_mean[j, 3]) < pick_speed:
+            if speed_j < pick_speed:
                 extra[j] = pick_extra  # a worker standing still is picking, with a cart
             # map-aware CV: a worker cannot walk through shelves; beyond the first
             # obstacle on its straight line it will have turned (unknown): not predicted

@@ -36,6 +36,7 @@ from iknap_env.sim.robots import drive_step
 
 __all__ = ["ControlParams", "Robots", "Bodies", "PathView", "BeliefView", "BeliefState",
            "MapView", "NavState", "TickStats", "belief_view", "control_tick", "run_control_tick",
+           "ControlTick",
            "EVENT_CORNER_STOP", "EVENT_WATCHDOG", "EVENT_PROTECTIVE_STOP", "N_EVENTS",
            "SLOWED_HUMAN", "SLOWED_CORNER", "SLOWED_ROBOT", "N_SLOWED"]
 
@@ -347,3 +348,33 @@ def run_control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: flo
     return _control_tick_fields(tuple(avoid), tuple(p), t, dt, tuple(robots), tuple(bodies),
                                 tuple(paths), tuple(beliefs), tuple(grid), tuple(nav),
                                 tuple(stats))
+
+
+class ControlTick:
+    """:func:`run_control_tick` bound to the groups of one episode that keep their arrays for
+    the whole episode (the parameters, the robots, the bodies, the navigation state, the
+    statistics): they are converted to ``tuple(group)`` once, here, and a call converts only
+    the groups that change from tick to tick (the paths, the beliefs' lag, the map's growing
+    geodesic rows). The same kernel, the same arguments: the same tick to the last bit."""
+
+    def __init__(self, avoid: AvoidanceParams, p: ControlParams, robots: Robots, bodies: Bodies,
+                 nav: NavState, stats: TickStats):
+        self.avoid, self.params, self.robots, self.bodies = avoid, p, robots, bodies
+        self.nav, self.stats = nav, stats
+        self._avoid, self._params = tuple(avoid), tuple(p)
+        self._robots, self._bodies = tuple(robots), tuple(bodies)
+        self._nav, self._stats = tuple(nav), tuple(stats)
+
+    def arguments(self, t: float, dt: float, paths: PathView, beliefs: BeliefState,
+                  grid: MapView) -> tuple:
+        """The :func:`run_control_tick` arguments of the call ``self(t, dt, paths, beliefs,
+        grid)`` (for a benchmark that replays ticks)."""
+        return (self.avoid, self.params, t, dt, self.robots, self.bodies, paths, beliefs, grid,
+                self.nav, self.stats)
+
+    def __call__(self, t: float, dt: float, paths: PathView, beliefs: BeliefState,
+                 grid: MapView) -> np.ndarray:
+        """One control tick at time ``t`` of length ``dt``: the body velocities [n, 2]."""
+        return _control_tick_fields(self._avoid, self._params, t, dt, self._robots,
+                                    self._bodies, tuple(paths), tuple(beliefs), tuple(grid),
+                                    self._nav, self._stats)

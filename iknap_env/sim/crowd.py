@@ -535,6 +535,10 @@ class Crowd:
             waypoint_radius=p.waypoint_radius, wr2=p.waypoint_radius**2,
             min_progress=p.stall_progress, stall_timeout=p.stall_timeout_s)
         self._steering = Steering(pref_speed=p.pref_speed, slow_radius=p.slow_radius)
+        # the kernels take each group as tuple(group) (rebuilt by class there: numba's
+        # dispatcher types a plain tuple in C); groups that keep their arrays are converted once
+        self._obst_t, self._fsm_params_t = tuple(self._obst), tuple(self._fsm_params)
+        self._steering_t = tuple(self._steering)
         self._tick_dt = math.nan  # the step length the ORCA parameters and limits are for
         self._route_cache: dict[tuple[int, int], np.ndarray] = {}
         self._m = 0
@@ -561,6 +565,7 @@ class Crowd:
         self._radius = np.full(m, self.params.radius)
         self._fsm = FsmState(state=self._state, stations=self.stations, goal_idx=self._goal_idx,
                              dwell_until=self._dwell_until, walk_start=self._walk_start)
+        self._fsm_t = tuple(self._fsm)
         self._bind_routes()
 
     def _bind_routes(self) -> None:
@@ -568,6 +573,7 @@ class Crowd:
         self._routes = Routes(route_xy=self._route_xy, route_len=self._route_len,
                               wp_idx=self._wp_idx, target=self._target, is_final=self._is_final,
                               best_dist=self._best_dist, progress_t=self._progress_t)
+        self._routes_t = tuple(self._routes)
 
     @property
     def state(self) -> np.ndarray:
@@ -715,8 +721,8 @@ class Crowd:
 
         # ---- FSM: waypoint advances and progress in one kernel; transitions that draw random
         # numbers or plan routes (goal reached, dwell over, walk timeout) go through Python
-        d_wp, any_stalled, slow = _fsm_tick(pos, t, tuple(self._fsm), tuple(self._routes),
-                                            tuple(self._fsm_params))
+        d_wp, any_stalled, slow = _fsm_tick(pos, t, self._fsm_t, self._routes_t,
+                                            self._fsm_params_t)
         if slow:
             self._fsm_transitions(pos, t, rng)
             # ---- stall detection: progress towards the current waypoint
@@ -759,7 +765,8 @@ class Crowd:
             self._limits = KinematicLimits(max_speed=p.max_speed, max_dv=p.max_accel * dt,
                                            max_dtheta=p.max_omega * dt,
                                            min_turn_speed=p.min_turn_speed)
-        others = Others(pos=op, vel=ov, radius=float(others_radius), seen=seen)
+            self._orca_t, self._limits_t = tuple(self._orca), tuple(self._limits)
+        others = tuple(Others(pos=op, vel=ov, radius=float(others_radius), seen=seen))
         return _human_velocities(pos, vel, d_wp, self._state, noise, self._radius,
-                                tuple(self._routes), tuple(others), tuple(self._obst),
-                                tuple(self._orca), tuple(self._limits), tuple(self._steering))
+                                self._routes_t, others, self._obst_t, self._orca_t,
+                                self._limits_t, self._steering_t)
