@@ -570,7 +570,7 @@ class Simulation:
             obs_time=ro(tr.last_obs_time), belief_mean=ro(b.mean), belief_cov=ro(b.cov),
             belief_has=ro(b.has), belief_age=new(belief_age),
             belief_time=self.belief_time, costs=new(costs), occluded=new(occl),
-            budget=float(c.comm.bandwidth), latency_s=c.comm.latency_s,
+            bandwidth=float(c.comm.bandwidth), latency_s=c.comm.latency_s,
             horizon_s=c.nav.horizon_s, v_max=c.robots.v_max, robot_radius=c.robots.radius,
             human_radius=c.humans.radius, process_noise=c.belief.process_noise)
 
