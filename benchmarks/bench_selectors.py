@@ -43,7 +43,7 @@ def realistic_uplink(n: int, m: int, budget: float, cycles: int = 10, seed: int 
     held: list[Simulation] = []
     run_selector(cfg, Unlimited(), seed, use_env=False,
                  hooks=Hooks(on_reset=lambda step: held.append(step.sim), max_cycles=cycles))
-    return dataclasses.replace(held[0].uplink, budget=float(budget))
+    return dataclasses.replace(held[0].uplink, bandwidth=float(budget))
 
 
 def _median_ms(fn: Callable[[], object], repeats: int) -> float:

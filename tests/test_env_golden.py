@@ -46,6 +46,10 @@ GOLDEN: dict[int, str] = {
     3: "f3915bd1cfc87f96101ad79c119e35d0a428fb4754d947b3b27c9e8215f37997",
 }
 
+#: Uplink fields whose name in the recorded traces is another one (the traces store values
+#: under a name; the digest reads the values only, in field order).
+RECORDED_AS: dict[str, str] = {"bandwidth": "budget"}
+
 
 def _update(h, value) -> None:
     if isinstance(value, np.ndarray):
@@ -97,7 +101,8 @@ def episode_trace(overrides: dict, policy: str, seed: int
         fields: dict[str, np.ndarray] = {}
         for f in dataclasses.fields(up):
             _update(h, getattr(up, f.name))
-            fields.update(traces.flatten(getattr(up, f.name), f"uplink.{f.name}"))
+            label = f"uplink.{RECORDED_AS.get(f.name, f.name)}"
+            fields.update(traces.flatten(getattr(up, f.name), label))
         state = env.unwrapped.state()
         _update(h, state)
         fields["state"] = np.array(state, copy=True)

@@ -59,7 +59,7 @@ class Uplink:
     # communication
     costs: np.ndarray  # [n, n] β_ab (diagonal 0)
     occluded: np.ndarray  # bool [n, n] I_occl(a, b)
-    budget: float  # B per cycle (inf = unlimited)
+    bandwidth: float  # B: the cycle's budget (comm.bandwidth; inf = unlimited)
     latency_s: float
     # constants selectors need (from the config, not from the world)
     horizon_s: float
@@ -89,11 +89,6 @@ class Uplink:
     @property
     def m(self) -> int:
         return int(self.fresh.shape[1])
-
-    @property
-    def bandwidth(self) -> float:
-        """B: the cycle's bandwidth budget (``comm.bandwidth``; inf = unlimited)."""
-        return self.budget
 
     def candidates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """All sendable (a, b, h): a != b and a holds a fresh observation of h, as int64 index

@@ -37,8 +37,8 @@ def test_build_is_the_constructor() -> None:
     assert all(vars(built)[k] is vars(made)[k] for k in values)
     with pytest.raises(dataclasses.FrozenInstanceError):
         built.time = 0.0  # type: ignore[misc]
-    del values["budget"]
-    with pytest.raises(TypeError, match=r"missing fields \['budget'\]"):
+    del values["bandwidth"]
+    with pytest.raises(TypeError, match=r"missing fields \['bandwidth'\]"):
         Uplink.build(**values)
     with pytest.raises(TypeError, match=r"unknown fields \['nosuch'\]"):
-        Uplink.build(**values, budget=1.0, nosuch=1)
+        Uplink.build(**values, bandwidth=1.0, nosuch=1)

@@ -178,7 +178,7 @@ def test_receivers_at_goal_get_nothing() -> None:
 def test_tight_budget_prefers_relevant_news() -> None:
     up = _one_pair_uplink(0.1, False, (3.0, 0.0), bandwidth=0.5)
     assert not IKnap().select(up).any()  # the only message costs 1 > 0.5
-    up = dataclasses.replace(up, budget=1.0)
+    up = dataclasses.replace(up, bandwidth=1.0)
     sel = IKnap().select(up)
     assert sel[0, 1, 0] and sel.sum() == 1
 

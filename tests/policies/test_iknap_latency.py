@@ -114,7 +114,7 @@ def test_unseen_only_zeroes_theta_where_the_receiver_sees_the_worker(
     assert np.all(u1["theta"][seen] == 0.0)
     assert np.array_equal(u1["theta"][~seen], u0["theta"][~seen])
     for budget in (math.inf, 5.0):
-        out = cls(unseen_only=True).select(dataclasses.replace(up, budget=budget))
+        out = cls(unseen_only=True).select(dataclasses.replace(up, bandwidth=budget))
         a, b, h = np.nonzero(out)
         assert a.size > 0
         assert not up.fresh[b, h].any()

@@ -95,7 +95,7 @@ def synthetic_uplink(
         obs_mean=obs_mean, obs_sigma=obs_sigma, obs_time=np.where(fresh, 1.0, -np.inf),
         belief_mean=bmean, belief_cov=bcov, belief_has=has,
         belief_age=np.where(has, 0.5, np.inf), belief_time=1.0, costs=costs, occluded=occl,
-        budget=float(bandwidth), latency_s=0.0, horizon_s=horizon_s, v_max=1.5, robot_radius=0.3,
+        bandwidth=float(bandwidth), latency_s=0.0, horizon_s=horizon_s, v_max=1.5, robot_radius=0.3,
         human_radius=0.25, process_noise=0.5,
     )
 
