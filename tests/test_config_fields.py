@@ -193,7 +193,12 @@ OLD_RUN = Path(__file__).resolve().parents[1] / "docs/learned/runs/ppo_s1/config
 def test_saved_config_with_an_old_key_loads_under_the_new_name() -> None:
     saved = json.loads(OLD_RUN.read_text())["env_config"]
     assert "turn_in_place" in saved["robots"] and "turn_in_place_angle" not in saved["robots"]
-    assert EnvConfig.from_saved(saved) == EnvConfig()  # the run used the defaults
+    flat = EnvConfig.from_saved(saved).flat_dict()
+    for sec, values in saved.items():  # every saved value is carried, under its current name
+        for sub, value in (values.items() if isinstance(values, dict) else [("", values)]):
+            key = f"{sec}.{sub}" if sub else sec
+            key = RENAMED_KEYS.get(key, key)
+            assert json.dumps(flat[key]) == json.dumps(value), (key, flat[key], value)
     saved["robots"]["turn_in_place"] = 0.7  # the value is carried, not the default
     cfg = EnvConfig.from_saved(saved)
     assert cfg.robots.turn_in_place_angle == 0.7
