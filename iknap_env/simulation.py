@@ -425,6 +425,7 @@ class Simulation:
         assert layout is not None
         paths = self.paths
         rows, slot, used = layout.geo_args()  # the row store may have grown
+        free_area, free_frac = layout.coarse_free_space()
         vel = self._control_tick(
             self.t, self._control_dt,
             PathView(points=paths.points, arc=paths.arc, count=paths.count,
@@ -433,7 +434,8 @@ class Simulation:
                         track_since=self.tracks.track_since, visible=self.tracks.visible,
                         lag=lag, confirm_s=c.sensors.confirm_s),
             MapView(boxes=layout.boxes, coarse_free=layout.coarse_free, cell=COARSE,
-                    geo_rows=rows, geo_slot=slot, geo_used=used))
+                    geo_rows=rows, geo_slot=slot, geo_used=used,
+                    free_area=free_area, free_frac=free_frac))
         # the crowd tick that follows at the same step sets every body's velocity anyway
         # (the robots' from the same speed and heading), so only set them here otherwise
         if self.k % self.every_crowd != 0:

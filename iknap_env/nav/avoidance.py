@@ -145,6 +145,8 @@ class MapView(NamedTuple):
     geo_rows: np.ndarray  # lazily filled geodesic rows (``GeoRows.kernel_args``)
     geo_slot: np.ndarray
     geo_used: np.ndarray
+    free_area: float  # [m²] free area of the coarse grid (``Layout.coarse_free_space``)
+    free_frac: float  # its fraction of the grid's cells
 
 
 class PathAhead(NamedTuple):
@@ -197,6 +199,7 @@ class CruiseSamples(NamedTuple):
     ry: np.ndarray
     tx: np.ndarray  # [n_t] unit tangent
     ty: np.ndarray
+    s: np.ndarray  # [n_t] [m] their arc lengths
 
 
 @numba.njit(cache=True)
@@ -268,6 +271,18 @@ def _profile_s(v0: float, v_c: float, accel: float, t: float) -> float:
     if t <= t1:
         return v0 * t + 0.5 * a * t * t
     return v0 * t1 + 0.5 * a * t1 * t1 + v_c * (t - t1)
+
+
+@numba.njit(cache=True)
+def _reach(path: PathAhead, v_top: float, t_end: float, radius: float) -> float:
+    """How far [m] from the robot a body moving at speed u must be now -- farther than this
+    plus u·t_end -- never to come within ``radius`` of the robot's positions in a check over
+    ``t_end`` s at speeds up to ``v_top``: the check's first position is the robot's, the
+    others are points of a path that is 1-Lipschitz in arc length, at most v_top·t_end along
+    it from the robot's progress, whose point is the robot's distance to the path away from
+    the robot. 1e-6 m spares the rounding of the check's own arithmetic."""
+    sx0, sy0, _, _ = point_at(path.points, path.arc, path.n_points, path.s0)
+    return v_top * t_end + math.hypot(sx0 - path.x, sy0 - path.y) + radius + 1e-6
 
 
 @numba.njit(cache=True)
@@ -360,17 +375,12 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, v0: float, path: PathAhead,
     usable = np.zeros(m, dtype=np.bool_)
     t_block = np.zeros(m)
     extra = np.zeros(m)
-    # A worker too far away to come within the largest safety radius of the robot within the
-    # horizon cannot conflict: in every check below its gap stays positive at every time step
-    # (bounded below by the distance now, less how far each can move by the last step --
-    # the robot at most max(|v0|, v_max), its samples on a path that is 1-Lipschitz in arc
-    # length, offset from the robot by the robot's distance to the path -- less the largest
-    # radius, less 1e-6 m for rounding). It is left out (not usable): the same caps, without
-    # its ray test and time steps.
-    sx0, sy0, _, _ = point_at(path.points, path.arc, path.n_points, path.s0)
+    # A worker out of reach (:func:`_reach`: at most max(|v0|, v_max) for the robot, the
+    # largest safety radius of the checks below) cannot conflict in any of them: it is left
+    # out (not usable), the same caps without its ray test and time steps.
     t_end = (n_t - 1) * dt_pred
-    out_of_reach = (max(abs(v0), v_max) * t_end + math.hypot(sx0 - path.x, sy0 - path.y)
-                    + R0 + max(k_sig * max(sig_max, anticip_sig), 0.0) + 1e-6)
+    out_of_reach = _reach(path, max(abs(v0), v_max), t_end,
+                          R0 + max(k_sig * max(sig_max, anticip_sig), 0.0))
     for j in range(m):
         if b_has[j] and b_age[j] <= track_to and b_sig_p[j] <= sig_cap:
             speed_j = math.hypot(b_mean[j, 2], b_mean[j, 3])
@@ -501,23 +511,43 @@ def _rule_blind_spots(p: AvoidanceParams, cap_i: float, floor_i: float, path: Pa
 
 @numba.njit(cache=True)
 def _rule_robots(p: AvoidanceParams, i: int, cap_i: float, active: np.ndarray,
-                 pose: np.ndarray, robot_vel: np.ndarray, cruise: CruiseSamples, s0: float,
-                 path_len: float, n_t: int) -> tuple[float, float]:
-    """Rule 3 for robot i, whose own cruise-speed samples are ``cruise``: (the cap the
-    higher-priority robots impose, v_max if none; the new cap)."""
+                 pose: np.ndarray, robot_vel: np.ndarray, cruise: CruiseSamples,
+                 path: PathAhead, n_t: int) -> tuple[float, float]:
+    """Rule 3 for robot i on ``path``: (the cap the higher-priority robots impose, v_max if
+    none; the new cap). ``cruise`` is work space for robot i's positions driving on at v_max.
+
+    A higher-priority robot out of reach (:func:`_reach` with radius 2·r + margin) would
+    fail the test at every step: it is skipped, and robot i's samples are taken only for a
+    robot in reach."""
     v_max, decel, r_r, margin = p.v_max, p.decel, p.robot_radius, p.safety_margin
     dt_pred, robot_gap = p.dt_pred, p.robot_gap
     rx, ry, tx_, ty_ = cruise.rx, cruise.ry, cruise.tx, cruise.ty
+    s0, path_len, x, y = path.s0, path.path_len, path.x, path.y
+    t_end = (n_t - 1) * dt_pred
+    R = 2 * r_r + margin
+    out_of_reach = -1.0  # robot i's part of the bound, once a robot is tested
+    sampled = False
     robot_cap = v_max
     for j in range(i):
         if not active[j]:
             continue
+        if out_of_reach < 0.0:
+            out_of_reach = _reach(path, v_max, t_end, R)
+        if (math.hypot(pose[j, 0] - x, pose[j, 1] - y)
+                - math.hypot(robot_vel[j, 0], robot_vel[j, 1]) * t_end > out_of_reach):
+            continue
+        if not sampled:
+            s_cruise = cruise.s
+            for k in range(n_t):
+                s_cruise[k] = min(s0 + v_max * k * dt_pred, path_len)
+            sample_path(path.points, path.arc, path.n_points, s_cruise, n_t, rx, ry, tx_, ty_)
+            rx[0], ry[0] = x, y
+            sampled = True
         for k in range(n_t):
             t = k * dt_pred
             hx = pose[j, 0] + robot_vel[j, 0] * t
             hy = pose[j, 1] + robot_vel[j, 1] * t
             dx, dy = hx - rx[k], hy - ry[k]
-            R = 2 * r_r + margin
             if dx * dx + dy * dy < R * R:
                 if dx * tx_[k] + dy * ty_[k] < 0.0:
                     continue
@@ -547,9 +577,8 @@ def speed_caps(p: AvoidanceParams, pose: np.ndarray, speed: np.ndarray, robot_ve
     """
     v_max, horizon, dt_pred = p.v_max, p.horizon_s, p.dt_pred
     points, arc, count, progress = paths.points, paths.arc, paths.count, paths.progress
-    coarse_free, cell, geo_rows = grid.coarse_free, grid.cell, grid.geo_rows
+    geo_rows = grid.geo_rows
     n = pose.shape[0]
-    ny, nx = coarse_free.shape
     cap = np.full(n, v_max)
     cause = np.zeros(n, dtype=np.int64)
     robot_cap = np.full(n, v_max)
@@ -562,24 +591,14 @@ def speed_caps(p: AvoidanceParams, pose: np.ndarray, speed: np.ndarray, robot_ve
     scratch = np.empty((6, n_t))  # _first_conflict's trajectory samples
     row = np.empty(geo_rows.shape[1])
     row32 = np.empty(geo_rows.shape[1], dtype=np.float32)  # a row that found no room
-    n_free = 0
-    for jj in range(ny):
-        for ii in range(nx):
-            n_free += coarse_free[jj, ii]
-    free_area = max(n_free * cell * cell, 1.0)
-    free_frac = n_free / (nx * ny)
-    work = CornerWork(row, row32, free_area, free_frac)
-    cruise = CruiseSamples(rx, ry, tx_, ty_)
+    work = CornerWork(row, row32, grid.free_area, grid.free_frac)
+    cruise = CruiseSamples(rx, ry, tx_, ty_, s_cruise)
     for i in range(n):
         if not active[i]:
             continue
         s0 = progress[i]
         path_len = arc[i, count[i] - 1]
         pts, ar = points[i], arc[i]  # row views taken once (a view per call costs refcounts)
-        for k in range(n_t):
-            s_cruise[k] = min(s0 + v_max * k * dt_pred, path_len)
-        sample_path(pts, ar, count[i], s_cruise, n_t, rx, ry, tx_, ty_)
-        rx[0], ry[0] = pose[i, 0], pose[i, 1]
         path = PathAhead(pts, ar, count[i], s0, path_len, pose[i, 0], pose[i, 1])
         bel = BeliefView(beliefs.mean[i], beliefs.sig_p[i], beliefs.sig_v[i], beliefs.has[i],
                          beliefs.age[i], beliefs.visible[i])
@@ -596,8 +615,8 @@ def speed_caps(p: AvoidanceParams, pose: np.ndarray, speed: np.ndarray, robot_ve
         # 3. higher-priority robots
         if ignore_robots[i]:
             continue
-        robot_cap[i], c = _rule_robots(p, i, cap[i], active, pose, robot_vel, cruise, s0,
-                                       path_len, n_t)
+        robot_cap[i], c = _rule_robots(p, i, cap[i], active, pose, robot_vel, cruise, path,
+                                       n_t)
         if c < cap[i]:
             cap[i] = c
             cause[i] = CAUSE_ROBOT

@@ -31,7 +31,7 @@ from iknap_env.nav.avoidance import (
     speed_caps,
 )
 from iknap_env.nav.paths import pure_pursuit
-from iknap_env.perception.gaussian import pos_sigma
+from iknap_env.perception.gaussian import pos_sigma_of
 from iknap_env.sim.robots import drive_step
 
 __all__ = ["ControlParams", "Robots", "Bodies", "PathView", "BeliefView", "BeliefState",
@@ -100,19 +100,32 @@ def belief_view(mean: np.ndarray, cov: np.ndarray, has: np.ndarray, t_update: np
     """What navigation reads from the beliefs now: (mean extrapolated by ``lag`` [n, m, 4],
     worst-direction σ_pos [n, m], σ_vel [n, m], age [n, m] (inf without a belief),
     confirmed [n, m]: has a belief tracked for at least ``confirm_s``)."""
+    return _belief_rows(mean, cov, has, t_update, track_since, t, lag, confirm_s,
+                        np.ones(has.shape[0], dtype=np.bool_))
+
+
+@numba.njit(cache=True)
+def _belief_rows(mean: np.ndarray, cov: np.ndarray, has: np.ndarray, t_update: np.ndarray,
+                 track_since: np.ndarray, t: float, lag: float, confirm_s: float,
+                 rows: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`belief_view` of the robots ``rows`` (bool [n]); the other robots' rows hold the
+    unextrapolated means and zeros (the control tick reads the rows of driving robots only).
+    Row by row, the same values as over the whole store."""
     n, m = has.shape
     out = mean.copy()
-    if lag > 0:
-        for i in range(n):
-            for j in range(m):
+    sig_p = np.zeros((n, m))
+    sig_v = np.zeros((n, m))
+    age = np.zeros((n, m))
+    confirmed = np.zeros((n, m), dtype=np.bool_)
+    for i in range(n):
+        if not rows[i]:
+            continue
+        for j in range(m):
+            if lag > 0:
                 out[i, j, 0] += out[i, j, 2] * lag
                 out[i, j, 1] += out[i, j, 3] * lag
-    sig_p = pos_sigma(cov)
-    sig_v = np.empty((n, m))
-    age = np.empty((n, m))
-    confirmed = np.empty((n, m), dtype=np.bool_)
-    for i in range(n):
-        for j in range(m):
+            sig_p[i, j] = pos_sigma_of(cov[i, j])
             sig_v[i, j] = math.sqrt(max(cov[i, j, 2, 2], cov[i, j, 3, 3]))
             age[i, j] = t - t_update[i, j] if has[i, j] else np.inf
             confirmed[i, j] = has[i, j] and (t - track_since[i, j] >= confirm_s - 1e-9)
@@ -209,9 +222,6 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
     robot_pos, robot_vel, human_pos = bodies.robot_pos, bodies.robot_vel, bodies.human_pos
     points, arc, count, progress = paths.points, paths.arc, paths.count, paths.progress
     visible = beliefs.visible
-    mean, sig_p, sig_v, age, has = belief_view(beliefs.mean, beliefs.cov, beliefs.has,
-                                               beliefs.t_update, beliefs.track_since, t,
-                                               beliefs.lag, beliefs.confirm_s)
     cap_out, cause, corner_stop_since = nav.cap, nav.cause, nav.corner_stop_since
     pass_through_until, yield_since = nav.pass_through_until, nav.yield_since
     recover_until = nav.recover_until
@@ -241,6 +251,9 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
         else:
             corner_stop_since[i] = np.nan
         floor[i] = corner_speed if t - corner_stop_since[i] >= corner_stop_s else 0.0
+    mean, sig_p, sig_v, age, has = _belief_rows(beliefs.mean, beliefs.cov, beliefs.has,
+                                                beliefs.t_update, beliefs.track_since, t,
+                                                beliefs.lag, beliefs.confirm_s, active)
     cap, new_cause, robot_cap = speed_caps(
         avoid, pose, speed, robot_vel, active, ignore, floor, paths,
         BeliefView(mean, sig_p, sig_v, has, age, visible), grid)

@@ -34,6 +34,7 @@ import numpy as np
 __all__ = [
     "obs_cov",
     "pos_sigma",
+    "pos_sigma_of",
     "cv_predict",
     "cv_predict_batch",
     "fusion_kl",
@@ -453,5 +454,12 @@ def pos_sigma(cov: np.ndarray) -> np.ndarray:
     out = np.empty((n, m))
     for i in range(n):
         for j in range(m):
-            out[i, j] = math.sqrt(max(_pos_lambda_max(cov[i, j]), 0.0))
+            out[i, j] = pos_sigma_of(cov[i, j])
     return out
+
+
+@nb.njit(cache=True, inline="always")
+def pos_sigma_of(P: np.ndarray) -> float:
+    """Worst-direction position σ [m] of one covariance ``P`` [4, 4] (:func:`pos_sigma`'s
+    element)."""
+    return math.sqrt(max(_pos_lambda_max(P), 0.0))

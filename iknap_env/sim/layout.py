@@ -414,6 +414,7 @@ class Layout:
     resolution: float = 0.25
     _occ_cache: dict[float, np.ndarray] = field(default_factory=dict, repr=False)
     _geo: GeoRows | None = field(default=None, repr=False)
+    _free_space: tuple[float, float] | None = field(default=None, repr=False)
 
     # -- grids
     @property
@@ -464,6 +465,16 @@ class Layout:
             self._init_geo()
         assert self._geo is not None
         return self._geo
+
+    def coarse_free_space(self) -> tuple[float, float]:
+        """(free area [m²] of the coarse grid, at least 1; its fraction of the grid's cells):
+        what the blind-spot rule spreads an unlocated worker over (``MapView.free_area`` and
+        ``free_frac``), computed once per layout."""
+        if self._free_space is None:
+            free = self.coarse_free
+            n_free = int(np.count_nonzero(free))
+            self._free_space = (max(n_free * COARSE * COARSE, 1.0), n_free / free.size)
+        return self._free_space
 
     def geo_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(rows, slot, used) of ``geo``: the arguments the numba kernels take

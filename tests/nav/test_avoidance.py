@@ -56,8 +56,9 @@ def path_view(paths: Paths) -> PathView:
 
 def map_view(lay: Layout) -> MapView:
     rows, slot, used = lay.geo_args()
+    free_area, free_frac = lay.coarse_free_space()
     return MapView(boxes=lay.boxes, coarse_free=lay.coarse_free, cell=COARSE, geo_rows=rows,
-                   geo_slot=slot, geo_used=used)
+                   geo_slot=slot, geo_used=used, free_area=free_area, free_frac=free_frac)
 
 
 def params(**nav: float) -> AvoidanceParams:
