@@ -3,14 +3,18 @@
 ``python -m iknap_policies.learned.bench_train`` trains ``ppo_knapsack`` (no teacher phase, no
 evaluation) for ``--timesteps`` agent transitions per arm and round, the arms interleaved
 round by round (A B A B ...) so that a shared machine's load falls on all of them alike, and
-prints for each arm the median rate over the rounds and its ratio to the first arm (the
-trainer's defaults: two envs in this process, one torch thread). An agent-step is one robot's
-transition: one env step of n robots is n. It also times the env side alone (the VecEnv
-stepped with random scores, no network): what the PPO update costs is the rest.
+prints for each arm the median rate over the rounds and its ratio to the first arm. An
+agent-step is one robot's transition: one env step of n robots is n. It also times the env
+side alone (the VecEnv stepped with random scores, no network): what the PPO update and the
+policy's forward passes cost is the rest.
 
-Arms are ``NAME=n_parallel/workers/threads`` (``--arm``, repeatable); the default set is the
-trainer's default, the same with more envs, and the envs in two worker processes with one
-and two torch threads. Nothing is written; numba compiles in a first, uncounted run.
+Arms are ``NAME=N_PARALLEL/WORKERS/THREADS[/TANH[/EPOCHS]]`` (``--arm``, repeatable; TANH
+``torch`` or ``numpy``, default torch; EPOCHS PPO's ``n_epochs``, default the trainer's). The
+default set: the trainer's defaults; ``iknap-train --fast`` (:data:`~iknap_policies.learned.
+train.FAST`: four envs in this process, one torch thread, numpy's tanh, two PPO epochs); and
+``--fast`` with one thing changed each -- the envs in two worker processes, four epochs,
+torch's tanh, two torch threads -- so that each part's share is measured. Nothing is
+written; numba compiles in a first, uncounted run.
 """
 
 from __future__ import annotations
@@ -23,58 +27,90 @@ import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from iknap_env import EnvConfig
 from iknap_env.config import parse_overrides
 from iknap_policies.cli import add_set, add_version, prog
-from iknap_policies.learned.train import BCConfig, Compute, EvalConfig, PPOHyper, train
+from iknap_policies.learned.train import (
+    FAST,
+    FAST_N_EPOCHS,
+    TANH_KERNELS,
+    BCConfig,
+    Compute,
+    EvalConfig,
+    PPOHyper,
+    train,
+)
 from iknap_policies.learned.vec_env import make_vec_env
 
-__all__ = ["DEFAULT_ARMS", "parse_arm", "measure", "env_side_rate", "main"]
+__all__ = ["DEFAULT_ARMS", "Arm", "parse_arm", "measure", "env_side_rate", "main"]
 
-#: name -> (n_parallel, workers, threads)
-DEFAULT_ARMS: dict[str, tuple[int, int, int]] = {
-    "default": (2, 0, 1),
-    "inproc4": (4, 0, 1),
-    "subproc2x2": (4, 2, 1),
-    "subproc2x2_t2": (4, 2, 2),
+
+class Arm(NamedTuple):
+    """One measured configuration: :class:`~iknap_policies.learned.train.Compute`'s fields and
+    PPO's ``n_epochs``."""
+
+    n_parallel: int
+    workers: int
+    threads: int
+    tanh: str = "torch"
+    n_epochs: int = PPOHyper.n_epochs
+
+    def label(self) -> str:
+        return "/".join(map(str, self))
+
+
+_FAST = Arm(FAST.n_parallel, FAST.workers, FAST.threads or 1, FAST.tanh, FAST_N_EPOCHS)
+DEFAULT_ARMS: dict[str, Arm] = {
+    "default": Arm(Compute.n_parallel, Compute.workers, Compute.threads or 1, Compute.tanh),
+    "fast": _FAST,
+    "fast_workers2": _FAST._replace(workers=2),
+    "fast_epochs4": _FAST._replace(n_epochs=PPOHyper.n_epochs),
+    "fast_torch_tanh": _FAST._replace(tanh="torch"),
+    "fast_threads2": _FAST._replace(threads=2),
 }
 
 
-def parse_arm(text: str) -> tuple[str, tuple[int, int, int]]:
-    """``NAME=n_parallel/workers/threads`` -> (name, (n_parallel, workers, threads))."""
+def parse_arm(text: str) -> tuple[str, Arm]:
+    """``NAME=N_PARALLEL/WORKERS/THREADS[/TANH[/EPOCHS]]`` -> (name, Arm)."""
     name, sep, spec = text.partition("=")
     parts = spec.split("/")
-    if not sep or not name or len(parts) != 3 or not all(p.isdigit() for p in parts):
+    ints = parts[:3] + parts[4:]
+    if (not sep or not name or not 3 <= len(parts) <= 5 or not all(p.isdigit() for p in ints)
+            or (len(parts) > 3 and parts[3] not in TANH_KERNELS)):
         raise ValueError(f"--arm {text!r} is not allowed; allowed: NAME=N_PARALLEL/WORKERS/"
-                         f"THREADS with integers (e.g. sub=4/2/1)")
-    n_parallel, workers, threads = (int(p) for p in parts)
-    if n_parallel < 1 or threads < 1 or (workers and n_parallel % workers):
+                         f"THREADS[/TANH[/EPOCHS]] with integers and TANH one of "
+                         f"{list(TANH_KERNELS)} (e.g. sub=4/2/1 or fast=4/2/1/numpy/4)")
+    arm = Arm(int(parts[0]), int(parts[1]), int(parts[2]),
+              *([parts[3]] if len(parts) > 3 else []), *[int(p) for p in parts[4:]])
+    if (arm.n_parallel < 1 or arm.threads < 1 or arm.n_epochs < 1
+            or (arm.workers and arm.n_parallel % arm.workers)):
         raise ValueError(f"--arm {text!r} is not allowed; allowed: n_parallel >= 1, threads >= "
-                         f"1, n_parallel a multiple of workers")
-    return name, (n_parallel, workers, threads)
+                         f"1, epochs >= 1, n_parallel a multiple of workers")
+    return name, arm
 
 
-def measure(config: EnvConfig, arm: tuple[int, int, int], timesteps: int, seed: int,
-            root: Path) -> float:
+def measure(config: EnvConfig, arm: Arm, timesteps: int, seed: int, root: Path) -> float:
     """PPO agent-steps/s of one training run of ``timesteps`` (train()'s own figure: wall time
-    of PPO, evaluation excluded)."""
-    n_parallel, workers, threads = arm
+    of PPO, the workers' start-up and evaluation excluded)."""
     # the trainer's PPO settings; the minibatch shrinks only where 512 does not divide the
     # rollout (small worlds)
-    batch = math.gcd(PPOHyper.batch_size, PPOHyper.n_steps * n_parallel * config.n_robots)
+    batch = math.gcd(PPOHyper.batch_size, PPOHyper.n_steps * arm.n_parallel * config.n_robots)
     rec = train("ppo_knapsack", timesteps, root / f"run{time.perf_counter_ns()}", config,
-                seed=seed, hyper=PPOHyper(batch_size=batch), bc=BCConfig(episodes=0),
-                compute=Compute(n_parallel=n_parallel, workers=workers, threads=threads),
+                seed=seed, hyper=PPOHyper(batch_size=batch, n_epochs=arm.n_epochs),
+                bc=BCConfig(episodes=0),
+                compute=Compute(n_parallel=arm.n_parallel, workers=arm.workers,
+                                threads=arm.threads, tanh=arm.tanh),
                 evaluation=EvalConfig(every=0, seeds=0), progress=False)
     return float(rec["ppo_agent_steps_per_s"])
 
 
-def env_side_rate(config: EnvConfig, arm: tuple[int, int, int], steps: int, seed: int) -> float:
+def env_side_rate(config: EnvConfig, n_parallel: int, workers: int, steps: int,
+                  seed: int) -> float:
     """Agent-steps/s of the VecEnv alone (random scores), for ``steps`` VecEnv steps."""
-    n_parallel, workers, _ = arm
     venv = make_vec_env(config, method="ppo_knapsack", n_parallel=n_parallel, workers=workers,
                         seed=seed)
     try:
@@ -98,9 +134,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="agent transitions per arm and round (a multiple of the rollout)")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--arm", action="append", default=None,
-                    help="NAME=N_PARALLEL/WORKERS/THREADS (repeatable; the first is the "
-                         "reference); default: " + ", ".join(
-                             f"{k}={'/'.join(map(str, v))}" for k, v in DEFAULT_ARMS.items()))
+                    help="NAME=N_PARALLEL/WORKERS/THREADS[/TANH[/EPOCHS]] (repeatable; the "
+                         "first is the reference); default: " + ", ".join(
+                             f"{k}={v.label()}" for k, v in DEFAULT_ARMS.items()))
     ap.add_argument("--env-steps", type=int, default=200,
                     help="VecEnv steps of the env-side timing (0: skip it)")
     ap.add_argument("--seed", type=int, default=0)
@@ -124,7 +160,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         root = Path(tmp)
         try:
             for arm in arms.values():  # compile and start-up, not counted
-                measure(config, arm, arm[0] * n * 64, args.seed, root)
+                measure(config, arm, arm.n_parallel * n * PPOHyper.n_steps, args.seed, root)
             for r in range(args.rounds):
                 order = list(arms) if r % 2 == 0 else list(arms)[::-1]
                 for name in order:
@@ -134,16 +170,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"error: {exc}", file=sys.stderr)
             return 2
     ref = statistics.median(rates[next(iter(arms))])
-    print(f"{'arm':16s} {'n_par/work/thr':>14s} {'agent-steps/s':>14s} {'ratio':>6s}  rounds")
+    print(f"{'arm':16s} {'n_par/work/thr/tanh/ep':>22s} {'agent-steps/s':>14s} {'ratio':>6s}  "
+          f"rounds")
     for name, arm in arms.items():
         med = statistics.median(rates[name])
-        print(f"{name:16s} {'/'.join(map(str, arm)):>14s} {med:14.0f} {med / ref:6.2f}  "
+        print(f"{name:16s} {arm.label():>22s} {med:14.0f} {med / ref:6.2f}  "
               + " ".join(f"{x:.0f}" for x in rates[name]))
     if args.env_steps:
         print("# env side alone (VecEnv steps with random scores, no network)")
+        done: set[tuple[int, int]] = set()
         for name, arm in arms.items():
-            env_rate = env_side_rate(config, arm, args.env_steps, args.seed)
-            print(f"{name:16s} {'/'.join(map(str, arm)):>14s} {env_rate:14.0f} agent-steps/s")
+            key = (arm.n_parallel, arm.workers)
+            if key in done:
+                continue
+            done.add(key)
+            env_rate = env_side_rate(config, *key, args.env_steps, args.seed)
+            print(f"{name:16s} {f'{key[0]}/{key[1]}':>22s} {env_rate:14.0f} agent-steps/s")
     return 0
 
 

@@ -7,7 +7,9 @@ Usage::
     python -m iknap_policies.learned.train --method ppo --timesteps 3000 --bc-episodes 1 \\
         --set n_robots=3 --set n_humans=2 --set max_time_s=15 --out runs/tiny
 
-(``iknap-train`` is the same CLI.) ``--set key=value`` takes the env's flat or dotted config
+``--fast`` trains faster: other compute settings and two PPO epochs per rollout instead of four
+(:data:`FAST`; ``python -m iknap_policies.learned.bench_train`` measures it). (``iknap-train``
+is the same CLI.) ``--set key=value`` takes the env's flat or dotted config
 names. Timesteps count agent transitions: one env step of n robots is n timesteps.
 
 Three phases, all on training seeds (``< EVAL_SEED_BASE``):
@@ -51,7 +53,7 @@ import shlex
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -75,8 +77,9 @@ from iknap_policies.learned.ppo_knapsack import PPOKnapsackSelector
 from iknap_policies.learned.sb3_policy import SlotActorCritic
 from iknap_policies.learned.vec_env import TrainingSeeds, make_vec_env
 
-__all__ = ["CURVE_SEED_BASE", "BCConfig", "Compute", "EvalConfig", "PPOHyper", "collect_teacher",
-           "main", "parse_set", "train"]
+__all__ = ["CURVE_SEED_BASE", "FAST", "FAST_N_EPOCHS", "TANH_KERNELS", "BCConfig", "Compute",
+           "EvalConfig", "NumpyTanh", "PPOHyper", "collect_teacher", "main", "parse_set", "train",
+           "use_numpy_tanh"]
 
 #: evaluation seeds of the learning curves: CURVE_SEED_BASE + i (final tables use
 #: EVAL_SEED_BASE + i, i < 100 000)
@@ -116,16 +119,69 @@ class BCConfig:
     batch_size: int = 4096
 
 
+#: how the networks' tanh is computed (:class:`Compute`)
+TANH_KERNELS = ("torch", "numpy")
+
+
 @dataclass(frozen=True)
 class Compute:
     """Where training runs: ``n_parallel`` envs stepped side by side, in this process
     (``workers = 0``) or split over ``workers`` subprocesses (``n_parallel`` a multiple of it;
-    :class:`~iknap_policies.learned.vec_env.SubprocCandidateVecEnv`), and ``threads`` torch
-    CPU threads (None: torch's default)."""
+    :class:`~iknap_policies.learned.vec_env.SubprocCandidateVecEnv`), ``threads`` torch CPU
+    threads (None: torch's default), and the ``tanh`` kernel of the actor's and the critic's
+    hidden layers: ``"torch"`` (``torch.tanh``) or ``"numpy"`` (``np.tanh`` forward, torch's
+    own ``1 - y²`` backward; :class:`NumpyTanh`). The two agree to 1 ulp of float32 (a third
+    of the values differ by that ulp), so a run is deterministic for either, but the same
+    seed gives other parameters under the other kernel."""
 
     n_parallel: int = 2
     workers: int = 0
     threads: int | None = 1
+    tanh: str = "torch"
+
+
+#: ``--fast``, with :data:`FAST_N_EPOCHS`: the settings that the throughput bench
+#: (:mod:`~iknap_policies.learned.bench_train`) measured fastest on 2 idle cores: four envs in
+#: this process (two worker processes were slower there), one torch thread, numpy's tanh
+FAST = Compute(n_parallel=4, workers=0, threads=1, tanh="numpy")
+#: ``--fast``'s PPO epochs per rollout (the default is :attr:`PPOHyper.n_epochs`): each
+#: rollout is used twice instead of four times, which halves the update
+FAST_N_EPOCHS = 2
+
+
+class _NumpyTanhFn(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx: Any, x: torch.Tensor) -> torch.Tensor:
+        y = torch.from_numpy(np.tanh(x.detach().numpy()))
+        ctx.save_for_backward(y)
+        return y
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> torch.Tensor:
+        (y,) = ctx.saved_tensors
+        return torch.ops.aten.tanh_backward(grad, y)
+
+
+class NumpyTanh(torch.nn.Module):
+    """``nn.Tanh`` with numpy's vectorised tanh in the forward pass (CPU tensors only; the
+    gradient is torch's ``tanh_backward``). torch's CPU tanh takes several times longer than
+    numpy's here, and the tanh layers are a fifth of the PPO update."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return _NumpyTanhFn.apply(x)
+
+
+def use_numpy_tanh(module: torch.nn.Module) -> int:
+    """Replace every ``nn.Tanh`` inside ``module`` by :class:`NumpyTanh` (parameter-free: the
+    weights and the optimizer are untouched); returns how many were replaced."""
+    count = 0
+    for name, child in module.named_children():
+        if isinstance(child, torch.nn.Tanh):
+            setattr(module, name, NumpyTanh())
+            count += 1
+        else:
+            count += use_numpy_tanh(child)
+    return count
 
 
 @dataclass(frozen=True)
@@ -356,6 +412,8 @@ def train(method: str, timesteps: int, out: str | Path,
                          ("workers", run.workers, 0)):
         if isinstance(val, bool) or not isinstance(val, int) or val < lo:
             raise ValueError(f"{key} must be an integer >= {lo}, got {val!r}")
+    if run.tanh not in TANH_KERNELS:
+        raise ValueError(f"tanh must be one of {list(TANH_KERNELS)}, got {run.tanh!r}")
     hyper = hyper or PPOHyper()
     bc = bc or BCConfig()
     cfg = config if isinstance(config, EnvConfig) else EnvConfig.from_dict(dict(config or {}))
@@ -382,6 +440,8 @@ def train(method: str, timesteps: int, out: str | Path,
                            "critic_hidden": hyper.critic_hidden,
                            "log_std_init": hyper.log_std_init},
         )
+        if run.tanh == "numpy":
+            use_numpy_tanh(model.policy)
         t_teacher = time.perf_counter()
         data = collect_teacher(cfg, bc.episodes, bc.stride, hyper.gamma,
                                TrainingSeeds(np.random.SeedSequence([seed, 1]).entropy))
@@ -447,14 +507,22 @@ def _parser() -> argparse.ArgumentParser:
     add_set(p, "the training env (e.g. --set n_robots=3)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output folder (the checkpoint)")
-    p.add_argument("--n-parallel", type=int, default=2, help="envs stepped side by side")
+    p.add_argument("--fast", action="store_true",
+                   help=f"the preset measured fastest on 2 idle cores: --n-parallel "
+                        f"{FAST.n_parallel} --workers {FAST.workers} --threads {FAST.threads} "
+                        f"--tanh {FAST.tanh} --n-epochs {FAST_N_EPOCHS} (each flag, given, "
+                        f"overrides it)")
+    p.add_argument("--n-parallel", type=int, default=None,
+                   help=f"envs stepped side by side (default {Compute.n_parallel})")
     p.add_argument("--bc-episodes", type=int, default=BCConfig.episodes,
                    help="AoI teacher episodes for the warm start (0 = none)")
     p.add_argument("--bc-stride", type=int, default=BCConfig.stride)
     p.add_argument("--bc-epochs", type=int, default=BCConfig.epochs)
     p.add_argument("--n-steps", type=int, default=PPOHyper.n_steps, help="per robot slot")
     p.add_argument("--batch-size", type=int, default=PPOHyper.batch_size)
-    p.add_argument("--n-epochs", type=int, default=PPOHyper.n_epochs)
+    p.add_argument("--n-epochs", type=int, default=None,
+                   help=f"PPO epochs per rollout (default {PPOHyper.n_epochs}; --fast: "
+                        f"{FAST_N_EPOCHS})")
     p.add_argument("--lr", type=float, default=PPOHyper.learning_rate)
     p.add_argument("--ent-coef", type=float, default=PPOHyper.ent_coef)
     p.add_argument("--log-std-init", type=float, default=PPOHyper.log_std_init)
@@ -462,9 +530,14 @@ def _parser() -> argparse.ArgumentParser:
                    help="timesteps; 0 = only at 0")
     p.add_argument("--eval-seeds", type=int, default=EvalConfig.seeds,
                    help="evaluation episodes per learning-curve point")
-    p.add_argument("--workers", type=int, default=0,
-                   help="subprocesses that step the envs (0: in this process)")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    p.add_argument("--workers", type=int, default=None,
+                   help=f"subprocesses that step the envs (0: in this process; default "
+                        f"{Compute.workers})")
+    p.add_argument("--threads", type=int, default=None,
+                   help=f"torch CPU threads (default {Compute.threads})")
+    p.add_argument("--tanh", choices=TANH_KERNELS, default=None,
+                   help=f"the networks' tanh kernel (default {Compute.tanh}; numpy: faster, "
+                        f"equal to 1 ulp)")
     add_quiet(p)
     return p
 
@@ -473,14 +546,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     try:
+        epochs = args.n_epochs if args.n_epochs is not None else (
+            FAST_N_EPOCHS if args.fast else PPOHyper.n_epochs)
         hyper = PPOHyper(n_steps=args.n_steps, batch_size=args.batch_size,
-                         n_epochs=args.n_epochs, learning_rate=args.lr,
+                         n_epochs=epochs, learning_rate=args.lr,
                          ent_coef=args.ent_coef, log_std_init=args.log_std_init)
         bc = BCConfig(episodes=args.bc_episodes, stride=args.bc_stride, epochs=args.bc_epochs)
+        given = {k: v for k, v in (("n_parallel", args.n_parallel), ("workers", args.workers),
+                                   ("threads", args.threads), ("tanh", args.tanh))
+                 if v is not None}
+        compute = replace(FAST if args.fast else Compute(), **given)
         train(args.method, args.timesteps, args.out, parse_set(args.sets), seed=args.seed,
-              hyper=hyper, bc=bc,
-              compute=Compute(n_parallel=args.n_parallel, workers=args.workers,
-                              threads=args.threads),
+              hyper=hyper, bc=bc, compute=compute,
               evaluation=EvalConfig(every=args.eval_every, seeds=args.eval_seeds),
               progress=not args.quiet,
               command=f"{parser.prog} " + shlex.join(

@@ -107,26 +107,31 @@ class CandidateVecEnv(VecEnv):
         self.env_steps = 0
 
     # -- observations
-    def _observe(self, e: int) -> np.ndarray:
+    def _observe(self, e: int, out: np.ndarray | None = None) -> np.ndarray:
+        """Env ``e``'s robots' observations ``[n, dim]``, written into ``out`` (a fresh array
+        if None)."""
         env = self.envs[e]
         f = candidate_features(env.unwrapped.uplink())
         slots = slot_index(f.a, f.b, f.h, self.m)
         self._feats[e], self._slots[e] = f, slots
         n, K, F = self.n, self.K, self.F
-        obs = np.zeros((n, K * F + K + self.S), dtype=np.float32)
-        x = obs[:, :K * F].reshape(n, K, F)
+        if out is None:
+            out = np.zeros((n, K * F + K + self.S), dtype=np.float32)
+        else:
+            out[:, :K * F + K] = 0.0
+        x = out[:, :K * F].reshape(n, K, F)
         x[f.a, slots] = f.x
-        obs[f.a, K * F + slots] = 1.0
-        obs[:, K * F + K:] = env.unwrapped.state()[None, :]
-        return obs
+        out[f.a, K * F + slots] = 1.0
+        out[:, K * F + K:] = env.unwrapped.state()[None, :]
+        return out
 
-    def _reset_env(self, e: int) -> np.ndarray:
+    def _reset_env(self, e: int, out: np.ndarray | None = None) -> np.ndarray:
         seed = self.seeds.next()
         self.episode_seeds.append(seed)
         self.envs[e].reset(seed=seed)
         self._returns[e] = 0.0
         self._lengths[e] = 0
-        return self._observe(e)
+        return self._observe(e, out)
 
     def selection_actions(self, e: int, actions: np.ndarray) -> dict[str, np.ndarray]:
         """Env ``e``'s actions dict from its robots' slot actions ``[n, K]``."""
@@ -142,12 +147,23 @@ class CandidateVecEnv(VecEnv):
         return {agent: out[a] for a, agent in enumerate(self.envs[e].possible_agents)}
 
     # -- VecEnv API
+    def _new_obs(self) -> np.ndarray:
+        return np.empty((self.num_envs, int(np.prod(self.observation_space.shape))),
+                        dtype=np.float32)
+
     def reset(self) -> VecEnvObs:
+        return self.reset_into(self._new_obs())
+
+    def reset_into(self, obs: np.ndarray) -> np.ndarray:
+        """:meth:`reset`, the observations written into ``obs`` ``[num_envs, dim]``."""
         if self._seeds[0] is not None:
             self.seeds = TrainingSeeds(self._seeds[0])
         self._reset_seeds()
         self._reset_options()
-        return np.concatenate([self._reset_env(e) for e in range(len(self.envs))])
+        n = self.n
+        for e in range(len(self.envs)):
+            self._reset_env(e, obs[e * n:(e + 1) * n])
+        return obs
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions)
@@ -155,9 +171,19 @@ class CandidateVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         if self._actions is None:
             raise RuntimeError("step_wait() called without step_async()")
+        obs = self._new_obs()
+        rew, done, infos = self.step_into(self._actions, obs)
+        return obs, rew, done, infos
+
+    def step_into(self, actions: np.ndarray, obs: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        """Step with ``actions`` ``[num_envs, K]``; the next observations are written into
+        ``obs`` ``[num_envs, dim]``; returns (rewards, dones, infos)."""
         n = self.n
-        acts = self._actions.reshape(len(self.envs), n, -1)
-        obs_out, rew_out, done_out, info_out = [], [], [], []
+        acts = np.asarray(actions).reshape(len(self.envs), n, -1)
+        rew_out = np.empty(self.num_envs, dtype=np.float32)
+        done_out = np.empty(self.num_envs, dtype=bool)
+        info_out: list[dict[str, Any]] = []
         for e, env in enumerate(self.envs):
             _, rew, term, trunc, infos = env.step(self.selection_actions(e, acts[e]))
             self.env_steps += 1
@@ -170,6 +196,7 @@ class CandidateVecEnv(VecEnv):
             self._lengths[e] += 1
             done = bool(term[agents[0]] or trunc[agents[0]])
             slot_infos: list[dict[str, Any]] = [{} for _ in agents]
+            rows = obs[e * n:(e + 1) * n]
             if done:
                 metrics = dict(infos[agents[0]].get("episode", {}))
                 truncated = bool(trunc[agents[0]]) and not bool(term[agents[0]])
@@ -180,16 +207,14 @@ class CandidateVecEnv(VecEnv):
                 slot_infos[0]["episode"] = {
                     "r": float(self._returns[e]), "l": int(self._lengths[e]),
                     "t": round(time.perf_counter() - self._t0, 6), **metrics}
-                stacked = self._reset_env(e)
+                self._reset_env(e, rows)
             else:
-                stacked = self._observe(e)
-            obs_out.append(stacked)
-            rew_out.append(reward)
-            done_out.append(np.full(n, done))
+                self._observe(e, rows)
+            rew_out[e * n:(e + 1) * n] = reward
+            done_out[e * n:(e + 1) * n] = done
             info_out.extend(slot_infos)
         self._actions = None
-        return np.concatenate(obs_out), np.concatenate(rew_out), np.concatenate(done_out), \
-            info_out
+        return rew_out, done_out, info_out
 
     def close(self) -> None:
         for env in self.envs:
@@ -219,8 +244,11 @@ class CandidateVecEnv(VecEnv):
 
 
 # ------------------------------------------------------------------------------ subprocesses
-def _worker(conn: Any, config: EnvConfig, method: str, n_parallel: int, seed: list[int]) -> None:
-    """One shard: a :class:`CandidateVecEnv` stepped on the parent's commands."""
+def _worker(conn: Any, config: EnvConfig, method: str, n_parallel: int, seed: list[int],
+            shared: Any, lo: int) -> None:
+    """One shard: a :class:`CandidateVecEnv` stepped on the parent's commands. Its
+    observations go into rows ``lo :`` of the parent's shared array ``shared``; the pipe
+    carries the actions, rewards, dones and infos only."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
     # load (or compile) the kernels on a throw-away env before the parent's clock runs; it
     # draws nothing from this worker's seed stream
@@ -229,16 +257,18 @@ def _worker(conn: Any, config: EnvConfig, method: str, n_parallel: int, seed: li
     warm.step(np.zeros((warm.num_envs, warm.K), dtype=np.float32))
     warm.close()
     venv = CandidateVecEnv(config, method=method, n_parallel=n_parallel, seed=seed)
+    dim = int(np.prod(venv.observation_space.shape))
+    obs = np.frombuffer(shared, dtype=np.float32).reshape(-1, dim)[lo:lo + venv.num_envs]
     conn.send("ready")
     try:
         while True:
             cmd, arg = conn.recv()
             if cmd == "step":
-                venv.step_async(arg)
-                conn.send(venv.step_wait())
+                conn.send(venv.step_into(arg, obs))
             elif cmd == "reset":
                 venv.seeds = TrainingSeeds(arg)
-                conn.send(venv.reset())
+                venv.reset_into(obs)
+                conn.send(None)
             elif cmd == "get_attr":
                 conn.send(venv.get_attr(arg))
             elif cmd == "counters":
@@ -258,9 +288,11 @@ class SubprocCandidateVecEnv(VecEnv):
     env side of training uses every core. The slot layout is the in-process one (env ``e`` of
     worker ``w`` is env ``w * share + e``); each worker draws its episode seeds from its own
     training-seed stream ``[seed, w]``, so a run is deterministic for a given ``workers`` but
-    does not replay the in-process run's episodes. The constructor returns once every worker
-    has loaded its kernels (one throw-away step each). Always ``close()`` it (workers are
-    daemons: they also end with the parent)."""
+    does not replay the in-process run's episodes. The workers write their observations into
+    one shared-memory array (the pipes carry actions, rewards, dones and infos); each step
+    returns a copy of it. The constructor returns once every worker has loaded its kernels
+    (one throw-away step each). Always ``close()`` it (workers are daemons: they also end with
+    the parent)."""
 
     def __init__(self, config: EnvConfig | dict[str, Any] | None = None, *,
                  method: str = "ppo_knapsack", n_parallel: int = 2, workers: int = 2,
@@ -279,12 +311,16 @@ class SubprocCandidateVecEnv(VecEnv):
         self._seed = 0 if seed is None else int(seed)
         self._share = n_parallel // workers
         ctx = mp.get_context("spawn")  # no fork of a process that holds torch's threads
+        dim = int(np.prod(obs_space.shape))
+        self._shared = ctx.RawArray("f", n_parallel * self.n * dim)  # float32 observations
+        self._obs = np.frombuffer(self._shared, dtype=np.float32).reshape(-1, dim)
         self._conns: list[Any] = []
         self._procs: list[Any] = []
         for w in range(workers):
             parent, child = ctx.Pipe()
             proc = ctx.Process(target=_worker, args=(child, cfg, method, self._share,
-                                                     [self._seed, w]), daemon=True)
+                                                     [self._seed, w], self._shared,
+                                                     w * self._share * self.n), daemon=True)
             proc.start()
             child.close()
             self._conns.append(parent)
@@ -306,7 +342,9 @@ class SubprocCandidateVecEnv(VecEnv):
         self._reset_options()
         for w, conn in enumerate(self._conns):
             conn.send(("reset", [self._seed, w]))
-        return np.concatenate([conn.recv() for conn in self._conns])
+        for conn in self._conns:
+            conn.recv()
+        return self._obs.copy()
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions)
@@ -321,9 +359,9 @@ class SubprocCandidateVecEnv(VecEnv):
         self._actions = None
         infos: list[dict[str, Any]] = []
         for p in parts:
-            infos.extend(p[3])
-        return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
-                np.concatenate([p[2] for p in parts]), infos)
+            infos.extend(p[2])
+        return (self._obs.copy(), np.concatenate([p[0] for p in parts]),
+                np.concatenate([p[1] for p in parts]), infos)
 
     def counters(self) -> tuple[int, list[int]]:
         """(env steps, episode seeds) summed over the workers."""

@@ -70,8 +70,10 @@ def test_bad_splits_are_refused_and_zero_workers_is_in_process() -> None:
 
 
 def test_arms_are_parsed_or_refused_with_what_is_allowed(capsys) -> None:
-    assert parse_arm("sub=4/2/1") == ("sub", (4, 2, 1))
-    for bad in ("sub", "sub=4/2", "=4/2/1", "sub=4/x/1", "sub=3/2/1", "sub=4/2/0"):
+    assert parse_arm("sub=4/2/1") == ("sub", (4, 2, 1, "torch", 4))
+    assert parse_arm("f=4/2/1/numpy/2") == ("f", (4, 2, 1, "numpy", 2))
+    for bad in ("sub", "sub=4/2", "=4/2/1", "sub=4/x/1", "sub=3/2/1", "sub=4/2/0",
+                "sub=4/2/1/fast", "sub=4/2/1/numpy/0", "sub=4/2/1/numpy/2/9"):
         with pytest.raises(ValueError, match="is not allowed; allowed"):
             parse_arm(bad)
     assert bench_main(["--arm", "a=1/0/1", "--rounds", "0"]) == 2
@@ -88,6 +90,6 @@ def test_the_bench_prints_a_rate_and_ratio_per_arm(capsys) -> None:
     for line in out:
         rows.setdefault(line.split()[0], []).append(line.split())
     (inproc, inproc_env), (sub, sub_env) = rows["inproc"], rows["sub"]
-    assert inproc[1] == "2/0/1" and inproc[3] == "1.00" and len(inproc) == 6  # two rounds
-    assert sub[1] == "2/2/1" and float(sub[2]) > 0 and float(sub[3]) > 0
+    assert inproc[1] == "2/0/1/torch/4" and inproc[3] == "1.00" and len(inproc) == 6  # two rounds
+    assert sub[1] == "2/2/1/torch/4" and float(sub[2]) > 0 and float(sub[3]) > 0
     assert float(inproc_env[2]) > 0 and sub_env[3] == "agent-steps/s"  # the env side alone
