@@ -8,9 +8,9 @@ Reads the training folders under ``OUT/runs`` (``--runs``):
 
 * an SB3 run of ``python -m iknap_policies.learned.train`` (``weights.npz`` + ``warm_start/``
   + ``eval.csv`` + ``config.json``): its arm is ``METHOD reward.mode`` (the run's
-  ``env_config``); its final checkpoint and its own warm start are both evaluated;
+  ``env_config``) and timesteps; its final checkpoint and its own warm start are both evaluated;
 * a run of ``python -m iknap_policies.learned.torchrl_ppo`` (``policy.pt`` + ``progress.csv``
-  + ``config.json``): its arm is ``ALGO reward.mode``; its actor is evaluated greedily.
+  + ``config.json``): its arm is ``ALGO reward.mode`` and frames; its actor is evaluated greedily.
 
 Every run is evaluated at its own training config (the reward section aside: it changes no
 episode metric), on evaluation seeds ``EVAL_SEED_BASE + i`` (``i < --seeds``; ``i <
@@ -75,10 +75,14 @@ class Run:
     config: dict[str, Any]
     record: dict[str, Any]
     policies: dict[str, str] = field(default_factory=dict)
+    budget: int = 0  # the timesteps (SB3) or frames (TorchRL) asked for
 
     @property
     def arm(self) -> str:
-        return f"{self.method} {self.mode}"
+        """``METHOD MODE BUDGET``, e.g. ``ppo_knapsack credit 240k``."""
+        b = self.budget
+        size = f"{b / 1e6:g}M" if b >= 1_000_000 else f"{b / 1e3:g}k" if b >= 1000 else str(b)
+        return f"{self.method} {self.mode} {size}"
 
 
 def point_config(env_config: Mapping[str, Any]) -> tuple[str, dict[str, Any]]:
@@ -118,10 +122,12 @@ def find_runs(runs: Path) -> list[Run]:
         if (folder / "weights.npz").is_file() and (folder / "warm_start").is_dir():
             run = Run(folder, "sb3", str(record["method"]), mode, int(record["seed"]), point,
                       config, record, {"final": f"{record['method']}:{folder}",
-                                       "warm start": f"{record['method']}:{folder}/warm_start"})
+                                       "warm start": f"{record['method']}:{folder}/warm_start"},
+                      int(record.get("timesteps", 0)))
         elif (folder / "policy.pt").is_file() and not record.get("interrupted", False):
             run = Run(folder, "torchrl", str(record["algo"]), mode, int(record["seed"]), point,
-                      config, record, {"final": f"torchrl_ppo:path={folder}"})
+                      config, record, {"final": f"torchrl_ppo:path={folder}"},
+                      int(record.get("frames_wanted", record.get("frames", 0))))
         else:
             continue
         out.append(run)
@@ -396,7 +402,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                    "mean, interval over the evaluation seeds; then the interval over the "
                    "training seeds.", "", *_paired_lines(sb3, "arm")]
         for b, groups in vs.items():
-            md += ["", f"### Against {b}", "",
+            md += ["", f"### Against {b} ({point or 'default config'})", "",
                    f"*{b} − run*, paired by evaluation seed (positive: the run is faster / "
                    "collides less).", "", *_paired_lines(groups, "arm")]
         md.append("")

@@ -33,6 +33,7 @@ def _sb3_run(runs: Path, mode: str, seed: int, final: float, travel: list[float]
     save_checkpoint(folder, _scorer(final), "ppo_knapsack")
     env_config = EnvConfig.from_dict({**SMALL, "reward.mode": mode}).to_dict()
     (folder / "config.json").write_text(json.dumps({"method": "ppo_knapsack", "seed": seed,
+                                                    "timesteps": 2000,
                                                     "env_config": env_config}))
     with open(folder / "eval.csv", "w", newline="") as fh:
         w = csv.writer(fh)
@@ -71,7 +72,7 @@ def test_report_pairs_each_run_with_its_warm_start(tmp_path: Path) -> None:
     found = find_runs(runs)
     assert [r.folder.name for r in found] == ["ppo_knapsack_credit_s0", "ppo_knapsack_team_s0",
                                               "ppo_knapsack_team_s1"]
-    assert {r.arm for r in found} == {"ppo_knapsack team", "ppo_knapsack credit"}
+    assert {r.arm for r in found} == {"ppo_knapsack team 2k", "ppo_knapsack credit 2k"}
     out = tmp_path / "out"
     args = ["--out", str(out), "--runs", str(runs), "--seeds", "2", "--baselines", "none"]
     assert main(args) == 0
@@ -81,17 +82,17 @@ def test_report_pairs_each_run_with_its_warm_start(tmp_path: Path) -> None:
     # that policy, 2 other finals and the baseline, on 2 seeds
     assert len(lines) == 4 * 2
     assert "### Fine-tuning against its own warm start" in report
-    assert "| ppo_knapsack credit | 0 | 0.00 ± 0.00 | 0.00 ± 0.00 | 0.00 ± 0.00 |" in report
+    assert "| ppo_knapsack credit 2k | 0 | 0.00 ± 0.00 | 0.00 ± 0.00 | 0.00 ± 0.00 |" in report
     rows = {(r["policy"], r["seed"]): r for r in (json.loads(x)["row"] for x in lines)}
     team0 = f"ppo_knapsack:{runs / 'ppo_knapsack_team_s0'}"
     warm = f"ppo_knapsack:{runs / 'ppo_knapsack_credit_s0'}"  # the first of the equal weights
     d = [rows[warm, s]["mean_travel_time"] - rows[team0, s]["mean_travel_time"]
          for s in (1_000_000, 1_000_001)]
-    assert f"| ppo_knapsack team | 0 | {format_ci(describe(d).mean, describe(d).ci95, 2)}" \
+    assert f"| ppo_knapsack team 2k | 0 | {format_ci(describe(d).mean, describe(d).ci95, 2)}" \
         in report  # warm start − final, as logged
-    assert "| **ppo_knapsack team** | mean of 2 |" in report and "### Against none" in report
+    assert "| **ppo_knapsack team 2k** | mean of 2 |" in report and "### Against none" in report
     # the curves: first and last point of each arm over its training seeds
-    assert "| ppo_knapsack team | 0, 1 | mean travel time (s), curve seeds | 1,000 timesteps " \
+    assert "| ppo_knapsack team 2k | 0, 1 | mean travel time (s), curve seeds | 1,000 timesteps " \
            "| 10.00 ± 0.00 | 8.50 ± 6.35 | -1.50 ± 6.35 |" in report
     assert (out / "curves.png").stat().st_size > 0
     assert main(args) == 0  # resumed: nothing runs again
@@ -111,7 +112,7 @@ def test_torchrl_run_against_the_baselines(tmp_path: Path) -> None:
                  "none", "random_pairwise"]) == 0
     report = (out / "report.md").read_text()
     assert "## Config: max_time_s=90.0 n_humans=2 n_robots=3" in report
-    assert "### Against random_pairwise" in report and "| **mappo team** | mean of 2 |" in report
+    assert "### Against random_pairwise" in report and "| **mappo team 40** | mean of 2 |" in report
     assert "Fine-tuning" not in report  # a run from scratch has no warm start
     assert "training reward per robot-step" in report
 
