@@ -85,7 +85,8 @@ def parse_arm(text: str) -> tuple[str, Arm]:
                          f"THREADS[/TANH[/EPOCHS]] with integers and TANH one of "
                          f"{list(TANH_KERNELS)} (e.g. sub=4/2/1 or fast=4/2/1/numpy/4)")
     arm = Arm(int(parts[0]), int(parts[1]), int(parts[2]),
-              *([parts[3]] if len(parts) > 3 else []), *[int(p) for p in parts[4:]])
+              parts[3] if len(parts) > 3 else "torch",
+              int(parts[4]) if len(parts) > 4 else PPOHyper.n_epochs)
     if (arm.n_parallel < 1 or arm.threads < 1 or arm.n_epochs < 1
             or (arm.workers and arm.n_parallel % arm.workers)):
         raise ValueError(f"--arm {text!r} is not allowed; allowed: n_parallel >= 1, threads >= "
@@ -180,12 +181,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("# env side alone (VecEnv steps with random scores, no network)")
         done: set[tuple[int, int]] = set()
         for name, arm in arms.items():
-            key = (arm.n_parallel, arm.workers)
-            if key in done:
+            split = (arm.n_parallel, arm.workers)
+            if split in done:
                 continue
-            done.add(key)
-            env_rate = env_side_rate(config, *key, args.env_steps, args.seed)
-            print(f"{name:16s} {f'{key[0]}/{key[1]}':>22s} {env_rate:14.0f} agent-steps/s")
+            done.add(split)
+            env_rate = env_side_rate(config, *split, args.env_steps, args.seed)
+            print(f"{name:16s} {f'{split[0]}/{split[1]}':>22s} {env_rate:14.0f} agent-steps/s")
     return 0
 
 

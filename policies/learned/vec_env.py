@@ -90,7 +90,7 @@ class CandidateVecEnv(VecEnv):
         self.K, self.F, self.S = obs_layout(self.n, self.m)
         self.envs: list[WarehouseEnv] = [make_parallel_env(cfg) for _ in range(n_parallel)]
         self.seeds = TrainingSeeds(seed)
-        dim = self.K * self.F + self.K + self.S
+        self.dim = dim = self.K * self.F + self.K + self.S
         obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (dim,), dtype=np.float32)
         if method == "ppo":
             act_space: gymnasium.Space = gymnasium.spaces.MultiBinary(self.K)
@@ -148,8 +148,7 @@ class CandidateVecEnv(VecEnv):
 
     # -- VecEnv API
     def _new_obs(self) -> np.ndarray:
-        return np.empty((self.num_envs, int(np.prod(self.observation_space.shape))),
-                        dtype=np.float32)
+        return np.empty((self.num_envs, self.dim), dtype=np.float32)
 
     def reset(self) -> VecEnvObs:
         return self.reset_into(self._new_obs())
@@ -257,8 +256,7 @@ def _worker(conn: Any, config: EnvConfig, method: str, n_parallel: int, seed: li
     warm.step(np.zeros((warm.num_envs, warm.K), dtype=np.float32))
     warm.close()
     venv = CandidateVecEnv(config, method=method, n_parallel=n_parallel, seed=seed)
-    dim = int(np.prod(venv.observation_space.shape))
-    obs = np.frombuffer(shared, dtype=np.float32).reshape(-1, dim)[lo:lo + venv.num_envs]
+    obs = np.frombuffer(shared, dtype=np.float32).reshape(-1, venv.dim)[lo:lo + venv.num_envs]
     conn.send("ready")
     try:
         while True:
@@ -311,7 +309,7 @@ class SubprocCandidateVecEnv(VecEnv):
         self._seed = 0 if seed is None else int(seed)
         self._share = n_parallel // workers
         ctx = mp.get_context("spawn")  # no fork of a process that holds torch's threads
-        dim = int(np.prod(obs_space.shape))
+        dim = probe.dim
         self._shared = ctx.RawArray("f", n_parallel * self.n * dim)  # float32 observations
         self._obs = np.frombuffer(self._shared, dtype=np.float32).reshape(-1, dim)
         self._conns: list[Any] = []
