@@ -140,9 +140,10 @@ class Compute:
     tanh: str = "torch"
 
 
-#: ``--fast``, with :data:`FAST_N_EPOCHS`: the settings that the throughput bench
-#: (:mod:`~iknap_policies.learned.bench_train`) measured fastest on 2 idle cores: four envs in
-#: this process (two worker processes were slower there), one torch thread, numpy's tanh
+#: ``--fast``, with :data:`FAST_N_EPOCHS`: settings that the throughput bench
+#: (:mod:`~iknap_policies.learned.bench_train`) measured above 5,000 agent-steps/s on 2 idle
+#: cores: four envs in this process (two worker processes were slower), one torch thread (two
+#: were faster on the idle machine and several times slower beside other work), numpy's tanh
 FAST = Compute(n_parallel=4, workers=0, threads=1, tanh="numpy")
 #: ``--fast``'s PPO epochs per rollout (the default is :attr:`PPOHyper.n_epochs`): each
 #: rollout is used twice instead of four times, which halves the update
@@ -164,8 +165,8 @@ class _NumpyTanhFn(torch.autograd.Function):
 
 class NumpyTanh(torch.nn.Module):
     """``nn.Tanh`` with numpy's vectorised tanh in the forward pass (CPU tensors only; the
-    gradient is torch's ``tanh_backward``). torch's CPU tanh takes several times longer than
-    numpy's here, and the tanh layers are a fifth of the PPO update."""
+    gradient is torch's ``tanh_backward``). torch 2.13's CPU tanh took about ten times
+    numpy's on the development machine ([8704, 64] float32: 1.1 ms against 0.09 ms)."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return _NumpyTanhFn.apply(x)
@@ -508,7 +509,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output folder (the checkpoint)")
     p.add_argument("--fast", action="store_true",
-                   help=f"the preset measured fastest on 2 idle cores: --n-parallel "
+                   help=f"the preset measured above 5,000 agent-steps/s on 2 idle cores: "
+                        f"--n-parallel "
                         f"{FAST.n_parallel} --workers {FAST.workers} --threads {FAST.threads} "
                         f"--tanh {FAST.tanh} --n-epochs {FAST_N_EPOCHS} (each flag, given, "
                         f"overrides it)")
