@@ -109,8 +109,9 @@ def _checkpoint_digest(folder: Path) -> str:
 
 
 def find_runs(runs: Path) -> list[Run]:
-    """The finished training folders under ``runs`` (a folder without ``config.json``, or a
-    TorchRL run whose ``config.json`` says it was interrupted, is skipped), by name."""
+    """The finished training folders under ``runs``, by name (a folder without
+    ``config.json`` is skipped, and so is a TorchRL run interrupted or still running: its
+    periodic checkpoint has fewer frames than asked for)."""
     out = []
     for folder in sorted(p for p in runs.glob("*") if (p / "config.json").is_file()):
         record = json.loads((folder / "config.json").read_text())
@@ -124,7 +125,8 @@ def find_runs(runs: Path) -> list[Run]:
                       config, record, {"final": f"{record['method']}:{folder}",
                                        "warm start": f"{record['method']}:{folder}/warm_start"},
                       int(record.get("timesteps", 0)))
-        elif (folder / "policy.pt").is_file() and not record.get("interrupted", False):
+        elif ((folder / "policy.pt").is_file() and not record.get("interrupted", False)
+              and record.get("frames", 0) >= record.get("frames_wanted", 0)):
             run = Run(folder, "torchrl", str(record["algo"]), mode, int(record["seed"]), point,
                       config, record, {"final": f"torchrl_ppo:path={folder}"},
                       int(record.get("frames_wanted", record.get("frames", 0))))
@@ -415,7 +417,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                "of PPO (the warm start) and at every evaluation of the run. TorchRL runs: the "
                "training episodes' reward per robot-step, a moving mean over 5 batches. "
                "Intervals over training seeds.", "", *_curve_lines(found), "",
-               "![learning curves](curves.png)", ""]
+               "## Plot", "", "![learning curves](curves.png)", ""]
     md.append(f"Wall time of this run: {(time.perf_counter() - t0) / 60:.1f} min for the "
               "episodes not already in `episodes.jsonl` (the log makes reruns resumable).")
     (args.out / "report.md").write_text("\n".join(md) + "\n")

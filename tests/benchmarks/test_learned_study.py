@@ -107,6 +107,12 @@ def test_torchrl_run_against_the_baselines(tmp_path: Path) -> None:
     for seed in (0, 1):
         train("mappo", 40, runs / f"mappo_s{seed}", SMALL, seed=seed, frames_per_batch=20,
               epochs=1, minibatch=20, progress=False)
+    running = runs / "mappo_s2"  # a periodic checkpoint of a run still going: left out
+    train("mappo", 20, running, SMALL, frames_per_batch=20, epochs=1, minibatch=20,
+          progress=False)
+    record = json.loads((running / "config.json").read_text())
+    (running / "config.json").write_text(json.dumps({**record, "frames_wanted": 40}))
+    assert [r.folder.name for r in find_runs(runs)] == ["mappo_s0", "mappo_s1"]
     out = tmp_path / "out"
     assert main(["--out", str(out), "--runs", str(runs), "--seeds", "2", "--baselines",
                  "none", "random_pairwise"]) == 0
