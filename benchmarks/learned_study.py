@@ -16,8 +16,9 @@ Every run is evaluated at its own training config (the reward section aside: it 
 episode metric), on evaluation seeds ``EVAL_SEED_BASE + i`` (``i < --seeds``; ``i <
 --torchrl-seeds`` at the TorchRL runs' config), together with ``--baselines`` on the same
 seeds. Checkpoints whose weights are byte-equal (a warm start does not depend on the reward
-mode; its ``meta.json``'s ``training`` record is provenance) run once. Episodes go to ``OUT/episodes.jsonl`` (fsync'd, resumable: a rerun skips the
-logged ones and only writes the report).
+mode; its ``meta.json``'s ``training`` record is provenance) run once. Episodes go to
+``OUT/episodes.jsonl`` (fsync'd, resumable: a rerun skips the logged ones and only writes the
+report).
 
 The report (``OUT/report.md``): per arm and training seed the paired difference *warm start −
 final* (positive: fine-tuning made the policy faster / collide less) over the evaluation
@@ -36,7 +37,6 @@ import csv
 import hashlib
 import json
 import math
-import os
 import shlex
 import sys
 import time
@@ -192,7 +192,7 @@ def _pooled(per_run: Sequence[np.ndarray]) -> tuple[Stats, Stats]:
     return over_eval, over_train
 
 
-def _paired_lines(groups: Mapping[str, Sequence[tuple[int, np.ndarray]]],
+def _paired_lines(groups: Mapping[str, Sequence[tuple[int, Mapping[str, np.ndarray]]]],
                   head: str) -> list[str]:
     """One row per (arm, training seed) and one pooled row per arm; ``groups``: arm ->
     [(training seed, {metric: per-eval-seed differences})]."""
