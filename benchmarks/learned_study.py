@@ -157,10 +157,11 @@ def _evaluate(policies: Sequence[str], point: str, config: Mapping[str, Any],
     return by_arm(log, jobs)
 
 
-def _canonical(runs: Sequence[Run]) -> dict[str, str]:
-    """policy string -> the policy string that runs for it (the first with the same weights)."""
-    seen: dict[str, str] = {}
-    out: dict[str, str] = {}
+def _canonical(runs: Sequence[Run], logged: set[str] = frozenset()) -> dict[str, str]:
+    """policy string -> the policy string that runs for it: of those with the same weights,
+    the first already in the episode log (``logged``), else the first (so a run added later
+    does not make logged episodes run again under its name)."""
+    groups: dict[str, list[str]] = {}
     for run in runs:
         for role, policy in run.policies.items():
             if run.kind == "sb3":
@@ -168,8 +169,19 @@ def _canonical(runs: Sequence[Run]) -> dict[str, str]:
                 digest = _checkpoint_digest(folder)
             else:
                 digest = _digest(run.folder / "policy.pt")
-            out[policy] = seen.setdefault(digest, policy)
+            groups.setdefault(digest, []).append(policy)
+    out: dict[str, str] = {}
+    for same in groups.values():
+        pick = next((p for p in same if p in logged), same[0])
+        out.update(dict.fromkeys(same, pick))
     return out
+
+
+def _logged_policies(path: Path) -> set[str]:
+    if not path.is_file():
+        return set()
+    return {json.loads(line)["row"].get("policy", "") for line in
+            path.read_text(encoding="utf-8").splitlines() if line.strip()}
 
 
 def _diffs(a: Sequence[Mapping[str, Any]], b: Sequence[Mapping[str, Any]], key: str
@@ -353,7 +365,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             make_selector(b)
         except ValueError as exc:
             ap.error(f"baseline {b!r}: {exc}")
-    canonical = _canonical(runs)
+    canonical = _canonical(runs, _logged_policies(args.out / "episodes.jsonl"))
     t0 = time.perf_counter()
     cmd = "python -m iknap_bench.learned_study " + shlex.join(
         list(argv) if argv is not None else sys.argv[1:])

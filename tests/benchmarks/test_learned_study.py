@@ -25,8 +25,9 @@ def _scorer(weight: float) -> Scorer:
     return Scorer([w], [np.zeros(1)])
 
 
-def _sb3_run(runs: Path, mode: str, seed: int, final: float, travel: list[float]) -> Path:
-    folder = runs / f"ppo_knapsack_{mode}_s{seed}"
+def _sb3_run(runs: Path, mode: str, seed: int, final: float, travel: list[float],
+             name: str = "") -> Path:
+    folder = runs / (name or f"ppo_knapsack_{mode}_s{seed}")
     # the warm starts: equal weights in every run, another training record
     save_checkpoint(folder / "warm_start", _scorer(5.0), "ppo_knapsack",
                     training={"seed": seed, "mode": mode})
@@ -97,6 +98,12 @@ def test_report_pairs_each_run_with_its_warm_start(tmp_path: Path) -> None:
     assert (out / "curves.png").stat().st_size > 0
     assert main(args) == 0  # resumed: nothing runs again
     assert (out / "episodes.jsonl").read_text().splitlines() == lines
+    # a run added later, first by name, with the same warm start: only its final runs
+    _sb3_run(runs, "team", 0, 7.0, [10.0, 9.0], name="a_team_s0")
+    assert main(args) == 0
+    added = (out / "episodes.jsonl").read_text().splitlines()[len(lines):]
+    assert {json.loads(x)["row"]["policy"] for x in added} == {
+        f"ppo_knapsack:{runs / 'a_team_s0'}"}
 
 
 def test_torchrl_run_against_the_baselines(tmp_path: Path) -> None:
