@@ -41,6 +41,7 @@ import shlex
 import sys
 import time
 from collections.abc import Mapping, Sequence
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -157,7 +158,7 @@ def _evaluate(policies: Sequence[str], point: str, config: Mapping[str, Any],
     return by_arm(log, jobs)
 
 
-def _canonical(runs: Sequence[Run], logged: set[str] = frozenset()) -> dict[str, str]:
+def _canonical(runs: Sequence[Run], logged: AbstractSet[str] = frozenset()) -> dict[str, str]:
     """policy string -> the policy string that runs for it: of those with the same weights,
     the first already in the episode log (``logged``), else the first (so a run added later
     does not make logged episodes run again under its name)."""
