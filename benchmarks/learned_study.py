@@ -226,28 +226,24 @@ def _paired_lines(groups: Mapping[str, Sequence[tuple[int, Mapping[str, np.ndarr
 
 
 # ------------------------------------------------------------------------------ curves
-def _sb3_curve(run: Run) -> tuple[np.ndarray, np.ndarray] | None:
-    path = run.folder / "eval.csv"
+def _csv_curve(path: Path, x: str, y: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """Columns ``x`` and ``y`` of a run's CSV log as float arrays; None without rows."""
     if not path.is_file():
         return None
     with open(path, newline="") as fh:
         rows = list(csv.DictReader(fh))
     if not rows:
         return None
-    return (np.array([int(r["timesteps"]) for r in rows], dtype=float),
-            np.array([float(r["mean_travel_time"]) for r in rows]))
+    return (np.array([int(r[x]) for r in rows], dtype=float),
+            np.array([float(r[y]) for r in rows]))
+
+
+def _sb3_curve(run: Run) -> tuple[np.ndarray, np.ndarray] | None:
+    return _csv_curve(run.folder / "eval.csv", "timesteps", "mean_travel_time")
 
 
 def _torchrl_curve(run: Run) -> tuple[np.ndarray, np.ndarray] | None:
-    path = run.folder / "progress.csv"
-    if not path.is_file():
-        return None
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    if not rows:
-        return None
-    return (np.array([int(r["frames"]) for r in rows], dtype=float),
-            np.array([float(r["reward_per_step"]) for r in rows]))
+    return _csv_curve(run.folder / "progress.csv", "frames", "reward_per_step")
 
 
 def curves(runs: Sequence[Run]) -> dict[str, dict[str, Any]]:
