@@ -525,14 +525,12 @@ def _rule_robots(p: AvoidanceParams, i: int, cap_i: float, active: np.ndarray,
     s0, path_len, x, y = path.s0, path.path_len, path.x, path.y
     t_end = (n_t - 1) * dt_pred
     R = 2 * r_r + margin
-    out_of_reach = -1.0  # robot i's part of the bound, once a robot is tested
+    out_of_reach = _reach(path, v_max, t_end, R)
     sampled = False
     robot_cap = v_max
     for j in range(i):
         if not active[j]:
             continue
-        if out_of_reach < 0.0:
-            out_of_reach = _reach(path, v_max, t_end, R)
         if (math.hypot(pose[j, 0] - x, pose[j, 1] - y)
                 - math.hypot(robot_vel[j, 0], robot_vel[j, 1]) * t_end > out_of_reach):
             continue
