@@ -238,6 +238,8 @@ class Simulation:
         self.goal = goals
         self._goal = _readonly(goals.copy())  # the uplink's (the goals never change)
         self.paths = Paths(paths)
+        self._paths_seen: PathView | None = None  # the control tick's views (_path_view)
+        self._map_seen: MapView | None = None
         self.pose = np.column_stack([starts, headings])
         self.speed = np.zeros(self.n)
         self.at_goal = np.zeros(self.n, dtype=bool)
@@ -421,25 +423,41 @@ class Simulation:
                 b.mean, b.cov, b.has, b.t_update, self.tracks.track_since, self.t, lag,
                 c.sensors.confirm_s)
             self._replan(mean, sig_p, age)
-        layout = self.layout
-        assert layout is not None
-        paths = self.paths
-        rows, slot, used = layout.geo_args()  # the row store may have grown
-        free_area, free_frac = layout.coarse_free_space()
         vel = self._control_tick(
-            self.t, self._control_dt,
-            PathView(points=paths.points, arc=paths.arc, count=paths.count,
-                     progress=paths.progress),
+            self.t, self._control_dt, self._path_view(),
             BeliefState(mean=b.mean, cov=b.cov, has=b.has, t_update=b.t_update,
                         track_since=self.tracks.track_since, visible=self.tracks.visible,
                         lag=lag, confirm_s=c.sensors.confirm_s),
-            MapView(boxes=layout.boxes, coarse_free=layout.coarse_free, cell=COARSE,
-                    geo_rows=rows, geo_slot=slot, geo_used=used,
-                    free_area=free_area, free_frac=free_frac))
+            self._map_view())
         # the crowd tick that follows at the same step sets every body's velocity anyway
         # (the robots' from the same speed and heading), so only set them here otherwise
         if self.k % self.every_crowd != 0:
             self.world.set_velocities(vel, self.human_cmd)
+
+    def _path_view(self) -> PathView:
+        """The paths as the control tick reads them: the same view while the paths keep their
+        arrays (a new one after a replan grew them; ``count`` and ``progress`` change in
+        place)."""
+        p = self.paths
+        view = self._paths_seen
+        if view is None or view.points is not p.points or view.arc is not p.arc:
+            view = self._paths_seen = PathView(points=p.points, arc=p.arc, count=p.count,
+                                               progress=p.progress)
+        return view
+
+    def _map_view(self) -> MapView:
+        """The map as the control tick reads it: the same view while the geodesic row store
+        keeps its arrays (a new one after it grew: ``Layout.geo_args``)."""
+        layout = self.layout
+        assert layout is not None
+        rows, slot, used = layout.geo_args()  # the row store may have grown
+        view = self._map_seen
+        if view is None or view.geo_rows is not rows:
+            free_area, free_frac = layout.coarse_free_space()
+            view = self._map_seen = MapView(
+                boxes=layout.boxes, coarse_free=layout.coarse_free, cell=COARSE, geo_rows=rows,
+                geo_slot=slot, geo_used=used, free_area=free_area, free_frac=free_frac)
+        return view
 
     def _next_tasks(self) -> None:
         """Lifelong: every robot that reached its goal gets its next goal and path from the

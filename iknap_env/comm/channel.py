@@ -37,14 +37,17 @@ def pair_costs(robot_pos: np.ndarray, occluded: np.ndarray, beta_base: float, be
 @numba.njit(cache=True)
 def pair_costs_kernel(pos: np.ndarray, occluded: np.ndarray, beta_base: float,
                       beta_dist: float, beta_occl: float) -> np.ndarray:
-    """:func:`pair_costs` on float64 [n, 2] positions and bool [n, n] occlusion (no checks)."""
+    """:func:`pair_costs` on float64 [n, 2] positions and bool [n, n] occlusion (no checks).
+    The distance of a pair is computed once for both directions (``hypot`` is even in each
+    argument, and x_b - x_a is exactly -(x_a - x_b)); the occlusion is read per direction."""
     n = pos.shape[0]
     c = np.zeros((n, n))
     for a in range(n):
-        for b in range(n):
-            if a != b:
-                d = math.hypot(pos[a, 0] - pos[b, 0], pos[a, 1] - pos[b, 1])
-                c[a, b] = beta_base + beta_dist * d + beta_occl * (1.0 if occluded[a, b] else 0.0)
+        for b in range(a + 1, n):
+            d = math.hypot(pos[a, 0] - pos[b, 0], pos[a, 1] - pos[b, 1])
+            near = beta_base + beta_dist * d
+            c[a, b] = near + beta_occl * (1.0 if occluded[a, b] else 0.0)
+            c[b, a] = near + beta_occl * (1.0 if occluded[b, a] else 0.0)
     return c
 
 

@@ -367,8 +367,10 @@ class ControlTick:
     """:func:`run_control_tick` bound to the groups of one episode that keep their arrays for
     the whole episode (the parameters, the robots, the bodies, the navigation state, the
     statistics): they are converted to ``tuple(group)`` once, here, and a call converts only
-    the groups that change from tick to tick (the paths, the beliefs' lag, the map's growing
-    geodesic rows). The same kernel, the same arguments: the same tick to the last bit."""
+    the groups that change from tick to tick (the beliefs' lag), and the paths and the map
+    when they are not the views of the previous call (a replan that grew the paths, the
+    map's growing geodesic rows). The same kernel, the same arguments: the same tick to the
+    last bit."""
 
     def __init__(self, avoid: AvoidanceParams, p: ControlParams, robots: Robots, bodies: Bodies,
                  nav: NavState, stats: TickStats):
@@ -377,6 +379,8 @@ class ControlTick:
         self._avoid, self._params = tuple(avoid), tuple(p)
         self._robots, self._bodies = tuple(robots), tuple(bodies)
         self._nav, self._stats = tuple(nav), tuple(stats)
+        self._paths: tuple[PathView | None, tuple] = (None, ())  # (view, its fields)
+        self._grid: tuple[MapView | None, tuple] = (None, ())
 
     def arguments(self, t: float, dt: float, paths: PathView, beliefs: BeliefState,
                   grid: MapView) -> tuple:
@@ -388,6 +392,10 @@ class ControlTick:
     def __call__(self, t: float, dt: float, paths: PathView, beliefs: BeliefState,
                  grid: MapView) -> np.ndarray:
         """One control tick at time ``t`` of length ``dt``: the body velocities [n, 2]."""
+        if self._paths[0] is not paths:
+            self._paths = (paths, tuple(paths))
+        if self._grid[0] is not grid:
+            self._grid = (grid, tuple(grid))
         return _control_tick_fields(self._avoid, self._params, t, dt, self._robots,
-                                    self._bodies, tuple(paths), tuple(beliefs), tuple(grid),
-                                    self._nav, self._stats)
+                                    self._bodies, self._paths[1], tuple(beliefs),
+                                    self._grid[1], self._nav, self._stats)
