@@ -68,6 +68,9 @@ def test_an_unknown_revision_is_refused_before_anything_runs() -> None:
         bench_compare.compare("no-such-rev", rounds=1, episodes=1, seed=0)
 
 
+# install tier: the worker imports the packages under the links' paths, which numba caches
+# apart from the checkout's, so it compiles every kernel afresh (about a minute)
+@pytest.mark.install
 def test_the_worker_imports_the_linked_packages_and_reports_every_figure(tmp_path) -> None:
     links = bench_compare._package_links(bench_compare.REPO, tmp_path / "pkgs")
     assert sorted(p.name for p in links.iterdir()) == sorted(bench_compare.PACKAGE_DIRS)
