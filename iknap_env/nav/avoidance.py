@@ -249,6 +249,19 @@ def ray_hit_fraction(x0: float, y0: float, dx: float, dy: float, boxes: np.ndarr
 
 
 @numba.njit(cache=True)
+def _row_bound(c0: int, c1: int, nx: int) -> float:
+    """A lower bound [m] of every value a geodesic row of coarse cell ``c0`` can hold at cell
+    ``c1`` (``sim.layout.dijkstra_row``; ``nx`` cells a row): the free-plane distance of its
+    steps, min(|di|, |dj|) diagonal steps of 0.5·√2 m and the rest 0.5 m, which no path on
+    the grid undercuts, shrunk by the rounding of the row's sums and of its float32 store
+    (relative 2^-24 < 1e-6) and by 1e-6 m."""
+    di = abs(c0 % nx - c1 % nx)
+    dj = abs(c0 // nx - c1 // nx)
+    lo, hi = min(di, dj), max(di, dj)
+    return (lo * 0.7071067811865476 + (hi - lo) * 0.5) * (1.0 - 1e-6) - 1e-6
+
+
+@numba.njit(cache=True)
 def _brake_cap(floor: float, decel: float, dist: float) -> float:
     return math.sqrt(floor * floor + 2.0 * decel * max(dist, 0.0))
 
@@ -486,20 +499,28 @@ def _rule_blind_spots(p: AvoidanceParams, cap_i: float, floor_i: float, path: Pa
                     risk += zone / free_area  # never seen: anywhere in the free space
                 else:
                     hc = _coarse(b_mean[j, 0], b_mean[j, 1], nx, ny, cell)
-                    if q_row < 0 and not q_tmp:
-                        dijkstra_row(coarse_free, qc, row)
-                        if geo_used[0] < geo_rows.shape[0]:
-                            q_row = geo_used[0]
-                            geo_rows[q_row, :] = row
-                            geo_slot[qc] = q_row
-                            geo_used[0] += 1
-                        else:
-                            row32[:] = row
-                            q_tmp = True
-                    d = row32[hc] if q_tmp else geo_rows[q_row, hc]
-                    if not math.isfinite(d):  # believed inside a shelf (noise): Euclidean
-                        d = math.hypot(b_mean[j, 0] - qx, b_mean[j, 1] - qy)
                     rho = reach * (b_age[j] + t_arr) + k_sig * b_sig_p[j] + reach_margin
+                    # without a row yet: a worker whose walking distance exceeds rho whatever
+                    # the row holds (the bound) and whose straight distance does too (used if
+                    # the row says unreachable) adds nothing, and needs no row
+                    if (q_row < 0 and not q_tmp
+                            and _row_bound(qc, hc, nx) > rho
+                            and math.hypot(b_mean[j, 0] - qx, b_mean[j, 1] - qy) > rho):
+                        d = np.inf
+                    else:
+                        if q_row < 0 and not q_tmp:
+                            dijkstra_row(coarse_free, qc, row)
+                            if geo_used[0] < geo_rows.shape[0]:
+                                q_row = geo_used[0]
+                                geo_rows[q_row, :] = row
+                                geo_slot[qc] = q_row
+                                geo_used[0] += 1
+                            else:
+                                row32[:] = row
+                                q_tmp = True
+                        d = row32[hc] if q_tmp else geo_rows[q_row, hc]
+                        if not math.isfinite(d):  # believed inside a shelf (noise): Euclidean
+                            d = math.hypot(b_mean[j, 0] - qx, b_mean[j, 1] - qy)
                     if d <= rho:
                         # spread over the free area the worker could have walked into
                         risk += zone / min(max(free_frac * math.pi * rho * rho, zone),

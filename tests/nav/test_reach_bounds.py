@@ -1,4 +1,5 @@
-"""The reach bound (``nav.avoidance._reach``) that lets the speed caps skip far bodies.
+"""The bounds that let the speed caps skip work: the reach bound (``nav.avoidance._reach``)
+that skips far bodies, and the geodesic row bound (``_row_bound``) that skips rows.
 
 The tracked-worker rule leaves out a worker, and the robot rule a higher-priority robot, when
 the bound says it cannot come within the check's radius within the horizon. That is only
@@ -24,7 +25,9 @@ from iknap_env.nav.avoidance import (
     Predictions,
     _first_conflict,
     _reach,
+    _row_bound,
 )
+from iknap_env.sim.layout import dijkstra_row
 from iknap_env.nav.paths import point_at
 
 P = AvoidanceParams.from_config(EnvConfig())
@@ -118,3 +121,28 @@ def test_the_bound_is_tight_enough_to_matter() -> None:
                         P.behind_tolerance)
     d, _ = _first_conflict(path, P.v_max, P.v_max, P.decel, pred, chk, np.empty((6, N_T)), 1.0)
     assert d > 0.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), ny=st.integers(1, 12), nx=st.integers(1, 12),
+       density=st.floats(0.0, 0.6))
+def test_no_geodesic_row_value_is_below_the_row_bound(seed: int, ny: int, nx: int,
+                                                      density: float) -> None:
+    """The blind-spot rule computes no row for a worker the bound puts out of its reach:
+    every finite value of a geodesic row is at least ``_row_bound`` (random coarse grids,
+    every source and target cell; the row as stored, in float32), and the bound is within
+    rounding of a free grid's diagonal-then-straight distance."""
+    free = np.random.default_rng(seed).random((ny, nx)) >= density
+    row = np.empty(ny * nx)
+    for src in range(ny * nx):
+        if not free.flat[src]:
+            continue
+        dijkstra_row(free, src, row)
+        stored = row.astype(np.float32)
+        for c in range(ny * nx):
+            if np.isfinite(stored[c]):
+                assert float(stored[c]) >= _row_bound(src, c, nx), (src, c, stored[c])
+    open_row = np.empty(ny * nx)
+    dijkstra_row(np.ones((ny, nx), dtype=bool), 0, open_row)
+    corner = ny * nx - 1
+    assert open_row[corner] - _row_bound(0, corner, nx) < 1e-5
