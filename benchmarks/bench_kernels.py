@@ -8,7 +8,10 @@ and the minimum over repeats is comparable between two versions of the code run 
 other (the control tick's time). Parameter knock-outs (no blind-spot
 rule, a zero prediction horizon) show what each rule costs; geodesic rows (``dijkstra_row``,
 computed when a robot's blind-corner probe reaches a cell without one) are counted per tick and
-timed on the default map.
+timed on the default map. Last, what it costs to cross into numba: the arguments the env's
+hot kernels received in a few default-config cycles are handed to an empty kernel of the same
+arity (numba's dispatcher types and unboxes them, the body does nothing), per kernel, with the
+arrays and scalars each call carries.
 
     python -m iknap_bench.bench_kernels
     python -m iknap_bench.bench_kernels --episodes 3 --captures 400 --repeats 7
@@ -101,6 +104,86 @@ def row_us(seed: int, rows: int, repeats: int) -> float:
     return best / len(sources) * 1e6
 
 
+#: The hot kernels whose crossing into numba ``dispatch_us`` times: (module, name), each called
+#: through its module's global (so a wrapper set there sees every call).
+DISPATCH_KERNELS = (
+    ("iknap_env.nav.control", "_control_tick_fields"),
+    ("iknap_env.sim.crowd", "_human_velocities"),
+    ("iknap_env.sim.crowd", "_fsm_tick"),
+    ("iknap_env.simulation", "perceive_tick"),
+    ("iknap_env.simulation", "deliver_tick"),
+    ("iknap_env.simulation", "_uplink_arrays"),
+    ("iknap_env.observations", "_fill_observations"),
+    ("iknap_env.observations", "_scatter_actions"),
+    ("iknap_env.comm.channel", "_valid_requests"),
+    ("iknap_env.comm.channel", "_fit_in_order"),
+    ("iknap_env.comm.channel", "_gather_observations"),
+)
+
+
+def _leaves(args: tuple[Any, ...]) -> tuple[int, int]:
+    """(arrays, scalars) among ``args``, counting into tuples."""
+    arrays = scalars = 0
+    for a in args:
+        if isinstance(a, tuple):
+            sub = _leaves(a)
+            arrays, scalars = arrays + sub[0], scalars + sub[1]
+        elif isinstance(a, np.ndarray):
+            arrays += 1
+        else:
+            scalars += 1
+    return arrays, scalars
+
+
+def dispatch_us(seed: int, repeats: int, calls: int = 3000
+                ) -> dict[str, tuple[float, int, int]]:
+    """{kernel: (µs per call of an empty kernel given its arguments, arrays, scalars)} for the
+    :data:`DISPATCH_KERNELS` called in five cycles of a default env (random actions, fixed);
+    the minimum over ``repeats`` runs of ``calls`` calls."""
+    import importlib
+    import timeit
+
+    import numba
+
+    seen: dict[str, tuple[Any, ...]] = {}
+    patched = []
+    for module, name in DISPATCH_KERNELS:
+        mod = importlib.import_module(module)
+        kernel = getattr(mod, name)
+
+        def spy(*args: Any, _kernel: Any = kernel, _name: str = name) -> Any:
+            seen.setdefault(_name, args)
+            return _kernel(*args)
+
+        patched.append((mod, name, kernel))
+        setattr(mod, name, spy)
+    try:
+        env = iknap_env.parallel_env()
+        env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        actions = {a: rng.integers(0, 2, env.action_space(a).shape).astype(np.int8)
+                   for a in env.possible_agents}
+        for _ in range(5):
+            env.step(actions)
+        env.close()
+    finally:
+        for mod, name, kernel in patched:
+            setattr(mod, name, kernel)
+    out = {}
+    for name, args in seen.items():
+        params = ", ".join(f"a{i}" for i in range(len(args)))
+        scope: dict[str, Any] = {}
+        exec(f"def empty({params}):\n    return 0\n", scope)  # noqa: S102 - fixed text
+        empty = numba.njit(scope["empty"])
+        empty(*args)  # compile for these argument types
+        def call(e: Any = empty, a: tuple[Any, ...] = args) -> Any:
+            return e(*a)
+
+        best = min(timeit.repeat(call, number=calls, repeat=repeats))
+        out[name] = (best / calls * 1e6, *_leaves(args))
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--episodes", type=int, default=3, help="episodes to capture from")
@@ -122,6 +205,12 @@ def main(argv: list[str] | None = None) -> None:
         print(f"  {label}: {k_us:.1f} us per call")
     print(f"dijkstra_row on the default map (200 sources, min of {args.repeats}): "
           f"{row_us(args.seed, 200, args.repeats):.1f} us per row")
+    costs = dispatch_us(args.seed, args.repeats)
+    print(f"crossing into numba (an empty kernel given each kernel's arguments, min of "
+          f"{args.repeats} x 3000 calls): {sum(c[0] for c in costs.values()):.1f} us for one "
+          f"call of each")
+    for name, (us, arrays, scalars) in costs.items():
+        print(f"  {name}: {us:.2f} us ({arrays} arrays, {scalars} scalars)")
 
 
 if __name__ == "__main__":

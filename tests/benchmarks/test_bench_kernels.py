@@ -26,6 +26,21 @@ def test_main_prints_every_figure(capsys) -> None:
     for label in bench_kernels.KNOCKOUTS:
         assert label in out
     assert "us per row" in out
+    assert "crossing into numba" in out
+
+
+def test_dispatch_times_every_hot_kernel_with_the_arguments_it_was_given() -> None:
+    costs = bench_kernels.dispatch_us(seed=1, repeats=1, calls=10)
+    assert set(costs) == {name for _, name in bench_kernels.DISPATCH_KERNELS}
+    for us, arrays, _ in costs.values():
+        assert us > 0 and arrays > 0
+    # the control tick's groups: 11 arguments holding every array and parameter it reads
+    _, arrays, scalars = costs["_control_tick_fields"]
+    assert arrays >= 30 and scalars >= 50
+    # the kernels are put back: the env runs its own kernels again
+    from iknap_env.nav import control
+
+    assert type(control._control_tick_fields).__name__ == "CPUDispatcher"
 
 
 def test_bad_counts_are_rejected_with_the_flag_and_value(capsys) -> None:

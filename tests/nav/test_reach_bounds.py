@@ -27,8 +27,8 @@ from iknap_env.nav.avoidance import (
     _reach,
     _row_bound,
 )
-from iknap_env.sim.layout import dijkstra_row
 from iknap_env.nav.paths import point_at
+from iknap_env.sim.layout import dijkstra_row
 
 P = AvoidanceParams.from_config(EnvConfig())
 N_T = int(P.horizon_s / P.dt_pred) + 1
