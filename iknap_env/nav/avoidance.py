@@ -298,7 +298,9 @@ def _reach(path: PathAhead, v_top: float, t_end: float, radius: float) -> float:
     return v_top * t_end + math.hypot(sx0 - path.x, sy0 - path.y) + radius + 1e-6
 
 
-@numba.njit(cache=True)
+# inlined, like the three rules: called per robot (and per speed level) in the control
+# tick, the calls cost the tick several per cent
+@numba.njit(cache=True, inline="always")
 def _first_conflict(path: PathAhead, v0: float, v_c: float, accel: float, pred: Predictions,
                     chk: ConflictCheck, scratch: np.ndarray, sig_max: float
                     ) -> tuple[float, float]:
@@ -369,7 +371,8 @@ def _first_conflict(path: PathAhead, v0: float, v_c: float, accel: float, pred: 
     return best, best_sig
 
 
-@numba.njit(cache=True)
+# inlined into speed_caps (see _first_conflict)
+@numba.njit(cache=True, inline="always")
 def _rule_tracked(p: AvoidanceParams, cap_i: float, v0: float, path: PathAhead,
                   bel: BeliefView, boxes: np.ndarray, n_t: int, scratch: np.ndarray) -> float:
     """Rule 1 (and 1b, anticipation) for one robot on ``path`` driving at v0 with the beliefs
@@ -447,7 +450,8 @@ def _rule_tracked(p: AvoidanceParams, cap_i: float, v0: float, path: PathAhead,
     return cap_i
 
 
-@numba.njit(cache=True)
+# inlined into speed_caps (see _first_conflict)
+@numba.njit(cache=True, inline="always")
 def _rule_blind_spots(p: AvoidanceParams, cap_i: float, floor_i: float, path: PathAhead,
                       bel: BeliefView, grid: MapView, work: CornerWork) -> float:
     """Rule 2 for one robot on ``path`` with creep floor ``floor_i`` and the beliefs ``bel``
@@ -530,7 +534,8 @@ def _rule_blind_spots(p: AvoidanceParams, cap_i: float, floor_i: float, path: Pa
     return cap_i
 
 
-@numba.njit(cache=True)
+# inlined into speed_caps (see _first_conflict)
+@numba.njit(cache=True, inline="always")
 def _rule_robots(p: AvoidanceParams, i: int, cap_i: float, active: np.ndarray,
                  pose: np.ndarray, robot_vel: np.ndarray, cruise: CruiseSamples,
                  path: PathAhead, n_t: int) -> tuple[float, float]:

@@ -315,7 +315,9 @@ def _lp3(
     return rx, ry
 
 
-@numba.njit(cache=True)
+# inlined into the crowd kernel's loop over the humans, like orca_lines_nb: called once
+# per human and tick, the calls cost the kernel about a tenth of its time
+@numba.njit(cache=True, inline="always")
 def solve_lp_nb(
     lp: np.ndarray,
     ld: np.ndarray,
@@ -357,7 +359,8 @@ def _dist_sq_point_segment(
     return (cx - qx) ** 2 + (cy - qy) ** 2
 
 
-@numba.njit(cache=True)
+# inlined into the crowd kernel's loop over the humans (see solve_lp_nb)
+@numba.njit(cache=True, inline="always")
 def orca_lines_nb(
     i: int,
     pos: np.ndarray,
