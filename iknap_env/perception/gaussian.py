@@ -392,7 +392,8 @@ def _fusion_kl_scalar(
     return kl if kl > 0.0 else 0.0
 
 
-@nb.njit(cache=True)
+# inlined: the selectors call it once per candidate message
+@nb.njit(cache=True, inline="always")
 def fusion_kl(
     prior_mean: np.ndarray, prior_cov: np.ndarray, obs_mean: np.ndarray, obs_sigma: np.ndarray
 ) -> float:
