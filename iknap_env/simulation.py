@@ -280,8 +280,12 @@ class Simulation:
         w = self.world
         self._bodies = Bodies(robot_pos=w.robot_pos, robot_vel=w.robot_vel,
                               human_pos=w.human_pos)
+        b = self.beliefs
+        beliefs = BeliefState(mean=b.mean, cov=b.cov, has=b.has, t_update=b.t_update,
+                              track_since=self.tracks.track_since, visible=self.tracks.visible,
+                              confirm_s=c.sensors.confirm_s)
         self._control_tick = ControlTick(self.avoid, self.control_params, self._robots,
-                                         self._bodies, self.nav, self._tick_stats)
+                                         self._bodies, beliefs, self.nav, self._tick_stats)
         self.last_delivered: tuple[np.ndarray, np.ndarray, np.ndarray] = (
             np.zeros(0, int), np.zeros(0, int), np.zeros(0, int))
         # geodesic rows shared with navigation (filled lazily)
@@ -423,12 +427,8 @@ class Simulation:
                 b.mean, b.cov, b.has, b.t_update, self.tracks.track_since, self.t, lag,
                 c.sensors.confirm_s)
             self._replan(mean, sig_p, age)
-        vel = self._control_tick(
-            self.t, self._control_dt, self._path_view(),
-            BeliefState(mean=b.mean, cov=b.cov, has=b.has, t_update=b.t_update,
-                        track_since=self.tracks.track_since, visible=self.tracks.visible,
-                        lag=lag, confirm_s=c.sensors.confirm_s),
-            self._map_view())
+        vel = self._control_tick(self.t, self._control_dt, lag, self._path_view(),
+                                 self._map_view())
         # the crowd tick that follows at the same step sets every body's velocity anyway
         # (the robots' from the same speed and heading), so only set them here otherwise
         if self.k % self.every_crowd != 0:

@@ -150,8 +150,10 @@ class Bodies(NamedTuple):
 
 
 class BeliefState(NamedTuple):
-    """The belief store and the own sight as the control tick takes them: it derives the
-    :class:`BeliefView` itself (:func:`belief_view`), so a tick is one kernel call."""
+    """The belief store and the own sight as the control tick takes them (the same arrays,
+    updated in place, for a whole episode): it derives the :class:`BeliefView` itself
+    (:func:`belief_view`, the means extrapolated by the tick's ``lag``), so a tick is one
+    kernel call."""
 
     mean: np.ndarray  # [n, m, 4] at the belief time
     cov: np.ndarray  # [n, m, 4, 4]
@@ -159,7 +161,6 @@ class BeliefState(NamedTuple):
     t_update: np.ndarray  # [n, m] [s]
     track_since: np.ndarray  # [n, m] [s] start of the current track (confirmation)
     visible: np.ndarray  # bool [n, m] in the robot's own sight at its latest sensor reading
-    lag: float  # [s] now minus the belief time (the means are extrapolated by it)
     confirm_s: float  # [s] a belief counts once tracked this long
 
 
@@ -196,14 +197,14 @@ class TickStats(NamedTuple):
 
 
 @numba.njit(cache=True)
-def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
+def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float, lag: float,
                  robots: Robots, bodies: Bodies, paths: PathView, beliefs: BeliefState,
                  grid: MapView, nav: NavState, stats: TickStats) -> np.ndarray:
     """One control tick of every robot; returns the body velocities [n, 2].
 
     ``beliefs`` is the raw store (:class:`BeliefState`); the tick reads it through
-    :func:`belief_view`. Updates in place: ``robots`` (pose x, y from the bodies; heading,
-    speed, at_goal),
+    :func:`belief_view`, the means extrapolated by ``lag`` [s] (now minus the belief time).
+    Updates in place: ``robots`` (pose x, y from the bodies; heading, speed, at_goal),
     ``paths.progress``, ``nav`` (the cap and cause of this tick, the timers) and ``stats``
     (see :class:`TickStats`). ``nav.cause`` is read as the previous tick's binding cause
     before it is overwritten. ``p`` is a :class:`ControlParams`. A caller in Python calls
@@ -253,7 +254,7 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
         floor[i] = corner_speed if t - corner_stop_since[i] >= corner_stop_s else 0.0
     mean, sig_p, sig_v, age, has = _belief_rows(beliefs.mean, beliefs.cov, beliefs.has,
                                                 beliefs.t_update, beliefs.track_since, t,
-                                                beliefs.lag, beliefs.confirm_s, active)
+                                                lag, beliefs.confirm_s, active)
     cap, new_cause, robot_cap = speed_caps(
         avoid, pose, speed, robot_vel, active, ignore, floor, paths,
         BeliefView(mean, sig_p, sig_v, has, age, visible), grid)
@@ -341,61 +342,61 @@ def control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
 
 
 @numba.njit(cache=True)
-def _control_tick_fields(avoid: tuple, p: tuple, t: float, dt: float, robots: tuple,
-                         bodies: tuple, paths: tuple, beliefs: tuple, grid: tuple, nav: tuple,
-                         stats: tuple) -> np.ndarray:
+def _control_tick_fields(avoid: tuple, p: tuple, t: float, dt: float, lag: float,
+                         robots: tuple, bodies: tuple, paths: tuple, beliefs: tuple, grid: tuple,
+                         nav: tuple, stats: tuple) -> np.ndarray:
     """:func:`control_tick` with each structured argument given as the plain tuple of its
     fields, rebuilt here by class (:func:`run_control_tick`)."""
-    return control_tick(AvoidanceParams(*avoid), ControlParams(*p), t, dt, Robots(*robots),
+    return control_tick(AvoidanceParams(*avoid), ControlParams(*p), t, dt, lag, Robots(*robots),
                         Bodies(*bodies), PathView(*paths), BeliefState(*beliefs),
                         MapView(*grid), NavState(*nav), TickStats(*stats))
 
 
-def run_control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float,
+def run_control_tick(avoid: AvoidanceParams, p: ControlParams, t: float, dt: float, lag: float,
                      robots: Robots, bodies: Bodies, paths: PathView, beliefs: BeliefState,
                      grid: MapView, nav: NavState, stats: TickStats) -> np.ndarray:
     """:func:`control_tick` called from Python: numba's dispatcher types a plain tuple in C
     but a NamedTuple by its class and field names (about 1 us per argument, some 10 us for
     these nine, as long as a 12-robot tick's arithmetic), so the NamedTuples cross into numba
     as ``tuple(x)`` and are rebuilt by class there: the field order is each class's own."""
-    return _control_tick_fields(tuple(avoid), tuple(p), t, dt, tuple(robots), tuple(bodies),
+    return _control_tick_fields(tuple(avoid), tuple(p), t, dt, lag, tuple(robots), tuple(bodies),
                                 tuple(paths), tuple(beliefs), tuple(grid), tuple(nav),
                                 tuple(stats))
 
 
 class ControlTick:
     """:func:`run_control_tick` bound to the groups of one episode that keep their arrays for
-    the whole episode (the parameters, the robots, the bodies, the navigation state, the
-    statistics): they are converted to ``tuple(group)`` once, here, and a call converts only
-    the groups that change from tick to tick (the beliefs' lag), and the paths and the map
-    when they are not the views of the previous call (a replan that grew the paths, the
-    map's growing geodesic rows). The same kernel, the same arguments: the same tick to the
-    last bit."""
+    the whole episode (the parameters, the robots, the bodies, the beliefs, the navigation
+    state, the statistics): they are converted to ``tuple(group)`` once, here. A call takes
+    the tick's time, length and belief lag, and converts the paths and the map only when they
+    are not the views of the previous call (a replan that grew the paths, the map's growing
+    geodesic rows). The same kernel, the same arguments: the same tick to the last bit."""
 
     def __init__(self, avoid: AvoidanceParams, p: ControlParams, robots: Robots, bodies: Bodies,
-                 nav: NavState, stats: TickStats):
+                 beliefs: BeliefState, nav: NavState, stats: TickStats):
         self.avoid, self.params, self.robots, self.bodies = avoid, p, robots, bodies
-        self.nav, self.stats = nav, stats
+        self.beliefs, self.nav, self.stats = beliefs, nav, stats
         self._avoid, self._params = tuple(avoid), tuple(p)
         self._robots, self._bodies = tuple(robots), tuple(bodies)
-        self._nav, self._stats = tuple(nav), tuple(stats)
+        self._beliefs, self._nav, self._stats = tuple(beliefs), tuple(nav), tuple(stats)
         self._paths: tuple[PathView | None, tuple] = (None, ())  # (view, its fields)
         self._grid: tuple[MapView | None, tuple] = (None, ())
 
-    def arguments(self, t: float, dt: float, paths: PathView, beliefs: BeliefState,
+    def arguments(self, t: float, dt: float, lag: float, paths: PathView,
                   grid: MapView) -> tuple:
-        """The :func:`run_control_tick` arguments of the call ``self(t, dt, paths, beliefs,
+        """The :func:`run_control_tick` arguments of the call ``self(t, dt, lag, paths,
         grid)`` (for a benchmark that replays ticks)."""
-        return (self.avoid, self.params, t, dt, self.robots, self.bodies, paths, beliefs, grid,
-                self.nav, self.stats)
+        return (self.avoid, self.params, t, dt, lag, self.robots, self.bodies, paths,
+                self.beliefs, grid, self.nav, self.stats)
 
-    def __call__(self, t: float, dt: float, paths: PathView, beliefs: BeliefState,
+    def __call__(self, t: float, dt: float, lag: float, paths: PathView,
                  grid: MapView) -> np.ndarray:
-        """One control tick at time ``t`` of length ``dt``: the body velocities [n, 2]."""
+        """One control tick at time ``t`` of length ``dt``, the beliefs ``lag`` s old: the
+        body velocities [n, 2]."""
         if self._paths[0] is not paths:
             self._paths = (paths, tuple(paths))
         if self._grid[0] is not grid:
             self._grid = (grid, tuple(grid))
-        return _control_tick_fields(self._avoid, self._params, t, dt, self._robots,
-                                    self._bodies, self._paths[1], tuple(beliefs),
+        return _control_tick_fields(self._avoid, self._params, t, dt, lag, self._robots,
+                                    self._bodies, self._paths[1], self._beliefs,
                                     self._grid[1], self._nav, self._stats)
