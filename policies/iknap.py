@@ -341,7 +341,30 @@ class IKnap:
         self.unseen_only = bool(unseen_only)
         self.horizon_s = None if horizon_s is None else float(horizon_s)
         self.last_ms = 0.0
-        self.last_info: dict[str, Any] = {}
+        self._info: dict[str, Any] = {}
+        # what the last select's break-down is made of, until it is read (last_info)
+        self._info_parts: tuple[np.ndarray, np.ndarray, np.ndarray, int, float, float] | None
+        self._info_parts = None
+
+    @property
+    def last_info(self) -> dict[str, Any]:
+        """The break-down of the last ``select``: candidates, of them in the knapsack,
+        selected, their value and cost (exact sum), the utility and knapsack wall times [ms].
+        Computed when first read: ``select`` runs every cycle, the break-down is read by
+        benchmarks (the sums cost some 5 us, a tenth of a select at 10 + 10)."""
+        if self._info_parts is not None:
+            theta, cost, chosen, n_dp, utility_ms, knapsack_ms = self._info_parts
+            self._info = {
+                "n_candidates": int(theta.size),
+                "n_knapsack": n_dp,
+                "n_selected": int(chosen.sum()),
+                "value": float(theta[chosen].sum()),
+                "cost": math.fsum(cost[chosen].tolist()),
+                "utility_ms": utility_ms,
+                "knapsack_ms": knapsack_ms,
+            }
+            self._info_parts = None
+        return self._info
 
     def reset(self, seed: int | None = None) -> None:
         """iKnap is deterministic; nothing to reseed."""
@@ -427,15 +450,7 @@ class IKnap:
         out = _selection(u["a"], u["b"], u["h"], chosen, uplink.n, uplink.m)
         t2 = time.perf_counter()
         self.last_ms = (t2 - t0) * 1e3
-        self.last_info = {
-            "n_candidates": int(theta.size),
-            "n_knapsack": n_dp,
-            "n_selected": int(chosen.sum()),
-            "value": float(theta[chosen].sum()),
-            "cost": math.fsum(cost[chosen].tolist()),
-            "utility_ms": (t1 - t0) * 1e3,
-            "knapsack_ms": (t2 - t1) * 1e3,
-        }
+        self._info_parts = (theta, cost, chosen, n_dp, (t1 - t0) * 1e3, (t2 - t1) * 1e3)
         return out
 
 
