@@ -192,6 +192,28 @@ def test_timing_and_info() -> None:
     assert ik.last_info["n_knapsack"] <= ik.last_info["n_candidates"]
 
 
+def test_info_describes_the_latest_select_whenever_it_is_read() -> None:
+    """``last_info`` is computed when read: after two selects it is the second's, the same as
+    a fresh selector's after that one select, and its cost is the chosen messages' cost."""
+    ups = [synthetic_uplink(6, 6, np.random.default_rng(s), bandwidth=b)
+           for s, b in ((1, 3.0), (2, 8.0))]
+    ik = IKnap()
+    assert ik.last_info == {}
+    ik.select(ups[0])
+    first = dict(ik.last_info)
+    sel = ik.select(ups[1])
+    fresh = IKnap()
+    fresh.select(ups[1])
+    timing = {"utility_ms", "knapsack_ms"}
+    got = {k: v for k, v in ik.last_info.items() if k not in timing}
+    assert got == {k: v for k, v in fresh.last_info.items() if k not in timing}
+    assert got != {k: v for k, v in first.items() if k not in timing}
+    a, b, h = np.nonzero(sel)
+    assert ik.last_info["n_selected"] == a.size
+    assert ik.last_info["cost"] == pytest.approx(float(ups[1].costs[a, b].sum()))
+    assert ik.last_info is ik.last_info  # computed once
+
+
 def test_rejects_bad_parameters() -> None:
     with pytest.raises(ValueError, match="p1"):
         IKnap(p1=-1.0)
