@@ -75,7 +75,7 @@ def replay(states: list[tuple[Any, ...]], repeats: int,
         calls = copy.deepcopy(states)
         if changes:
             calls = [(c[0]._replace(**changes),) + c[1:] for c in calls]
-        used = [c[9][5] for c in calls]  # MapView's geo_used counter
+        used = [c[9].geo_used for c in calls]  # the MapView's row counter
         before = [int(u[0]) for u in used]
         t0 = time.perf_counter()
         for c in calls:

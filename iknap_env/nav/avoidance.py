@@ -57,7 +57,7 @@ import numpy as np
 from iknap_env.config import EnvConfig
 from iknap_env.nav.paths import point_at, sample_path
 from iknap_env.perception.sensors import segment_blocked
-from iknap_env.sim.layout import dijkstra_row
+from iknap_env.sim.layout import dijkstra_row, row_lower_bound
 
 __all__ = ["AvoidanceParams", "PathView", "BeliefView", "MapView", "speed_caps", "CAUSE_NONE",
            "CAUSE_HUMAN", "CAUSE_CORNER", "CAUSE_ROBOT"]
@@ -246,19 +246,6 @@ def ray_hit_fraction(x0: float, y0: float, dx: float, dy: float, boxes: np.ndarr
         if ok and t0 < best:
             best = t0
     return best
-
-
-@numba.njit(cache=True)
-def _row_bound(c0: int, c1: int, nx: int) -> float:
-    """A lower bound [m] of every value a geodesic row of coarse cell ``c0`` can hold at cell
-    ``c1`` (``sim.layout.dijkstra_row``; ``nx`` cells a row): the free-plane distance of its
-    steps, min(|di|, |dj|) diagonal steps of 0.5·√2 m and the rest 0.5 m, which no path on
-    the grid undercuts, shrunk by the rounding of the row's sums and of its float32 store
-    (relative 2^-24 < 1e-6) and by 1e-6 m."""
-    di = abs(c0 % nx - c1 % nx)
-    dj = abs(c0 // nx - c1 // nx)
-    lo, hi = min(di, dj), max(di, dj)
-    return (lo * 0.7071067811865476 + (hi - lo) * 0.5) * (1.0 - 1e-6) - 1e-6
 
 
 @numba.njit(cache=True)
@@ -504,15 +491,15 @@ def _rule_blind_spots(p: AvoidanceParams, cap_i: float, floor_i: float, path: Pa
                 else:
                     hc = _coarse(b_mean[j, 0], b_mean[j, 1], nx, ny, cell)
                     rho = reach * (b_age[j] + t_arr) + k_sig * b_sig_p[j] + reach_margin
+                    no_row = q_row < 0 and not q_tmp
                     # without a row yet: a worker whose walking distance exceeds rho whatever
                     # the row holds (the bound) and whose straight distance does too (used if
                     # the row says unreachable) adds nothing, and needs no row
-                    if (q_row < 0 and not q_tmp
-                            and _row_bound(qc, hc, nx) > rho
+                    if (no_row and row_lower_bound(qc, hc, nx) > rho
                             and math.hypot(b_mean[j, 0] - qx, b_mean[j, 1] - qy) > rho):
                         d = np.inf
                     else:
-                        if q_row < 0 and not q_tmp:
+                        if no_row:
                             dijkstra_row(coarse_free, qc, row)
                             if geo_used[0] < geo_rows.shape[0]:
                                 q_row = geo_used[0]

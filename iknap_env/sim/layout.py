@@ -30,6 +30,8 @@ __all__ = ["Layout", "PlacementError", "generate_layout", "layout_from_ascii", "
 
 _SQRT2 = math.sqrt(2.0)
 COARSE = 0.5  # [m] cell of the geodesic-distance grid
+#: [m] the steps of a geodesic row (``dijkstra_row``): to a side neighbour, to a diagonal one
+_ROW_STEP, _ROW_DIAGONAL = 0.5, 0.7071067811865476
 
 
 class PlacementError(ValueError):
@@ -349,7 +351,7 @@ def dijkstra_row(free: np.ndarray, src: int, out: np.ndarray) -> None:
                     continue
                 if k >= 4 and (not fp[cur + side_x[k]] or not fp[cur + side_y[k]]):
                     continue
-                nd = d + (0.5 if k < 4 else 0.7071067811865476)
+                nd = d + (_ROW_STEP if k < 4 else _ROW_DIAGONAL)
                 if nd < dist[nb]:
                     dist[nb] = nd
                     q = int(nd * 2.0) & 3  # its bucket: floor(nd / 0.5), in the ring
@@ -361,6 +363,19 @@ def dijkstra_row(free: np.ndarray, src: int, out: np.ndarray) -> None:
     for j in range(ny):
         for i in range(nx):
             out[j * nx + i] = dist[(j + 1) * w + i + 1]
+
+
+@numba.njit(cache=True)
+def row_lower_bound(c0: int, c1: int, nx: int) -> float:
+    """A lower bound [m] of every value a geodesic row of coarse cell ``c0`` can hold at cell
+    ``c1`` (:func:`dijkstra_row`; ``nx`` cells a row): the free-plane distance of its steps,
+    min(|di|, |dj|) diagonal steps and the rest side steps, which no path on the grid
+    undercuts, shrunk by the rounding of the row's sums and of its float32 store (relative
+    2^-24 < 1e-6) and by 1e-6 m."""
+    di = abs(c0 % nx - c1 % nx)
+    dj = abs(c0 // nx - c1 // nx)
+    lo, hi = min(di, dj), max(di, dj)
+    return (lo * _ROW_DIAGONAL + (hi - lo) * _ROW_STEP) * (1.0 - 1e-6) - 1e-6
 
 
 class GeoRows:

@@ -1,5 +1,6 @@
 """The bounds that let the speed caps skip work: the reach bound (``nav.avoidance._reach``)
-that skips far bodies, and the geodesic row bound (``_row_bound``) that skips rows.
+that skips far bodies, and the geodesic row bound (``sim.layout.row_lower_bound``) that
+skips rows.
 
 The tracked-worker rule leaves out a worker, and the robot rule a higher-priority robot, when
 the bound says it cannot come within the check's radius within the horizon. That is only
@@ -25,10 +26,9 @@ from iknap_env.nav.avoidance import (
     Predictions,
     _first_conflict,
     _reach,
-    _row_bound,
 )
 from iknap_env.nav.paths import point_at
-from iknap_env.sim.layout import dijkstra_row
+from iknap_env.sim.layout import dijkstra_row, row_lower_bound
 
 P = AvoidanceParams.from_config(EnvConfig())
 N_T = int(P.horizon_s / P.dt_pred) + 1
@@ -129,7 +129,7 @@ def test_the_bound_is_tight_enough_to_matter() -> None:
 def test_no_geodesic_row_value_is_below_the_row_bound(seed: int, ny: int, nx: int,
                                                       density: float) -> None:
     """The blind-spot rule computes no row for a worker the bound puts out of its reach:
-    every finite value of a geodesic row is at least ``_row_bound`` (random coarse grids,
+    every finite value of a geodesic row is at least ``row_lower_bound`` (random coarse grids,
     every source and target cell; the row as stored, in float32), and the bound is within
     rounding of a free grid's diagonal-then-straight distance."""
     free = np.random.default_rng(seed).random((ny, nx)) >= density
@@ -141,8 +141,8 @@ def test_no_geodesic_row_value_is_below_the_row_bound(seed: int, ny: int, nx: in
         stored = row.astype(np.float32)
         for c in range(ny * nx):
             if np.isfinite(stored[c]):
-                assert float(stored[c]) >= _row_bound(src, c, nx), (src, c, stored[c])
+                assert float(stored[c]) >= row_lower_bound(src, c, nx), (src, c, stored[c])
     open_row = np.empty(ny * nx)
     dijkstra_row(np.ones((ny, nx), dtype=bool), 0, open_row)
     corner = ny * nx - 1
-    assert open_row[corner] - _row_bound(0, corner, nx) < 1e-5
+    assert open_row[corner] - row_lower_bound(0, corner, nx) < 1e-5
